@@ -236,7 +236,7 @@ def _noise_rank(s: np.ndarray, n: int, D: int, noise_std) -> int:
 # ----------------------------------------------------------------------------- segmentation
 
 
-def _segment_paper(W, n_motions, noise_std, rng):
+def _segment_paper(W, n_motions, noise_std, rng, max_motions):
     """Section 2.3 verbatim: 1-D grouping of the entries of the leading left singular vector."""
     n, D = W.shape
     U, s, _ = np.linalg.svd(W, full_matrices=False)
@@ -247,11 +247,18 @@ def _segment_paper(W, n_motions, noise_std, rng):
         sigma = _noise_std_from_singular_values(s, n, D) if noise_std is None else float(noise_std)
         tol = max(6.0 * sigma / max(s[0], 1e-300), 1e-9 * (u1.max() - u1.min()), 1e-300)
         order = np.argsort(u1)
-        jumps = np.diff(u1[order]) > tol
+        gaps = np.diff(u1[order])
+        # at most max_motions groups: cut at the largest jumps among those above tolerance
+        n_cut = min(int((gaps > tol).sum()), max_motions - 1)
+        cuts = np.zeros(n - 1, dtype=bool)
+        cuts[np.argsort(-gaps, kind="stable")[:n_cut]] = True
         labels = np.empty(n, dtype=np.int64)
-        labels[order] = np.concatenate([[0], np.cumsum(jumps)])
+        labels[order] = np.concatenate([[0], np.cumsum(cuts)])
         return labels
     return _kmeans(u1[:, None], n_motions, rng)
+
+
+_SPECTRAL_THRESHOLD = 0.7
 
 
 def _segment_shape_interaction(W, n_motions, noise_std, rng, max_motions):
@@ -267,9 +274,9 @@ def _segment_shape_interaction(W, n_motions, noise_std, rng, max_motions):
     evals, evecs = np.linalg.eigh(L)
     evals, evecs = evals[::-1], evecs[:, ::-1]
     if n_motions is None:
-        kmax = min(max_motions, n - 1)
-        gaps = evals[:kmax] - evals[1:kmax + 1]
-        k = int(np.argmax(gaps)) + 1
+        # eigenvalues near 1 count near-disconnected blocks; on synthetic scenes a single motion's
+        # second eigenvalue stays below ~0.65 and a real extra motion's lies above ~0.7
+        k = int(min((evals >= _SPECTRAL_THRESHOLD).sum(), max_motions, n))
     else:
         k = n_motions
     if k <= 1:
@@ -373,6 +380,18 @@ def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hyp
             c = _connected_components(d <= eps)
             pending.extend(rest[c == k] for k in np.unique(c))
     groups.sort(key=lambda g: -g.size)
+    static = np.setdiff1d(np.arange(n), out)
+    if groups and static.size:
+        # one rigid motion explaining a group and the static consensus alike (every point on one
+        # robot: the static "inliers" were chance fits): they are one motion, the background
+        kept = []
+        for g in groups:
+            both = np.concatenate([static, g])
+            theta = _rigid_motion_frames(G[both], F[both], np.ones(both.size, dtype=bool))
+            fit = ((F[both] - np.einsum("nmij,mj->nmi", G[both], theta)) ** 2).sum((-1, -2)) < tau2
+            if not (fit[:static.size].mean() >= 0.9 and fit[static.size:].mean() >= 0.9):
+                kept.append(g)
+        groups = kept
     if n_motions is not None:
         groups = groups[:max(n_motions - 1, 0)]
     for k, g in enumerate(groups):
@@ -474,7 +493,7 @@ def segment_motions(W, n_motions=None, method: str = "shape_interaction", pixels
     if n < 2 or n_motions == 1 or not np.any(w):
         return np.zeros(n, dtype=np.int64)
     if method == "paper":
-        labels = _segment_paper(w, n_motions, noise_std, rng)
+        labels = _segment_paper(w, n_motions, noise_std, rng, max_motions)
     elif method == "shape_interaction":
         labels = _segment_shape_interaction(w, n_motions, noise_std, rng, max_motions)
     else:
