@@ -1,0 +1,27 @@
+"""omniform_env: omnidirectional vision-based formation control as a PettingZoo environment.
+
+After ``import omniform_env`` every shipped scenario is registered:
+``pettingzoo.make("parallel", "omniform_env/VFormation-v0")`` or
+``omniform_env.make("v_formation", **overrides)``.
+"""
+
+from .env import FormationBatch, FormationEnv
+from .policies import FeedbackLinearizationPolicy
+from .registration import make, register_all, task_ids
+from .scenario import Scenario, ScenarioError, load_scenario, scenario_files
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FormationBatch",
+    "FormationEnv",
+    "FeedbackLinearizationPolicy",
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "make",
+    "scenario_files",
+    "task_ids",
+]
+
+register_all()

@@ -1,0 +1,274 @@
+"""The formation-control environment: a batched core and its PettingZoo ``ParallelEnv`` view."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .observations import SUMMARY_FIELDS, make_observation_model
+from .scenario import Scenario, load_scenario
+from .world import TERMINATION_REASONS, FormationWorld
+
+__all__ = ["FormationBatch", "FormationEnv"]
+
+
+class FormationBatch:
+    """``num_worlds`` copies of one scenario stepped together on ``(W, F, ...)`` arrays.
+
+    This is the simulator core that every front end uses: :class:`FormationEnv`
+    is a batch of one; vectorised RL adapters use larger batches. Actions are
+    normalised: ``command = action * (v_max, omega_max)``; with actuator limits the
+    action is first clipped to [-1, 1], without them (the paper's unsaturated
+    controller) the Box is only the nominal range and larger actions are applied.
+
+    Reward of follower i per step (zero once it has terminated)::
+
+        r_i = -|| e_i ||_2 - effort_weight * || a_i ||^2 - termination_penalty * [ends now]
+
+    with ``e_i`` the true image error of the followed robot (eq. 13's x - x_d,
+    y - y_d) and ``a_i`` the applied normalised action.
+    """
+
+    def __init__(self, scenario: str | Scenario | dict = "v_formation", num_worlds: int = 1,
+                 obs_mode: str | None = None, **overrides: Any):
+        self.scenario = sc = load_scenario(scenario, **overrides)
+        self.world = FormationWorld(sc, num_worlds)
+        self.obs_mode = obs_mode or sc.obs_mode
+        self.obs_model = make_observation_model(self.obs_mode, self.world, sc.sensor)
+        self.num_worlds = self.world.num_worlds
+        self.num_followers = self.world.num_followers
+        self.action_scale = np.array([sc.v_max, sc.omega_max])
+        self.rng = np.random.default_rng()
+        self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> np.ndarray:
+        """Reset the worlds in ``mask`` (all when None); returns observations ``(W, F, D)``."""
+        if seed is not None:
+            self.seed(seed)
+        self.world.reset(self.rng, mask)
+        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.last_action[m] = 0.0
+        self.obs_model.reset(self.rng, mask)
+        return self.obs_model.observe()
+
+    def check_actions(self, actions) -> np.ndarray:
+        """Return ``actions`` as ``(W, F, 2)`` float64; NaN/inf or a wrong shape raise ``ValueError``."""
+        a = np.asarray(actions, dtype=np.float64)
+        shape = (self.num_worlds, self.num_followers, 2)
+        if a.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        bad = ~np.isfinite(a) & self.world.alive[..., None]
+        if bad.any():
+            w, f, _ = np.argwhere(bad)[0]
+            raise ValueError(f"action of follower_{f} (world {w}) is not finite: {a[w, f].tolist()}")
+        return a
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
+        a = self.check_actions(actions)
+        if self.scenario.actuator_limits:
+            a = np.clip(a, -1.0, 1.0)
+        a = np.where(self.world.alive[..., None], a, 0.0)
+        was_alive = self.world.alive.copy()
+        self.last_action = a
+        self.world.step(a * self.action_scale)
+        ended = self.world.update_terminations()
+        obs = self.obs_model.observe()
+        sc = self.scenario
+        err = np.linalg.norm(self.image_error(), axis=-1)
+        reward = -err - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
+        reward = np.where(was_alive, reward, 0.0)
+        truncated = self.world.step_count >= sc.num_steps
+        return obs, reward, ended, truncated
+
+    def image_error(self) -> np.ndarray:
+        """True image error of the followed robot, ``(W, F, 2)``."""
+        return self.world.followed_pixel() - self.world.desired
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Ground-truth quantities for infos and evaluation (never part of an observation)."""
+        w = self.world
+        return {
+            "image_error": np.linalg.norm(self.image_error(), axis=-1),
+            "world_error": w.world_error(),
+            "pose": w.poses[:, w.follower_index].copy(),
+            "command": w.follower_inputs().copy(),
+            "time": w.time.copy(),
+            "reason": w.reason.copy(),
+        }
+
+
+class FormationEnv(ParallelEnv):
+    """Leader-follower formation control seen through paracatadioptric cameras.
+
+    ====================  ===========================================================
+    Agents                ``follower_0`` ... ``follower_{F-1}`` (the scenario's followers)
+    Action space          ``Box(-1, 1, (2,), float32)``: normalised (v_f, omega_f)
+    Observation space     ``Box(-inf, inf, (D,), float32)``, D set by ``obs_mode``
+    Parallel API          yes; a view of a :class:`FormationBatch` of one world
+    Registered ids        ``omniform_env/VFormation-v0``, ``Column-v0``, ``Wedge-v0``,
+                          ``RandomLeader-v0`` (see :mod:`omniform_env.registration`)
+    ====================  ===========================================================
+
+    Each follower is a unicycle (eq. 10) with a paracatadioptric camera (eq. 1)
+    and keeps the robot it follows (the leader or another follower) at a desired
+    pixel (r_d cos alpha_d, r_d sin alpha_d).
+
+    **Observation** (``obs_mode="oracle"``, D = 15): what a perfect camera gives,
+    never the world state:
+
+    =====  ======================================================  ============
+    index  quantity                                                 units
+    =====  ======================================================  ============
+    0, 1   image position (x, y) of the followed robot, eq. (1)     image
+    2, 3   its optical flow (x', y'), eq. (12)                      image / s
+    4, 5   own-motion estimate (v_f, omega_f), eq. (14)             m/s, rad/s
+    6, 7   desired image position (x_d, y_d)                        image
+    8, 9   image error (x - x_d, y - y_d)                           image
+    10, 11 G d_lf, the followed robot's term, eq. (15)              image / s
+    12     1 if the followed robot is in the sensor annulus         -
+    13, 14 last applied command (v_f, omega_f)                      m/s, rad/s
+    =====  ======================================================  ============
+
+    Lengths are in mirror heights (Z_ground = -1 by default). Other modes are in
+    :data:`omniform_env.observations.OBSERVATION_MODES`.
+
+    **Action**: ``a`` in [-1, 1]^2, command ``(v_f, omega_f) = a * (v_max, omega_max)``.
+    With ``actuators.limits: true`` actions are clipped to the box; with ``false``
+    (the paper's unsaturated V-formation) larger actions are applied as scaled.
+    NaN or infinite actions raise ``ValueError`` naming the follower.
+
+    **Reward**: ``-||e|| - effort_weight * ||a||^2``, minus ``termination_penalty``
+    on the step a follower terminates (see :class:`FormationBatch`).
+
+    **Episode end**: truncation of every follower at the scenario's ``duration``;
+    termination of a follower when its followed robot leaves the sensor annulus
+    (``lost_horizon``: r >= r_max; ``lost_blind``: r < r_min) or on ``collision``,
+    each switchable in the scenario's ``termination`` block. A terminated
+    follower stands still; ``infos[agent]["termination_reason"]`` says why.
+
+    **Infos** (a fresh dict per agent and call): ``image_error``, ``world_error``
+    (distance to the desired slot in the followed robot's frame), ``pose`` (x, y,
+    theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
+
+    **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping or a
+    :class:`~omniform_env.scenario.Scenario`), ``obs_mode``, ``render_mode``
+    (``"rgb_array"`` or ``"human"``) and scenario keys as overrides
+    (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
+
+    **Version history**: v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "name": "omniform_env_v0", "render_fps": 20,
+                "is_parallelizable": True}
+
+    def __init__(self, scenario: str | Scenario | dict = "v_formation", *, obs_mode: str | None = None,
+                 render_mode: str | None = None, **overrides: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r} (available: human, rgb_array)")
+        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.scenario = self.batch.scenario
+        self.render_mode = render_mode
+        self.possible_agents = [f.name for f in self.scenario.followers]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = self.batch.obs_model.space()
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self.metadata = dict(self.metadata, name=f"omniform_env/{self.scenario.task_id}")
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+
+    # PettingZoo asks for these as methods; the spaces are cached and equal for every follower
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def world(self) -> FormationWorld:
+        return self.batch.world
+
+    @property
+    def obs_mode(self) -> str:
+        return self.batch.obs_mode
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs = self.batch.reset(seed=seed)[0]
+        self.agents = list(self.possible_agents)
+        self._trail = [self.world.poses[0].copy()]
+        self._last_obs = obs
+        infos = self._infos(self.agents)
+        return {a: obs[self._index[a]] for a in self.agents}, infos
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        unknown = sorted(set(actions) - set(self.agents))
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agent {unknown[0]!r} (live: {self.agents})")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for live agent {missing[0]!r}")
+        full = np.zeros((1, self.batch.num_followers, 2))
+        for agent, action in actions.items():
+            arr = np.asarray(action, dtype=np.float64)
+            if arr.shape != (2,):
+                raise ValueError(f"action of {agent} must have shape (2,), got {arr.shape}")
+            full[0, self._index[agent]] = arr
+        obs, reward, ended, truncated = self.batch.step(full)
+        obs, reward, ended = obs[0], reward[0], ended[0]
+        live = self.agents
+        observations = {a: obs[self._index[a]] for a in live}
+        rewards = {a: float(reward[self._index[a]]) for a in live}
+        terminations = {a: bool(ended[self._index[a]]) for a in live}
+        truncations = {a: bool(truncated[0]) for a in live}
+        infos = self._infos(live)
+        self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        self._last_obs = obs
+        if self.render_mode is not None:
+            self._trail.append(self.world.poses[0].copy())
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _infos(self, agents: list[str]) -> dict[str, dict]:
+        m = self.batch.metrics()
+        out = {}
+        for a in agents:
+            i = self._index[a]
+            out[a] = {
+                "image_error": float(m["image_error"][0, i]),
+                "world_error": float(m["world_error"][0, i]),
+                "pose": m["pose"][0, i].copy(),
+                "command": m["command"][0, i].copy(),
+                "time": float(m["time"][0]),
+                "termination_reason": TERMINATION_REASONS[int(m["reason"][0, i])],
+            }
+        return out
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from .rendering import FormationRenderer
+
+        if self._renderer is None:
+            self._renderer = FormationRenderer(self.scenario, human=self.render_mode == "human",
+                                               fps=self.metadata["render_fps"])
+        obs = getattr(self, "_last_obs", None)
+        measured = obs[:, SUMMARY_FIELDS["pixel"]] if obs is not None and self.batch.obs_model.summary_layout else None
+        frame = self._renderer.draw(self.world, np.asarray(self._trail or [self.world.poses[0]]),
+                                    self.world.followed_pixel()[0], measured)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,144 @@
+"""Observation modes: what each follower's camera gives it, as a fixed-size float32 vector.
+
+A mode is a class registered in :data:`OBSERVATION_MODES`. It is built on a
+:class:`~omniform_env.world.FormationWorld` and the scenario's ``sensor`` block,
+and the environment calls ``reset`` after every world reset and ``observe``
+after every reset and step. ``observe`` returns ``(num_worlds, num_followers, D)``.
+
+The *summary* layout below is shared by the ``oracle`` mode (a perfect camera)
+and by modes that estimate the same quantities from noisy image measurements,
+so a policy written against it runs on either.
+
+=====  ==========================================================  ==============
+index  quantity                                                     units
+=====  ==========================================================  ==============
+0, 1   (x, y) image position of the followed robot, eq. (1)         image coords
+2, 3   its optical flow (x', y')                                    image / s
+4, 5   own motion estimate (v_f, omega_f), eq. (14)                 m/s, rad/s
+6, 7   desired image position (x_d, y_d)                            image coords
+8, 9   image error (x - x_d, y - y_d)                               image coords
+10, 11 G d, the followed robot's term of eq. (12), eq. (15)         image / s
+12     valid: 1 when the followed robot is measured, else 0         -
+13, 14 last command sent (v_f, omega_f)                             m/s, rad/s
+=====  ==========================================================  ==============
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from .camera import interaction_matrices
+from .world import FormationWorld
+
+__all__ = [
+    "SUMMARY_FIELDS",
+    "SUMMARY_SIZE",
+    "ObservationModel",
+    "OracleObservation",
+    "OBSERVATION_MODES",
+    "make_observation_model",
+    "summary_vector",
+]
+
+SUMMARY_FIELDS = {
+    "pixel": slice(0, 2),
+    "flow": slice(2, 4),
+    "own_motion": slice(4, 6),
+    "desired": slice(6, 8),
+    "error": slice(8, 10),
+    "leader_term": slice(10, 12),
+    "valid": slice(12, 13),
+    "last_command": slice(13, 15),
+}
+SUMMARY_SIZE = 15
+
+
+def summary_vector(pixel, flow, own_motion, desired, leader_term, valid, last_command) -> np.ndarray:
+    """Assemble the summary layout ``(..., 15)`` float32 from its parts (each ``(..., k)``)."""
+    pixel = np.asarray(pixel)
+    desired = np.broadcast_to(desired, pixel.shape)
+    parts = [pixel, flow, own_motion, desired, pixel - desired, leader_term,
+             np.asarray(valid, dtype=np.float64)[..., None], last_command]
+    return np.concatenate([np.broadcast_to(p, pixel.shape[:-1] + np.shape(p)[-1:]) for p in parts],
+                          axis=-1).astype(np.float32)
+
+
+class ObservationModel:
+    """Base class of an observation mode (see the module docstring).
+
+    Subclasses set ``name`` and ``sensor_keys`` (the ``sensor`` config keys they
+    read) and implement ``observation_size`` and ``observe``.
+    """
+
+    name: str = ""
+    summary_layout: bool = False  # True when observe() returns the summary layout above
+    sensor_keys: frozenset[str] = frozenset()
+
+    def __init__(self, world: FormationWorld, sensor: dict | None = None):
+        self.world = world
+        self.sensor = dict(sensor or {})
+
+    @property
+    def observation_size(self) -> int:
+        raise NotImplementedError
+
+    def space(self) -> spaces.Box:
+        """The per-follower observation space (identical for every follower)."""
+        return spaces.Box(-np.inf, np.inf, (self.observation_size,), np.float32)
+
+    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+        """Called after the worlds in ``mask`` were reset (all when None)."""
+
+    def observe(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+class OracleObservation(ObservationModel):
+    """A perfect camera: exact image quantities of the followed robot (summary layout).
+
+    The flow is the exact image velocity at the current instant under the
+    velocities held over the last step (eq. 12); the own-motion estimate is what
+    eq. (14) returns on exact static-ground flows, i.e. the last applied (v_f, omega_f);
+    G d is eq. (15) on those exact flows. ``valid`` is 1 while the followed robot
+    is inside the sensor's annulus r_min <= r < r_max.
+    """
+
+    name = "oracle"
+    summary_layout = True
+
+    @property
+    def observation_size(self) -> int:
+        return SUMMARY_SIZE
+
+    def observe(self) -> np.ndarray:
+        w = self.world
+        p = w.followed_pixel()
+        H, G = interaction_matrices(p, w.z_ground)
+        u_f = w.follower_inputs()
+        gd = (G @ w.external_input()[..., None])[..., 0]
+        flow = (H @ u_f[..., None])[..., 0] + gd
+        r = np.linalg.norm(p, axis=-1)
+        sc = w.scenario
+        valid = (r >= sc.r_min) & (r < sc.r_max)
+        return summary_vector(p, flow, u_f, w.desired, gd, valid, u_f)
+
+
+OBSERVATION_MODES: dict[str, type[ObservationModel]] = {
+    "oracle": OracleObservation,
+}
+
+
+def sensor_keys() -> set[str]:
+    """Every ``sensor`` config key some registered mode reads."""
+    return set().union(*(m.sensor_keys for m in OBSERVATION_MODES.values()))
+
+
+def make_observation_model(mode: str, world: FormationWorld, sensor: dict | None = None) -> ObservationModel:
+    """Build the observation mode ``mode``; unknown modes and sensor keys raise ``ValueError``."""
+    if mode not in OBSERVATION_MODES:
+        raise ValueError(f"unknown obs_mode {mode!r} (available: {', '.join(OBSERVATION_MODES)})")
+    unknown = sorted(set(sensor or {}) - sensor_keys())
+    if unknown:
+        raise ValueError(f"unknown key sensor.{unknown[0]} (allowed: {', '.join(sorted(sensor_keys())) or 'none'})")
+    return OBSERVATION_MODES[mode](world, sensor)

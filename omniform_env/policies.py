@@ -1,0 +1,100 @@
+"""The reference policy: the paper's feedback-linearising visual-servoing law, eq. (13)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .camera import interaction_matrices
+from .observations import SUMMARY_FIELDS, SUMMARY_SIZE
+
+__all__ = ["FeedbackLinearizationPolicy", "feedback_linearization"]
+
+
+def feedback_linearization(pixel, desired, leader_term, k1: float, k2: float, z_ground: float,
+                           det_eps: float = 1e-6) -> np.ndarray:
+    """Eq. (13): u_f = -H(p)^-1 (G d + K (p - p_d)), batched over ``(...)``.
+
+    ``pixel``, ``desired``, ``leader_term``: ``(..., 2)``. Returns (v_f, omega_f)
+    ``(..., 2)``. Near the singular sets of H (x = 0 and the horizon, where
+    det H -> 0, NOTES.md) the determinant is held at ``det_eps`` in magnitude so
+    the result stays finite; callers saturate it to the actuator limits.
+    """
+    p = np.asarray(pixel, dtype=np.float64)
+    H, _ = interaction_matrices(p, z_ground)
+    rhs = np.asarray(leader_term) + np.array([k1, k2]) * (p - np.asarray(desired))
+    det = H[..., 0, 0] * H[..., 1, 1] - H[..., 0, 1] * H[..., 1, 0]
+    det = np.where(det >= 0, 1.0, -1.0) * np.maximum(np.abs(det), det_eps)
+    # -H^-1 rhs through the adjugate, so a near-singular H gives a large finite command
+    v = -(H[..., 1, 1] * rhs[..., 0] - H[..., 0, 1] * rhs[..., 1]) / det
+    w = -(-H[..., 1, 0] * rhs[..., 0] + H[..., 0, 0] * rhs[..., 1]) / det
+    return np.stack([v, w], axis=-1)
+
+
+class FeedbackLinearizationPolicy:
+    """Eq. (13) on the observation alone: G d from eq. (15) with the observed flows.
+
+    Works on the summary observation layout (``obs_mode`` ``"oracle"`` or
+    ``"segmented"``): G d = (observed flow) - H(p) (own-motion estimate), then
+    u_f = -H^-1 (G d + K e), scaled to the normalised action and saturated to
+    [-1, 1] when the scenario has actuator limits (to +-``unbounded_limit``
+    otherwise, so that nothing is ever infinite). When the observation says the
+    followed robot is not measured (valid = 0) it repeats the last command.
+
+    Args:
+        env: a :class:`~omniform_env.env.FormationEnv` (or anything with
+            ``scenario``) to take gains, Z_ground, action scale and limits from.
+        k1, k2, z_ground, action_scale, saturate: override those values.
+        unbounded_limit: bound on |action| when ``saturate`` is False.
+
+    Call it on the dict of observations from ``env.reset``/``env.step`` to get
+    the dict of actions, or use :meth:`act` on a ``(..., D)`` array.
+    """
+
+    def __init__(self, env: Any = None, *, k1: float | None = None, k2: float | None = None,
+                 z_ground: float | None = None, action_scale=None, saturate: bool | None = None,
+                 unbounded_limit: float = 1e3, det_eps: float = 1e-6):
+        sc = getattr(env, "scenario", None)
+        if sc is None and None in (k1, k2, z_ground, action_scale, saturate):
+            raise ValueError("FeedbackLinearizationPolicy needs env= or all of "
+                             "k1, k2, z_ground, action_scale, saturate")
+        self.k1 = float(sc.k1 if k1 is None else k1)
+        self.k2 = float(sc.k2 if k2 is None else k2)
+        if self.k1 <= 0 or self.k2 <= 0:
+            raise ValueError(f"gains must be positive, got k1={self.k1}, k2={self.k2}")
+        self.z_ground = float(sc.z_ground if z_ground is None else z_ground)
+        if self.z_ground >= 0:
+            raise ValueError(f"z_ground must be negative, got {self.z_ground}")
+        scale = (sc.v_max, sc.omega_max) if action_scale is None else action_scale
+        self.action_scale = np.asarray(scale, dtype=np.float64)
+        if self.action_scale.shape != (2,) or np.any(self.action_scale <= 0):
+            raise ValueError(f"action_scale must be two positive numbers, got {scale!r}")
+        self.saturate = bool(sc.actuator_limits if saturate is None else saturate)
+        self.limit = 1.0 if self.saturate else float(unbounded_limit)
+        self.det_eps = float(det_eps)
+
+    def act(self, obs) -> np.ndarray:
+        """Normalised actions ``(..., 2)`` float32 from summary observations ``(..., 15)``."""
+        o = np.asarray(obs, dtype=np.float64)
+        if o.shape[-1] != SUMMARY_SIZE:
+            raise ValueError(f"FeedbackLinearizationPolicy needs the summary observation layout "
+                             f"(size {SUMMARY_SIZE}), got size {o.shape[-1]}")
+        o = np.nan_to_num(o, nan=0.0, posinf=0.0, neginf=0.0)
+        p = o[..., SUMMARY_FIELDS["pixel"]]
+        H, _ = interaction_matrices(p, self.z_ground)
+        own = o[..., SUMMARY_FIELDS["own_motion"]]
+        # eq. (15): G d = (flow of the followed robot) - H(p) u_f, u_f from eq. (14)
+        leader_term = o[..., SUMMARY_FIELDS["flow"]] - (H @ own[..., None])[..., 0]
+        u = feedback_linearization(p, o[..., SUMMARY_FIELDS["desired"]], leader_term, self.k1, self.k2,
+                                   self.z_ground, self.det_eps)
+        valid = o[..., SUMMARY_FIELDS["valid"]] > 0.5
+        u = np.where(valid, u, o[..., SUMMARY_FIELDS["last_command"]])
+        return np.clip(u / self.action_scale, -self.limit, self.limit).astype(np.float32)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        agents = list(observations)
+        actions = self.act(np.stack([observations[a] for a in agents]))
+        return {a: actions[i] for i, a in enumerate(agents)}

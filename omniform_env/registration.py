@@ -1,0 +1,58 @@
+"""One list of tasks, registered with PettingZoo (and, for single-agent views, Gymnasium)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pettingzoo
+
+from .scenario import Scenario, ScenarioError, load_scenario, scenario_files
+
+__all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids"]
+
+NAMESPACE = "omniform_env"
+
+
+def _tasks() -> dict[str, str]:
+    """Registered id (``VFormation-v0``) -> scenario name, one per shipped scenario file."""
+    return {load_scenario(name).task_id: name for name in scenario_files()}
+
+
+TASKS: dict[str, str] = _tasks()
+
+
+def task_ids() -> list[str]:
+    """Full PettingZoo ids, ``omniform_env/<Task>-v0``."""
+    return [f"{NAMESPACE}/{tid}" for tid in TASKS]
+
+
+def register_all() -> None:
+    """Register every task with ``pettingzoo.register`` (idempotent)."""
+    registered = set(pettingzoo.parallel_registry.keys()) if hasattr(pettingzoo, "parallel_registry") else set()
+    for tid, name in TASKS.items():
+        full = f"{NAMESPACE}/{tid}"
+        if full in registered:
+            continue
+        pettingzoo.register("parallel", full, entry_point="omniform_env.env:FormationEnv",
+                            kwargs={"scenario": name})
+
+
+def make(scenario: str | Path | dict | Scenario = "v_formation", **kwargs: Any):
+    """Build a :class:`~omniform_env.env.FormationEnv`.
+
+    ``scenario``: a shipped scenario name (``"v_formation"``), a registered id
+    (``"VFormation-v0"`` or ``"omniform_env/VFormation-v0"``), a YAML path, a
+    mapping or a Scenario. ``kwargs``: ``obs_mode``, ``render_mode`` and scenario
+    overrides; unknown names raise an error that names them.
+    """
+    from .env import FormationEnv
+
+    if isinstance(scenario, str):
+        key = scenario.removeprefix(f"{NAMESPACE}/")
+        if key in TASKS:
+            scenario = TASKS[key]
+        elif key not in scenario_files() and not key.endswith((".yaml", ".yml")) and not Path(key).is_file():
+            raise ScenarioError(f"unknown task {scenario!r} (scenarios: {', '.join(scenario_files())}; "
+                                f"ids: {', '.join(task_ids())})")
+    return FormationEnv(scenario, **kwargs)

@@ -1,0 +1,121 @@
+"""Top-down rendering with each follower's image disk as an inset (matplotlib; pygame for windows)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import Scenario
+
+__all__ = ["FormationRenderer", "require"]
+
+FOLLOWER_COLOURS = ["tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
+                    "tab:olive", "tab:cyan"]
+
+
+def require(module: str, extra: str):
+    """Import an optional dependency or raise ImportError naming the extra to install."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"{module} is needed here: pip install 'omniform_env[{extra}]'") from exc
+
+
+def follower_colour(i: int) -> str:
+    return FOLLOWER_COLOURS[i % len(FOLLOWER_COLOURS)]
+
+
+class FormationRenderer:
+    """Draws one world: robots as oriented triangles (leaders red), trails, image insets."""
+
+    def __init__(self, scenario: Scenario, human: bool = False, fps: int = 20, size=(960, 640)):
+        require("matplotlib", "render")
+        from matplotlib.figure import Figure
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        self.scenario = scenario
+        self.size = size
+        self.fig = Figure(figsize=(size[0] / 80, size[1] / 80), dpi=80)
+        self.canvas = FigureCanvasAgg(self.fig)
+        F = len(scenario.followers)
+        self.ax = self.fig.add_axes([0.05, 0.06, 0.6, 0.88])
+        cols = 1 if F <= 3 else 2
+        rows = int(np.ceil(F / cols))
+        self.insets = []
+        for i in range(F):
+            r, c = divmod(i, cols)
+            w = 0.3 / cols
+            h = min(0.88 / rows, 0.45)
+            self.insets.append(self.fig.add_axes([0.68 + c * (w + 0.01), 0.94 - (r + 1) * h, w, h * 0.9]))
+        self.human = human
+        self.fps = fps
+        self._screen = None
+        self._clock = None
+
+    def _robot(self, ax, pose, colour, scale):
+        x, y, th = pose
+        pts = np.array([[1.6, 0.0], [-1.0, 0.9], [-1.0, -0.9]]) * scale
+        c, s = np.cos(th), np.sin(th)
+        pts = pts @ np.array([[c, s], [-s, c]]) + [x, y]
+        ax.fill(pts[:, 0], pts[:, 1], color=colour, zorder=3)
+
+    def draw(self, world, trail: np.ndarray, true_pixels: np.ndarray, measured_pixels=None) -> np.ndarray:
+        """Render world 0; ``trail``: ``(T, N, 3)`` past poses; pixels: ``(F, 2)``. Returns RGB array."""
+        sc = self.scenario
+        L = world.num_leaders
+        poses = world.poses[0]
+        ax = self.ax
+        ax.clear()
+        scale = sc.robot_radius
+        for j in range(world.num_robots):
+            colour = "tab:red" if j < L else follower_colour(j - L)
+            ax.plot(trail[:, j, 0], trail[:, j, 1], color=colour, lw=1.0, alpha=0.6)
+            self._robot(ax, poses[j], colour, scale * (1.5 if j < L else 1.0))
+        centre = poses[:, :2].mean(axis=0)
+        span = max(4.0, 1.3 * np.ptp(poses[:, :2], axis=0).max())
+        ax.set_xlim(centre[0] - span, centre[0] + span)
+        ax.set_ylim(centre[1] - span, centre[1] + span)
+        ax.set_aspect("equal")
+        ax.set_title(f"{sc.name}  t = {float(world.time[0]):.2f} s")
+        ax.grid(alpha=0.3)
+        circle = np.linspace(0, 2 * np.pi, 100)
+        for i, inset in enumerate(self.insets):
+            inset.clear()
+            inset.plot(np.cos(circle), np.sin(circle), color="0.6", lw=0.8)  # horizon
+            inset.plot(sc.r_max * np.cos(circle), sc.r_max * np.sin(circle), color="0.3", lw=0.8)
+            inset.fill(sc.r_min * np.cos(circle), sc.r_min * np.sin(circle), color="0.8")
+            inset.plot(*world.desired[i], marker="x", color="k", ms=8)
+            inset.plot(*true_pixels[i], marker="o", color="tab:red", ms=6)
+            if measured_pixels is not None:
+                inset.plot(*measured_pixels[i], marker="+", color=follower_colour(i), ms=10)
+            inset.set_xlim(-1.05, 1.05)
+            inset.set_ylim(-1.05, 1.05)
+            inset.set_aspect("equal")
+            inset.set_xticks([])
+            inset.set_yticks([])
+            inset.set_title(sc.followers[i].name, fontsize=9, color=follower_colour(i))
+        self.canvas.draw()
+        frame = np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        if self.human:
+            self._show(frame)
+        return frame
+
+    def _show(self, frame: np.ndarray) -> None:
+        pygame = require("pygame", "render")
+        if self._screen is None:
+            pygame.init()
+            self._screen = pygame.display.set_mode((frame.shape[1], frame.shape[0]))
+            pygame.display.set_caption(f"omniform_env: {self.scenario.name}")
+            self._clock = pygame.time.Clock()
+        pygame.event.pump()
+        self._screen.blit(pygame.surfarray.make_surface(frame.swapaxes(0, 1)), (0, 0))
+        pygame.display.flip()
+        self._clock.tick(self.fps)
+
+    def close(self) -> None:
+        if self._screen is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._screen = None

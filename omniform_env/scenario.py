@@ -1,0 +1,370 @@
+"""Scenarios: formation tasks as validated data loaded from ``configs/*.yaml``.
+
+A scenario says who follows whom, the desired image position of each followed
+robot, the leaders' schedules, initial states, actuator limits, reward and
+termination. The simulator knows nothing of any particular formation; adding a
+formation means adding a YAML file here.
+
+Every key is checked on load: an unknown key, a missing required key or a bad
+value raises :class:`ScenarioError` naming it (``followers[1].alpha_d``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "Leader",
+    "Follower",
+    "CONFIG_DIR",
+    "scenario_files",
+    "load_scenario",
+    "merge_overrides",
+]
+
+def _config_dir() -> Path:
+    """``configs/`` of the repository (editable install) or as installed beside the package."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "configs", here.parent / "configs"):
+        if (candidate / "scenarios").is_dir():
+            return candidate
+    return here / "configs"
+
+
+CONFIG_DIR = _config_dir()
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is invalid; the message names the key."""
+
+
+# ----------------------------------------------------------------------------- value checks
+
+
+def _number(value, where: str, *, low=None, high=None, low_open=False, high_open=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where} must be a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{where} must be finite, got {value!r}")
+    if low is not None and (x < low or (low_open and x == low)):
+        raise ScenarioError(f"{where} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and (x > high or (high_open and x == high)):
+        raise ScenarioError(f"{where} must be {'<' if high_open else '<='} {high}, got {value!r}")
+    return x
+
+
+def _integer(value, where: str, *, low=None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ScenarioError(f"{where} must be an integer, got {value!r}")
+    if low is not None and value < low:
+        raise ScenarioError(f"{where} must be >= {low}, got {value!r}")
+    return int(value)
+
+
+def _boolean(value, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
+def _string(value, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(f"{where} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _vector(value, n: int, where: str) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ScenarioError(f"{where} must be a list of {n} numbers, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _interval(value, where: str, *, low=None) -> tuple[float, float]:
+    lo, hi = _vector(value, 2, where)
+    if lo > hi:
+        raise ScenarioError(f"{where} must be [low, high] with low <= high, got {value!r}")
+    if low is not None and lo < low:
+        raise ScenarioError(f"{where} must lie in [{low}, inf), got {value!r}")
+    return lo, hi
+
+
+def _mapping(value, where: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where or 'scenario'} must be a mapping, got {value!r}")
+    unknown = sorted(set(value) - set(allowed))
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ScenarioError(
+            f"unknown key {prefix}{unknown[0]!s} (allowed: {', '.join(sorted(allowed))})")
+    missing = sorted(set(required) - set(value))
+    if missing:
+        prefix = f"{where}." if where else ""
+        raise ScenarioError(f"missing required key {prefix}{missing[0]}")
+    return value
+
+
+# ----------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class Leader:
+    """A leader robot: initial pose and a schedule of piecewise constant (v, omega)."""
+
+    name: str
+    pose: tuple[float, float, float]
+    schedule: tuple[tuple[float, float, float], ...] | None  # (t_start, v, omega); None: random
+
+
+@dataclass(frozen=True)
+class Follower:
+    """A follower: whom it follows, its desired image position and its initial pose rule."""
+
+    name: str
+    follows: str
+    r_d: float
+    alpha_d: float
+    init_slot_of: str | None  # start in this follower's desired slot (its own if None)
+    init_offset: tuple[float, float, float] | None  # pose in the followed robot's frame
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated formation task (see ``configs/*.yaml`` for the documented keys)."""
+
+    name: str
+    task_id: str
+    description: str
+    dt: float
+    substeps: int
+    duration: float
+    z_ground: float
+    r_min: float
+    r_max: float
+    robot_radius: float
+    leaders: tuple[Leader, ...]
+    followers: tuple[Follower, ...]
+    random_schedule: dict = field(default_factory=dict)
+    init_noise_xy: float = 0.0
+    init_noise_theta: float = 0.0
+    k1: float = 2.5
+    k2: float = 1.76
+    v_max: float = 1.0
+    omega_max: float = 1.0
+    actuator_limits: bool = True
+    effort_weight: float = 0.01
+    termination_penalty: float = 0.0
+    terminate_lost: bool = True
+    terminate_collision: bool = True
+    obs_mode: str = "oracle"
+    sensor: dict = field(default_factory=dict)
+    source: str = ""
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def num_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def robot_names(self) -> tuple[str, ...]:
+        return tuple(l_.name for l_ in self.leaders) + tuple(f.name for f in self.followers)
+
+
+_TOP_KEYS = {
+    "name", "id", "description", "dt", "substeps", "duration", "camera", "robot_radius",
+    "leaders", "random_schedule", "followers", "init_noise", "controller", "actuators",
+    "reward", "termination", "obs_mode", "sensor",
+}
+_REQUIRED = {"name", "id", "dt", "duration", "leaders", "followers"}
+
+
+def _parse_leader(i: int, spec) -> Leader:
+    where = f"leaders[{i}]"
+    spec = _mapping(spec, where, {"pose", "schedule"}, {"schedule"})
+    pose = _vector(spec.get("pose", [0.0, 0.0, 0.0]), 3, f"{where}.pose")
+    sched = spec["schedule"]
+    if sched == "random":
+        return Leader(f"leader_{i}", pose, None)
+    if not isinstance(sched, list) or not sched:
+        raise ScenarioError(f"{where}.schedule must be 'random' or a non-empty list of {{t, v, omega}}")
+    segs = []
+    for j, seg in enumerate(sched):
+        w = f"{where}.schedule[{j}]"
+        seg = _mapping(seg, w, {"t", "v", "omega"}, {"t", "v", "omega"})
+        segs.append((_number(seg["t"], f"{w}.t", low=0.0), _number(seg["v"], f"{w}.v"),
+                     _number(seg["omega"], f"{w}.omega")))
+    if segs[0][0] != 0.0:
+        raise ScenarioError(f"{where}.schedule[0].t must be 0, got {segs[0][0]!r}")
+    for j in range(1, len(segs)):
+        if segs[j][0] <= segs[j - 1][0]:
+            raise ScenarioError(f"{where}.schedule[{j}].t must increase, got {segs[j][0]!r}")
+    return Leader(f"leader_{i}", pose, tuple(segs))
+
+
+def _parse_follower(i: int, spec, r_max: float) -> Follower:
+    where = f"followers[{i}]"
+    spec = _mapping(spec, where, {"follows", "r_d", "alpha_d", "alpha_d_deg", "init"},
+                    {"follows", "r_d"})
+    if ("alpha_d" in spec) == ("alpha_d_deg" in spec):
+        raise ScenarioError(f"{where} needs exactly one of alpha_d (radians) or alpha_d_deg")
+    alpha = (_number(spec["alpha_d"], f"{where}.alpha_d") if "alpha_d" in spec
+             else math.radians(_number(spec["alpha_d_deg"], f"{where}.alpha_d_deg")))
+    r_d = _number(spec["r_d"], f"{where}.r_d", low=0.0, high=r_max, low_open=True, high_open=True)
+    if abs(r_d * math.cos(alpha)) < 1e-3:
+        raise ScenarioError(f"{where}: desired pixel has x = r_d cos(alpha_d) ~ 0, where H is singular")
+    init = _mapping(spec.get("init", {}), f"{where}.init", {"slot_of", "offset"})
+    if "slot_of" in init and "offset" in init:
+        raise ScenarioError(f"{where}.init takes slot_of or offset, not both")
+    slot_of = _string(init["slot_of"], f"{where}.init.slot_of") if "slot_of" in init else None
+    offset = _vector(init["offset"], 3, f"{where}.init.offset") if "offset" in init else None
+    return Follower(f"follower_{i}", _string(spec["follows"], f"{where}.follows"), r_d, alpha,
+                    slot_of, offset)
+
+
+def _check_graph(leaders, followers) -> None:
+    names = {l_.name for l_ in leaders} | {f.name for f in followers}
+    parent = {}
+    for i, f in enumerate(followers):
+        if f.follows not in names:
+            raise ScenarioError(f"followers[{i}].follows names unknown robot {f.follows!r} "
+                                f"(robots: {', '.join(sorted(names))})")
+        if f.follows == f.name:
+            raise ScenarioError(f"followers[{i}].follows names itself")
+        parent[f.name] = f.follows
+        if f.init_slot_of is not None and f.init_slot_of not in {g.name for g in followers}:
+            raise ScenarioError(f"followers[{i}].init.slot_of names unknown follower {f.init_slot_of!r}")
+    for start in parent:  # the formation graph must be a forest rooted at leaders
+        seen, node = set(), start
+        while node in parent:
+            if node in seen:
+                raise ScenarioError(f"formation graph has a cycle through {start!r}")
+            seen.add(node)
+            node = parent[node]
+
+
+def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate a scenario mapping (as loaded from YAML) and return a :class:`Scenario`."""
+    data = _mapping(data, "", _TOP_KEYS, _REQUIRED)
+    cam = _mapping(data.get("camera", {}), "camera", {"z_ground", "r_min", "r_max"})
+    z_ground = _number(cam.get("z_ground", -1.0), "camera.z_ground", high=0.0, high_open=True)
+    r_max = _number(cam.get("r_max", 0.9), "camera.r_max", low=0.0, high=1.0, low_open=True,
+                    high_open=True)
+    r_min = _number(cam.get("r_min", 0.1), "camera.r_min", low=0.0, high=r_max, high_open=True)
+    leaders_spec = data["leaders"]
+    if not isinstance(leaders_spec, list) or not leaders_spec:
+        raise ScenarioError("leaders must be a non-empty list")
+    followers_spec = data["followers"]
+    if not isinstance(followers_spec, list) or not followers_spec:
+        raise ScenarioError("followers must be a non-empty list")
+    leaders = tuple(_parse_leader(i, s) for i, s in enumerate(leaders_spec))
+    followers = tuple(_parse_follower(i, s, r_max) for i, s in enumerate(followers_spec))
+    _check_graph(leaders, followers)
+
+    rs = {}
+    if any(l_.schedule is None for l_ in leaders) or "random_schedule" in data:
+        spec = _mapping(data.get("random_schedule", {}), "random_schedule",
+                        {"segment_duration", "v", "omega"}, {"segment_duration", "v", "omega"})
+        rs = {"segment_duration": _interval(spec["segment_duration"], "random_schedule.segment_duration"),
+              "v": _interval(spec["v"], "random_schedule.v"),
+              "omega": _interval(spec["omega"], "random_schedule.omega")}
+        if rs["segment_duration"][0] <= 0:
+            raise ScenarioError("random_schedule.segment_duration must be positive")
+    noise = _mapping(data.get("init_noise", {}), "init_noise", {"xy", "theta"})
+    ctrl = _mapping(data.get("controller", {}), "controller", {"k1", "k2"})
+    act = _mapping(data.get("actuators", {}), "actuators", {"v_max", "omega_max", "limits"})
+    rew = _mapping(data.get("reward", {}), "reward", {"effort_weight", "termination_penalty"})
+    term = _mapping(data.get("termination", {}), "termination", {"lost", "collision"})
+    sensor = data.get("sensor", {})
+    if not isinstance(sensor, dict):
+        raise ScenarioError(f"sensor must be a mapping, got {sensor!r}")
+    dt = _number(data["dt"], "dt", low=0.0, low_open=True)
+    duration = _number(data["duration"], "duration", low=dt)
+    if abs(duration / dt - round(duration / dt)) > 1e-6:
+        raise ScenarioError(f"duration must be a whole number of steps dt, got {duration} / {dt}")
+    return Scenario(
+        name=_string(data["name"], "name"),
+        task_id=_string(data["id"], "id"),
+        description=str(data.get("description", "")),
+        dt=dt,
+        substeps=_integer(data.get("substeps", 1), "substeps", low=1),
+        duration=duration,
+        z_ground=z_ground,
+        r_min=r_min,
+        r_max=r_max,
+        robot_radius=_number(data.get("robot_radius", 0.15), "robot_radius", low=0.0, low_open=True),
+        leaders=leaders,
+        followers=followers,
+        random_schedule=rs,
+        init_noise_xy=_number(noise.get("xy", 0.0), "init_noise.xy", low=0.0),
+        init_noise_theta=_number(noise.get("theta", 0.0), "init_noise.theta", low=0.0),
+        k1=_number(ctrl.get("k1", 2.5), "controller.k1", low=0.0, low_open=True),
+        k2=_number(ctrl.get("k2", 1.76), "controller.k2", low=0.0, low_open=True),
+        v_max=_number(act.get("v_max", 1.0), "actuators.v_max", low=0.0, low_open=True),
+        omega_max=_number(act.get("omega_max", 1.0), "actuators.omega_max", low=0.0, low_open=True),
+        actuator_limits=_boolean(act.get("limits", True), "actuators.limits"),
+        effort_weight=_number(rew.get("effort_weight", 0.01), "reward.effort_weight", low=0.0),
+        termination_penalty=_number(rew.get("termination_penalty", 0.0), "reward.termination_penalty",
+                                    low=0.0),
+        terminate_lost=_boolean(term.get("lost", True), "termination.lost"),
+        terminate_collision=_boolean(term.get("collision", True), "termination.collision"),
+        obs_mode=_string(data.get("obs_mode", "oracle"), "obs_mode"),
+        sensor=copy.deepcopy(sensor),
+        source=source,
+        raw=copy.deepcopy(data),
+    )
+
+
+def scenario_files() -> dict[str, Path]:
+    """The shipped scenario files by name (``configs/scenarios/<name>.yaml``)."""
+    return {p.stem: p for p in sorted((CONFIG_DIR / "scenarios").glob("*.yaml"))}
+
+
+def merge_overrides(data: dict, overrides: dict) -> dict:
+    """Return ``data`` with ``overrides`` applied: mappings merge key by key, other values replace."""
+    out = copy.deepcopy(data)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_overrides(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_scenario(scenario: str | Path | dict | Scenario, **overrides: Any) -> Scenario:
+    """Load a scenario by shipped name (``"v_formation"``), YAML path, mapping or Scenario.
+
+    ``overrides`` are scenario keys merged into the file (``dt=0.1``,
+    ``actuators={"limits": True}``); unknown keys are errors like any other.
+    """
+    if isinstance(scenario, Scenario):
+        if not overrides:
+            return scenario
+        return parse_scenario(merge_overrides(scenario.raw, overrides), scenario.source)
+    if isinstance(scenario, dict):
+        return parse_scenario(merge_overrides(scenario, overrides))
+    text = str(scenario)
+    files = scenario_files()
+    if text in files:
+        path = files[text]
+    elif text.endswith((".yaml", ".yml")) or Path(text).is_file():
+        path = Path(text)
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {text}")
+    else:
+        raise ScenarioError(f"unknown scenario {text!r} (shipped: {', '.join(files)}; or a .yaml path)")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+    try:
+        return parse_scenario(merge_overrides(data or {}, overrides), str(path))
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path.name}: {exc}") from None

@@ -1,0 +1,220 @@
+"""The batched simulator: leaders and unicycle followers in ``num_worlds`` worlds at once.
+
+The world knows robots, a formation graph (each follower's parent robot) and
+kinematics; it knows nothing of rewards, observations or agents. State is kept
+as ``(num_worlds, num_robots, ...)`` arrays, robots ordered leaders first, then
+followers. No Python loop over worlds, robots or points runs on the step path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import desired_pixel, image_radius_to_ground_distance, interaction_matrices, project
+from .kinematics import integrate_unicycle, leader_input, relative_position
+from .scenario import Scenario
+
+__all__ = ["FormationWorld", "LOST_HORIZON", "LOST_BLIND", "COLLISION", "TERMINATION_REASONS"]
+
+# termination codes, stored per follower (0: running)
+LOST_HORIZON, LOST_BLIND, COLLISION = 1, 2, 3
+TERMINATION_REASONS = {0: None, LOST_HORIZON: "lost_horizon", LOST_BLIND: "lost_blind",
+                       COLLISION: "collision"}
+
+_MAX_RANDOM_SEGMENTS = 64
+
+
+class FormationWorld:
+    """Batched leader-follower world of a :class:`~omniform_env.scenario.Scenario`.
+
+    Attributes (W worlds, L leaders, F followers, N = L + F robots):
+        poses: ``(W, N, 3)`` world poses (X, Y, theta).
+        inputs: ``(W, N, 2)`` (v, omega) applied during the last step (zero after reset
+            for followers; the schedule's value at t = 0 for leaders).
+        time: ``(W,)`` simulated time [s].
+        alive: ``(W, F)`` False once a follower has terminated (it then stands still).
+        reason: ``(W, F)`` termination code (see ``TERMINATION_REASONS``).
+        parent: ``(F,)`` robot index each follower follows.
+        desired: ``(F, 2)`` desired image position of the followed robot.
+    """
+
+    def __init__(self, scenario: Scenario, num_worlds: int = 1):
+        if int(num_worlds) < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {num_worlds!r}")
+        self.scenario = sc = scenario
+        self.num_worlds = W = int(num_worlds)
+        self.num_leaders = L = len(sc.leaders)
+        self.num_followers = F = len(sc.followers)
+        self.num_robots = N = L + F
+        index = {name: i for i, name in enumerate(sc.robot_names)}
+        self.parent = np.array([index[f.follows] for f in sc.followers], dtype=np.int64)
+        self.follower_index = L + np.arange(F)
+        self.desired = desired_pixel([f.r_d for f in sc.followers], [f.alpha_d for f in sc.followers])
+        self.z_ground = sc.z_ground
+        self.alpha_d = np.array([f.alpha_d for f in sc.followers])
+        self.rho_d = image_radius_to_ground_distance([f.r_d for f in sc.followers], sc.z_ground)
+        self.dt = sc.dt
+        self.poses = np.zeros((W, N, 3))
+        self.inputs = np.zeros((W, N, 2))
+        self.time = np.zeros(W)
+        self.step_count = np.zeros(W, dtype=np.int64)
+        self.alive = np.ones((W, F), dtype=bool)
+        self.reason = np.zeros((W, F), dtype=np.int64)
+        self._order = self._topological_order()
+        # leader schedules: segment start times (W, L, S) and inputs (W, L, S, 2)
+        S = max([len(l_.schedule) for l_ in sc.leaders if l_.schedule is not None]
+                + [_MAX_RANDOM_SEGMENTS if any(l_.schedule is None for l_ in sc.leaders) else 1])
+        self.seg_start = np.full((W, L, S), np.inf)
+        self.seg_input = np.zeros((W, L, S, 2))
+        for j, l_ in enumerate(sc.leaders):
+            if l_.schedule is not None:
+                sched = np.asarray(l_.schedule)
+                self.seg_start[:, j, : len(sched)] = sched[:, 0]
+                self.seg_input[:, j, : len(sched)] = sched[:, 1:]
+
+    # ------------------------------------------------------------------ set-up
+
+    def _topological_order(self) -> list[int]:
+        """Followers ordered so that each comes after the follower it follows."""
+        L, order, placed = self.num_leaders, [], set(range(self.num_leaders))
+        while len(order) < self.num_followers:
+            for i, p in enumerate(self.parent):
+                if L + i not in placed and int(p) in placed:
+                    order.append(i)
+                    placed.add(L + i)
+        return order
+
+    def slot_pose(self, parent_pose: np.ndarray, follower) -> np.ndarray:
+        """Pose that puts ``parent_pose`` at follower ``follower``'s desired pixel, same heading.
+
+        ``follower`` is an index or an index array broadcasting with ``parent_pose[..., 0]``.
+        """
+        rho, alpha = self.rho_d[follower], self.alpha_d[follower]
+        th = parent_pose[..., 2]
+        a = th + alpha
+        return np.stack([parent_pose[..., 0] - rho * np.cos(a), parent_pose[..., 1] - rho * np.sin(a), th], -1)
+
+    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+        """Reset the worlds where ``mask`` (``(W,)`` bool, default all) is True."""
+        sc = self.scenario
+        idx = np.arange(self.num_worlds) if mask is None else np.flatnonzero(mask)
+        if idx.size == 0:
+            return
+        n = idx.size
+        self.time[idx] = 0.0
+        self.step_count[idx] = 0
+        self.alive[idx] = True
+        self.reason[idx] = 0
+        self.inputs[idx] = 0.0
+        for j, l_ in enumerate(sc.leaders):
+            self.poses[idx, j] = l_.pose
+            if l_.schedule is None:
+                self._draw_schedule(rng, idx, j)
+        names = {f.name: i for i, f in enumerate(sc.followers)}
+        for i in self._order:  # parents are placed first; loops over the (few) followers at reset only
+            f = sc.followers[i]
+            parent_pose = self.poses[idx, self.parent[i]]
+            if f.init_offset is not None:
+                ox, oy, oth = f.init_offset
+                th = parent_pose[:, 2]
+                c, s = np.cos(th), np.sin(th)
+                pose = np.stack([parent_pose[:, 0] + c * ox - s * oy, parent_pose[:, 1] + s * ox + c * oy,
+                                 th + oth], -1)
+            else:
+                slot = names[f.init_slot_of] if f.init_slot_of is not None else i
+                pose = self.slot_pose(parent_pose, slot)
+            pose = pose + np.concatenate([rng.normal(0.0, sc.init_noise_xy, (n, 2)),
+                                          rng.normal(0.0, sc.init_noise_theta, (n, 1))], -1)
+            self.poses[idx, self.num_leaders + i] = pose
+        self.inputs[idx, : self.num_leaders] = self.leader_inputs()[idx]
+
+    def _draw_schedule(self, rng: np.random.Generator, idx: np.ndarray, j: int) -> None:
+        rs, n, S = self.scenario.random_schedule, idx.size, self.seg_start.shape[-1]
+        lengths = rng.uniform(*rs["segment_duration"], size=(n, S))
+        starts = np.concatenate([np.zeros((n, 1)), np.cumsum(lengths, axis=1)[:, :-1]], axis=1)
+        self.seg_start[idx, j] = starts
+        self.seg_input[idx, j, :, 0] = rng.uniform(*rs["v"], size=(n, S))
+        self.seg_input[idx, j, :, 1] = rng.uniform(*rs["omega"], size=(n, S))
+
+    # ------------------------------------------------------------------ dynamics
+
+    def leader_inputs(self, time: np.ndarray | None = None) -> np.ndarray:
+        """Leaders' scheduled (v, omega) at ``time`` (default: now): ``(W, L, 2)``."""
+        t = self.time if time is None else time
+        seg = np.sum(self.seg_start <= t[:, None, None] + 1e-9, axis=-1) - 1  # (W, L)
+        seg = np.clip(seg, 0, None)
+        return np.take_along_axis(self.seg_input, seg[..., None, None], axis=2)[:, :, 0]
+
+    def step(self, commands: np.ndarray) -> None:
+        """Advance every world by ``dt`` with follower ``commands`` ``(W, F, 2)`` held constant.
+
+        Terminated followers stand still. Leaders follow their schedules, read at
+        the start of each substep.
+        """
+        sc = self.scenario
+        u = np.where(self.alive[..., None], commands, 0.0)
+        h = sc.dt / sc.substeps
+        for k in range(sc.substeps):
+            ul = self.leader_inputs(self.time + k * h)
+            self.inputs[:, : self.num_leaders] = ul
+            self.inputs[:, self.num_leaders:] = u
+            self.poses = integrate_unicycle(self.poses, self.inputs, h)
+        self.step_count += 1
+        self.time = self.step_count * sc.dt
+
+    # ------------------------------------------------------------------ what each camera sees
+
+    def followed_position(self) -> np.ndarray:
+        """Followed robot's ground position in each follower's frame: ``(W, F, 2)``."""
+        return relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+
+    def followed_point(self) -> np.ndarray:
+        """Followed robot's footprint centre (at ground height) in each follower frame: ``(W, F, 3)``."""
+        xy = self.followed_position()
+        return np.concatenate([xy, np.full(xy.shape[:-1] + (1,), self.z_ground)], axis=-1)
+
+    def followed_pixel(self) -> np.ndarray:
+        """Eq. (1) image of the followed robot in each follower's camera: ``(W, F, 2)``."""
+        return project(self.followed_point())
+
+    def follower_inputs(self) -> np.ndarray:
+        """(v_f, omega_f) applied by each follower in the last step: ``(W, F, 2)``."""
+        return self.inputs[:, self.follower_index]
+
+    def external_input(self) -> np.ndarray:
+        """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
+        return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
+                            self.inputs[:, self.parent])
+
+    def followed_flow(self) -> np.ndarray:
+        """Exact image velocity of the followed robot, eq. (12) with the last step's inputs."""
+        p = self.followed_pixel()
+        H, G = interaction_matrices(p, self.z_ground)
+        return (H @ self.follower_inputs()[..., None] + G @ self.external_input()[..., None])[..., 0]
+
+    def update_terminations(self) -> np.ndarray:
+        """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""
+        sc = self.scenario
+        r = np.linalg.norm(self.followed_pixel(), axis=-1)
+        code = np.zeros(self.alive.shape, dtype=np.int64)
+        if sc.terminate_lost:
+            code = np.where(r >= sc.r_max, LOST_HORIZON, code)
+            code = np.where(r < sc.r_min, LOST_BLIND, code)
+        if sc.terminate_collision:
+            code = np.where(self.collisions(), COLLISION, code)
+        new = self.alive & (code > 0)
+        self.reason = np.where(new, code, self.reason)
+        self.alive &= ~new
+        return new
+
+    def collisions(self) -> np.ndarray:
+        """Followers whose body overlaps any other robot's: ``(W, F)`` bool."""
+        xy = self.poses[..., :2]
+        dist = np.linalg.norm(xy[:, self.follower_index, None, :] - xy[:, None, :, :], axis=-1)  # (W, F, N)
+        dist[:, np.arange(self.num_followers), self.follower_index] = np.inf
+        return np.any(dist < 2.0 * self.scenario.robot_radius, axis=-1)
+
+    def world_error(self) -> np.ndarray:
+        """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
+        slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
+        return np.linalg.norm(self.poses[:, self.follower_index, :2] - slots[..., :2], axis=-1)
