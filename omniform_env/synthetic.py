@@ -10,15 +10,19 @@ infinitesimal model of section 2.3 (eq. 3).
 
 from __future__ import annotations
 
+import copy
+import inspect
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .camera import (back_project_to_ground, ground_depth, ground_distance_to_image_radius,
                      image_radius_to_ground_distance, planar_flow, project)
-from .perception import flow_matrix
+from .perception import SEGMENTATION_METHODS, flow_matrix, misclassification_rate, segment_motions
 
-__all__ = ["FlowScene", "synthetic_flow_scene"]
+__all__ = ["FlowScene", "synthetic_flow_scene", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
+           "segmentation_trials", "segmentation_benchmark"]
 
 
 @dataclass(frozen=True)
@@ -136,3 +140,94 @@ def synthetic_flow_scene(rng=None, *, n_background: int = 300, n_robots: int = 2
     return FlowScene(pixels=pixels, flows=flows, true_flows=true_flows, labels=labels,
                      follower_motion=np.stack([v_f, w_f], -1), robot_pixels=c_px,
                      apparent_radius=robot_radius * drdrho, z_ground=zg)
+
+
+# ----------------------------------------------------------------------------- benchmark
+
+
+SCENE_KEYS = frozenset(k for k in inspect.signature(synthetic_flow_scene).parameters if k != "rng")
+
+BENCHMARK_DEFAULTS = {
+    "methods": ["paper", "shape_interaction", "ego_consensus"],
+    "seeds": 10,
+    "seed_start": 0,
+    "scene": {"flow_noise": 0.005, "num_frames": 5, "n_robots": 2, "robot_radius": 0.25},
+    "sweeps": {
+        "flow_noise": [0.0, 0.0025, 0.005, 0.01, 0.02],
+        "num_frames": [3, 5, 8, 12],
+        "n_robots": [1, 2, 3],
+        "robot_radius": [0.1, 0.25, 0.5],
+    },
+}
+
+
+def resolve_benchmark_config(overrides: dict | None = None) -> dict:
+    """:data:`BENCHMARK_DEFAULTS` updated by ``overrides``; unknown keys raise ``ValueError`` naming them."""
+
+    cfg = copy.deepcopy(BENCHMARK_DEFAULTS)
+    for key, value in (overrides or {}).items():
+        if key not in cfg:
+            raise ValueError(f"unknown benchmark key {key!r} (allowed: {', '.join(cfg)})")
+        cfg[key] = dict(cfg[key], **value) if key == "scene" else value
+    for name in list(cfg["scene"]) + list(cfg["sweeps"]):
+        if name not in SCENE_KEYS:
+            raise ValueError(f"unknown scene key {name!r} (allowed: {', '.join(sorted(SCENE_KEYS))})")
+    for method in cfg["methods"]:
+        if method not in SEGMENTATION_METHODS:
+            raise ValueError(f"unknown method {method!r} (allowed: {', '.join(SEGMENTATION_METHODS)})")
+    if int(cfg["seeds"]) < 1:
+        raise ValueError(f"seeds must be >= 1, got {cfg['seeds']!r}")
+    return cfg
+
+
+def segmentation_trials(methods, scene: dict, seeds, known_k: bool = False) -> dict:
+    """Run every method on the scenes ``synthetic_flow_scene(seed, **scene)``.
+
+    Returns ``{method: {"error": mean misclassification, "error_max", "time_ms": mean time per
+    call, "k_correct": fraction of scenes whose number of motions came out right}}`` plus
+    ``"apparent_radius"`` (mean image radius of the robots) and ``"points"`` (mean n).
+    With ``known_k`` the true number of motions is passed to the methods.
+    """
+    out = {m: {"error": [], "time_ms": [], "k_correct": []} for m in methods}
+    radius, points = [], []
+    warm = synthetic_flow_scene(0, **scene)
+    for m in methods:                                             # first LAPACK calls are slow: untimed
+        segment_motions(warm.W, method=m, pixels=warm.pixels, z_ground=warm.z_ground, rng=0)
+    for seed in seeds:
+        sc = synthetic_flow_scene(seed, **scene)
+        radius.extend(sc.apparent_radius.tolist())
+        points.append(len(sc.labels))
+        k_true = int(sc.labels.max()) + 1
+        for m in methods:
+            t0 = time.perf_counter()
+            lab = segment_motions(sc.W, k_true if known_k else None, method=m, pixels=sc.pixels,
+                                  z_ground=sc.z_ground, rng=seed)
+            out[m]["time_ms"].append(1e3 * (time.perf_counter() - t0))
+            out[m]["error"].append(misclassification_rate(sc.labels, lab))
+            out[m]["k_correct"].append(float(lab.max() + 1 == k_true))
+    res = {m: {"error": float(np.mean(v["error"])), "error_max": float(np.max(v["error"])),
+               "time_ms": float(np.mean(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
+           for m, v in out.items()}
+    res["apparent_radius"] = float(np.mean(radius)) if radius else 0.0
+    res["points"] = float(np.mean(points))
+    return res
+
+
+def segmentation_benchmark(config: dict | None = None) -> dict:
+    """The whole benchmark: the base scene (k estimated and k known) and one-factor sweeps.
+
+    ``config``: overrides of :data:`BENCHMARK_DEFAULTS` (see :func:`resolve_benchmark_config`).
+    Returns ``{"config": resolved, "base": trials, "base_known_k": trials,
+    "sweeps": {name: [{"value": v, **trials}, ...]}}``.
+    """
+    cfg = resolve_benchmark_config(config)
+    seeds = range(int(cfg["seed_start"]), int(cfg["seed_start"]) + int(cfg["seeds"]))
+    result = {"config": cfg,
+              "base": segmentation_trials(cfg["methods"], cfg["scene"], seeds),
+              "base_known_k": segmentation_trials(cfg["methods"], cfg["scene"], seeds, known_k=True),
+              "sweeps": {}}
+    for name, values in cfg["sweeps"].items():
+        result["sweeps"][name] = [
+            {"value": v, **segmentation_trials(cfg["methods"], dict(cfg["scene"], **{name: v}), seeds)}
+            for v in values]
+    return result

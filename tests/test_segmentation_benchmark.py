@@ -1,0 +1,50 @@
+"""Smoke test: baselines/segmentation_benchmark.py for real on a tiny budget."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from omniform_env.synthetic import resolve_benchmark_config, segmentation_benchmark
+
+SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "segmentation_benchmark.py"
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("segmentation_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_segmentation_benchmark_smoke(tmp_path):
+    pytest.importorskip("matplotlib")
+    cfg = {"seeds": 1, "scene": {"n_background": 80, "points_per_robot": 10},
+           "sweeps": {"flow_noise": [0.0, 0.01], "n_robots": [1, 3]}}
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(cfg))
+    result = _load_script().main(["--config", str(tmp_path / "tiny.yaml"), "--out", str(tmp_path / "out"),
+                                  "--set", "scene.num_frames=4"])
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert saved["config"]["scene"]["num_frames"] == 4 and saved["config"]["seeds"] == 1
+    for name in ("config.yaml", "misclassification.png", "figure2.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    for m in saved["config"]["methods"]:
+        assert 0.0 <= result["base"][m]["error"] <= 1.0
+        assert len(saved["sweeps"]["n_robots"]) == 2
+
+
+def test_benchmark_config_rejects_unknown_keys():
+    with pytest.raises(ValueError, match="bogus"):
+        resolve_benchmark_config({"bogus": 1})
+    with pytest.raises(ValueError, match="noise"):
+        resolve_benchmark_config({"scene": {"noise": 0.1}})
+    with pytest.raises(ValueError, match="magic"):
+        resolve_benchmark_config({"methods": ["magic"]})
+
+
+def test_benchmark_best_method_meets_issue_target():
+    # issue 3: default noise, m = 5, background + two robots: best method < 2 % misclassified
+    res = segmentation_benchmark({"seeds": 5, "sweeps": {}, "methods": ["ego_consensus"]})
+    assert res["base"]["ego_consensus"]["error"] < 0.02
