@@ -44,7 +44,7 @@ def format_table(result: dict) -> str:
         lines.extend(row(name, e["value"], e) for e in entries)
     lines.append("| k estimated right (base) | | | "
                  + " | ".join(f"{100 * result['base'][m]['k_correct']:.0f}%" for m in methods) + " |")
-    lines.append("| time per call [ms] (base) | | | "
+    lines.append("| median time per call [ms] (base) | | | "
                  + " | ".join(f"{result['base'][m]['time_ms']:.1f}" for m in methods) + " |")
     return "\n".join(lines)
 

@@ -184,7 +184,7 @@ def segmentation_trials(methods, scene: dict, seeds, known_k: bool = False) -> d
     """Run every method on the scenes ``synthetic_flow_scene(seed, **scene)``.
 
     Returns ``{method: {"error": mean misclassification, "error_max", "time_ms": mean time per
-    call, "k_correct": fraction of scenes whose number of motions came out right}}`` plus
+    call (median), "k_correct": fraction of scenes whose number of motions came out right}}`` plus
     ``"apparent_radius"`` (mean image radius of the robots) and ``"points"`` (mean n).
     With ``known_k`` the true number of motions is passed to the methods.
     """
@@ -206,7 +206,7 @@ def segmentation_trials(methods, scene: dict, seeds, known_k: bool = False) -> d
             out[m]["error"].append(misclassification_rate(sc.labels, lab))
             out[m]["k_correct"].append(float(lab.max() + 1 == k_true))
     res = {m: {"error": float(np.mean(v["error"])), "error_max": float(np.max(v["error"])),
-               "time_ms": float(np.mean(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
+               "time_ms": float(np.median(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
            for m, v in out.items()}
     res["apparent_radius"] = float(np.mean(radius)) if radius else 0.0
     res["points"] = float(np.mean(points))
