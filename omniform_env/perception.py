@@ -39,6 +39,7 @@ __all__ = [
     "matrix_flows",
     "segment_motions",
     "ego_motion",
+    "static_ground_consensus",
     "leader_term",
     "misclassification_rate",
 ]
@@ -300,50 +301,128 @@ def _connected_components(adj: np.ndarray) -> np.ndarray:
         labels = new
 
 
+def _chi2_quantiles(p: float, dof: np.ndarray) -> np.ndarray:
+    """:func:`_chi2_quantile` over an array of degrees of freedom (>= 1)."""
+    d = np.maximum(np.asarray(dof, dtype=np.float64), 1.0)
+    a = 2.0 / (9.0 * d)
+    return d * np.maximum(1.0 - a + _normal_quantile(p) * np.sqrt(a), 0.0) ** 3
+
+
+def _masked_quantile(values: np.ndarray, mask: np.ndarray, q: float) -> np.ndarray:
+    """q-quantile (lower) along the last axis over the entries where ``mask``; +inf where none."""
+    v = np.sort(np.where(mask, values, np.inf), axis=-1)
+    count = mask.sum(-1)
+    k = np.clip(np.floor(q * (count - 1)).astype(np.int64), 0, values.shape[-1] - 1)
+    out = np.take_along_axis(v, k[..., None], axis=-1)[..., 0]
+    return np.where(count > 0, out, np.inf)
+
+
+def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None, rng=None, *,
+                            noise_std=None, n_hypotheses: int = 200, quantile: float = 0.25):
+    """Robust fit of the static-ground flow model, eq. (12) with d = 0: flow_ij = H(p_ij) u_j.
+
+    One unknown ``u_j = (v_f, omega_f)`` per frame (eq. 14), fitted to all
+    frames at once by sample consensus over random pairs of points: the
+    hypothesis with the lowest ``quantile`` of residuals sets the noise scale
+    (least quantile of squares: the background is the largest group, not
+    necessarily a majority), the MSAC score picks the hypothesis, three
+    least-squares refits on the inliers polish it and re-estimate the scale.
+    A point is an inlier when its squared residual over the valid frames is
+    below the 0.999 chi-square quantile of that scale.
+
+    ``pixels``: ``(..., n, 2)`` or ``(..., n, m, 2)`` (one per frame);
+    ``flows``: ``(..., n, m, 2)``; ``mask``: ``(..., n)`` valid points;
+    ``frame_mask``: ``(..., m)`` valid frames; ``noise_std``: flow noise per
+    component if known. Batched over the leading axes with no loop over them.
+    Returns ``(inlier (..., n) bool, u (..., m, 2), tau2 (...))`` where ``tau2``
+    is the squared-residual threshold used. With fewer than two valid points or
+    no valid frame every valid point is an inlier and ``u`` is zero.
+    """
+    f = as_batch(flows, 2, "flows")
+    if f.ndim < 3:
+        raise ValueError(f"flows must have shape (..., n, m, 2), got {f.shape}")
+    batch, (n, m) = f.shape[:-3], f.shape[-3:-1]
+    B = int(np.prod(batch, dtype=np.int64))
+    f = f.reshape(B, n, m, 2)
+    p = as_batch(pixels, 2, "pixels")
+    per_frame = p.ndim == len(batch) + 3                          # (..., n, m, 2) vs (..., n, 2)
+    try:
+        p = np.broadcast_to(p if per_frame else p[..., None, :], batch + (n, m, 2)).reshape(B, n, m, 2)
+    except ValueError:
+        raise ValueError(f"pixels must have shape {batch + (n, 2)} or {batch + (n, m, 2)}, "
+                         f"got {p.shape}") from None
+    pm = np.ones((B, n), bool) if mask is None else \
+        np.broadcast_to(np.asarray(mask, bool), batch + (n,)).reshape(B, n)
+    fm = np.ones((B, m), bool) if frame_mask is None else \
+        np.broadcast_to(np.asarray(frame_mask, bool), batch + (m,)).reshape(B, m)
+    rng = np.random.default_rng(rng)
+    H, _ = interaction_matrices(p, z_ground)                     # (B, n, m, 2, 2)
+    keep = (pm[:, :, None] & fm[:, None, :]).astype(np.float64)
+    H = H * keep[..., None, None]
+    f = np.where(keep[..., None] > 0, f, 0.0)
+    D = 2 * fm.sum(1)
+    count = pm.sum(1)
+    if n == 0 or B == 0:
+        return pm.reshape(batch + (n,)), np.zeros(batch + (m, 2)), np.zeros(batch)
+
+    # hypotheses from random pairs of valid points: (B, T, 2) indices
+    T = max(int(n_hypotheses), 1)
+    order = np.argsort(~pm, axis=1, kind="stable")               # valid points first
+    c = np.maximum(count, 2)[:, None]
+    k1 = np.floor(rng.random((B, T)) * c).astype(np.int64)
+    k2 = (k1 + 1 + np.floor(rng.random((B, T)) * (c - 1)).astype(np.int64)) % c
+    pairs = np.take_along_axis(order, np.stack([k1, k2], -1).reshape(B, 2 * T), 1).reshape(B, T, 2)
+    bi = np.arange(B)[:, None, None]
+    Hs, Fs = H[bi, pairs], f[bi, pairs]                          # (B, T, 2, m, 2, 2), (B, T, 2, m, 2)
+    HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + 1e-12 * np.eye(2)
+    Htf = np.einsum("btsmki,btsmk->btmi", Hs, Fs)
+    u = np.linalg.solve(HtH, Htf[..., None])[..., 0]             # (B, T, m, 2)
+    e = ((f[:, None] - np.einsum("bnmij,btmj->btnmi", H, u)) ** 2).sum((-1, -2))   # (B, T, n)
+
+    fsq = np.where(pm, (f ** 2).sum((-1, -2)), 0.0).sum(1)
+    flow_scale2 = fsq / np.maximum(count * np.maximum(D, 1), 1)
+    floor = 1e-12 * flow_scale2 * D + 1e-300                     # noise-free data: round-off only
+    valid = np.broadcast_to(pm[:, None], e.shape)
+    if noise_std is None:
+        qe = _masked_quantile(e, valid, quantile)                # (B, T)
+        sigma2 = qe.min(1) / _chi2_quantiles(quantile, D)
+    else:
+        sigma2 = np.full(B, float(noise_std) ** 2)
+    tau2 = np.maximum(sigma2 * _chi2_quantiles(0.999, D), floor)
+    score = np.where(valid, np.minimum(e, tau2[:, None, None]), 0.0).sum(-1)   # MSAC
+    best = np.argmin(score, axis=1)
+    eb = e[np.arange(B), best]
+    inlier = pm & (eb < tau2[:, None])
+    u_ref = u[np.arange(B), best]
+    for _ in range(3):                                           # refit on the inliers, re-estimate scale
+        w = inlier.astype(np.float64)
+        A = np.einsum("bn,bnmki,bnmkj->bmij", w, H, H) + 1e-15 * np.eye(2)
+        u_new = np.linalg.solve(A, np.einsum("bn,bnmki,bnmk->bmi", w, H, f)[..., None])[..., 0]
+        enough = (inlier.sum(1) >= 2)[:, None, None]
+        u_ref = np.where(enough, u_new, u_ref)
+        eb = ((f - np.einsum("bnmij,bmj->bnmi", H, u_ref)) ** 2).sum((-1, -2))
+        if noise_std is None:
+            med = _masked_quantile(eb, inlier, 0.5)
+            sigma2 = np.where(inlier.sum(1) > 2, med / _chi2_quantiles(0.5, D), sigma2)
+            tau2 = np.maximum(sigma2 * _chi2_quantiles(0.999, D), floor)
+        new = pm & (eb < tau2[:, None])
+        inlier = np.where((new.sum(1) >= 2)[:, None], new, inlier)
+    degenerate = (count < 2) | (D == 0)
+    inlier = np.where(degenerate[:, None], pm, inlier)
+    u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
+    return inlier.reshape(batch + (n,)), u_ref.reshape(batch + (m, 2)), tau2.reshape(batch)
+
+
 def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hypotheses,
                            min_group_size, proximity):
     """Robust static-ground fit (eq. 14 per frame), then proximity + flow-consistency grouping."""
     n, m, _ = F.shape
-    D = 2 * m
     labels = np.zeros(n, dtype=np.int64)
-    H, _ = interaction_matrices(pixels, z_ground)
-    H = np.broadcast_to(H if H.ndim == 4 else H[:, None], (n, m, 2, 2))
-    flow_scale = math.sqrt(float(np.mean(F ** 2))) if F.size else 0.0
-    if n < 2 or flow_scale == 0.0:
+    if n < 2 or not np.any(F):
         return labels
-
-    # hypotheses: u_j from random pairs of points, all frames at once -> u: (T, m, 2)
-    T = int(n_hypotheses)
-    pairs = np.stack([rng.choice(n, size=2, replace=False) for _ in range(T)])
-    Hs, Fs = H[pairs], F[pairs]                                   # (T, 2, m, 2, 2), (T, 2, m, 2)
-    HtH = np.einsum("tsmki,tsmkj->tmij", Hs, Hs) + 1e-12 * np.eye(2)
-    Htf = np.einsum("tsmki,tsmk->tmi", Hs, Fs)
-    u = np.linalg.solve(HtH, Htf[..., None])[..., 0]
-    res = F[None] - np.einsum("nmij,tmj->tnmi", H, u)
-    e = (res ** 2).sum((-1, -2))                                  # (T, n): squared residual over 2m values
-
-    floor = (1e-6 * flow_scale) ** 2 * D             # noise-free data: round-off only
-    if noise_std is None:
-        # least quantile of squares: the background is the largest group, not necessarily > 50 %
-        q = 0.25
-        best = np.argmin(np.quantile(e, q, axis=1))
-        sigma2 = np.quantile(e[best], q) / _chi2_quantile(q, D)
-    else:
-        sigma2 = float(noise_std) ** 2
-    tau2 = max(sigma2 * _chi2_quantile(0.999, D), floor)
-    best = np.argmin(np.minimum(e, tau2).sum(1))                  # MSAC score
-    inlier = e[best] < tau2
-    for _ in range(3):                                            # refit on the inliers, re-estimate scale
-        u_ref = _ego_motion_frames(H, F, inlier)
-        r = F - np.einsum("nmij,mj->nmi", H, u_ref)
-        e_best = (r ** 2).sum((-1, -2))
-        if noise_std is None and inlier.sum() > 2:
-            sigma2 = np.median(e_best[inlier]) / _chi2_quantile(0.5, D)
-            tau2 = max(sigma2 * _chi2_quantile(0.999, D), floor)
-        new = e_best < tau2
-        if np.array_equal(new, inlier) or new.sum() < 2:
-            break
-        inlier = new
+    inlier, _, tau2 = static_ground_consensus(pixels, F, z_ground, rng=rng, noise_std=noise_std,
+                                              n_hypotheses=n_hypotheses)
+    tau2 = float(tau2)
     out = np.flatnonzero(~inlier)
     if out.size == 0:
         return labels
@@ -438,14 +517,6 @@ def _rigid_motion_frames(G: np.ndarray, F: np.ndarray, mask: np.ndarray) -> np.n
     ridge = 1e-12 * np.einsum("mii->m", GtG)[:, None, None] + 1e-300
     Gtf = np.einsum("n,nmki,nmk->mi", w, G, F)
     return np.linalg.solve(GtG + ridge * np.eye(3), Gtf[..., None])[..., 0]
-
-
-def _ego_motion_frames(H: np.ndarray, F: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Eq. (14) per frame over the masked points, from precomputed H (n, m, 2, 2): u (m, 2)."""
-    w = mask.astype(np.float64)
-    HtH = np.einsum("n,nmki,nmkj->mij", w, H, H) + 1e-15 * np.eye(2)
-    Htf = np.einsum("n,nmki,nmk->mi", w, H, F)
-    return np.linalg.solve(HtH, Htf[..., None])[..., 0]
 
 
 def segment_motions(W, n_motions=None, method: str = "shape_interaction", pixels=None,
