@@ -29,6 +29,8 @@ import numpy as np
 from gymnasium import spaces
 
 from .camera import interaction_matrices
+from .vision import (HEADER_FIELDS, HEADER_SIZE, SENSOR_DEFAULTS, FeatureSensor, SensorConfig,
+                     VisionPipeline, features_layout)
 from .world import FormationWorld
 
 __all__ = [
@@ -36,6 +38,8 @@ __all__ = [
     "SUMMARY_SIZE",
     "ObservationModel",
     "OracleObservation",
+    "FeaturesObservation",
+    "SegmentedObservation",
     "OBSERVATION_MODES",
     "make_observation_model",
     "summary_vector",
@@ -142,3 +146,114 @@ def make_observation_model(mode: str, world: FormationWorld, sensor: dict | None
     if unknown:
         raise ValueError(f"unknown key sensor.{unknown[0]} (allowed: {', '.join(sorted(sensor_keys())) or 'none'})")
     return OBSERVATION_MODES[mode](world, sensor)
+
+
+# ----------------------------------------------------------------------------- vision modes
+
+
+class _VisionObservation(ObservationModel):
+    """Shared set-up of the modes built on the simulated feature tracker (:mod:`omniform_env.vision`)."""
+
+    sensor_keys = frozenset(SENSOR_DEFAULTS)
+
+    def __init__(self, world: FormationWorld, sensor: dict | None = None):
+        super().__init__(world, sensor)
+        self.config = SensorConfig.from_dict(self.sensor)
+        self.tracker = FeatureSensor(world, self.config)
+
+    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+        self.rng = rng
+        self.tracker.reset(rng, mask)
+        W = self.world.num_worlds
+        self._cue = np.zeros((W, self.world.num_followers), dtype=bool)
+        self._cue[np.arange(W) if mask is None else np.flatnonzero(mask)] = True
+
+
+class FeaturesObservation(_VisionObservation):
+    """Raw measurements: K tracked points per follower, no label, plus a small header.
+
+    Layout (D = 8 + K (2m + 3)); K = ``sensor.max_features``, m = ``sensor.window``:
+
+    =========  ===================================================  ============
+    index      quantity                                              units
+    =========  ===================================================  ============
+    0, 1       desired image position (x_d, y_d)                     image
+    2, 3       last command sent (v_f, omega_f)                      m/s, rad/s
+    4, 5       association cue: followed robot's pixel (at reset)    image
+    6          1 on the observation right after reset, else 0        -
+    7          valid flow frames in the window (0 ... m)             -
+    8 + i P    point i: current pixel (x, y), P = 2m + 3             image
+    ... + 2    its m flows (x', y'), oldest first, 0 if not yet      image / s
+    ... + 2m+2 1 for a tracked point, 0 for padding (all zeros)      -
+    =========  ===================================================  ============
+
+    Point order is shuffled every step: it carries no label. The cue is the
+    association given at reset (the robot to follow); afterwards a policy keeps
+    it by tracking (:class:`omniform_env.vision.VisionPipeline`).
+    """
+
+    name = "features"
+
+    @property
+    def observation_size(self) -> int:
+        K, per = features_layout(self.config)
+        return HEADER_SIZE + K * per
+
+    def observe(self) -> np.ndarray:
+        w = self.world
+        pts, frames = self.tracker.measure()
+        W, F = w.num_worlds, w.num_followers
+        header = np.zeros((W, F, HEADER_SIZE))
+        header[..., HEADER_FIELDS["desired"]] = w.desired
+        header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
+        header[..., HEADER_FIELDS["cue"]] = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
+        header[..., HEADER_FIELDS["cue_valid"]] = self._cue[..., None]
+        header[..., HEADER_FIELDS["frames"]] = frames[:, None, None]
+        self._cue[:] = False
+        return np.concatenate([header, pts.reshape(W, F, -1)], -1).astype(np.float32)
+
+
+class SegmentedObservation(_VisionObservation):
+    """The perception pipeline's estimates in the summary layout (module docstring).
+
+    The same sensor as ``features`` feeds :class:`omniform_env.vision.VisionPipeline`
+    (static-ground consensus, eq. 14; the followed robot's group, kept by
+    tracking from the association given at reset; eq. 15). ``valid`` drops when
+    the pipeline has lost the followed robot (out of view, occluded, too few
+    points); the other fields then hold their last values. Never NaN.
+    """
+
+    name = "segmented"
+    summary_layout = True
+
+    def __init__(self, world: FormationWorld, sensor: dict | None = None):
+        super().__init__(world, sensor)
+        sc = world.scenario
+        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, self.config,
+                                       batch=world.num_worlds * world.num_followers)
+
+    @property
+    def observation_size(self) -> int:
+        return SUMMARY_SIZE
+
+    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+        super().reset(rng, mask)
+        self.pipeline.rng = rng
+
+    def observe(self) -> np.ndarray:
+        w = self.world
+        W, F = w.num_worlds, w.num_followers
+        pts, frames = self.tracker.measure()
+        # the association is given at reset only (never read from the world state afterwards)
+        cue = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
+        est = self.pipeline.update(pts.reshape(W * F, *pts.shape[2:]), np.repeat(frames, F),
+                                   cue.reshape(W * F, 2), self._cue.reshape(W * F))
+        self._cue[:] = False
+        shape = (W, F, 2)
+        return summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape),
+                              est["own_motion"].reshape(shape), w.desired, est["leader_term"].reshape(shape),
+                              est["valid"].reshape(W, F), w.follower_inputs())
+
+
+OBSERVATION_MODES["features"] = FeaturesObservation
+OBSERVATION_MODES["segmented"] = SegmentedObservation
