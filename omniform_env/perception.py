@@ -377,7 +377,12 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
     HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + 1e-12 * np.eye(2)
     Htf = np.einsum("btsmki,btsmk->btmi", Hs, Fs)
     u = np.linalg.solve(HtH, Htf[..., None])[..., 0]             # (B, T, m, 2)
-    e = ((f[:, None] - np.einsum("bnmij,btmj->btnmi", H, u)) ** 2).sum((-1, -2))   # (B, T, n)
+    # written out per component: far faster than einsum or small-axis reductions here
+    u0, u1 = u[:, :, None, :, 0], u[:, :, None, :, 1]                      # (B, T, 1, m)
+    Hx0, Hx1, Hy0, Hy1 = (H[:, None, :, :, i, j] for i in (0, 1) for j in (0, 1))
+    rx = f[:, None, :, :, 0] - Hx0 * u0 - Hx1 * u1
+    ry = f[:, None, :, :, 1] - Hy0 * u0 - Hy1 * u1
+    e = (rx * rx + ry * ry).sum(-1)                                          # (B, T, n)
 
     fsq = np.where(pm, (f ** 2).sum((-1, -2)), 0.0).sum(1)
     flow_scale2 = fsq / np.maximum(count * np.maximum(D, 1), 1)
@@ -396,11 +401,12 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
     u_ref = u[np.arange(B), best]
     for _ in range(3):                                           # refit on the inliers, re-estimate scale
         w = inlier.astype(np.float64)
-        A = np.einsum("bn,bnmki,bnmkj->bmij", w, H, H) + 1e-15 * np.eye(2)
-        u_new = np.linalg.solve(A, np.einsum("bn,bnmki,bnmk->bmi", w, H, f)[..., None])[..., 0]
+        wH = H * w[:, :, None, None, None]
+        A = (wH[..., :, None] * H[..., None, :]).sum((1, 3)) + 1e-15 * np.eye(2)
+        u_new = np.linalg.solve(A, (wH * f[..., None]).sum((1, 3))[..., None])[..., 0]
         enough = (inlier.sum(1) >= 2)[:, None, None]
         u_ref = np.where(enough, u_new, u_ref)
-        eb = ((f - np.einsum("bnmij,bmj->bnmi", H, u_ref)) ** 2).sum((-1, -2))
+        eb = ((f - (H * u_ref[:, None, :, None, :]).sum(-1)) ** 2).sum((-1, -2))
         if noise_std is None:
             med = _masked_quantile(eb, inlier, 0.5)
             sigma2 = np.where(inlier.sum(1) > 2, med / _chi2_quantiles(0.5, D), sigma2)

@@ -7,7 +7,8 @@ from typing import Any
 import numpy as np
 
 from .camera import interaction_matrices
-from .observations import SUMMARY_FIELDS, SUMMARY_SIZE
+from .observations import SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
+from .vision import HEADER_FIELDS, HEADER_SIZE, SensorConfig, VisionPipeline, features_layout
 
 __all__ = ["FeedbackLinearizationPolicy", "feedback_linearization"]
 
@@ -36,7 +37,11 @@ class FeedbackLinearizationPolicy:
     """Eq. (13) on the observation alone: G d from eq. (15) with the observed flows.
 
     Works on the summary observation layout (``obs_mode`` ``"oracle"`` or
-    ``"segmented"``): G d = (observed flow) - H(p) (own-motion estimate), then
+    ``"segmented"``), and on ``"features"`` observations through the same
+    perception pipeline as ``"segmented"`` (:class:`~omniform_env.vision.VisionPipeline`,
+    run here on the raw tracked points; it needs ``env`` for the sensor settings
+    and keeps one tracker per follower, started by the cue in the observation
+    after reset). Then G d = (observed flow) - H(p) (own-motion estimate), and
     u_f = -H^-1 (G d + K e), scaled to the normalised action and saturated to
     [-1, 1] when the scenario has actuator limits (to +-``unbounded_limit``
     otherwise, so that nothing is ever infinite). When the observation says the
@@ -73,10 +78,38 @@ class FeedbackLinearizationPolicy:
         self.saturate = bool(sc.actuator_limits if saturate is None else saturate)
         self.limit = 1.0 if self.saturate else float(unbounded_limit)
         self.det_eps = float(det_eps)
+        self.vision = None                      # the features path: sensor layout and one pipeline
+        if sc is not None:
+            cfg = SensorConfig.from_dict(sc.sensor)
+            K, per = features_layout(cfg)
+            self.features_size = HEADER_SIZE + K * per
+            self.vision = VisionPipeline(self.z_ground, sc.dt, cfg, rng=0)
+            self._agents: list[str] = []
+
+    def reset(self) -> None:
+        """Forget the trackers of the features path (the next observation carries the cue)."""
+        if self.vision is not None:
+            self.vision.resize(0)
+            self._agents = []
+
+    def summary_from_features(self, obs) -> np.ndarray:
+        """The ``segmented`` summary ``(B, 15)`` from features observations ``(B, D)`` (pipeline state kept)."""
+        o = np.asarray(obs, dtype=np.float64)
+        B = o.shape[0]
+        K, per = features_layout(self.vision.config)
+        head = o[:, :HEADER_SIZE]
+        pts = o[:, HEADER_SIZE:].reshape(B, K, per)
+        est = self.vision.update(pts, head[:, HEADER_FIELDS["frames"]][:, 0], head[:, HEADER_FIELDS["cue"]],
+                                 head[:, HEADER_FIELDS["cue_valid"]][:, 0] > 0.5)
+        return summary_vector(est["pixel"], est["flow"], est["own_motion"], head[:, HEADER_FIELDS["desired"]],
+                              est["leader_term"], est["valid"], head[:, HEADER_FIELDS["last_command"]])
 
     def act(self, obs) -> np.ndarray:
         """Normalised actions ``(..., 2)`` float32 from summary observations ``(..., 15)``."""
         o = np.asarray(obs, dtype=np.float64)
+        if self.vision is not None and o.shape[-1] == self.features_size and o.shape[-1] != SUMMARY_SIZE:
+            lead = o.shape[:-1]
+            o = self.summary_from_features(o.reshape(-1, o.shape[-1])).astype(np.float64).reshape(lead + (-1,))
         if o.shape[-1] != SUMMARY_SIZE:
             raise ValueError(f"FeedbackLinearizationPolicy needs the summary observation layout "
                              f"(size {SUMMARY_SIZE}), got size {o.shape[-1]}")
@@ -96,5 +129,15 @@ class FeedbackLinearizationPolicy:
         if not observations:
             return {}
         agents = list(observations)
-        actions = self.act(np.stack([observations[a] for a in agents]))
+        obs = np.stack([observations[a] for a in agents])
+        if self.vision is not None and obs.shape[-1] == self.features_size:
+            # one tracker row per follower for the whole episode, even as followers finish
+            if any(a not in self._agents for a in agents):
+                self._agents = list(agents)
+                self.vision.resize(len(agents))
+            rows = [self._agents.index(a) for a in agents]
+            full = np.zeros((len(self._agents), obs.shape[-1]), dtype=obs.dtype)
+            full[rows] = obs
+            return {a: actions for a, actions in zip(agents, self.act(full)[rows])}
+        actions = self.act(obs)
         return {a: actions[i] for i, a in enumerate(agents)}

@@ -438,7 +438,8 @@ class VisionPipeline:
         moving = ok & ~inlier & (frames > 0)[:, None]
 
         # group the unexplained points by proximity; adaptive link: 2.5 x median 3rd-NN distance
-        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        dx, dy = p[:, :, None, 0] - p[:, None, :, 0], p[:, :, None, 1] - p[:, None, :, 1]
+        d = np.sqrt(dx * dx + dy * dy)                                        # (B, K, K)
         both = moving[:, :, None] & moving[:, None, :]
         dm = np.where(both & ~np.eye(K, dtype=bool), d, np.inf)
         kth = np.sort(dm, axis=-1)[..., min(2, max(K - 1, 0))]
@@ -457,11 +458,12 @@ class VisionPipeline:
         # rigid planar motion per frame must explain the group (flow = G(p) theta_j): drops mismatches
         _, G = interaction_matrices(mid, zg)
         G = G * (group[:, :, None] & fmask[:, None, :])[..., None, None]
-        A = np.einsum("bnmki,bnmkj->bmij", G, G)
-        A = A + (1e-12 * np.einsum("bmii->bm", A) + 1e-300)[..., None, None] * np.eye(3)
-        theta = np.linalg.solve(A, np.einsum("bnmki,bnmk->bmi", G, np.where(group[..., None, None], fl, 0.0))
-                                [..., None])[..., 0]
-        res = ((fl - np.einsum("bnmij,bmj->bnmi", G, theta)) ** 2 * fmask[:, None, :, None]).sum((-1, -2))
+        A = (G[..., :, None] * G[..., None, :]).sum((1, 3))                  # (B, m, 3, 3)
+        A = A + (1e-12 * np.trace(A, axis1=-2, axis2=-1) + 1e-300)[..., None, None] * np.eye(3)
+        rhs = (G * np.where(group[..., None, None], fl, 0.0)[..., None]).sum((1, 3))
+        theta = np.linalg.solve(A, rhs[..., None])[..., 0]
+        _, G = interaction_matrices(mid, zg)
+        res = ((fl - (G * theta[:, None, :, None, :]).sum(-1)) ** 2 * fmask[:, None, :, None]).sum((-1, -2))
         group &= res < 4.0 * tau2[:, None]
         # no flow yet (right after reset): the points around the given association
         fresh = frames == 0
