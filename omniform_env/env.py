@@ -142,7 +142,8 @@ class FormationEnv(ParallelEnv):
     **Action**: ``a`` in [-1, 1]^2, command ``(v_f, omega_f) = a * (v_max, omega_max)``.
     With ``actuators.limits: true`` actions are clipped to the box; with ``false``
     (the paper's unsaturated V-formation) larger actions are applied as scaled.
-    NaN or infinite actions raise ``ValueError`` naming the follower.
+    NaN or infinite actions raise ``ValueError`` naming the follower; an action for
+    an unknown agent name is an error, one for an already finished agent is ignored.
 
     **Reward**: ``-||e|| - effort_weight * ||a||^2``, minus ``termination_penalty``
     on the step a follower terminates (see :class:`FormationBatch`).
@@ -211,14 +212,15 @@ class FormationEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        unknown = sorted(set(actions) - set(self.agents))
+        unknown = sorted(set(actions) - set(self.possible_agents))
         if unknown:
-            raise ValueError(f"actions for unknown or finished agent {unknown[0]!r} (live: {self.agents})")
+            raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent {missing[0]!r}")
         full = np.zeros((1, self.batch.num_followers, 2))
-        for agent, action in actions.items():
+        for agent in self.agents:  # actions for already finished agents are ignored
+            action = actions[agent]
             arr = np.asarray(action, dtype=np.float64)
             if arr.shape != (2,):
                 raise ValueError(f"action of {agent} must have shape (2,), got {arr.shape}")

@@ -74,7 +74,7 @@ def run_episode(env: FormationEnv, policy: Callable, seed: int) -> Trace:
     reasons = [None] * F
     t = 0
     while env.agents:
-        obs, _, term, trunc, infos = env.step(policy(obs))
+        obs, _, term, trunc, infos = env.step(policy({a: obs[a] for a in env.agents}))
         for a, info in infos.items():
             i = idx[a]
             img[t, i] = info["image_error"]

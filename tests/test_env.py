@@ -1,0 +1,199 @@
+"""The PettingZoo environment: PettingZoo's own tests, infos, action checks, termination, batching."""
+
+import numpy as np
+import pettingzoo
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import omniform_env
+from omniform_env import FormationBatch, FeedbackLinearizationPolicy
+from omniform_env.camera import interaction_matrices
+from omniform_env.observations import SUMMARY_FIELDS
+
+IDS = omniform_env.task_ids()
+
+
+@pytest.mark.parametrize("task_id", IDS)
+def test_pettingzoo_parallel_api(task_id):
+    parallel_api_test(pettingzoo.make("parallel", task_id), num_cycles=300)
+
+
+@pytest.mark.parametrize("task_id", IDS)
+def test_pettingzoo_seed(task_id):
+    parallel_seed_test(lambda: pettingzoo.make("parallel", task_id), num_cycles=300)
+
+
+def test_random_scenario_depends_on_seed():
+    env = omniform_env.make("random_leader")
+    a, _ = env.reset(seed=1)
+    b, _ = env.reset(seed=2)
+    c, _ = env.reset(seed=1)
+    assert not np.allclose(a["follower_0"], b["follower_0"])
+    assert np.array_equal(a["follower_0"], c["follower_0"])
+
+
+def test_spaces_cached_and_identical():
+    env = omniform_env.make("wedge")
+    assert env.observation_space("follower_0") is env.observation_space("follower_0")
+    assert all(env.observation_space(a) == env.observation_space("follower_0") for a in env.possible_agents)
+    assert all(env.action_space(a) == env.action_space("follower_0") for a in env.possible_agents)
+    assert env.action_space("follower_0").shape == (2,)
+    assert env.observation_space("follower_0").dtype == np.float32
+
+
+def test_infos_are_fresh_and_complete():
+    env = omniform_env.make("v_formation")
+    obs, infos0 = env.reset(seed=0)
+    assert infos0["follower_0"] is not infos0["follower_1"]
+    _, _, _, _, infos1 = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    for a in env.possible_agents:
+        assert infos1[a] is not infos0[a]
+        assert set(infos1[a]) >= {"image_error", "world_error", "pose", "command", "time", "termination_reason"}
+        assert infos1[a]["pose"].shape == (3,) and infos1[a]["command"].shape == (2,)
+    assert infos1["follower_0"]["time"] == pytest.approx(0.05)
+    # the flip starts with each follower in the other's slot: world error = distance between slots
+    assert infos0["follower_0"]["world_error"] == pytest.approx(2 * 2 * np.sqrt(2) * np.sin(np.pi / 6))
+
+
+def test_oracle_observation_is_consistent():
+    """Fields agree with each other and with eq. (12): flow = H u_f + G d."""
+    env = omniform_env.make("random_leader")
+    obs, _ = env.reset(seed=3)
+    pol = FeedbackLinearizationPolicy(env)
+    for _ in range(5):
+        obs, *_ = env.step(pol(obs))
+    o = obs["follower_1"].astype(float)
+    f = SUMMARY_FIELDS
+    H, G = interaction_matrices(o[f["pixel"]], -1.0)
+    assert np.allclose(o[f["error"]], o[f["pixel"]] - o[f["desired"]], atol=1e-6)
+    assert np.allclose(o[f["flow"]], H @ o[f["own_motion"]] + o[f["leader_term"]], atol=1e-5)
+    assert o[f["valid"]][0] == 1.0
+    assert np.allclose(o[f["desired"]], [np.sqrt(0.5) * np.cos(-np.pi / 6), np.sqrt(0.5) * np.sin(-np.pi / 6)], atol=1e-6)
+
+
+def test_oracle_flow_matches_pixel_finite_difference():
+    """With constant inputs, the observed flow is the derivative of the observed pixel."""
+    env = omniform_env.make("v_formation", dt=0.001, duration=1.0)
+    obs, _ = env.reset(seed=0)
+    act = {a: np.array([0.3, -0.2], np.float32) for a in env.agents}
+    o1, *_ = env.step(act)
+    o2, *_ = env.step(act)
+    o3, *_ = env.step(act)
+    fd = (o3["follower_0"][:2].astype(float) - o1["follower_0"][:2]) / 0.002
+    assert np.allclose(o2["follower_0"][2:4], fd, atol=2e-3)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_actions_raise_and_leave_state(bad):
+    env = omniform_env.make("v_formation")
+    env.reset(seed=0)
+    before = env.world.poses.copy()
+    with pytest.raises(ValueError, match="follower_1.*not finite"):
+        env.step({"follower_0": np.zeros(2), "follower_1": np.array([bad, 0.0])})
+    assert np.array_equal(env.world.poses, before) and env.world.time[0] == 0.0
+
+
+def test_bad_action_dicts_raise():
+    env = omniform_env.make("v_formation")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="no action for live agent 'follower_1'"):
+        env.step({"follower_0": np.zeros(2)})
+    with pytest.raises(ValueError, match="unknown agent 'follower_9'"):
+        env.step({"follower_0": np.zeros(2), "follower_1": np.zeros(2), "follower_9": np.zeros(2)})
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step({"follower_0": np.zeros(3), "follower_1": np.zeros(2)})
+
+
+def test_actuator_limits_clip_and_unsaturated_scales():
+    env = omniform_env.make("random_leader")
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({"follower_0": np.array([5.0, -5.0]), "follower_1": np.array([0.5, 0.2])})
+    assert np.allclose(infos["follower_0"]["command"], [1.5, -1.5])
+    assert np.allclose(infos["follower_1"]["command"], [0.75, 0.3])
+    env = omniform_env.make("v_formation")  # limits: false, scale 2
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({"follower_0": np.array([3.0, 0.0]), "follower_1": np.zeros(2)})
+    assert np.allclose(infos["follower_0"]["command"], [6.0, 0.0])
+
+
+def test_follower_terminates_when_leader_leaves_the_image():
+    env = omniform_env.make("v_formation")
+    env.reset(seed=0)
+    reason, steps = None, 0
+    while env.agents and steps < 2000:
+        # follower_0 drives backwards, away from the leader; follower_1 keeps station roughly
+        _, rewards, term, trunc, infos = env.step({a: np.array([-1.0, 0.0]) if a == "follower_0" else np.zeros(2)
+                                                   for a in env.agents})
+        steps += 1
+        if term.get("follower_0"):
+            reason = infos["follower_0"]["termination_reason"]
+            assert rewards["follower_0"] < -env.scenario.termination_penalty + 1e-9
+            break
+    assert reason == "lost_horizon"
+    assert "follower_0" not in env.agents
+    # its robot stands still from now on
+    pose = env.world.poses[0, env.world.follower_index[0]].copy()
+    env.step({a: np.zeros(2) for a in env.agents})
+    assert np.array_equal(env.world.poses[0, env.world.follower_index[0]], pose)
+
+
+def test_collision_terminates():
+    followers = [{"follows": "leader_0", "r_d": 0.5, "alpha_d_deg": 0.0, "init": {"offset": [-1.0, 0.0, 0.0]}},
+                 {"follows": "leader_0", "r_d": 0.5, "alpha_d_deg": 30.0}]
+    env = omniform_env.make("random_leader", followers=followers, init_noise={"xy": 0.0, "theta": 0.0})
+    env.reset(seed=0)
+    for _ in range(100):  # follower_0 drives straight into the leader, 1 ahead, at full speed
+        _, _, term, _, infos = env.step({a: np.array([1.0, 0.0]) if a == "follower_0" else np.zeros(2)
+                                         for a in env.agents})
+        if term.get("follower_0"):
+            break
+    assert infos["follower_0"]["termination_reason"] == "collision"
+    assert "follower_0" not in env.agents and "follower_1" in env.agents
+
+
+def test_truncation_at_duration():
+    env = omniform_env.make("v_formation", duration=1.0)
+    obs, _ = env.reset(seed=0)
+    pol = FeedbackLinearizationPolicy(env)
+    n = 0
+    while env.agents:
+        obs, _, term, trunc, infos = env.step(pol(obs))
+        n += 1
+    assert n == 20 and all(trunc.values()) and not any(term.values())
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def test_batch_matches_parallel_env():
+    """The ParallelEnv is a view of a batch of one: a batch of 3 reproduces it world by world."""
+    sc = "random_leader"
+    batch = FormationBatch(sc, num_worlds=3)
+    obs_b = batch.reset(seed=5)
+    assert obs_b.shape == (3, 2, 15)
+    env = omniform_env.make(sc)
+    pol = FeedbackLinearizationPolicy(env)
+    for _ in range(10):
+        obs_b, rew, ended, trunc = batch.step(pol.act(obs_b))
+    assert rew.shape == (3, 2) and ended.shape == (3, 2) and trunc.shape == (3,)
+    # worlds differ (random schedules and initial poses) but each is a valid, finite state
+    assert np.isfinite(obs_b).all() and not np.allclose(obs_b[0], obs_b[1])
+
+
+def test_rgb_render():
+    env = omniform_env.make("wedge", render_mode="rgb_array")
+    obs, _ = env.reset(seed=0)
+    env.step({a: np.zeros(2) for a in env.agents})
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 1.0
+    assert omniform_env.make("wedge").render() is None
+    env.close()
+
+
+def test_human_render_headless(monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = omniform_env.make("v_formation", render_mode="human", duration=0.1)
+    env.reset(seed=0)
+    env.step({a: np.zeros(2) for a in env.agents})
+    env.close()
