@@ -61,6 +61,8 @@ class FormationWorld:
         self.alive = np.ones((W, F), dtype=bool)
         self.reason = np.zeros((W, F), dtype=np.int64)
         self._order = self._topological_order()
+        self._followed_xy = np.zeros((W, F, 2))
+        self._followed_pixel = np.zeros((W, F, 2))
         # leader schedules: segment start times (W, L, S) and inputs (W, L, S, 2)
         S = max([len(l_.schedule) for l_ in sc.leaders if l_.schedule is not None]
                 + [_MAX_RANDOM_SEGMENTS if any(l_.schedule is None for l_ in sc.leaders) else 1])
@@ -127,6 +129,7 @@ class FormationWorld:
                                           rng.normal(0.0, sc.init_noise_theta, (n, 1))], -1)
             self.poses[idx, self.num_leaders + i] = pose
         self.inputs[idx, : self.num_leaders] = self.leader_inputs()[idx]
+        self._refresh()
 
     def _draw_schedule(self, rng: np.random.Generator, idx: np.ndarray, j: int) -> None:
         rs, n, S = self.scenario.random_schedule, idx.size, self.seg_start.shape[-1]
@@ -161,12 +164,21 @@ class FormationWorld:
             self.poses = integrate_unicycle(self.poses, self.inputs, h)
         self.step_count += 1
         self.time = self.step_count * sc.dt
+        self._refresh()
 
     # ------------------------------------------------------------------ what each camera sees
 
+    def _refresh(self) -> None:
+        """Recompute what every camera sees of its followed robot (after each reset and step)."""
+        self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+        self._followed_pixel = project(np.concatenate(
+            [self._followed_xy, np.full(self._followed_xy.shape[:-1] + (1,), self.z_ground)], axis=-1))
+        self._followed_xy.flags.writeable = False  # shared with callers: read-only
+        self._followed_pixel.flags.writeable = False
+
     def followed_position(self) -> np.ndarray:
         """Followed robot's ground position in each follower's frame: ``(W, F, 2)``."""
-        return relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+        return self._followed_xy
 
     def followed_point(self) -> np.ndarray:
         """Followed robot's footprint centre (at ground height) in each follower frame: ``(W, F, 3)``."""
@@ -175,7 +187,7 @@ class FormationWorld:
 
     def followed_pixel(self) -> np.ndarray:
         """Eq. (1) image of the followed robot in each follower's camera: ``(W, F, 2)``."""
-        return project(self.followed_point())
+        return self._followed_pixel
 
     def follower_inputs(self) -> np.ndarray:
         """(v_f, omega_f) applied by each follower in the last step: ``(W, F, 2)``."""
