@@ -371,7 +371,8 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
     c = np.maximum(count, 2)[:, None]
     k1 = np.floor(rng.random((B, T)) * c).astype(np.int64)
     k2 = (k1 + 1 + np.floor(rng.random((B, T)) * (c - 1)).astype(np.int64)) % c
-    pairs = np.take_along_axis(order, np.stack([k1, k2], -1).reshape(B, 2 * T), 1).reshape(B, T, 2)
+    picks = np.minimum(np.stack([k1, k2], -1).reshape(B, 2 * T), n - 1)   # n = 1: a degenerate pair
+    pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
     bi = np.arange(B)[:, None, None]
     Hs, Fs = H[bi, pairs], f[bi, pairs]                          # (B, T, 2, m, 2, 2), (B, T, 2, m, 2)
     HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + 1e-12 * np.eye(2)

@@ -338,6 +338,7 @@ class FeatureSensor:
         frame_ok = in_window[:, 1:]                                           # (W, m)
         flows = np.where(frame_ok[:, None, :, None, None], flows, 0.0)
 
+        self.last_tracked = tracked                                           # before the K budget
         # keep K points by a per-feature priority (no preference for robots), shuffle every step
         K = cfg.max_features
         base_h = _hash(key, fidx, ids)
@@ -470,10 +471,12 @@ class VisionPipeline:
         group = np.where(fresh[:, None], ok & (dpred < gate[:, None]), group)
         size = group.sum(1)
         valid = size >= cfg.min_group_size
+        given = fresh & cue_valid & ~valid                 # the association itself, at reset
+        valid |= given
 
         w = group.astype(np.float64)
         n_ = np.maximum(size, 1)[:, None]
-        pixel = np.einsum("bk,bkc->bc", w, p) / n_
+        pixel = np.where(given[:, None], self.pred, np.einsum("bk,bkc->bc", w, p) / n_)
         flow = np.einsum("bk,bkc->bc", w, fl[:, :, -1]) / n_
         own = ego_motion(mid[:, :, -1], fl[:, :, -1], zg, weights=(inlier & ok & ~group))
         own_ok = np.all(np.isfinite(own), -1) & ~fresh
