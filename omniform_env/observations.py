@@ -206,7 +206,8 @@ class FeaturesObservation(_VisionObservation):
         header = np.zeros((W, F, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired
         header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
-        header[..., HEADER_FIELDS["cue"]] = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
+        if self._cue.any():                                     # the association, given at reset only
+            header[..., HEADER_FIELDS["cue"]] = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
         header[..., HEADER_FIELDS["cue_valid"]] = self._cue[..., None]
         header[..., HEADER_FIELDS["frames"]] = frames[:, None, None]
         self._cue[:] = False
@@ -245,7 +246,7 @@ class SegmentedObservation(_VisionObservation):
         W, F = w.num_worlds, w.num_followers
         pts, frames = self.tracker.measure()
         # the association is given at reset only (never read from the world state afterwards)
-        cue = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
+        cue = np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any() else np.zeros((W, F, 2))
         est = self.pipeline.update(pts.reshape(W * F, *pts.shape[2:]), np.repeat(frames, F),
                                    cue.reshape(W * F, 2), self._cue.reshape(W * F))
         self._cue[:] = False

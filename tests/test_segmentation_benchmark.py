@@ -48,3 +48,10 @@ def test_benchmark_best_method_meets_issue_target():
     # issue 3: default noise, m = 5, background + two robots: best method < 2 % misclassified
     res = segmentation_benchmark({"seeds": 5, "sweeps": {}, "methods": ["ego_consensus"]})
     assert res["base"]["ego_consensus"]["error"] < 0.02
+
+
+def test_shipped_benchmark_config_resolves():
+    module = _load_script()
+    cfg = resolve_benchmark_config(yaml.safe_load(module.DEFAULT_CONFIG.read_text()))
+    assert cfg["scene"]["num_frames"] == 5 and cfg["scene"]["n_robots"] == 2
+    assert set(cfg["methods"]) == {"paper", "shape_interaction", "ego_consensus"}

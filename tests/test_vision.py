@@ -265,3 +265,29 @@ def test_segmented_mode_partial_reset_in_a_batch():
     obs = b.reset(mask=np.array([False, True]))
     assert obs.shape == (2, 2, 15) and np.all(np.isfinite(obs))
     assert b.obs_model.tracker.frames.tolist() == [5, 0]
+
+
+class _NoAssociation:
+    """World view for the observation model that refuses the followed robot's true image/motion."""
+
+    forbidden = {"followed_pixel", "followed_point", "followed_position", "followed_flow", "external_input"}
+
+    def __init__(self, world):
+        self._world = world
+
+    def __getattr__(self, name):
+        if name in self.forbidden:
+            raise AssertionError(f"observation read world.{name} after reset")
+        return getattr(self._world, name)
+
+
+@pytest.mark.parametrize("mode", ["segmented", "features"])
+def test_vision_modes_never_read_the_association_after_reset(mode):
+    env = make("v_formation", obs_mode=mode)
+    obs, _ = env.reset(seed=0)
+    model = env.batch.obs_model
+    model.world = model.tracker.world = _NoAssociation(env.world)
+    policy = FeedbackLinearizationPolicy(env)
+    for _ in range(10):
+        obs, *_ = env.step(policy(obs))
+    assert all(np.all(np.isfinite(o)) for o in obs.values())
