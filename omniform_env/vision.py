@@ -392,8 +392,10 @@ class VisionPipeline:
 
     One object per stream of observations: the environment's ``segmented`` mode
     runs one on its sensor, the reference policy runs one on ``features``
-    observations. State: the followed robot's predicted pixel and the last
-    estimates, ``(B, ...)``.
+    observations. State: the followed robot's last pixel (dead-reckoned by eq. 12
+    with the measured own motion and its last G d while it is lost) and the last
+    estimates, ``(B, ...)``. Each update searches around that pixel moved over one
+    step, within ``gate`` (widening while lost).
 
     :meth:`update` takes ``points (B, K, 2 + 2m + 1)`` (layout of
     :class:`FeatureSensor`), ``frames (B,)`` valid flow frames, and the
@@ -437,6 +439,13 @@ class VisionPipeline:
         inlier, u, tau2 = static_ground_consensus(mid, fl, zg, mask=ok, frame_mask=fmask, rng=self.rng,
                                                   n_hypotheses=cfg.n_hypotheses)
         moving = ok & ~inlier & (frames > 0)[:, None]
+        fresh = frames == 0
+        # where the robot should be now: its last pixel moved over one step by eq. (12), with this
+        # step's measured own motion (the static consensus, newest frame) and its last G d
+        H_last, _ = interaction_matrices(self.pred, zg)
+        u_now = np.nan_to_num(u[:, -1])
+        pred = self.pred + dt * (np.einsum("bij,bj->bi", H_last, u_now) + self.gd)
+        pred = np.where((fresh | cue_valid)[:, None], self.pred, pred)
 
         # group the unexplained points by proximity; adaptive link: 2.5 x median 3rd-NN distance
         dx, dy = p[:, :, None, 0] - p[:, None, :, 0], p[:, :, None, 1] - p[:, None, :, 1]
@@ -448,7 +457,7 @@ class VisionPipeline:
         comp = _components(both & (d <= link[:, None, None]))
 
         # the followed robot: the group of the unexplained point nearest the prediction
-        dpred = np.linalg.norm(p - self.pred[:, None], axis=-1)
+        dpred = np.linalg.norm(p - pred[:, None], axis=-1)
         dmov = np.where(moving, dpred, np.inf)
         j = np.argmin(dmov, axis=1)
         gate = cfg.gate * np.minimum(1.0 + 0.1 * self.lost, 4.0)
@@ -467,7 +476,6 @@ class VisionPipeline:
         res = ((fl - (G * theta[:, None, :, None, :]).sum(-1)) ** 2 * fmask[:, None, :, None]).sum((-1, -2))
         group &= res < 4.0 * tau2[:, None]
         # no flow yet (right after reset): the points around the given association
-        fresh = frames == 0
         group = np.where(fresh[:, None], ok & (dpred < gate[:, None]), group)
         size = group.sum(1)
         valid = size >= cfg.min_group_size
@@ -476,7 +484,7 @@ class VisionPipeline:
 
         w = group.astype(np.float64)
         n_ = np.maximum(size, 1)[:, None]
-        pixel = np.where(given[:, None], self.pred, np.einsum("bk,bkc->bc", w, p) / n_)
+        pixel = np.where(given[:, None], pred, np.einsum("bk,bkc->bc", w, p) / n_)
         flow = np.einsum("bk,bkc->bc", w, fl[:, :, -1]) / n_
         own = ego_motion(mid[:, :, -1], fl[:, :, -1], zg, weights=(inlier & ok & ~group))
         own_ok = np.all(np.isfinite(own), -1) & ~fresh
@@ -486,12 +494,12 @@ class VisionPipeline:
         valid &= fresh | own_ok
 
         self.own = own
-        # valid: predict one step ahead; lost: hold the last pixel and widen the search a little
-        self.pred = np.where(valid[:, None], pixel + dt * flow, self.pred)
+        # found: its measured pixel; lost: the prediction (dead reckoning) and a wider search
+        self.pred = np.where(valid[:, None], pixel, pred)
         self.lost = np.where(valid, 0, self.lost + 1)
         self.flow = np.where(valid[:, None], flow, self.flow)
         self.gd = np.where(valid[:, None], gd, self.gd)
-        out_pixel = np.where(valid[:, None], pixel, self.pred)
+        out_pixel = self.pred
         clean = lambda a: np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)   # noqa: E731
         return {"pixel": clean(out_pixel), "flow": clean(self.flow), "own_motion": clean(own),
                 "leader_term": clean(self.gd), "valid": valid}
