@@ -291,3 +291,15 @@ def test_vision_modes_never_read_the_association_after_reset(mode):
     for _ in range(10):
         obs, *_ = env.step(policy(obs))
     assert all(np.all(np.isfinite(o)) for o in obs.values())
+
+
+def test_reference_policy_on_segmented_random_leader_with_actuator_limits():
+    env = make("random_leader", obs_mode="segmented")
+    obs, _ = env.reset(seed=3)
+    policy = FeedbackLinearizationPolicy(env)
+    errors = []
+    for _ in range(150):
+        obs, _, term, _, infos = env.step(policy(obs))
+        assert not any(term.values())
+        errors.append([i["image_error"] for i in infos.values()])
+    assert np.mean(errors[80:]) < 0.01
