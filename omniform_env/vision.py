@@ -34,8 +34,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .camera import (ground_distance_to_image_radius, image_radius_to_ground_distance,
-                     interaction_matrices, project)
+from .camera import image_radius_to_ground_distance, interaction_matrices, project
 from .perception import ego_motion, static_ground_consensus
 
 __all__ = [
