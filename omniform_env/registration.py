@@ -1,10 +1,20 @@
-"""One list of tasks, registered with PettingZoo (and, for single-agent views, Gymnasium)."""
+"""One list of tasks, registered with PettingZoo and, for the single-agent views, Gymnasium.
+
+Every task ``<Task>-v0`` of :data:`TASKS` is registered twice from the same list:
+``pettingzoo.make("parallel", "omniform_env/<Task>-v0")`` (the multi-agent
+:class:`~omniform_env.env.FormationEnv`) and
+``gymnasium.make("omniform_env/<Task>-v0", view="centralised" | "single_follower")``
+(:mod:`omniform_env.wrappers`; ``centralised`` by default, ``learner=i`` picks the
+learning follower of the ``single_follower`` view). The Gymnasium ids carry
+``max_episode_steps`` = the scenario's steps (the views truncate there themselves).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import gymnasium
 import pettingzoo
 
 from .scenario import Scenario, ScenarioError, load_scenario, scenario_files
@@ -28,14 +38,16 @@ def task_ids() -> list[str]:
 
 
 def register_all() -> None:
-    """Register every task with ``pettingzoo.register`` (idempotent)."""
+    """Register every task with ``pettingzoo.register`` and ``gymnasium.register`` (idempotent)."""
     registered = set(pettingzoo.parallel_registry.keys()) if hasattr(pettingzoo, "parallel_registry") else set()
     for tid, name in TASKS.items():
         full = f"{NAMESPACE}/{tid}"
-        if full in registered:
-            continue
-        pettingzoo.register("parallel", full, entry_point="omniform_env.env:FormationEnv",
-                            kwargs={"scenario": name})
+        if full not in registered:
+            pettingzoo.register("parallel", full, entry_point="omniform_env.env:FormationEnv",
+                                kwargs={"scenario": name})
+        if full not in gymnasium.registry:
+            gymnasium.register(full, entry_point="omniform_env.wrappers:single_agent_env",
+                               kwargs={"scenario": name}, max_episode_steps=load_scenario(name).num_steps)
 
 
 def make(scenario: str | Path | dict | Scenario = "v_formation", **kwargs: Any):

@@ -1,0 +1,360 @@
+"""RL adapters over :class:`~omniform_env.env.FormationBatch`: an SB3 VecEnv, a SuperSuit route, single-agent views.
+
+=====================  =====================================================================
+Adapter                What learns
+=====================  =====================================================================
+:class:`SB3VecEnv`     one shared policy; one VecEnv slot per follower per world (W * F slots)
+:func:`supersuit_vec_env`  the same, built the SuperSuit way from the PettingZoo env
+:class:`CentralisedFormationEnv`  one Gymnasium agent commands every follower (obs F*D, act 2F)
+:class:`SingleFollowerEnv`  one follower learns; the others run the reference policy, eq. (13)
+=====================  =====================================================================
+
+**Dead follower slots.** A VecEnv slot must return an observation and a reward
+on every step, so a follower that has terminated while its world runs on would
+feed PPO transitions in which its action does nothing (SuperSuit's
+"black death": zero observations, zero rewards). Those are not experience of the
+task. Here, instead, *a world ends as soon as any of its followers terminates*:
+the terminated slot is ``done`` (a true termination, penalty included), every
+surviving slot of that world is ``done`` as a truncation
+(``infos["TimeLimit.truncated"] = True`` with its ``terminal_observation``, so
+SB3 bootstraps its value), and the world is reset. Every transition PPO sees was
+produced by a live follower. The cost: survivors' episodes are cut short, which
+the bootstrap makes unbiased for the value target; states where a neighbour has
+already died are never trained on (the evaluation harness still runs them).
+
+The SB3 and SuperSuit routes and the views import nothing beyond numpy,
+Gymnasium and PettingZoo at module level; stable-baselines3 and SuperSuit are
+imported where they are used (extras ``train`` and ``supersuit``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils import BaseParallelWrapper
+
+from .env import FormationBatch, FormationEnv
+from .policies import FeedbackLinearizationPolicy
+from .rendering import require
+from .scenario import Scenario
+from .world import TERMINATION_REASONS
+
+__all__ = [
+    "SB3VecEnv",
+    "make_sb3_vec_env",
+    "EndWorldOnTermination",
+    "supersuit_vec_env",
+    "CentralisedFormationEnv",
+    "SingleFollowerEnv",
+    "single_agent_env",
+    "VIEWS",
+]
+
+
+def make_sb3_vec_env(scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
+                     obs_mode: str | None = None, **overrides: Any):
+    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots)."""
+    return __getattr__("SB3VecEnv")(scenario, num_worlds, obs_mode, **overrides)
+
+
+_LAZY: dict[str, type] = {}
+
+
+def __getattr__(name: str):
+    """``SB3VecEnv`` subclasses SB3's ``VecEnv``; it is built on first access (SB3 is optional)."""
+    if name != "SB3VecEnv":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name not in _LAZY:
+        require("stable_baselines3", "train")
+        from stable_baselines3.common.vec_env import VecEnv
+
+        _LAZY[name] = type("SB3VecEnv", (_SB3VecEnvBody, VecEnv),
+                           {"__doc__": _SB3VecEnvBody.__doc__, "__module__": __name__, "__qualname__": "SB3VecEnv"})
+    return _LAZY[name]
+
+
+class _SB3VecEnvBody:
+    """A stable-baselines3 ``VecEnv`` over a :class:`FormationBatch`, with parameter sharing.
+
+    Slot ``k`` is follower ``k % F`` of world ``k // F``; every slot has the
+    follower's observation space and ``Box(-1, 1, (2,))``. A world is reset
+    automatically when it truncates or when any of its followers terminates (see
+    the module docstring for why), and its slots' ``infos`` then hold
+    ``terminal_observation`` (and ``TimeLimit.truncated`` for truncations), plus
+    SB3's ``episode`` record ``{"r", "l", "t"}`` per slot.
+
+    Seeding: ``seed(s)`` (what ``PPO(..., seed=s)`` calls) or ``reset(seed=s)``
+    reseed the batch's generator; every later autoreset draws from it, so a run
+    is a function of ``s``. ``infos`` also carry the ground-truth
+    ``image_error`` and ``termination_reason`` of each slot (never observed).
+    """
+
+    def __init__(self, scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
+                 obs_mode: str | None = None, **overrides: Any):
+        if isinstance(scenario, FormationBatch):
+            if overrides or obs_mode is not None:
+                raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
+            batch = scenario
+        else:
+            batch = FormationBatch(scenario, num_worlds, obs_mode, **overrides)
+        self.batch = batch
+        self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
+        self.render_mode = None
+        super().__init__(W * F, batch.obs_model.space(), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        self._actions = np.zeros((W, F, 2))
+        self._ep_return = np.zeros((W, F))
+        self._ep_length = np.zeros(W, dtype=np.int64)
+        self._pending_seed: int | None = None
+
+    # ------------------------------------------------------------------ VecEnv API
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the next :meth:`reset` (SB3 calls this from ``PPO(seed=...)``)."""
+        self._pending_seed = None if seed is None else int(seed)
+        return [self._pending_seed] * self.num_envs
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every world; observations ``(W * F, D)``."""
+        if seed is not None:
+            self.seed(seed)
+        seed, self._pending_seed = self._pending_seed, None
+        obs = self.batch.reset(seed=seed)
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._flat(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_worlds, self.num_followers, 2)
+
+    def step_wait(self):
+        b = self.batch
+        obs, reward, ended, truncated = b.step(self._actions)
+        image_error = np.linalg.norm(b.image_error(), axis=-1)
+        reason = b.world.reason.copy()
+        self._ep_return += reward
+        self._ep_length += 1
+        world_done = truncated | ended.any(axis=1)  # a termination ends the world: no dead slots
+        done = np.repeat(world_done, self.num_followers)
+        flat_obs = self._flat(obs)
+        infos: list[dict[str, Any]] = []
+        for k in range(self.num_envs):
+            w, f = divmod(k, self.num_followers)
+            info = {"image_error": float(image_error[w, f]),
+                    "termination_reason": TERMINATION_REASONS[int(reason[w, f])]}
+            if world_done[w]:
+                info["terminal_observation"] = flat_obs[k].copy()
+                info["TimeLimit.truncated"] = not bool(ended[w, f])
+                info["episode"] = {"r": float(self._ep_return[w, f]), "l": int(self._ep_length[w]), "t": 0.0}
+            infos.append(info)
+        if world_done.any():
+            flat_obs = self._flat(b.reset(mask=world_done))
+            self._ep_return[world_done] = 0.0
+            self._ep_length[world_done] = 0
+        return flat_obs, reward.reshape(-1).astype(np.float32), done, infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"SB3VecEnv slots share one batch: cannot set {attr_name!r} per slot")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"SB3VecEnv slots share one batch: no per-slot method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(self._indices(indices))
+
+    def get_images(self):
+        raise NotImplementedError("SB3VecEnv does not render; use FormationEnv(render_mode=...)")
+
+    # ------------------------------------------------------------------ helpers
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def _flat(self, obs: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(obs.reshape(self.num_envs, -1), dtype=np.float32)
+
+
+# ----------------------------------------------------------------------------- SuperSuit route
+
+
+class EndWorldOnTermination(BaseParallelWrapper):
+    """A ParallelEnv wrapper: when one follower terminates, the others end as truncated.
+
+    Gives the SuperSuit route the same no-dead-slot rule as :class:`SB3VecEnv`
+    (SuperSuit's ``MarkovVectorEnv`` otherwise needs ``black_death``), and sets
+    ``infos[agent]["TimeLimit.truncated"]`` so that SB3 bootstraps truncations.
+    """
+
+    def __init__(self, env: FormationEnv):
+        super().__init__(env)
+        self.possible_agents = env.possible_agents
+        self.metadata = env.metadata
+        self.render_mode = env.render_mode
+
+    @property
+    def agents(self):
+        return self.env.agents
+
+    def step(self, actions):
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        if any(term.values()):
+            trunc = {a: trunc[a] or not term[a] for a in trunc}
+            self.env.agents = []
+        for a in infos:
+            infos[a]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
+        return obs, rew, term, trunc, infos
+
+
+def supersuit_vec_env(scenario: str | Scenario | dict = "random_leader", num_copies: int = 4,
+                      obs_mode: str | None = None, **overrides: Any):
+    """The SuperSuit route: PettingZoo env -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1``.
+
+    Returns an SB3 VecEnv of ``num_copies * F`` slots. Two shims: the env is
+    wrapped in :class:`EndWorldOnTermination` (no dead slots), and the result
+    gets a working ``seed()`` (SuperSuit 3.11's ``ConcatVecEnv`` has none, so
+    ``PPO(..., seed=s)`` raises ``AttributeError``): it seeds the next reset, copy
+    ``i`` with ``s + i``.
+    """
+    require("supersuit", "supersuit")
+    require("stable_baselines3", "train")
+    import supersuit as ss
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    class SeededSB3VecEnvWrapper(SB3VecEnvWrapper):
+        def seed(self, seed=None):
+            self._next_seed = seed
+            return [seed] * self.num_envs
+
+        def reset(self, seed=None, options=None):
+            seed = seed if seed is not None else getattr(self, "_next_seed", None)
+            self._next_seed = None
+            observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
+            return observations
+
+    par = EndWorldOnTermination(FormationEnv(scenario, obs_mode=obs_mode, **overrides))
+    vec = ss.pettingzoo_env_to_vec_env_v1(par)
+    concat = ss.concat_vec_envs_v1(vec, num_copies, num_cpus=0, base_class="gymnasium")
+    return SeededSB3VecEnvWrapper(concat)
+
+
+# ----------------------------------------------------------------------------- single-agent views
+
+
+class _SingleAgentView(gymnasium.Env):
+    """Common part of the single-agent Gymnasium views (a batch of one world)."""
+
+    metadata = {"render_modes": [], "render_fps": 20}
+
+    def __init__(self, scenario: str | Scenario | dict = "random_leader", *, obs_mode: str | None = None,
+                 render_mode: str | None = None, **overrides: Any):
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} not supported by the single-agent views "
+                             f"(render the PettingZoo FormationEnv instead)")
+        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.scenario = self.batch.scenario
+        self.render_mode = None
+        self.num_followers = self.batch.num_followers
+        self._done = True
+
+    def _info(self) -> dict[str, Any]:
+        m = self.batch.metrics()
+        return {"image_error": m["image_error"][0].copy(), "world_error": m["world_error"][0].copy(),
+                "time": float(m["time"][0]),
+                "termination_reasons": [TERMINATION_REASONS[int(r)] for r in m["reason"][0]]}
+
+    def _reset_batch(self, seed):
+        super().reset(seed=seed)
+        # the batch draws from the env's own generator, seeded by gymnasium.Env.reset
+        self.batch.rng = self.np_random
+        self._done = False
+        return self.batch.reset()[0]
+
+
+class CentralisedFormationEnv(_SingleAgentView):
+    """One agent commands every follower: the centralised single-agent view.
+
+    Observation ``Box(-inf, inf, (F * D,), float32)``: the followers' observations
+    (see :class:`~omniform_env.env.FormationEnv`) concatenated in follower order.
+    Action ``Box(-1, 1, (2 F,), float32)``: follower ``i``'s normalised
+    (v_f, omega_f) at ``[2 i, 2 i + 1]``. Reward: the sum of the followers'
+    rewards. Terminated when any follower terminates (reason in
+    ``info["termination_reasons"]``); truncated at the scenario's duration.
+    """
+
+    def __init__(self, scenario="random_leader", **kwargs):
+        super().__init__(scenario, **kwargs)
+        space = self.batch.obs_model.space()
+        D, F = space.shape[0], self.num_followers
+        self.observation_space = spaces.Box(-np.inf, np.inf, (F * D,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * F,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs = self._reset_batch(seed)
+        return obs.reshape(-1).astype(np.float32), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        a = np.asarray(action, dtype=np.float64).reshape(1, self.num_followers, 2)
+        obs, reward, ended, truncated = self.batch.step(a)
+        terminated = bool(ended[0].any())
+        self._done = terminated or bool(truncated[0])
+        return (obs[0].reshape(-1).astype(np.float32), float(reward[0].sum()), terminated,
+                bool(truncated[0]), self._info())
+
+
+class SingleFollowerEnv(_SingleAgentView):
+    """One follower (``learner``) learns; every other follower runs the reference policy, eq. (13).
+
+    Observation: the learner's follower observation ``(D,)``; action ``Box(-1, 1, (2,))``;
+    reward: the learner's reward. Terminated when the learner terminates; the
+    others, if they terminate, stand still as in the PettingZoo env. Truncated at
+    the scenario's duration.
+    """
+
+    def __init__(self, scenario="random_leader", *, learner: int = 0, **kwargs):
+        super().__init__(scenario, **kwargs)
+        if not 0 <= int(learner) < self.num_followers:
+            raise ValueError(f"learner must be in [0, {self.num_followers}), got {learner!r}")
+        self.learner = int(learner)
+        self.reference = FeedbackLinearizationPolicy(self.batch)
+        self.observation_space = self.batch.obs_model.space()
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._obs = self._reset_batch(seed)
+        return self._obs[self.learner].copy(), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        a = self.reference.act(self._obs).astype(np.float64)
+        a[self.learner] = np.asarray(action, dtype=np.float64).reshape(2)
+        obs, reward, ended, truncated = self.batch.step(a[None])
+        self._obs = obs[0]
+        terminated = bool(ended[0, self.learner])
+        self._done = terminated or bool(truncated[0])
+        return (self._obs[self.learner].copy(), float(reward[0, self.learner]), terminated,
+                bool(truncated[0]), self._info())
+
+
+VIEWS = {"centralised": CentralisedFormationEnv, "single_follower": SingleFollowerEnv}
+
+
+def single_agent_env(scenario: str | Scenario | dict = "random_leader", view: str = "centralised",
+                     **kwargs: Any) -> gymnasium.Env:
+    """Entry point of the Gymnasium ids: ``view`` is ``"centralised"`` or ``"single_follower"``."""
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r} (available: {', '.join(VIEWS)})")
+    return VIEWS[view](scenario, **kwargs)
