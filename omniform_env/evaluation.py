@@ -3,7 +3,9 @@
 A *policy* is a callable ``policy(observations: dict) -> actions: dict`` over the
 live agents of a :class:`~omniform_env.env.FormationEnv`, optionally with a
 ``reset()`` method called at the start of every episode. :func:`make_policy`
-builds the named ones (``reference``, ``zero``, ``random``).
+builds the named ones (``reference``, ``zero``, ``random``) and, given a path,
+a trained checkpoint (:class:`SB3Policy`). :func:`compare` runs several policies
+on the same seeds and :func:`comparison_columns` lays them side by side.
 """
 
 from __future__ import annotations
@@ -32,6 +34,9 @@ __all__ = [
     "plot_traces",
     "save_results",
     "POLICIES",
+    "SB3Policy",
+    "compare",
+    "comparison_columns",
 ]
 
 
@@ -74,7 +79,8 @@ def run_episode(env: FormationEnv, policy: Callable, seed: int) -> Trace:
     reasons = [None] * F
     t = 0
     while env.agents:
-        obs, _, term, trunc, infos = env.step(policy(obs))
+        # observations of followers that ended last step are dropped: they take no action
+        obs, _, term, trunc, infos = env.step(policy({a: obs[a] for a in env.agents}))
         for a, info in infos.items():
             i = idx[a]
             img[t, i] = info["image_error"]
@@ -170,6 +176,39 @@ class RandomPolicy:
         return {a: self.rng.uniform(-1, 1, 2).astype(np.float32) for a in observations}
 
 
+class SB3Policy:
+    """A stable-baselines3 model as a harness policy, with parameter sharing over the followers.
+
+    Args:
+        model: anything with SB3's ``predict(obs (n, D), deterministic=...)``.
+        normalizer: a ``VecNormalize`` (its ``normalize_obs`` is applied) or None.
+        deterministic: use the mean action (default) rather than a sample.
+
+    :meth:`act` maps observations ``(..., D)`` to actions ``(..., 2)``; calling
+    the policy on a dict of observations returns the dict of actions.
+    """
+
+    def __init__(self, model, normalizer=None, deterministic: bool = True):
+        self.model = model
+        self.normalizer = normalizer
+        self.deterministic = deterministic
+
+    def act(self, obs) -> np.ndarray:
+        o = np.asarray(obs, dtype=np.float32)
+        flat = o.reshape(-1, o.shape[-1])
+        if self.normalizer is not None:
+            flat = self.normalizer.normalize_obs(flat)
+        actions, _ = self.model.predict(flat, deterministic=self.deterministic)
+        return np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        agents = list(observations)
+        actions = self.act(np.stack([observations[a] for a in agents]))
+        return {a: actions[i] for i, a in enumerate(agents)}
+
+
 POLICIES: dict[str, Callable[[FormationEnv], Callable]] = {
     "reference": FeedbackLinearizationPolicy,
     "zero": lambda env: ZeroPolicy(),
@@ -178,10 +217,14 @@ POLICIES: dict[str, Callable[[FormationEnv], Callable]] = {
 
 
 def make_policy(name: str, env: FormationEnv) -> Callable:
-    """A named policy for ``env`` (``reference``, ``zero``, ``random``)."""
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r} (available: {', '.join(POLICIES)})")
-    return POLICIES[name](env)
+    """A named policy for ``env`` (``reference``, ``zero``, ``random``) or a checkpoint folder's PPO policy."""
+    if name in POLICIES:
+        return POLICIES[name](env)
+    if Path(name).is_dir():
+        from .training import checkpoint_policy
+
+        return checkpoint_policy(name)
+    raise ValueError(f"unknown policy {name!r} (available: {', '.join(POLICIES)}, or a checkpoint folder)")
 
 
 def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings: EvalSettings | None = None,
@@ -206,6 +249,29 @@ def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings
     results = {"agents": agents, "settings": asdict(settings), "episodes": episodes,
                "summary": _summary(episodes, agents)}
     return results, traces
+
+
+def compare(env: FormationEnv, policies: dict[str, Callable], seeds: Iterable[int],
+            settings: EvalSettings | None = None, progress: bool = False
+            ) -> tuple[dict[str, dict[str, Any]], dict[str, list[Trace]]]:
+    """Evaluate each labelled policy on the same ``seeds``; returns (results, traces) keyed by label."""
+    seeds = list(seeds)
+    results, traces = {}, {}
+    for label, policy in policies.items():
+        results[label], traces[label] = evaluate(env, policy, seeds, settings, progress, desc=label)
+    return results, traces
+
+
+def comparison_columns(results: dict[str, dict[str, Any]], per_follower: bool = False) -> dict[str, dict[str, Any]]:
+    """Side-by-side table columns: one per policy (all followers), or per policy and follower."""
+    cols = {}
+    for label, res in results.items():
+        sc = summary_columns(res)
+        if per_follower:
+            for a in res["agents"]:
+                cols[f"{label}:{a.replace('follower_', 'f')}"] = sc[a]
+        cols[label] = sc["all"]
+    return cols
 
 
 def _fmt(x: float, sci: bool = False) -> str:

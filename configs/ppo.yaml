@@ -1,0 +1,40 @@
+# PPO hyper-parameters, keyed by scenario; each scenario block is merged over `default`.
+# baselines/train_ppo.py flags override what is here; the resolved config is saved
+# beside every checkpoint (config.yaml). Keys are checked: an unknown key is an error.
+default:
+  scenario_overrides: {}     # scenario keys merged into configs/scenarios/<scenario>.yaml
+  obs_mode: null             # null: the scenario's
+  num_worlds: 32             # worlds in the FormationBatch; VecEnv slots = num_worlds * followers
+  total_timesteps: 1000000   # follower-steps (summed over slots)
+  max_minutes: null          # stop earlier at this wall-clock budget
+  seed: 0
+  device: cpu
+  torch_threads: 1          # 2 threads on 2 cores was 8x slower (contention with env stepping)
+  normalize:                 # VecNormalize, saved with every checkpoint (vecnormalize.pkl)
+    obs: true
+    reward: true
+    clip_obs: 10.0
+  policy:                    # MlpPolicy policy_kwargs
+    net_arch: [64, 64]
+    activation: tanh
+    log_std_init: -1.0
+  ppo:                       # stable_baselines3.PPO keyword arguments
+    learning_rate: 3.0e-4
+    n_steps: 128
+    batch_size: 2048
+    n_epochs: 10
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+  eval:                      # periodic evaluation with the harness, against the reference policy
+    freq: 200000             # [follower-steps]; 0: only at the end
+    seeds: 4
+    seed_start: 1000         # evaluation seeds are disjoint from the training stream
+    transient: 10.0
+  checkpoint_freq: 0         # [follower-steps] extra checkpoints/step_<n>/; 0: final and best only
+  tensorboard: false         # needs the tensorboard package
+
+random_leader: {}

@@ -1,0 +1,301 @@
+"""PPO training with parameter sharing over a :class:`~omniform_env.env.FormationBatch` (stable-baselines3).
+
+Library functions behind ``baselines/train_ppo.py`` and ``baselines/compare.py``:
+
+* :func:`load_train_config`: ``configs/ppo.yaml`` (``default`` merged with the
+  scenario's block) plus overrides, validated key by key.
+* :func:`train`: builds the :class:`~omniform_env.wrappers.SB3VecEnv` (optionally
+  under ``VecNormalize``), runs PPO with a progress bar and periodic evaluation
+  against the reference policy, and writes checkpoints.
+* :func:`load_checkpoint` / :func:`checkpoint_policy`: a checkpoint folder back
+  into a model and a harness policy (:class:`~omniform_env.evaluation.SB3Policy`).
+
+A checkpoint folder holds ``model.zip``, ``vecnormalize.pkl`` (when observations
+or rewards are normalised) and ``config.yaml``, the resolved training config.
+stable-baselines3 and torch are imported inside the functions (extra ``train``).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import yaml
+
+from .evaluation import EvalSettings, SB3Policy, _jsonable, evaluate
+from .rendering import require
+from .scenario import CONFIG_DIR, ScenarioError, load_scenario, merge_overrides
+
+__all__ = [
+    "PPO_CONFIG",
+    "load_train_config",
+    "make_training_env",
+    "build_model",
+    "train",
+    "save_checkpoint",
+    "load_checkpoint",
+    "checkpoint_policy",
+    "Checkpoint",
+]
+
+PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
+
+_KEYS = {
+    "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
+    "device", "torch_threads", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
+}
+_SUB_KEYS = {
+    "normalize": {"obs", "reward", "clip_obs"},
+    "policy": {"net_arch", "activation", "log_std_init", "ortho_init"},
+    "ppo": {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+            "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "normalize_advantage", "use_sde"},
+    "eval": {"freq", "seeds", "seed_start", "transient"},
+}
+_ACTIVATIONS = ("tanh", "relu", "elu")
+
+
+def _check_config(cfg: dict) -> dict:
+    unknown = sorted(set(cfg) - _KEYS)
+    if unknown:
+        raise ScenarioError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(_KEYS))})")
+    for block, allowed in _SUB_KEYS.items():
+        value = cfg.get(block, {})
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{block} must be a mapping, got {value!r}")
+        bad = sorted(set(value) - allowed)
+        if bad:
+            raise ScenarioError(f"unknown key {block}.{bad[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
+    for key in ("num_worlds", "total_timesteps"):
+        if not isinstance(cfg.get(key), int) or isinstance(cfg.get(key), bool) or cfg[key] < 1:
+            raise ScenarioError(f"{key} must be a positive integer, got {cfg.get(key)!r}")
+    if cfg.get("policy", {}).get("activation", "tanh") not in _ACTIVATIONS:
+        raise ScenarioError(f"policy.activation must be one of {', '.join(_ACTIVATIONS)}, "
+                            f"got {cfg['policy']['activation']!r}")
+    # the scenario with its overrides must load (unknown scenario keys are named there)
+    load_scenario(cfg["scenario"], **(cfg.get("scenario_overrides") or {}))
+    return cfg
+
+
+def load_train_config(scenario: str = "random_leader", path: str | Path | None = None,
+                      overrides: dict | None = None) -> dict:
+    """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
+
+    ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
+    unknown keys raise :class:`~omniform_env.scenario.ScenarioError` naming them.
+    """
+    path = Path(path) if path is not None else PPO_CONFIG
+    data = yaml.safe_load(path.read_text()) or {}
+    if "default" not in data:
+        raise ScenarioError(f"{path}: needs a 'default' block")
+    cfg = merge_overrides(data["default"], data.get(scenario) or {})
+    cfg = merge_overrides(cfg, overrides or {})
+    cfg["scenario"] = scenario
+    return _check_config(cfg)
+
+
+def make_training_env(cfg: dict, num_worlds: int | None = None):
+    """The :class:`~omniform_env.wrappers.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
+    from .wrappers import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(cfg["scenario"], num_worlds or cfg["num_worlds"], cfg.get("obs_mode"),
+                            **(cfg.get("scenario_overrides") or {}))
+    norm = cfg.get("normalize", {})
+    if norm.get("obs") or norm.get("reward"):
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = VecNormalize(venv, norm_obs=bool(norm.get("obs")), norm_reward=bool(norm.get("reward")),
+                            clip_obs=float(norm.get("clip_obs", 10.0)), gamma=cfg["ppo"].get("gamma", 0.99))
+    return venv
+
+
+def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
+    """A fresh ``stable_baselines3.PPO`` on ``venv`` from ``cfg`` (seeded with ``cfg["seed"]``)."""
+    require("stable_baselines3", "train")
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(int(cfg.get("torch_threads", 1)))
+    pol = dict(cfg.get("policy", {}))
+    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}[pol.pop("activation", "tanh")]
+    policy_kwargs = dict(pol, activation_fn=act)
+    if "net_arch" in policy_kwargs:
+        policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
+    return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"), verbose=0,
+               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **cfg.get("ppo", {}))
+
+
+def save_checkpoint(model, venv, cfg: dict, folder: Path, extra: dict | None = None) -> Path:
+    """Write ``model.zip``, ``vecnormalize.pkl`` (if any) and the resolved ``config.yaml`` into ``folder``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    model.save(folder / "model.zip")
+    if isinstance(venv, VecNormalize):
+        venv.save(str(folder / "vecnormalize.pkl"))
+    saved = dict(copy.deepcopy(cfg), checkpoint=dict(extra or {}, timesteps=int(model.num_timesteps)))
+    (folder / "config.yaml").write_text(yaml.safe_dump(saved, sort_keys=False))
+    return folder
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint: the PPO model, its ``VecNormalize`` (or None) and its config."""
+
+    model: Any
+    normalizer: Any
+    config: dict
+    folder: Path
+
+
+def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
+    """Load a checkpoint folder written by :func:`save_checkpoint` (or by :func:`train`: its ``final/``).
+
+    ``folder`` may be a training run's output folder; its ``final`` checkpoint is used.
+    """
+    require("stable_baselines3", "train")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = Path(folder)
+    if not (folder / "model.zip").is_file() and (folder / "final" / "model.zip").is_file():
+        folder = folder / "final"
+    if not (folder / "model.zip").is_file():
+        raise FileNotFoundError(f"no model.zip in {folder}")
+    cfg = yaml.safe_load((folder / "config.yaml").read_text())
+    model = PPO.load(folder / "model.zip", device=device)
+    normalizer = None
+    if (folder / "vecnormalize.pkl").is_file():
+        from .wrappers import make_sb3_vec_env
+
+        dummy = make_sb3_vec_env(cfg["scenario"], 1, cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+        normalizer = VecNormalize.load(str(folder / "vecnormalize.pkl"), dummy)
+        normalizer.training = False
+        normalizer.norm_reward = False
+    return Checkpoint(model, normalizer, cfg, folder)
+
+
+def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True) -> SB3Policy:
+    """A harness policy (dict of observations -> dict of actions) from a checkpoint."""
+    ck = folder if isinstance(folder, Checkpoint) else load_checkpoint(folder)
+    return SB3Policy(ck.model, ck.normalizer, deterministic=deterministic)
+
+
+def _eval_env(cfg: dict):
+    from .env import FormationEnv
+
+    return FormationEnv(cfg["scenario"], obs_mode=cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+
+
+def _score(results: dict) -> dict:
+    s = results["summary"]
+    return {"image_error_after_transient": s["image_error_after_transient"]["mean"],
+            "world_error_after_transient": s["world_error_after_transient"]["mean"],
+            "success_rate": s["success_rate"], "terminations": sum(s["terminations"].values())}
+
+
+def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print) -> Path:
+    """Train PPO as configured; returns the folder of the final checkpoint (``out_dir/final``).
+
+    Writes ``out_dir/final/`` and ``out_dir/best/`` (best periodic evaluation by
+    mean image error after the transient, failures ranked last), optional
+    ``out_dir/step_<n>/``, ``out_dir/config.yaml`` and ``out_dir/evaluations.json``
+    (every periodic evaluation beside the reference policy's metrics on the same seeds).
+    """
+    require("stable_baselines3", "train")
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .policies import FeedbackLinearizationPolicy
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    tb = None
+    if cfg.get("tensorboard"):
+        require("tensorboard", "train")  # SB3 writes the logs through torch's SummaryWriter
+        tb = str(out / "tensorboard")
+    venv = make_training_env(cfg)
+    model = build_model(cfg, venv, tensorboard_log=tb)
+
+    ev = cfg.get("eval", {})
+    settings = EvalSettings(transient=float(ev.get("transient", EvalSettings.transient)))
+    seeds = list(range(int(ev.get("seed_start", 1000)), int(ev.get("seed_start", 1000)) + int(ev.get("seeds", 4))))
+    eval_env = _eval_env(cfg)
+    reference, _ = evaluate(eval_env, FeedbackLinearizationPolicy(eval_env), seeds, settings)
+    ref_score = _score(reference)
+    log(f"reference policy on eval seeds {seeds[0]}..{seeds[-1]}: image error after transient "
+        f"{ref_score['image_error_after_transient']:.3e}, success {ref_score['success_rate']:.2f}")
+    history = {"reference": ref_score, "seeds": seeds, "evaluations": []}
+    best = {"key": (math.inf, math.inf)}
+
+    def evaluate_now() -> None:
+        policy = SB3Policy(model, venv if hasattr(venv, "obs_rms") else None, deterministic=True)
+        res, _ = evaluate(eval_env, policy, seeds, settings)
+        score = dict(_score(res), timesteps=int(model.num_timesteps))
+        err = score["image_error_after_transient"]
+        ratio = err / ref_score["image_error_after_transient"] if err is not None and math.isfinite(err) else math.nan
+        score["ratio_to_reference"] = ratio
+        history["evaluations"].append(score)
+        (out / "evaluations.json").write_text(json.dumps(_jsonable(history), indent=2))
+        log(f"[{score['timesteps']:>9d} steps] image error after transient {err:.3e} "
+            f"({ratio:.2f} x reference), success {score['success_rate']:.2f}, "
+            f"terminations {score['terminations']}")
+        key = (1.0 - score["success_rate"], err if math.isfinite(err) else math.inf)
+        if key < best["key"]:
+            best["key"] = key
+            save_checkpoint(model, venv, cfg, out / "best", extra={"evaluation": score})
+
+    start = time.monotonic()
+    max_minutes = cfg.get("max_minutes")
+    total = int(cfg["total_timesteps"])
+    freq = int(ev.get("freq", 0) or 0)
+    ck_freq = int(cfg.get("checkpoint_freq", 0) or 0)
+
+    class Periodic(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = None
+            self.next_eval = freq if freq > 0 else math.inf
+            self.next_ck = ck_freq if ck_freq > 0 else math.inf
+            if progress:
+                try:
+                    from tqdm import tqdm
+
+                    self.bar = tqdm(total=total, unit="step", desc="PPO", smoothing=0.1, mininterval=2.0)
+                except ImportError:
+                    self.bar = None
+
+        def _on_step(self) -> bool:
+            if self.bar is not None:
+                self.bar.update(self.training_env.num_envs)
+            if self.num_timesteps >= self.next_eval:
+                self.next_eval += freq
+                evaluate_now()
+            if self.num_timesteps >= self.next_ck:
+                self.next_ck += ck_freq
+                save_checkpoint(self.model, venv, cfg, out / f"step_{self.num_timesteps}")
+            if max_minutes is not None and time.monotonic() - start > 60.0 * float(max_minutes):
+                log(f"stopping at the {max_minutes} min budget ({self.num_timesteps} steps)")
+                return False
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    model.learn(total_timesteps=total, callback=Periodic(), progress_bar=False)
+    evaluate_now()
+    history["wall_seconds"] = time.monotonic() - start
+    (out / "evaluations.json").write_text(json.dumps(_jsonable(history), indent=2))
+    final = save_checkpoint(model, venv, cfg, out / "final",
+                            extra={"evaluation": history["evaluations"][-1],
+                                   "wall_seconds": history["wall_seconds"]})
+    eval_env.close()
+    venv.close()
+    return final
+
