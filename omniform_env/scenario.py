@@ -162,6 +162,8 @@ class Scenario:
     actuator_limits: bool = True
     effort_weight: float = 0.01
     termination_penalty: float = 0.0
+    error_shape: str = "linear"
+    error_scale: float = 1e-3
     terminate_lost: bool = True
     terminate_collision: bool = True
     obs_mode: str = "oracle"
@@ -184,6 +186,7 @@ _TOP_KEYS = {
     "reward", "termination", "obs_mode", "sensor",
 }
 _REQUIRED = {"name", "id", "dt", "duration", "leaders", "followers"}
+ERROR_SHAPES = ("linear", "log")  # reward.error_shape: -|e|, or -log(1 + |e| / error_scale)
 
 
 def _parse_leader(i: int, spec) -> Leader:
@@ -280,7 +283,11 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     noise = _mapping(data.get("init_noise", {}), "init_noise", {"xy", "theta"})
     ctrl = _mapping(data.get("controller", {}), "controller", {"k1", "k2"})
     act = _mapping(data.get("actuators", {}), "actuators", {"v_max", "omega_max", "limits"})
-    rew = _mapping(data.get("reward", {}), "reward", {"effort_weight", "termination_penalty"})
+    rew = _mapping(data.get("reward", {}), "reward",
+                   {"effort_weight", "termination_penalty", "error_shape", "error_scale"})
+    error_shape = _string(rew.get("error_shape", "linear"), "reward.error_shape")
+    if error_shape not in ERROR_SHAPES:
+        raise ScenarioError(f"reward.error_shape must be one of {', '.join(ERROR_SHAPES)}, got {error_shape!r}")
     term = _mapping(data.get("termination", {}), "termination", {"lost", "collision"})
     sensor = data.get("sensor", {})
     if not isinstance(sensor, dict):
@@ -313,6 +320,8 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
         effort_weight=_number(rew.get("effort_weight", 0.01), "reward.effort_weight", low=0.0),
         termination_penalty=_number(rew.get("termination_penalty", 0.0), "reward.termination_penalty",
                                     low=0.0),
+        error_shape=error_shape,
+        error_scale=_number(rew.get("error_scale", 1e-3), "reward.error_scale", low=0.0, low_open=True),
         terminate_lost=_boolean(term.get("lost", True), "termination.lost"),
         terminate_collision=_boolean(term.get("collision", True), "termination.collision"),
         obs_mode=_string(data.get("obs_mode", "oracle"), "obs_mode"),

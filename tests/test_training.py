@@ -1,0 +1,99 @@
+"""PPO training library, checkpoints, train_ppo.py and compare.py (tiny budgets, for real)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("stable_baselines3")
+import torch  # noqa: E402
+
+from omniform_env import FormationEnv  # noqa: E402
+from omniform_env.scenario import ScenarioError  # noqa: E402
+from omniform_env.training import checkpoint_policy, load_checkpoint, load_train_config  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--total-timesteps", "512", "--num-worlds", "2", "--eval-freq", "0", "--no-progress",
+        "--set", "ppo.n_steps=64", "--set", "ppo.batch_size=128", "--set", "ppo.n_epochs=1",
+        "--set", "eval.seeds=1", "--set", "scenario_overrides.duration=3.0"]
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "baselines" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ppo")
+    _script("train_ppo").main(TINY + ["--out", str(out), "--seed", "3"])
+    return out
+
+
+def test_config_merges_default_scenario_and_overrides():
+    cfg = load_train_config("random_leader", overrides={"ppo": {"learning_rate": 1e-4}, "seed": 9})
+    assert cfg["ppo"]["learning_rate"] == 1e-4 and cfg["seed"] == 9
+    assert cfg["ppo"]["n_epochs"] == 10  # from the default block
+    with pytest.raises(ScenarioError, match="ppo.lerning_rate"):
+        load_train_config("random_leader", overrides={"ppo": {"lerning_rate": 1e-4}})
+    with pytest.raises(ScenarioError, match="unknown key rewrd"):
+        load_train_config("random_leader", overrides={"scenario_overrides": {"rewrd": {}}})
+
+
+def test_train_ppo_writes_checkpoints_with_resolved_config(trained):
+    for name in ("final", "best"):
+        assert {"model.zip", "vecnormalize.pkl", "config.yaml"} <= {p.name for p in (trained / name).iterdir()}
+    cfg = yaml.safe_load((trained / "final" / "config.yaml").read_text())
+    assert cfg["seed"] == 3 and cfg["total_timesteps"] == 512 and cfg["scenario_overrides"] == {"duration": 3.0}
+    assert cfg["checkpoint"]["timesteps"] >= 512
+    history = json.loads((trained / "evaluations.json").read_text())
+    assert history["reference"]["success_rate"] == 1.0
+    assert history["evaluations"][-1]["timesteps"] == cfg["checkpoint"]["timesteps"]
+
+
+def test_checkpoint_loads_back_bit_identically(trained, tmp_path):
+    ck = load_checkpoint(trained)
+    ck.model.save(tmp_path / "model.zip")
+    again = load_checkpoint(trained / "final")
+    for (name, a), (_, b) in zip(ck.model.policy.state_dict().items(), again.model.policy.state_dict().items()):
+        assert torch.equal(a, b), name
+    np.testing.assert_array_equal(ck.normalizer.obs_rms.mean, again.normalizer.obs_rms.mean)
+    np.testing.assert_array_equal(ck.normalizer.obs_rms.var, again.normalizer.obs_rms.var)
+    obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
+    a, b = checkpoint_policy(ck).act(obs), checkpoint_policy(again).act(obs)
+    assert a.shape == (2, 2)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_training_is_reproducible_from_its_seed(trained, tmp_path):
+    _script("train_ppo").main(TINY + ["--out", str(tmp_path), "--seed", "3"])
+    a = load_checkpoint(trained).model.policy.state_dict()
+    b = load_checkpoint(tmp_path).model.policy.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_compare_runs_side_by_side(trained, tmp_path):
+    results = _script("compare").main(["--checkpoint", str(trained), "--seeds", "2", "--out", str(tmp_path)])
+    assert set(results) == {"reference", "ppo"}
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["policies"]["reference"]["summary"]["success_rate"] == 1.0
+    assert [ep["seed"] for ep in saved["policies"]["ppo"]["episodes"]] == [0, 1]
+    assert saved["config"]["checkpoint_config"]["seed"] == 3
+    assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_pretrained_policy_is_small_and_loads():
+    folder = ROOT / "baselines" / "pretrained" / "ppo_random_leader"
+    if not (folder / "model.zip").is_file():
+        pytest.skip("no pretrained policy shipped")
+    assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000
+    ck = load_checkpoint(folder)
+    obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
+    assert np.isfinite(checkpoint_policy(ck).act(obs)).all()

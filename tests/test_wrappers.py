@@ -1,0 +1,150 @@
+"""RL adapters: SB3VecEnv, the SuperSuit route, the single-agent Gymnasium views."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+import omniform_env  # noqa: F401  (registers the ids)
+from omniform_env import FormationBatch, FormationEnv
+from omniform_env.policies import FeedbackLinearizationPolicy
+
+pytest.importorskip("stable_baselines3")
+from stable_baselines3 import PPO  # noqa: E402
+
+from omniform_env.wrappers import (CentralisedFormationEnv, SB3VecEnv, SingleFollowerEnv,  # noqa: E402
+                                   make_sb3_vec_env, supersuit_vec_env)
+
+SHORT = {"duration": 1.0}  # 10 steps at dt 0.1
+
+
+def _params(model) -> np.ndarray:
+    return np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+
+
+def _tiny_ppo(venv, seed):
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=seed, device="cpu")
+    return model.learn(96)
+
+
+def test_slots_map_worlds_and_followers():
+    venv = make_sb3_vec_env("random_leader", 3)
+    assert isinstance(venv, SB3VecEnv) and venv.num_envs == 6
+    obs = venv.reset(seed=4)
+    assert obs.shape == (6, 15) and obs.dtype == np.float32
+    ref = FormationBatch("random_leader", 3).reset(seed=4)
+    np.testing.assert_array_equal(obs, ref.reshape(6, 15))
+    # slot k = follower k % F of world k // F: slot 3 is follower 1 of world 1
+    np.testing.assert_array_equal(obs[3], ref[1, 1])
+
+
+def test_truncation_autoresets_with_terminal_observation():
+    venv = make_sb3_vec_env("random_leader", 2, **SHORT)
+    venv.reset(seed=0)
+    policy = FeedbackLinearizationPolicy(venv.batch)
+    obs = venv.reset(seed=0)
+    for t in range(10):
+        obs, rew, done, infos = venv.step(policy.act(obs))
+        assert done.all() == (t == 9)
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    assert all(info["terminal_observation"].shape == (15,) for info in infos)
+    assert all(info["episode"]["l"] == 10 for info in infos)
+    assert not np.array_equal(obs, np.stack([i["terminal_observation"] for i in infos]))
+    np.testing.assert_array_equal(venv.batch.world.time, 0.0)
+
+
+def test_a_termination_ends_its_world_and_leaves_no_dead_slot():
+    venv = make_sb3_vec_env("random_leader", 2, termination={"collision": False})
+    venv.reset(seed=1)
+    actions = np.zeros((4, 2), dtype=np.float32)
+    actions[0] = [-1.0, 0.0]  # follower 0 of world 0 backs away until the leader crosses r_max
+    for _ in range(200):
+        obs, rew, done, infos = venv.step(actions)
+        assert venv.batch.world.alive.all()  # never a dead slot
+        if done.any():
+            break
+    assert done.tolist() == [True, True, False, False]
+    assert infos[0]["termination_reason"] == "lost_horizon" and not infos[0]["TimeLimit.truncated"]
+    assert infos[1]["TimeLimit.truncated"] and "terminal_observation" in infos[1]
+    assert rew[0] < -100.0 < rew[1]  # the termination penalty goes to the follower that ended
+    assert venv.batch.world.time[0] == 0.0 and venv.batch.world.time[1] > 0.0
+
+
+def test_ppo_seed_is_reproducible_on_sb3vecenv():
+    a = _params(_tiny_ppo(make_sb3_vec_env("random_leader", 2), 3))
+    b = _params(_tiny_ppo(make_sb3_vec_env("random_leader", 2), 3))
+    c = _params(_tiny_ppo(make_sb3_vec_env("random_leader", 2), 4))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_supersuit_route_has_seed_and_matches_the_pettingzoo_env():
+    pytest.importorskip("supersuit")
+    venv = supersuit_vec_env("random_leader", 2)
+    assert venv.num_envs == 4
+    a = _params(_tiny_ppo(venv, 5))
+    b = _params(_tiny_ppo(supersuit_vec_env("random_leader", 2), 5))
+    np.testing.assert_array_equal(a, b)
+    venv.seed(7)
+    obs = venv.reset()
+    env = FormationEnv("random_leader")
+    first, _ = env.reset(seed=7)
+    np.testing.assert_array_equal(obs[:2], np.stack([first["follower_0"], first["follower_1"]]))
+
+
+def test_supersuit_route_ends_survivors_as_truncated():
+    pytest.importorskip("supersuit")
+    venv = supersuit_vec_env("random_leader", 1, termination={"collision": False})
+    venv.reset(seed=1)
+    actions = np.array([[-1.0, 0.0], [0.0, 0.0]], dtype=np.float32)
+    for _ in range(200):
+        obs, rew, done, infos = venv.step(actions)
+        if done.any():
+            break
+    assert done.tolist() == [True, True]
+    assert not infos[0]["TimeLimit.truncated"] and infos[1]["TimeLimit.truncated"]
+
+
+@pytest.mark.parametrize("view", ["centralised", "single_follower"])
+def test_gymnasium_views_pass_both_checkers(view):
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gymnasium.make("omniform_env/RandomLeader-v0", view=view)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped)
+    expected = {"centralised": (30,), "single_follower": (15,)}[view]
+    assert env.observation_space.shape == expected
+    _, info0 = env.reset(seed=0)
+    _, _, _, _, info1 = env.step(env.action_space.sample())
+    assert info0 is not info1
+
+
+def test_centralised_view_sums_rewards_and_matches_the_batch():
+    env = CentralisedFormationEnv("random_leader")
+    obs, _ = env.reset(seed=2)
+    batch = FormationBatch("random_leader", 1)
+    ref_obs = batch.reset(seed=2)
+    np.testing.assert_array_equal(obs, ref_obs.reshape(-1))
+    a = np.array([0.3, 0.1, -0.2, 0.0], dtype=np.float32)
+    _, reward, *_ = env.step(a)
+    _, ref_reward, _, _ = batch.step(a.reshape(1, 2, 2))
+    assert reward == pytest.approx(float(ref_reward.sum()))
+
+
+def test_single_follower_view_others_run_the_reference():
+    """With the reference action for the learner too, the view replays the reference run."""
+    view = SingleFollowerEnv("random_leader", learner=1)
+    obs, _ = view.reset(seed=3)
+    env = FormationEnv("random_leader")
+    policy = FeedbackLinearizationPolicy(env)
+    env_obs, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs, env_obs["follower_1"])
+    for _ in range(20):
+        obs, reward, *_ = view.step(policy.act(obs))
+        env_obs, env_rew, *_ = env.step(policy(env_obs))
+        np.testing.assert_allclose(obs, env_obs["follower_1"], atol=1e-6)
+        assert reward == pytest.approx(env_rew["follower_1"], abs=1e-6)
+    with pytest.raises(ValueError, match="learner"):
+        SingleFollowerEnv("random_leader", learner=2)
