@@ -10,6 +10,7 @@ default:
   seed: 0
   device: cpu
   torch_threads: 1          # 2 threads on 2 cores was 8x slower (contention with env stepping)
+  lr_final: null             # set: learning rate decays linearly from ppo.learning_rate to this
   normalize:                 # VecNormalize, saved with every checkpoint (vecnormalize.pkl)
     obs: true
     reward: true

@@ -48,7 +48,7 @@ PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
 
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
-    "device", "torch_threads", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
+    "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
 }
 _SUB_KEYS = {
     "normalize": {"obs", "reward", "clip_obs"},
@@ -126,8 +126,22 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     policy_kwargs = dict(pol, activation_fn=act)
     if "net_arch" in policy_kwargs:
         policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
+    ppo = dict(cfg.get("ppo", {}))
+    if cfg.get("lr_final") is not None:  # linear decay over total_timesteps, for a precise final policy
+        lr0, lr1 = float(ppo.get("learning_rate", 3e-4)), float(cfg["lr_final"])
+        ppo["learning_rate"] = LinearSchedule(lr0, lr1)
     return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"), verbose=0,
-               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **cfg.get("ppo", {}))
+               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
+
+
+class LinearSchedule:
+    """``lr0`` at the start to ``lr1`` at the end of training (SB3 calls it with progress remaining 1 -> 0)."""
+
+    def __init__(self, lr0: float, lr1: float):
+        self.lr0, self.lr1 = lr0, lr1
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.lr1 + (self.lr0 - self.lr1) * progress_remaining
 
 
 def save_checkpoint(model, venv, cfg: dict, folder: Path, extra: dict | None = None) -> Path:

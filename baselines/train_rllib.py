@@ -1,0 +1,104 @@
+"""Optional: parameter-shared PPO with Ray RLlib on the PettingZoo env (extra ``rllib``).
+
+    python -m venv /tmp/rayvenv --system-site-packages && /tmp/rayvenv/bin/pip install "ray[rllib]"
+    PYTHONPATH=. /tmp/rayvenv/bin/python baselines/train_rllib.py --iterations 20 --out runs/rllib
+
+Ray RLlib pins its own gymnasium (1.2.2 for Ray 2.60), so install it in a separate
+environment. The env is ``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
+over :class:`~omniform_env.env.FormationEnv`, under the same rule as the SB3 route
+(:class:`~omniform_env.wrappers.EndWorldOnTermination`: a termination ends the
+episode, survivors truncated), and with ``__all__`` set when every follower has
+ended by termination *or* truncation (the stock wrapper only checks each kind
+separately, which never ends an episode that mixes them). Every follower maps
+to one shared policy. Writes an RLlib checkpoint into --out and the resolved
+config beside it (config.yaml).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+from omniform_env.cli import parse_overrides
+
+
+def make_rllib_env(env_config: dict):
+    """The RLlib multi-agent env of ``env_config`` (``scenario``, ``scenario_overrides``)."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    from omniform_env.env import FormationEnv
+    from omniform_env.wrappers import EndWorldOnTermination
+
+    class FormationRLlibEnv(ParallelPettingZooEnv):
+        def step(self, action_dict):
+            obs, rew, term, trunc, infos = self.par_env.step(action_dict)
+            ended = all(term.get(a, False) or trunc.get(a, False) for a in set(term) | set(trunc))
+            term["__all__"] = all(term.values())
+            trunc["__all__"] = ended and not term["__all__"]
+            return obs, rew, term, trunc, infos
+
+    env = FormationEnv(env_config.get("scenario", "random_leader"), **(env_config.get("scenario_overrides") or {}))
+    return FormationRLlibEnv(EndWorldOnTermination(env))
+
+
+def build_config(scenario: str = "random_leader", scenario_overrides: dict | None = None, seed: int = 0,
+                 train_batch_size: int = 4000, minibatch_size: int = 500, num_epochs: int = 10,
+                 lr: float = 3e-4, num_env_runners: int = 0):
+    """An RLlib ``PPOConfig`` with one policy shared by all followers."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.tune.registry import register_env
+
+    register_env("omniform_env", make_rllib_env)
+    env_config = {"scenario": scenario, "scenario_overrides": scenario_overrides or {}}
+    return (PPOConfig()
+            .environment("omniform_env", env_config=env_config)
+            .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *args, **kwargs: "shared")
+            .env_runners(num_env_runners=num_env_runners)
+            .training(train_batch_size_per_learner=train_batch_size, minibatch_size=minibatch_size,
+                      num_epochs=num_epochs, lr=lr)
+            .debugging(seed=seed))
+
+
+def main(argv: list[str] | None = None) -> Path:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenario", default="random_leader")
+    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--train-batch-size", type=int, default=4000)
+    parser.add_argument("--minibatch-size", type=int, default=500)
+    parser.add_argument("--num-epochs", type=int, default=10)
+    parser.add_argument("--out", type=Path, default=Path("runs/rllib"))
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scenario key, dotted, value in YAML; repeatable")
+    args = parser.parse_args(argv)
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("ray is needed here: pip install 'omniform_env[rllib]' (in its own environment)") from exc
+
+    overrides = parse_overrides(args.overrides)
+    config = build_config(args.scenario, overrides, args.seed, args.train_batch_size, args.minibatch_size,
+                          args.num_epochs)
+    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    algo = config.build_algo()
+    for i in range(args.iterations):
+        result = algo.train()
+        ret = result.get("env_runners", {}).get("episode_return_mean", float("nan"))
+        print(f"iteration {i + 1}/{args.iterations}: episode return mean {ret:.2f}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = Path(str(algo.save_to_path(str(args.out.resolve() / "checkpoint"))))
+    resolved = {"scenario": args.scenario, "scenario_overrides": overrides, "seed": args.seed,
+                "iterations": args.iterations, "train_batch_size": args.train_batch_size,
+                "minibatch_size": args.minibatch_size, "num_epochs": args.num_epochs}
+    (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    algo.stop()
+    ray.shutdown()
+    print(f"wrote {path}")
+    return path
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
