@@ -21,7 +21,8 @@ from omniform_env.evaluation import (POLICIES, EvalSettings, evaluate, format_ta
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="v_formation", help="scenario name, task id or YAML path")
-    parser.add_argument("--policy", default="reference", choices=sorted(POLICIES))
+    parser.add_argument("--policy", default="reference",
+                        help=f"{', '.join(sorted(POLICIES))}, or a PPO checkpoint folder (see train_ppo.py)")
     parser.add_argument("--obs-mode", default=None, help="observation mode (default: the scenario's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds")
     parser.add_argument("--seed-start", type=int, default=0)

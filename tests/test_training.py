@@ -97,3 +97,8 @@ def test_pretrained_policy_is_small_and_loads():
     ck = load_checkpoint(folder)
     obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
     assert np.isfinite(checkpoint_policy(ck).act(obs)).all()
+
+
+def test_benchmark_script_reports_figures():
+    figures = _script("benchmark_env").main(["--worlds", "1", "4", "--steps", "5"])
+    assert set(figures) == {1, 4} and all(f["follower_steps_per_s"] > 0 for f in figures.values())
