@@ -38,4 +38,8 @@ default:
   checkpoint_freq: 0         # [follower-steps] extra checkpoints/step_<n>/; 0: final and best only
   tensorboard: false         # needs the tensorboard package
 
-random_leader: {}
+random_leader:               # the shipped pretrained policy: 8M follower-steps, ~10 min on 2 cores
+  total_timesteps: 8000000
+  max_minutes: 15
+  lr_final: 1.0e-5
+  eval: {freq: 500000}

@@ -26,13 +26,17 @@ class FormationBatch:
 
     Reward of follower i per step (zero once it has terminated)::
 
-        r_i = -c(|| e_i ||_2) - effort_weight * || a_i ||^2 - termination_penalty * [ends now]
+        r_i = -c(|e_i|) + precision_bonus * exp(-|e_i| / error_scale)
+              - effort_weight * || a_i ||^2 - termination_penalty * [ends now]
 
     with ``e_i`` the true image error of the followed robot (eq. 13's x - x_d,
     y - y_d), ``a_i`` the applied normalised action and ``c`` the scenario's
     ``reward.error_shape``: ``linear`` c(e) = e (default), or ``log``
-    c(e) = log(1 + e / error_scale), which keeps rewarding precision below
-    ``error_scale`` (reward shaping for RL; the metrics never change).
+    c(e) = log(1 + e / error_scale). Both shaping terms reward precision below
+    ``error_scale`` (for RL; the metrics never change). The ``log`` cost is large
+    and negative everywhere, so ending an episode early can pay more than the
+    termination penalty costs; the bounded, positive ``precision_bonus`` does not
+    have that failure.
     """
 
     def __init__(self, scenario: str | Scenario | dict = "v_formation", num_worlds: int = 1,
@@ -85,9 +89,10 @@ class FormationBatch:
         obs = self.obs_model.observe()
         sc = self.scenario
         err = np.linalg.norm(self.image_error(), axis=-1)
-        if sc.error_shape == "log":
-            err = np.log1p(err / sc.error_scale)
-        reward = -err - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
+        cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
+        reward = -cost - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
+        if sc.precision_bonus > 0.0:
+            reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
         reward = np.where(was_alive, reward, 0.0)
         truncated = self.world.step_count >= sc.num_steps
         return obs, reward, ended, truncated
@@ -149,8 +154,8 @@ class FormationEnv(ParallelEnv):
     (the paper's unsaturated V-formation) larger actions are applied as scaled.
     NaN or infinite actions raise ``ValueError`` naming the follower.
 
-    **Reward**: ``-||e|| - effort_weight * ||a||^2`` (or ``-log(1 + ||e|| / error_scale) - ...``
-    with ``reward.error_shape: log``), minus ``termination_penalty``
+    **Reward**: ``-||e|| - effort_weight * ||a||^2`` (shaping options ``reward.error_shape``,
+    ``error_scale``, ``precision_bonus``: see :class:`FormationBatch`), minus ``termination_penalty``
     on the step a follower terminates (see :class:`FormationBatch`).
 
     **Episode end**: truncation of every follower at the scenario's ``duration``;

@@ -164,6 +164,7 @@ class Scenario:
     termination_penalty: float = 0.0
     error_shape: str = "linear"
     error_scale: float = 1e-3
+    precision_bonus: float = 0.0
     terminate_lost: bool = True
     terminate_collision: bool = True
     obs_mode: str = "oracle"
@@ -284,7 +285,7 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     ctrl = _mapping(data.get("controller", {}), "controller", {"k1", "k2"})
     act = _mapping(data.get("actuators", {}), "actuators", {"v_max", "omega_max", "limits"})
     rew = _mapping(data.get("reward", {}), "reward",
-                   {"effort_weight", "termination_penalty", "error_shape", "error_scale"})
+                   {"effort_weight", "termination_penalty", "error_shape", "error_scale", "precision_bonus"})
     error_shape = _string(rew.get("error_shape", "linear"), "reward.error_shape")
     if error_shape not in ERROR_SHAPES:
         raise ScenarioError(f"reward.error_shape must be one of {', '.join(ERROR_SHAPES)}, got {error_shape!r}")
@@ -322,6 +323,7 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
                                     low=0.0),
         error_shape=error_shape,
         error_scale=_number(rew.get("error_scale", 1e-3), "reward.error_scale", low=0.0, low_open=True),
+        precision_bonus=_number(rew.get("precision_bonus", 0.0), "reward.precision_bonus", low=0.0),
         terminate_lost=_boolean(term.get("lost", True), "termination.lost"),
         terminate_collision=_boolean(term.get("collision", True), "termination.collision"),
         obs_mode=_string(data.get("obs_mode", "oracle"), "obs_mode"),

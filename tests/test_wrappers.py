@@ -148,3 +148,21 @@ def test_single_follower_view_others_run_the_reference():
         assert reward == pytest.approx(env_rew["follower_1"], abs=1e-6)
     with pytest.raises(ValueError, match="learner"):
         SingleFollowerEnv("random_leader", learner=2)
+
+
+def test_reward_shaping_keys_of_the_scenario():
+    a = np.zeros((1, 2, 2))
+    plain = FormationBatch("random_leader", 1, reward={"effort_weight": 0.0})
+    plain.reset(seed=0)
+    _, r_lin, _, _ = plain.step(a)
+    err = np.linalg.norm(plain.image_error(), axis=-1)
+    np.testing.assert_allclose(r_lin, -err)
+    shaped = FormationBatch("random_leader", 1, reward={"effort_weight": 0.0, "error_shape": "log",
+                                                        "error_scale": 1e-3, "precision_bonus": 2.0})
+    shaped.reset(seed=0)
+    _, r_log, _, _ = shaped.step(a)
+    np.testing.assert_allclose(r_log, -np.log1p(err / 1e-3) + 2.0 * np.exp(-err / 1e-3))
+    with pytest.raises(ValueError, match="reward.error_shape"):
+        FormationBatch("random_leader", 1, reward={"error_shape": "square"})
+    with pytest.raises(ValueError, match="reward.precision_bonus"):
+        FormationBatch("random_leader", 1, reward={"precision_bonus": -1.0})
