@@ -38,7 +38,9 @@ default:
   checkpoint_freq: 0         # [follower-steps] extra checkpoints/step_<n>/; 0: final and best only
   tensorboard: false         # needs the tensorboard package
 
-random_leader:               # the shipped pretrained policy: 8M follower-steps, ~10 min on 2 cores
+random_leader:               # the shipped pretrained policy: 8M follower-steps, ~9 min on 2 cores
+  scenario_overrides:        # reward shaping: + exp(-|e| / 1e-4) per step rewards precision below 1e-4
+    reward: {precision_bonus: 1.0, error_scale: 1.0e-4}
   total_timesteps: 8000000
   max_minutes: 15
   lr_final: 1.0e-5
