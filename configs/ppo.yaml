@@ -9,7 +9,7 @@ default:
   max_minutes: null          # stop earlier at this wall-clock budget
   seed: 0
   device: cpu
-  torch_threads: 1          # 2 threads on 2 cores was 8x slower (contention with env stepping)
+  torch_threads: 1          # 2 threads: ~8x slower when another process holds a core; ~equal when idle
   lr_final: null             # set: learning rate decays linearly from ppo.learning_rate to this
   normalize:                 # VecNormalize, saved with every checkpoint (vecnormalize.pkl)
     obs: true

@@ -344,11 +344,13 @@ def plot_traces(traces: dict[str, list[Trace]], env: FormationEnv, out_dir: Path
     files = []
 
     fig, ax = plt.subplots(figsize=(7, 6))
+    # leaders move the same in every run of a seed: draw them once, from the longest episode
+    longest = max(range(len(traces)), key=lambda k: len(list(traces.values())[k][0].poses))
     for k, (label, trs) in enumerate(traces.items()):
         tr = trs[0]
         for j in range(tr.poses.shape[1]):
             colour = "tab:red" if j < L else follower_colour(j - L)
-            if j < L and k > 0:
+            if j < L and k != longest:
                 continue
             ax.plot(tr.poses[:, j, 0], tr.poses[:, j, 1], styles[k % 4], color=colour, lw=1.2,
                     label=f"{names[j]}" + (f" ({label})" if len(traces) > 1 and j >= L else ""))

@@ -51,7 +51,9 @@ def test_train_ppo_writes_checkpoints_with_resolved_config(trained):
     for name in ("final", "best"):
         assert {"model.zip", "vecnormalize.pkl", "config.yaml"} <= {p.name for p in (trained / name).iterdir()}
     cfg = yaml.safe_load((trained / "final" / "config.yaml").read_text())
-    assert cfg["seed"] == 3 and cfg["total_timesteps"] == 512 and cfg["scenario_overrides"] == {"duration": 3.0}
+    assert cfg["seed"] == 3 and cfg["total_timesteps"] == 512
+    # the flag's override is merged into the random_leader block's scenario overrides
+    assert cfg["scenario_overrides"] == {"reward": {"precision_bonus": 1.0, "error_scale": 1e-4}, "duration": 3.0}
     assert cfg["checkpoint"]["timesteps"] >= 512
     history = json.loads((trained / "evaluations.json").read_text())
     assert history["reference"]["success_rate"] == 1.0
