@@ -1,13 +1,16 @@
 """RL adapters over :class:`~omniform_env.env.FormationBatch`: an SB3 VecEnv, a SuperSuit route, single-agent views.
 
-=====================  =====================================================================
-Adapter                What learns
-=====================  =====================================================================
-:class:`SB3VecEnv`     one shared policy; one VecEnv slot per follower per world (W * F slots)
-:func:`supersuit_vec_env`  the same, built the SuperSuit way from the PettingZoo env
-:class:`CentralisedFormationEnv`  one Gymnasium agent commands every follower (obs F*D, act 2F)
-:class:`SingleFollowerEnv`  one follower learns; the others run the reference policy, eq. (13)
-=====================  =====================================================================
+=================================  ==============================================================
+Adapter                            What learns
+=================================  ==============================================================
+:class:`SB3VecEnv`                 one shared policy; one VecEnv slot per follower per world
+:func:`supersuit_vec_env`          the same, built the SuperSuit way from the PettingZoo env
+:class:`CentralisedFormationEnv`   one Gymnasium agent commands every follower (obs F*D, act 2F)
+:class:`SingleFollowerEnv`         one follower learns; the others run the reference, eq. (13)
+=================================  ==============================================================
+
+The Gymnasium views are registered as ``gymnasium.make("omniform_env/<Task>-v0", view=...)``
+(:mod:`omniform_env.registration`).
 
 **Dead follower slots.** A VecEnv slot must return an observation and a reward
 on every step, so a follower that has terminated while its world runs on would
