@@ -105,7 +105,11 @@ class FeedbackLinearizationPolicy:
                               est["leader_term"], est["valid"], head[:, HEADER_FIELDS["last_command"]])
 
     def act(self, obs) -> np.ndarray:
-        """Normalised actions ``(..., 2)`` float32 from summary observations ``(..., 15)``."""
+        """Normalised actions ``(..., 2)`` float32 from summary ``(..., 15)`` or features observations.
+
+        Features observations go through the shared :class:`~omniform_env.vision.VisionPipeline`
+        first (its trackers keep state between calls: one row per follower, in order).
+        """
         o = np.asarray(obs, dtype=np.float64)
         if self.vision is not None and o.shape[-1] == self.features_size and o.shape[-1] != SUMMARY_SIZE:
             lead = o.shape[:-1]

@@ -101,6 +101,9 @@ def test_pretrained_policy_is_small_and_loads():
     assert np.isfinite(checkpoint_policy(ck).act(obs)).all()
 
 
-def test_benchmark_script_reports_figures():
-    figures = _script("benchmark_env").main(["--worlds", "1", "4", "--steps", "5"])
+def test_benchmark_script_reports_figures(tmp_path):
+    figures = _script("benchmark_env").main(["--worlds", "1", "4", "--steps", "5", "--out", str(tmp_path)])
     assert set(figures) == {1, 4} and all(f["follower_steps_per_s"] > 0 for f in figures.values())
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["config"]["worlds"] == [1, 4] and saved["config"]["obs_mode"] == "oracle"
+    assert saved["figures"]["4"]["follower_steps_per_s"] == figures[4]["follower_steps_per_s"]
