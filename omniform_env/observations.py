@@ -29,7 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .camera import interaction_matrices
-from .vision import (HEADER_FIELDS, HEADER_SIZE, SENSOR_DEFAULTS, FeatureSensor, SensorConfig,
+from .vision import (HEADER_FIELDS, HEADER_SIZE, FeatureSensor, SensorConfig,
                      VisionPipeline, features_layout)
 from .world import FormationWorld
 
@@ -71,13 +71,12 @@ def summary_vector(pixel, flow, own_motion, desired, leader_term, valid, last_co
 class ObservationModel:
     """Base class of an observation mode (see the module docstring).
 
-    Subclasses set ``name`` and ``sensor_keys`` (the ``sensor`` config keys they
-    read) and implement ``observation_size`` and ``observe``.
+    Subclasses set ``name`` and implement ``observation_size`` and ``observe``;
+    the ``sensor`` block they get is already validated (:class:`~omniform_env.vision.SensorConfig`).
     """
 
     name: str = ""
     summary_layout: bool = False  # True when observe() returns the summary layout above
-    sensor_keys: frozenset[str] = frozenset()
 
     def __init__(self, world: FormationWorld, sensor: dict | None = None):
         self.world = world
@@ -133,18 +132,15 @@ OBSERVATION_MODES: dict[str, type[ObservationModel]] = {
 }
 
 
-def sensor_keys() -> set[str]:
-    """Every ``sensor`` config key some registered mode reads."""
-    return set().union(*(m.sensor_keys for m in OBSERVATION_MODES.values()))
-
-
 def make_observation_model(mode: str, world: FormationWorld, sensor: dict | None = None) -> ObservationModel:
-    """Build the observation mode ``mode``; unknown modes and sensor keys raise ``ValueError``."""
+    """Build the observation mode ``mode``; unknown modes and bad sensor keys or values raise ``ValueError``.
+
+    The ``sensor`` block is validated whatever the mode, so a typo in it is caught
+    even where the oracle mode would not read it.
+    """
     if mode not in OBSERVATION_MODES:
         raise ValueError(f"unknown obs_mode {mode!r} (available: {', '.join(OBSERVATION_MODES)})")
-    unknown = sorted(set(sensor or {}) - sensor_keys())
-    if unknown:
-        raise ValueError(f"unknown key sensor.{unknown[0]} (allowed: {', '.join(sorted(sensor_keys())) or 'none'})")
+    SensorConfig.from_dict(sensor or {})
     return OBSERVATION_MODES[mode](world, sensor)
 
 
@@ -154,7 +150,6 @@ def make_observation_model(mode: str, world: FormationWorld, sensor: dict | None
 class _VisionObservation(ObservationModel):
     """Shared set-up of the modes built on the simulated feature tracker (:mod:`omniform_env.vision`)."""
 
-    sensor_keys = frozenset(SENSOR_DEFAULTS)
 
     def __init__(self, world: FormationWorld, sensor: dict | None = None):
         super().__init__(world, sensor)

@@ -106,6 +106,7 @@ def test_make_accepts_names_ids_paths_and_overrides(tmp_path, base):
     (lambda: omniform_env.make("v_formation", obs_mode="xray"), r"unknown obs_mode 'xray'"),
     (lambda: omniform_env.make("v_formation", render_mode="ascii"), r"unknown render_mode 'ascii'"),
     (lambda: omniform_env.make("v_formation", sensor={"bogus_knob": 1}), r"sensor\.bogus_knob"),
+    (lambda: omniform_env.make("v_formation", sensor={"window": 0}), r"sensor\.window"),
     (lambda: pettingzoo.make("parallel", "omniform_env/VFormation-v0", dt=0), r"dt must be > 0"),
 ])
 def test_bad_make_arguments_name_the_problem(call, pattern):
