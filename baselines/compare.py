@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> dict:
         scenario, overrides = args.scenario, parse_overrides(args.overrides)
     obs_mode = args.obs_mode or ck.config.get("obs_mode")
     env = make(scenario, obs_mode=obs_mode, **overrides)
-    policies = {"reference": make_policy("reference", env), "ppo": checkpoint_policy(ck)}
+    policies = {"reference": make_policy("reference", env), "ppo": checkpoint_policy(ck, env=env)}
     settings = EvalSettings(transient=args.transient)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = compare(env, policies, seeds, settings, progress=True)

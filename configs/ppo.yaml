@@ -11,6 +11,7 @@ default:
   device: cpu
   torch_threads: 1          # 2 threads: ~8x slower when another process holds a core; ~equal when idle
   lr_final: null             # set: learning rate decays linearly from ppo.learning_rate to this
+  residual_scale: null       # set: residual policy, applied action = eq. (13)'s + residual_scale * PPO's
   normalize:                 # VecNormalize, saved with every checkpoint (vecnormalize.pkl)
     obs: true
     reward: true

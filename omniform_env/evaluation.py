@@ -183,15 +183,22 @@ class SB3Policy:
         model: anything with SB3's ``predict(obs (n, D), deterministic=...)``.
         normalizer: a ``VecNormalize`` (its ``normalize_obs`` is applied) or None.
         deterministic: use the mean action (default) rather than a sample.
+        reference, residual_scale: for a residual policy, the action is
+            ``reference.act(obs) + residual_scale * model's action`` (as in training).
 
     :meth:`act` maps observations ``(..., D)`` to actions ``(..., 2)``; calling
     the policy on a dict of observations returns the dict of actions.
     """
 
-    def __init__(self, model, normalizer=None, deterministic: bool = True):
+    def __init__(self, model, normalizer=None, deterministic: bool = True, reference=None,
+                 residual_scale: float | None = None):
+        if (reference is None) != (residual_scale is None):
+            raise ValueError("a residual policy needs both reference and residual_scale")
         self.model = model
         self.normalizer = normalizer
         self.deterministic = deterministic
+        self.reference = reference
+        self.residual_scale = residual_scale
 
     def act(self, obs) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
@@ -199,7 +206,12 @@ class SB3Policy:
         if self.normalizer is not None:
             flat = self.normalizer.normalize_obs(flat)
         actions, _ = self.model.predict(flat, deterministic=self.deterministic)
-        return np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
+        actions = np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
+        if self.reference is not None:
+            from .wrappers import residual_action
+
+            actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)
+        return actions
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
@@ -223,7 +235,7 @@ def make_policy(name: str, env: FormationEnv) -> Callable:
     if Path(name).is_dir():
         from .training import checkpoint_policy
 
-        return checkpoint_policy(name)
+        return checkpoint_policy(name, env=env)
     raise ValueError(f"unknown policy {name!r} (available: {', '.join(POLICIES)}, or a checkpoint folder)")
 
 

@@ -49,6 +49,7 @@ PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
+    "residual_scale",
 }
 _SUB_KEYS = {
     "normalize": {"obs", "reward", "clip_obs"},
@@ -74,6 +75,9 @@ def _check_config(cfg: dict) -> dict:
     for key in ("num_worlds", "total_timesteps"):
         if not isinstance(cfg.get(key), int) or isinstance(cfg.get(key), bool) or cfg[key] < 1:
             raise ScenarioError(f"{key} must be a positive integer, got {cfg.get(key)!r}")
+    rs = cfg.get("residual_scale")
+    if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (int, float)) or not 0 < rs < math.inf):
+        raise ScenarioError(f"residual_scale must be a positive number or null, got {rs!r}")
     if cfg.get("policy", {}).get("activation", "tanh") not in _ACTIVATIONS:
         raise ScenarioError(f"policy.activation must be one of {', '.join(_ACTIVATIONS)}, "
                             f"got {cfg['policy']['activation']!r}")
@@ -104,7 +108,7 @@ def make_training_env(cfg: dict, num_worlds: int | None = None):
     from .wrappers import make_sb3_vec_env
 
     venv = make_sb3_vec_env(cfg["scenario"], num_worlds or cfg["num_worlds"], cfg.get("obs_mode"),
-                            **(cfg.get("scenario_overrides") or {}))
+                            residual_scale=cfg.get("residual_scale"), **(cfg.get("scenario_overrides") or {}))
     norm = cfg.get("normalize", {})
     if norm.get("obs") or norm.get("reward"):
         from stable_baselines3.common.vec_env import VecNormalize
@@ -195,10 +199,21 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
     return Checkpoint(model, normalizer, cfg, folder)
 
 
-def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True) -> SB3Policy:
-    """A harness policy (dict of observations -> dict of actions) from a checkpoint."""
+def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True, env=None) -> SB3Policy:
+    """A harness policy (dict of observations -> dict of actions) from a checkpoint.
+
+    A residual checkpoint (config ``residual_scale``) adds its learned action to
+    eq. (13)'s, taken with the gains and actuator scale of ``env`` (the environment
+    it will run in; default: the checkpoint's training scenario).
+    """
     ck = folder if isinstance(folder, Checkpoint) else load_checkpoint(folder)
-    return SB3Policy(ck.model, ck.normalizer, deterministic=deterministic)
+    reference = None
+    if ck.config.get("residual_scale") is not None:
+        from .policies import FeedbackLinearizationPolicy
+
+        reference = FeedbackLinearizationPolicy(env if env is not None else _eval_env(ck.config))
+    return SB3Policy(ck.model, ck.normalizer, deterministic=deterministic, reference=reference,
+                     residual_scale=ck.config.get("residual_scale"))
 
 
 def _eval_env(cfg: dict):
@@ -249,7 +264,9 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     best = {"key": (math.inf, math.inf)}
 
     def evaluate_now() -> None:
-        policy = SB3Policy(model, venv if hasattr(venv, "obs_rms") else None, deterministic=True)
+        policy = SB3Policy(model, venv if hasattr(venv, "obs_rms") else None, deterministic=True,
+                           reference=FeedbackLinearizationPolicy(eval_env) if cfg.get("residual_scale") else None,
+                           residual_scale=cfg.get("residual_scale"))
         res, _ = evaluate(eval_env, policy, seeds, settings)
         score = dict(_score(res), timesteps=int(model.num_timesteps))
         err = score["image_error_after_transient"]

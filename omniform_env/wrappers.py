@@ -48,6 +48,7 @@ from .world import TERMINATION_REASONS
 __all__ = [
     "SB3VecEnv",
     "make_sb3_vec_env",
+    "residual_action",
     "EndWorldOnTermination",
     "supersuit_vec_env",
     "CentralisedFormationEnv",
@@ -55,6 +56,12 @@ __all__ = [
     "single_agent_env",
     "VIEWS",
 ]
+
+
+def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, actions: np.ndarray,
+                    scale: float) -> np.ndarray:
+    """Residual policy action: eq. (13)'s normalised action plus ``scale`` times the learned one."""
+    return reference.act(obs).astype(np.float64) + scale * np.asarray(actions, dtype=np.float64)
 
 
 def make_sb3_vec_env(scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
@@ -96,7 +103,9 @@ class _SB3VecEnvBody:
     """
 
     def __init__(self, scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
-                 obs_mode: str | None = None, **overrides: Any):
+                 obs_mode: str | None = None, residual_scale: float | None = None, **overrides: Any):
+        if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale > 0):
+            raise ValueError(f"residual_scale must be a positive number or None, got {residual_scale!r}")
         if isinstance(scenario, FormationBatch):
             if overrides or obs_mode is not None:
                 raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
@@ -111,6 +120,10 @@ class _SB3VecEnvBody:
         self._ep_return = np.zeros((W, F))
         self._ep_length = np.zeros(W, dtype=np.int64)
         self._pending_seed: int | None = None
+        # residual learning: the applied action is eq. (13)'s plus residual_scale * the agent's
+        self.residual_scale = None if residual_scale is None else float(residual_scale)
+        self.reference = FeedbackLinearizationPolicy(batch) if residual_scale is not None else None
+        self._obs = np.zeros((W, F, self.observation_space.shape[0]))
 
     # ------------------------------------------------------------------ VecEnv API
 
@@ -124,7 +137,7 @@ class _SB3VecEnvBody:
         if seed is not None:
             self.seed(seed)
         seed, self._pending_seed = self._pending_seed, None
-        obs = self.batch.reset(seed=seed)
+        obs = self._obs = self.batch.reset(seed=seed)
         self._ep_return[:] = 0.0
         self._ep_length[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -132,6 +145,8 @@ class _SB3VecEnvBody:
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_worlds, self.num_followers, 2)
+        if self.reference is not None:
+            self._actions = residual_action(self.reference, self._obs, self._actions, self.residual_scale)
 
     def step_wait(self):
         b = self.batch
@@ -153,8 +168,10 @@ class _SB3VecEnvBody:
                 info["TimeLimit.truncated"] = not bool(ended[w, f])
                 info["episode"] = {"r": float(self._ep_return[w, f]), "l": int(self._ep_length[w]), "t": 0.0}
             infos.append(info)
+        self._obs = obs
         if world_done.any():
-            flat_obs = self._flat(b.reset(mask=world_done))
+            self._obs = b.reset(mask=world_done)
+            flat_obs = self._flat(self._obs)
             self._ep_return[world_done] = 0.0
             self._ep_length[world_done] = 0
         return flat_obs, reward.reshape(-1).astype(np.float32), done, infos

@@ -107,3 +107,22 @@ def test_benchmark_script_reports_figures(tmp_path):
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["config"]["worlds"] == [1, 4] and saved["config"]["obs_mode"] == "oracle"
     assert saved["figures"]["4"]["follower_steps_per_s"] == figures[4]["follower_steps_per_s"]
+
+
+def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
+    """A residual checkpoint acts as eq. (13) + scale * PPO, in the environment it runs in."""
+    out = tmp_path / "residual"
+    _script("train_ppo").main(TINY + ["--out", str(out), "--set", "residual_scale=0.05"])
+    ck = load_checkpoint(out)
+    assert ck.config["residual_scale"] == 0.05
+    env = FormationEnv("random_leader")
+    obs = env.batch.reset(seed=0)[0]
+    policy = checkpoint_policy(ck, env=env)
+    plain = checkpoint_policy(ck, env=env)
+    plain.reference, plain.residual_scale = None, None  # the bare PPO output
+    from omniform_env.policies import FeedbackLinearizationPolicy
+
+    expected = FeedbackLinearizationPolicy(env).act(obs) + 0.05 * plain.act(obs)
+    np.testing.assert_allclose(policy.act(obs), expected, atol=1e-6)
+    with pytest.raises(ScenarioError, match="residual_scale"):
+        load_train_config("random_leader", overrides={"residual_scale": 0})

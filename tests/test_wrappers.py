@@ -166,3 +166,25 @@ def test_reward_shaping_keys_of_the_scenario():
         FormationBatch("random_leader", 1, reward={"error_shape": "square"})
     with pytest.raises(ValueError, match="reward.precision_bonus"):
         FormationBatch("random_leader", 1, reward={"precision_bonus": -1.0})
+
+
+def test_residual_vec_env_with_zero_actions_runs_the_reference():
+    """residual_scale: applied action = eq. (13)'s + scale * agent's; zero agent actions = the reference."""
+    venv = make_sb3_vec_env("random_leader", 2, residual_scale=0.05)
+    obs = venv.reset(seed=1)
+    batch = FormationBatch("random_leader", 2)
+    ref_obs = batch.reset(seed=1)
+    policy = FeedbackLinearizationPolicy(batch)
+    for _ in range(5):
+        obs, *_ = venv.step(np.zeros((4, 2), np.float32))
+        ref_obs, *_ = batch.step(policy.act(ref_obs))
+    np.testing.assert_allclose(obs, ref_obs.reshape(4, 15).astype(np.float32), atol=1e-6)
+    # a non-zero agent action moves the command by scale * action (limits 1.5: 0.05 * 1.0 * 1.5)
+    venv.reset(seed=1)
+    batch.reset(seed=1)
+    expected = policy.act(batch.obs_model.observe()).astype(np.float64) + 0.05
+    venv.step(np.ones((4, 2), np.float32))
+    np.testing.assert_allclose(venv.batch.world.follower_inputs().reshape(4, 2),
+                               np.clip(expected, -1, 1).reshape(4, 2) * 1.5, atol=1e-9)
+    with pytest.raises(ValueError, match="residual_scale"):
+        make_sb3_vec_env("random_leader", 2, residual_scale=-1.0)
