@@ -96,6 +96,10 @@ class _SB3VecEnvBody:
     ``terminal_observation`` (and ``TimeLimit.truncated`` for truncations), plus
     SB3's ``episode`` record ``{"r", "l", "t"}`` per slot.
 
+    Residual learning: with ``residual_scale`` set, the action applied to follower
+    i is ``a_ref + residual_scale * a_i``, ``a_ref`` the reference policy's (eq. 13)
+    on the same observation, so an agent that outputs zeros is the reference.
+
     Seeding: ``seed(s)`` (what ``PPO(..., seed=s)`` calls) or ``reset(seed=s)``
     reseed the batch's generator; every later autoreset draws from it, so a run
     is a function of ``s``. ``infos`` also carry the ground-truth
