@@ -91,12 +91,13 @@ def test_compare_runs_side_by_side(trained, tmp_path):
     assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
 
 
-def test_pretrained_policy_is_small_and_loads():
-    folder = ROOT / "baselines" / "pretrained" / "ppo_random_leader"
-    if not (folder / "model.zip").is_file():
-        pytest.skip("no pretrained policy shipped")
+@pytest.mark.parametrize("name, residual", [("ppo_random_leader", None), ("ppo_residual_random_leader", 0.05)])
+def test_pretrained_policy_is_small_and_loads(name, residual):
+    folder = ROOT / "baselines" / "pretrained" / name
+    assert (folder / "model.zip").is_file() and (folder / "config.yaml").is_file()
     assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000
     ck = load_checkpoint(folder)
+    assert ck.config.get("residual_scale") == residual
     obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
     assert np.isfinite(checkpoint_policy(ck).act(obs)).all()
 
