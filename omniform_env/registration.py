@@ -24,12 +24,10 @@ __all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids"]
 NAMESPACE = "omniform_env"
 
 
-def _tasks() -> dict[str, str]:
-    """Registered id (``VFormation-v0``) -> scenario name, one per shipped scenario file."""
-    return {load_scenario(name).task_id: name for name in scenario_files()}
+_SHIPPED: dict[str, Scenario] = {name: load_scenario(name) for name in scenario_files()}
 
-
-TASKS: dict[str, str] = _tasks()
+TASKS: dict[str, str] = {sc.task_id: name for name, sc in _SHIPPED.items()}
+"""Registered id (``VFormation-v0``) -> scenario name, one per shipped scenario file."""
 
 
 def task_ids() -> list[str]:
@@ -47,7 +45,7 @@ def register_all() -> None:
                                 kwargs={"scenario": name})
         if full not in gymnasium.registry:
             gymnasium.register(full, entry_point="omniform_env.wrappers:single_agent_env",
-                               kwargs={"scenario": name}, max_episode_steps=load_scenario(name).num_steps)
+                               kwargs={"scenario": name}, max_episode_steps=_SHIPPED[name].num_steps)
 
 
 def make(scenario: str | Path | dict | Scenario = "v_formation", **kwargs: Any):
