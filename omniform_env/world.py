@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import desired_pixel, image_radius_to_ground_distance, interaction_matrices, project
+from .camera import desired_pixel, image_radius_to_ground_distance, project
 from .kinematics import integrate_unicycle, leader_input, relative_position
 from .scenario import Scenario
 
@@ -171,8 +171,7 @@ class FormationWorld:
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
         self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
-        self._followed_pixel = project(np.concatenate(
-            [self._followed_xy, np.full(self._followed_xy.shape[:-1] + (1,), self.z_ground)], axis=-1))
+        self._followed_pixel = project(self.followed_point())
         self._followed_xy.flags.writeable = False  # shared with callers: read-only
         self._followed_pixel.flags.writeable = False
 
@@ -197,12 +196,6 @@ class FormationWorld:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
         return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
                             self.inputs[:, self.parent])
-
-    def followed_flow(self) -> np.ndarray:
-        """Exact image velocity of the followed robot, eq. (12) with the last step's inputs."""
-        p = self.followed_pixel()
-        H, G = interaction_matrices(p, self.z_ground)
-        return (H @ self.follower_inputs()[..., None] + G @ self.external_input()[..., None])[..., 0]
 
     def update_terminations(self) -> np.ndarray:
         """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""

@@ -270,7 +270,7 @@ def test_segmented_mode_partial_reset_in_a_batch():
 class _NoAssociation:
     """World view for the observation model that refuses the followed robot's true image/motion."""
 
-    forbidden = {"followed_pixel", "followed_point", "followed_position", "followed_flow", "external_input"}
+    forbidden = {"followed_pixel", "followed_point", "followed_position", "external_input"}
 
     def __init__(self, world):
         self._world = world
