@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import yaml
 
 from .evaluation import EvalSettings, SB3Policy, _jsonable, evaluate

@@ -1,25 +1,16 @@
 """Smoke test: baselines/evaluate.py runs for real on a tiny budget and writes what it says."""
 
-import importlib.util
 import json
-import math
-from pathlib import Path
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+from baseline_scripts import load_baseline
 
-
-def load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "baselines" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_evaluate_script_writes_results_config_and_plots(tmp_path, capsys):
-    evaluate = load_script("evaluate")
+    evaluate = load_baseline("evaluate")
     results = evaluate.main(["--scenario", "v_formation", "--seeds", "2", "--out", str(tmp_path),
                              "--set", "duration=12.0", "--transient", "9"])
     out = capsys.readouterr().out
@@ -36,7 +27,7 @@ def test_evaluate_script_writes_results_config_and_plots(tmp_path, capsys):
 
 
 def test_evaluate_script_zero_policy_and_bad_override(tmp_path):
-    evaluate = load_script("evaluate")
+    evaluate = load_baseline("evaluate")
     results = evaluate.main(["--scenario", "random_leader", "--policy", "zero", "--seeds", "1",
                              "--out", str(tmp_path), "--no-plots", "--set", "duration=20.0"])
     # standing still loses the leader: the harness counts the termination

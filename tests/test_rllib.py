@@ -2,26 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("ray.rllib")
 
-ROOT = Path(__file__).resolve().parents[1]
+from baseline_scripts import load_baseline  # noqa: E402
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("train_rllib", ROOT / "baselines" / "train_rllib.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_rllib_env_ends_mixed_episodes():
-    env = _script().make_rllib_env({"scenario": "random_leader", "scenario_overrides": {"termination": {"collision": False}}})
+    env = load_baseline("train_rllib").make_rllib_env({"scenario": "random_leader", "scenario_overrides": {"termination": {"collision": False}}})
     env.reset(seed=1)
     for _ in range(200):
         obs, rew, term, trunc, infos = env.step({"follower_0": np.array([-1.0, 0.0], np.float32),
@@ -32,6 +24,6 @@ def test_rllib_env_ends_mixed_episodes():
 
 
 def test_train_rllib_smoke(tmp_path):
-    path = _script().main(["--iterations", "1", "--train-batch-size", "400", "--minibatch-size", "100",
+    path = load_baseline("train_rllib").main(["--iterations", "1", "--train-batch-size", "400", "--minibatch-size", "100",
                            "--num-epochs", "1", "--out", str(tmp_path), "--set", "duration=2.0"])
     assert path.exists() and (tmp_path / "config.yaml").is_file()

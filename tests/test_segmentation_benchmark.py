@@ -1,22 +1,13 @@
 """Smoke test: baselines/segmentation_benchmark.py for real on a tiny budget."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import yaml
 
+from baseline_scripts import load_baseline
 from omniform_env.synthetic import resolve_benchmark_config, segmentation_benchmark
 
-SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "segmentation_benchmark.py"
-
-
-def _load_script():
-    spec = importlib.util.spec_from_file_location("segmentation_benchmark", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_segmentation_benchmark_smoke(tmp_path):
@@ -24,7 +15,7 @@ def test_segmentation_benchmark_smoke(tmp_path):
     cfg = {"seeds": 1, "scene": {"n_background": 80, "points_per_robot": 10},
            "sweeps": {"flow_noise": [0.0, 0.01], "n_robots": [1, 3]}}
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(cfg))
-    result = _load_script().main(["--config", str(tmp_path / "tiny.yaml"), "--out", str(tmp_path / "out"),
+    result = load_baseline("segmentation_benchmark").main(["--config", str(tmp_path / "tiny.yaml"), "--out", str(tmp_path / "out"),
                                   "--set", "scene.num_frames=4"])
     saved = json.loads((tmp_path / "out" / "results.json").read_text())
     assert saved["config"]["scene"]["num_frames"] == 4 and saved["config"]["seeds"] == 1
@@ -51,7 +42,7 @@ def test_benchmark_best_method_meets_issue_target():
 
 
 def test_shipped_benchmark_config_resolves():
-    module = _load_script()
+    module = load_baseline("segmentation_benchmark")
     cfg = resolve_benchmark_config(yaml.safe_load(module.DEFAULT_CONFIG.read_text()))
     assert cfg["scene"]["num_frames"] == 5 and cfg["scene"]["n_robots"] == 2
     assert set(cfg["methods"]) == {"paper", "shape_interaction", "ego_consensus"}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -17,23 +16,18 @@ from omniform_env import FormationEnv  # noqa: E402
 from omniform_env.scenario import ScenarioError  # noqa: E402
 from omniform_env.training import checkpoint_policy, load_checkpoint, load_train_config  # noqa: E402
 
+from baseline_scripts import load_baseline  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--total-timesteps", "512", "--num-worlds", "2", "--eval-freq", "0", "--no-progress",
         "--set", "ppo.n_steps=64", "--set", "ppo.batch_size=128", "--set", "ppo.n_epochs=1",
         "--set", "eval.seeds=1", "--set", "scenario_overrides.duration=3.0"]
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "baselines" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ppo")
-    _script("train_ppo").main(TINY + ["--out", str(out), "--seed", "3"])
+    load_baseline("train_ppo").main(TINY + ["--out", str(out), "--seed", "3"])
     return out
 
 
@@ -75,14 +69,14 @@ def test_checkpoint_loads_back_bit_identically(trained, tmp_path):
 
 
 def test_training_is_reproducible_from_its_seed(trained, tmp_path):
-    _script("train_ppo").main(TINY + ["--out", str(tmp_path), "--seed", "3"])
+    load_baseline("train_ppo").main(TINY + ["--out", str(tmp_path), "--seed", "3"])
     a = load_checkpoint(trained).model.policy.state_dict()
     b = load_checkpoint(tmp_path).model.policy.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_compare_runs_side_by_side(trained, tmp_path):
-    results = _script("compare").main(["--checkpoint", str(trained), "--seeds", "2", "--out", str(tmp_path)])
+    results = load_baseline("compare").main(["--checkpoint", str(trained), "--seeds", "2", "--out", str(tmp_path)])
     assert set(results) == {"reference", "ppo"}
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["policies"]["reference"]["summary"]["success_rate"] == 1.0
@@ -103,7 +97,7 @@ def test_pretrained_policy_is_small_and_loads(name, residual):
 
 
 def test_benchmark_script_reports_figures(tmp_path):
-    figures = _script("benchmark_env").main(["--worlds", "1", "4", "--steps", "5", "--out", str(tmp_path)])
+    figures = load_baseline("benchmark_env").main(["--worlds", "1", "4", "--steps", "5", "--out", str(tmp_path)])
     assert set(figures) == {1, 4} and all(f["follower_steps_per_s"] > 0 for f in figures.values())
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["config"]["worlds"] == [1, 4] and saved["config"]["obs_mode"] == "oracle"
@@ -113,7 +107,7 @@ def test_benchmark_script_reports_figures(tmp_path):
 def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
     """A residual checkpoint acts as eq. (13) + scale * PPO, in the environment it runs in."""
     out = tmp_path / "residual"
-    _script("train_ppo").main(TINY + ["--out", str(out), "--set", "residual_scale=0.05"])
+    load_baseline("train_ppo").main(TINY + ["--out", str(out), "--set", "residual_scale=0.05"])
     ck = load_checkpoint(out)
     assert ck.config["residual_scale"] == 0.05
     env = FormationEnv("random_leader")
