@@ -41,7 +41,7 @@ def time_batch(scenario: str, num_worlds: int, steps: int, obs_mode: str | None 
 
 def time_vec_env(scenario: str, num_worlds: int, steps: int, obs_mode: str | None = None) -> float:
     """Seconds per SB3VecEnv.step (with autoreset, infos and float32 conversion)."""
-    from omniform_env.wrappers import make_sb3_vec_env
+    from omniform_env.rl import make_sb3_vec_env
 
     venv = make_sb3_vec_env(scenario, num_worlds, obs_mode=obs_mode)
     venv.reset(seed=0)
@@ -54,7 +54,7 @@ def time_vec_env(scenario: str, num_worlds: int, steps: int, obs_mode: str | Non
 
 def time_ppo(scenario: str, threads: int, timesteps: int) -> float:
     """End-to-end PPO follower-steps per second with ``threads`` torch threads."""
-    from omniform_env.training import build_model, load_train_config, make_training_env
+    from omniform_env.rl.training import build_model, load_train_config, make_training_env
 
     cfg = load_train_config(scenario, overrides={"torch_threads": threads})
     venv = make_training_env(cfg)

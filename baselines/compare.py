@@ -23,8 +23,8 @@ from omniform_env import make
 from omniform_env.cli import add_override_argument, parse_overrides
 from omniform_env.evaluation import (EvalSettings, compare, comparison_columns, format_table, make_policy,
                                      plot_traces, save_results)
-from omniform_env.scenario import merge_overrides
-from omniform_env.training import checkpoint_policy, load_checkpoint
+from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
+from omniform_env.sim.scenario import merge_overrides
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -14,8 +14,9 @@ from pathlib import Path
 
 from omniform_env import make
 from omniform_env.cli import add_override_argument, parse_overrides
-from omniform_env.evaluation import (POLICIES, EvalSettings, evaluate, format_table, make_policy, plot_traces,
-                                     save_results, summary_columns)
+from omniform_env.evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, save_results,
+                                     summary_columns)
+from omniform_env.rl import make_policy
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -18,8 +18,8 @@ import sys
 from pathlib import Path
 
 from omniform_env.cli import parse_overrides
-from omniform_env.scenario import merge_overrides
-from omniform_env.training import PPO_CONFIG, load_train_config, train
+from omniform_env.sim.scenario import merge_overrides
+from omniform_env.rl.training import PPO_CONFIG, load_train_config, train
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -5,8 +5,8 @@
 
 Ray RLlib pins its own gymnasium (1.2.2 for Ray 2.60), so install it in a separate
 environment. The env is ``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
-over :class:`~omniform_env.env.FormationEnv`, under the same rule as the SB3 route
-(:class:`~omniform_env.wrappers.EndWorldOnTermination`: a termination ends the
+over :class:`~omniform_env.env.parallel.FormationEnv`, under the same rule as the SB3 route
+(:class:`~omniform_env.rl.EndWorldOnTermination`: a termination ends the
 episode, survivors truncated), and with ``__all__`` set when every follower has
 ended by termination *or* truncation (the stock wrapper only checks each kind
 separately, which never ends an episode that mixes them). Every follower maps
@@ -30,7 +30,7 @@ def make_rllib_env(env_config: dict):
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
     from omniform_env.env import FormationEnv
-    from omniform_env.wrappers import EndWorldOnTermination
+    from omniform_env.rl import EndWorldOnTermination
 
     class FormationRLlibEnv(ParallelPettingZooEnv):
         def step(self, action_dict):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from omniform_env.camera import (back_project_to_ground, desired_pixel, flow, ground_distance_to_image_radius,
+from omniform_env.geometry.camera import (back_project_to_ground, desired_pixel, flow, ground_distance_to_image_radius,
                                  image_radius_to_ground_distance, interaction_determinant, interaction_matrices,
                                  planar_flow, project, projection_depth)
 

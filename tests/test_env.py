@@ -7,8 +7,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import omniform_env
 from omniform_env import FormationBatch, FeedbackLinearizationPolicy
-from omniform_env.camera import interaction_matrices
-from omniform_env.observations import SUMMARY_FIELDS
+from omniform_env.geometry.camera import interaction_matrices
+from omniform_env.env.layouts import SUMMARY_FIELDS
 
 IDS = omniform_env.task_ids()
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from omniform_env.camera import interaction_matrices, project
-from omniform_env.kinematics import (integrate_unicycle, leader_input, relative_pose, relative_position,
+from omniform_env.geometry.camera import interaction_matrices, project
+from omniform_env.geometry.kinematics import (integrate_unicycle, leader_input, relative_pose, relative_position,
                                      relative_velocity, wrap_angle)
 
 BATCHES = [(), (1,), (2, 3)]

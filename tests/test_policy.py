@@ -6,7 +6,7 @@ import pytest
 import omniform_env
 from omniform_env import FeedbackLinearizationPolicy
 from omniform_env.evaluation import run_episode
-from omniform_env.observations import SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
+from omniform_env.env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
 from omniform_env.policies import feedback_linearization
 
 
@@ -87,7 +87,7 @@ def test_closed_loop_error_decays_as_exp_minus_k_t():
 
 
 def test_feedback_linearization_inverts_eq12():
-    from omniform_env.camera import interaction_matrices
+    from omniform_env.geometry.camera import interaction_matrices
 
     rng = np.random.default_rng(0)
     p = rng.uniform(0.2, 0.6, (5, 2))

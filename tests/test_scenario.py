@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 import omniform_env
-from omniform_env.registration import TASKS
-from omniform_env.scenario import ScenarioError, load_scenario, scenario_files
+from omniform_env.env.registration import TASKS
+from omniform_env.sim.scenario import ScenarioError, load_scenario, scenario_files
 
 
 def test_shipped_scenarios_exist():

@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from baseline_scripts import load_baseline
-from omniform_env.synthetic import resolve_benchmark_config, segmentation_benchmark
+from omniform_env.perception.synthetic import resolve_benchmark_config, segmentation_benchmark
 
 
 

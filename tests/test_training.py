@@ -13,8 +13,9 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 
 from omniform_env import FormationEnv  # noqa: E402
-from omniform_env.scenario import ScenarioError  # noqa: E402
-from omniform_env.training import checkpoint_policy, load_checkpoint, load_train_config  # noqa: E402
+from omniform_env.sim.scenario import ScenarioError  # noqa: E402
+from omniform_env.rl.training import load_train_config
+from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint  # noqa: E402
 
 from baseline_scripts import load_baseline  # noqa: E402
 

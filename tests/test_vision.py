@@ -4,12 +4,18 @@ import numpy as np
 import pytest
 
 from omniform_env import FeedbackLinearizationPolicy, make
-from omniform_env.camera import interaction_matrices
+from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.env import FormationBatch
 from omniform_env.perception import static_ground_consensus
-from omniform_env.synthetic import synthetic_flow_scene
-from omniform_env.vision import (HEADER_FIELDS, HEADER_SIZE, SENSOR_DEFAULTS, SensorConfig, VisionPipeline,
-                                 features_layout)
+from omniform_env.perception.synthetic import synthetic_flow_scene
+from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
+from omniform_env.perception.tracker import VisionPipeline
+from omniform_env.vision import SENSOR_DEFAULTS, SensorConfig, point_size
+
+
+def features_layout(cfg):
+    """(K, numbers per point) of a features observation."""
+    return cfg.max_features, point_size(cfg)
 
 EXACT = {"pixel_noise_px": 0.0, "quantization_px": 0.0, "outlier_fraction": 0.0, "dropout": 0.0}
 

@@ -13,7 +13,7 @@ from omniform_env.policies import FeedbackLinearizationPolicy
 pytest.importorskip("stable_baselines3")
 from stable_baselines3 import PPO  # noqa: E402
 
-from omniform_env.wrappers import (CentralisedFormationEnv, SB3VecEnv, SingleFollowerEnv,  # noqa: E402
+from omniform_env.rl import (CentralisedFormationEnv, SB3VecEnv, SingleFollowerEnv,  # noqa: E402
                                    make_sb3_vec_env, supersuit_vec_env)
 
 SHORT = {"duration": 1.0}  # 10 steps at dt 0.1

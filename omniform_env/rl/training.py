@@ -1,35 +1,34 @@
-"""PPO training with parameter sharing over a :class:`~omniform_env.env.FormationBatch` (stable-baselines3).
+"""PPO training with parameter sharing over a :class:`~omniform_env.env.batch.FormationBatch` (stable-baselines3).
 
 Library functions behind ``baselines/train_ppo.py`` and ``baselines/compare.py``:
 
 * :func:`load_train_config`: ``configs/ppo.yaml`` (``default`` merged with the
   scenario's block) plus overrides, validated key by key.
-* :func:`train`: builds the :class:`~omniform_env.wrappers.SB3VecEnv` (optionally
+* :func:`train`: builds the :class:`~omniform_env.rl.vec_env.SB3VecEnv` (optionally
   under ``VecNormalize``), runs PPO with a progress bar and periodic evaluation
   against the reference policy, and writes checkpoints.
-* :func:`load_checkpoint` / :func:`checkpoint_policy`: a checkpoint folder back
-  into a model and a harness policy (:class:`~omniform_env.evaluation.SB3Policy`).
 
-A checkpoint folder holds ``model.zip``, ``vecnormalize.pkl`` (when observations
-or rewards are normalised) and ``config.yaml``, the resolved training config.
+Checkpoints are written and read by :mod:`.checkpoints`.
 stable-baselines3 and torch are imported inside the functions (extra ``train``).
 """
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import yaml
 
-from .evaluation import EvalSettings, SB3Policy, _jsonable, evaluate
-from .rendering import require
-from .scenario import CONFIG_DIR, ScenarioError, load_scenario, merge_overrides
+from ..evaluation.harness import EvalSettings, evaluate
+from ..evaluation.reports import jsonable
+from ..extras import require
+from ..policies.reference import FeedbackLinearizationPolicy
+from ..sim.scenario import CONFIG_DIR, ScenarioError, load_scenario, merge_overrides
+from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, save_checkpoint
+from .vec_env import make_sb3_vec_env
 
 __all__ = [
     "PPO_CONFIG",
@@ -37,10 +36,6 @@ __all__ = [
     "make_training_env",
     "build_model",
     "train",
-    "save_checkpoint",
-    "load_checkpoint",
-    "checkpoint_policy",
-    "Checkpoint",
 ]
 
 PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
@@ -90,7 +85,7 @@ def load_train_config(scenario: str = "random_leader", path: str | Path | None =
     """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
 
     ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
-    unknown keys raise :class:`~omniform_env.scenario.ScenarioError` naming them.
+    unknown keys raise :class:`~omniform_env.sim.scenario.ScenarioError` naming them.
     """
     path = Path(path) if path is not None else PPO_CONFIG
     data = yaml.safe_load(path.read_text()) or {}
@@ -103,9 +98,7 @@ def load_train_config(scenario: str = "random_leader", path: str | Path | None =
 
 
 def make_training_env(cfg: dict, num_worlds: int | None = None):
-    """The :class:`~omniform_env.wrappers.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
-    from .wrappers import make_sb3_vec_env
-
+    """The :class:`~omniform_env.rl.vec_env.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
     venv = make_sb3_vec_env(cfg["scenario"], num_worlds or cfg["num_worlds"], cfg.get("obs_mode"),
                             residual_scale=cfg.get("residual_scale"), **(cfg.get("scenario_overrides") or {}))
     norm = cfg.get("normalize", {})
@@ -137,90 +130,6 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
                policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
 
 
-class LinearSchedule:
-    """``lr0`` at the start to ``lr1`` at the end of training (SB3 calls it with progress remaining 1 -> 0)."""
-
-    def __init__(self, lr0: float, lr1: float):
-        self.lr0, self.lr1 = lr0, lr1
-
-    def __call__(self, progress_remaining: float) -> float:
-        return self.lr1 + (self.lr0 - self.lr1) * progress_remaining
-
-
-def save_checkpoint(model, venv, cfg: dict, folder: Path, extra: dict | None = None) -> Path:
-    """Write ``model.zip``, ``vecnormalize.pkl`` (if any) and the resolved ``config.yaml`` into ``folder``."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    model.save(folder / "model.zip")
-    if isinstance(venv, VecNormalize):
-        venv.save(str(folder / "vecnormalize.pkl"))
-    saved = dict(copy.deepcopy(cfg), checkpoint=dict(extra or {}, timesteps=int(model.num_timesteps)))
-    (folder / "config.yaml").write_text(yaml.safe_dump(saved, sort_keys=False))
-    return folder
-
-
-@dataclass
-class Checkpoint:
-    """A loaded checkpoint: the PPO model, its ``VecNormalize`` (or None) and its config."""
-
-    model: Any
-    normalizer: Any
-    config: dict
-    folder: Path
-
-
-def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
-    """Load a checkpoint folder written by :func:`save_checkpoint` (or by :func:`train`: its ``final/``).
-
-    ``folder`` may be a training run's output folder; its ``final`` checkpoint is used.
-    """
-    require("stable_baselines3", "train")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    folder = Path(folder)
-    if not (folder / "model.zip").is_file() and (folder / "final" / "model.zip").is_file():
-        folder = folder / "final"
-    if not (folder / "model.zip").is_file():
-        raise FileNotFoundError(f"no model.zip in {folder}")
-    cfg = yaml.safe_load((folder / "config.yaml").read_text())
-    model = PPO.load(folder / "model.zip", device=device)
-    normalizer = None
-    if (folder / "vecnormalize.pkl").is_file():
-        from .wrappers import make_sb3_vec_env
-
-        dummy = make_sb3_vec_env(cfg["scenario"], 1, cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
-        normalizer = VecNormalize.load(str(folder / "vecnormalize.pkl"), dummy)
-        normalizer.training = False
-        normalizer.norm_reward = False
-    return Checkpoint(model, normalizer, cfg, folder)
-
-
-def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True, env=None) -> SB3Policy:
-    """A harness policy (dict of observations -> dict of actions) from a checkpoint.
-
-    A residual checkpoint (config ``residual_scale``) adds its learned action to
-    eq. (13)'s, taken with the gains and actuator scale of ``env`` (the environment
-    it will run in; default: the checkpoint's training scenario).
-    """
-    ck = folder if isinstance(folder, Checkpoint) else load_checkpoint(folder)
-    reference = None
-    if ck.config.get("residual_scale") is not None:
-        from .policies import FeedbackLinearizationPolicy
-
-        reference = FeedbackLinearizationPolicy(env if env is not None else _eval_env(ck.config))
-    return SB3Policy(ck.model, ck.normalizer, deterministic=deterministic, reference=reference,
-                     residual_scale=ck.config.get("residual_scale"))
-
-
-def _eval_env(cfg: dict):
-    from .env import FormationEnv
-
-    return FormationEnv(cfg["scenario"], obs_mode=cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
-
-
 def _score(results: dict) -> dict:
     s = results["summary"]
     return {"image_error_after_transient": s["image_error_after_transient"]["mean"],
@@ -239,8 +148,6 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     require("stable_baselines3", "train")
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from .policies import FeedbackLinearizationPolicy
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
@@ -254,7 +161,7 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     ev = cfg.get("eval", {})
     settings = EvalSettings(transient=float(ev.get("transient", EvalSettings.transient)))
     seeds = list(range(int(ev.get("seed_start", 1000)), int(ev.get("seed_start", 1000)) + int(ev.get("seeds", 4))))
-    eval_env = _eval_env(cfg)
+    eval_env = checkpoint_env(cfg)
     reference, _ = evaluate(eval_env, FeedbackLinearizationPolicy(eval_env), seeds, settings)
     ref_score = _score(reference)
     log(f"reference policy on eval seeds {seeds[0]}..{seeds[-1]}: image error after transient "
@@ -272,7 +179,7 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
         ratio = err / ref_score["image_error_after_transient"] if err is not None and math.isfinite(err) else math.nan
         score["ratio_to_reference"] = ratio
         history["evaluations"].append(score)
-        (out / "evaluations.json").write_text(json.dumps(_jsonable(history), indent=2))
+        (out / "evaluations.json").write_text(json.dumps(jsonable(history), indent=2))
         log(f"[{score['timesteps']:>9d} steps] image error after transient {err:.3e} "
             f"({ratio:.2f} x reference), success {score['success_rate']:.2f}, "
             f"terminations {score['terminations']}")
@@ -321,7 +228,7 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     model.learn(total_timesteps=total, callback=Periodic(), progress_bar=False)
     evaluate_now()
     history["wall_seconds"] = time.monotonic() - start
-    (out / "evaluations.json").write_text(json.dumps(_jsonable(history), indent=2))
+    (out / "evaluations.json").write_text(json.dumps(jsonable(history), indent=2))
     final = save_checkpoint(model, venv, cfg, out / "final",
                             extra={"evaluation": history["evaluations"][-1],
                                    "wall_seconds": history["wall_seconds"]})

@@ -4,22 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scenario import Scenario
+from ..extras import require
+from ..sim.scenario import Scenario
 
-__all__ = ["FormationRenderer", "require"]
+__all__ = ["FormationRenderer", "follower_colour"]
 
 FOLLOWER_COLOURS = ["tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
                     "tab:olive", "tab:cyan"]
-
-
-def require(module: str, extra: str):
-    """Import an optional dependency or raise ImportError naming the extra to install."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:
-        raise ImportError(f"{module} is needed here: pip install 'omniform_env[{extra}]'") from exc
 
 
 def follower_colour(i: int) -> str:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import desired_pixel, image_radius_to_ground_distance, project
-from .kinematics import integrate_unicycle, leader_input, relative_position
+from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
+from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from .scenario import Scenario
 
 __all__ = ["FormationWorld", "LOST_HORIZON", "LOST_BLIND", "COLLISION", "TERMINATION_REASONS"]
@@ -25,7 +25,7 @@ _MAX_RANDOM_SEGMENTS = 64
 
 
 class FormationWorld:
-    """Batched leader-follower world of a :class:`~omniform_env.scenario.Scenario`.
+    """Batched leader-follower world of a :class:`~omniform_env.sim.scenario.Scenario`.
 
     Attributes (W worlds, L leaders, F followers, N = L + F robots):
         poses: ``(W, N, 3)`` world poses (X, Y, theta).

@@ -2,7 +2,7 @@
 
 Every task ``<Task>-v0`` of :data:`TASKS` is registered twice from the same list:
 ``pettingzoo.make("parallel", "omniform_env/<Task>-v0")`` (the multi-agent
-:class:`~omniform_env.env.FormationEnv`) and
+:class:`~omniform_env.env.parallel.FormationEnv`) and
 ``gymnasium.make("omniform_env/<Task>-v0", view="centralised" | "single_follower")``
 (:mod:`omniform_env.wrappers`; ``centralised`` by default, ``learner=i`` picks the
 learning follower of the ``single_follower`` view). The Gymnasium ids carry
@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium
 import pettingzoo
 
-from .scenario import Scenario, ScenarioError, load_scenario, scenario_files
+from ..sim.scenario import Scenario, ScenarioError, load_scenario, scenario_files
 
 __all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids"]
 
@@ -41,22 +41,22 @@ def register_all() -> None:
     for tid, name in TASKS.items():
         full = f"{NAMESPACE}/{tid}"
         if full not in registered:
-            pettingzoo.register("parallel", full, entry_point="omniform_env.env:FormationEnv",
+            pettingzoo.register("parallel", full, entry_point="omniform_env.env.parallel:FormationEnv",
                                 kwargs={"scenario": name})
         if full not in gymnasium.registry:
-            gymnasium.register(full, entry_point="omniform_env.wrappers:single_agent_env",
+            gymnasium.register(full, entry_point="omniform_env.rl.views:single_agent_env",
                                kwargs={"scenario": name}, max_episode_steps=_SHIPPED[name].num_steps)
 
 
 def make(scenario: str | Path | dict | Scenario = "v_formation", **kwargs: Any):
-    """Build a :class:`~omniform_env.env.FormationEnv`.
+    """Build a :class:`~omniform_env.env.parallel.FormationEnv`.
 
     ``scenario``: a shipped scenario name (``"v_formation"``), a registered id
     (``"VFormation-v0"`` or ``"omniform_env/VFormation-v0"``), a YAML path, a
     mapping or a Scenario. ``kwargs``: ``obs_mode``, ``render_mode`` and scenario
     overrides; unknown names raise an error that names them.
     """
-    from .env import FormationEnv
+    from .parallel import FormationEnv
 
     if isinstance(scenario, str):
         key = scenario.removeprefix(f"{NAMESPACE}/")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import as_batch
+from ..numerics import as_batch
 
 __all__ = [
     "wrap_angle",
@@ -57,9 +57,12 @@ def integrate_unicycle(poses, inputs, dt: float, substeps: int = 1) -> np.ndarra
 
 
 def relative_position(observer, target) -> np.ndarray:
-    """Target position in the observer's frame, R_f^T (T_l - T_f) of eq. (5): ``(..., 2)``."""
+    """Target position in the observer's frame, R_f^T (T_l - T_f) of eq. (5): ``(..., 2)``.
+
+    ``observer``: poses ``(..., 3)``; ``target``: poses ``(..., 3)`` or points ``(..., 2)``.
+    """
     o = as_batch(observer, 3, "observer")
-    t = as_batch(target, 3, "target")
+    t = as_batch(target, (2, 3), "target")
     dx = t[..., 0] - o[..., 0]
     dy = t[..., 1] - o[..., 1]
     c, s = np.cos(o[..., 2]), np.sin(o[..., 2])

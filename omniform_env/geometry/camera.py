@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..numerics import as_batch
+
 __all__ = [
-    "as_batch",
     "project",
     "projection_depth",
     "back_project_to_ground",
@@ -25,20 +26,6 @@ __all__ = [
     "image_radius_to_ground_distance",
     "ground_distance_to_image_radius",
 ]
-
-
-def as_batch(array, last_dim: int, name: str) -> np.ndarray:
-    """Return ``array`` as float64 after checking that its last axis has ``last_dim`` entries.
-
-    The one shape check of the package: raises ``ValueError`` naming ``name``.
-
-    >>> as_batch([1, 2, 3], 3, "points").shape
-    (3,)
-    """
-    arr = np.asarray(array, dtype=np.float64)
-    if arr.ndim == 0 or arr.shape[-1] != last_dim:
-        raise ValueError(f"{name} must have shape (..., {last_dim}), got {arr.shape}")
-    return arr
 
 
 def _image_z(pixels: np.ndarray) -> np.ndarray:

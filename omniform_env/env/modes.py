@@ -1,26 +1,15 @@
 """Observation modes: what each follower's camera gives it, as a fixed-size float32 vector.
 
 A mode is a class registered in :data:`OBSERVATION_MODES`. It is built on a
-:class:`~omniform_env.world.FormationWorld` and the scenario's ``sensor`` block,
+:class:`~omniform_env.sim.world.FormationWorld` and the scenario's ``sensor`` block,
 and the environment calls ``reset`` after every world reset and ``observe``
 after every reset and step. ``observe`` returns ``(num_worlds, num_followers, D)``.
 
-The *summary* layout below is shared by the ``oracle`` mode (a perfect camera)
+The *summary* layout (:data:`~omniform_env.env.layouts.SUMMARY_LAYOUT`, below) is shared by the ``oracle`` mode (a perfect camera)
 and by modes that estimate the same quantities from noisy image measurements,
 so a policy written against it runs on either.
 
-=====  ==========================================================  ==============
-index  quantity                                                     units
-=====  ==========================================================  ==============
-0, 1   (x, y) image position of the followed robot, eq. (1)         image coords
-2, 3   its optical flow (x', y')                                    image / s
-4, 5   own motion estimate (v_f, omega_f), eq. (14)                 m/s, rad/s
-6, 7   desired image position (x_d, y_d)                            image coords
-8, 9   image error (x - x_d, y - y_d)                               image coords
-10, 11 G d, the followed robot's term of eq. (12), eq. (15)         image / s
-12     valid: 1 when the followed robot is measured, else 0         -
-13, 14 last command sent (v_f, omega_f)                             m/s, rad/s
-=====  ==========================================================  ==============
+{summary_table}
 """
 
 from __future__ import annotations
@@ -28,51 +17,30 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from .camera import interaction_matrices
-from .vision import (HEADER_FIELDS, HEADER_SIZE, FeatureSensor, SensorConfig,
-                     VisionPipeline, features_layout)
-from .world import FormationWorld
+from ..geometry.camera import interaction_matrices
+from ..perception.tracker import VisionPipeline
+from ..sim.world import FormationWorld
+from ..vision.config import SensorConfig
+from ..vision.sensor import FeatureSensor
+from .layouts import (HEADER_FIELDS, HEADER_LAYOUT, HEADER_SIZE, POINT_LAYOUT, SUMMARY_LAYOUT, SUMMARY_SIZE,
+                      features_size, layout_table, summary_vector)
+
+__doc__ = __doc__.replace("{summary_table}", layout_table(SUMMARY_LAYOUT, indent=""))
 
 __all__ = [
-    "SUMMARY_FIELDS",
-    "SUMMARY_SIZE",
     "ObservationModel",
     "OracleObservation",
     "FeaturesObservation",
     "SegmentedObservation",
     "OBSERVATION_MODES",
     "make_observation_model",
-    "summary_vector",
 ]
-
-SUMMARY_FIELDS = {
-    "pixel": slice(0, 2),
-    "flow": slice(2, 4),
-    "own_motion": slice(4, 6),
-    "desired": slice(6, 8),
-    "error": slice(8, 10),
-    "leader_term": slice(10, 12),
-    "valid": slice(12, 13),
-    "last_command": slice(13, 15),
-}
-SUMMARY_SIZE = 15
-
-
-def summary_vector(pixel, flow, own_motion, desired, leader_term, valid, last_command) -> np.ndarray:
-    """Assemble the summary layout ``(..., 15)`` float32 from its parts (each ``(..., k)``)."""
-    pixel = np.asarray(pixel)
-    desired = np.broadcast_to(desired, pixel.shape)
-    parts = [pixel, flow, own_motion, desired, pixel - desired, leader_term,
-             np.asarray(valid, dtype=np.float64)[..., None], last_command]
-    return np.concatenate([np.broadcast_to(p, pixel.shape[:-1] + np.shape(p)[-1:]) for p in parts],
-                          axis=-1).astype(np.float32)
-
 
 class ObservationModel:
     """Base class of an observation mode (see the module docstring).
 
     Subclasses set ``name`` and implement ``observation_size`` and ``observe``;
-    the ``sensor`` block they get is already validated (:class:`~omniform_env.vision.SensorConfig`).
+    the ``sensor`` block they get is already validated (:class:`~omniform_env.vision.config.SensorConfig`).
     """
 
     name: str = ""
@@ -168,31 +136,26 @@ class FeaturesObservation(_VisionObservation):
     """Raw measurements: K tracked points per follower, no label, plus a small header.
 
     Layout (D = 8 + K (2m + 3)); K = ``sensor.max_features``, m = ``sensor.window``:
+    the header
 
-    =========  ===================================================  ============
-    index      quantity                                              units
-    =========  ===================================================  ============
-    0, 1       desired image position (x_d, y_d)                     image
-    2, 3       last command sent (v_f, omega_f)                      m/s, rad/s
-    4, 5       association cue: followed robot's pixel (at reset)    image
-    6          1 on the observation right after reset, else 0        -
-    7          valid flow frames in the window (0 ... m)             -
-    8 + i P    point i: current pixel (x, y), P = 2m + 3             image
-    ... + 2    its m flows (x', y'), oldest first, 0 if not yet      image / s
-    ... + 2m+2 1 for a tracked point, 0 for padding (all zeros)      -
-    =========  ===================================================  ============
+{header_table}
+
+    then K points of 2m + 3 numbers each (point i starts at 8 + i (2m + 3)):
+
+{point_table}
 
     Point order is shuffled every step: it carries no label. The cue is the
     association given at reset (the robot to follow); afterwards a policy keeps
-    it by tracking (:class:`omniform_env.vision.VisionPipeline`).
+    it by tracking (:class:`~omniform_env.perception.tracker.VisionPipeline`).
     """
 
+    __doc__ = (__doc__.replace("{header_table}", layout_table(HEADER_LAYOUT))
+               .replace("{point_table}", layout_table(POINT_LAYOUT)))
     name = "features"
 
     @property
     def observation_size(self) -> int:
-        K, per = features_layout(self.config)
-        return HEADER_SIZE + K * per
+        return features_size(self.config)
 
     def observe(self) -> np.ndarray:
         w = self.world
@@ -212,7 +175,7 @@ class FeaturesObservation(_VisionObservation):
 class SegmentedObservation(_VisionObservation):
     """The perception pipeline's estimates in the summary layout (module docstring).
 
-    The same sensor as ``features`` feeds :class:`omniform_env.vision.VisionPipeline`
+    The same sensor as ``features`` feeds :class:`~omniform_env.perception.tracker.VisionPipeline`
     (static-ground consensus, eq. 14; the followed robot's group, kept by
     tracking from the association given at reset; eq. 15). ``valid`` drops when
     the pipeline has lost the followed robot (out of view, occluded, too few

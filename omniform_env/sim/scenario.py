@@ -32,11 +32,11 @@ __all__ = [
 
 def _config_dir() -> Path:
     """``configs/`` of the repository (editable install) or as installed beside the package."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "configs", here.parent / "configs"):
+    package = Path(__file__).resolve().parent.parent
+    for candidate in (package / "configs", package.parent / "configs"):
         if (candidate / "scenarios").is_dir():
             return candidate
-    return here / "configs"
+    return package / "configs"
 
 
 CONFIG_DIR = _config_dir()

@@ -6,9 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from .camera import interaction_matrices
-from .observations import SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
-from .vision import HEADER_FIELDS, HEADER_SIZE, SensorConfig, VisionPipeline, features_layout
+from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
+from ..geometry.camera import interaction_matrices
+from ..numerics import solve_2x2
+from .features import FeaturesAdapter
 
 __all__ = ["FeedbackLinearizationPolicy", "feedback_linearization"]
 
@@ -19,39 +20,37 @@ def feedback_linearization(pixel, desired, leader_term, k1: float, k2: float, z_
 
     ``pixel``, ``desired``, ``leader_term``: ``(..., 2)``. Returns (v_f, omega_f)
     ``(..., 2)``. Near the singular sets of H (x = 0 and the horizon, where
-    det H -> 0, NOTES.md) the determinant is held at ``det_eps`` in magnitude so
+    det H -> 0, ``docs/paper.md``) the determinant is held at ``det_eps`` in magnitude so
     the result stays finite; callers saturate it to the actuator limits.
     """
     p = np.asarray(pixel, dtype=np.float64)
     H, _ = interaction_matrices(p, z_ground)
     rhs = np.asarray(leader_term) + np.array([k1, k2]) * (p - np.asarray(desired))
-    det = H[..., 0, 0] * H[..., 1, 1] - H[..., 0, 1] * H[..., 1, 0]
-    det = np.where(det >= 0, 1.0, -1.0) * np.maximum(np.abs(det), det_eps)
-    # -H^-1 rhs through the adjugate, so a near-singular H gives a large finite command
-    v = -(H[..., 1, 1] * rhs[..., 0] - H[..., 0, 1] * rhs[..., 1]) / det
-    w = -(-H[..., 1, 0] * rhs[..., 0] + H[..., 0, 0] * rhs[..., 1]) / det
-    return np.stack([v, w], axis=-1)
+    # -H^-1 rhs through the adjugate, the determinant held at det_eps: large but finite near singular H
+    x, _ = solve_2x2(H, rhs, det_floor=det_eps)
+    return -x
 
 
 class FeedbackLinearizationPolicy:
     """Eq. (13) on the observation alone: G d from eq. (15) with the observed flows.
 
     Works on the summary observation layout (``obs_mode`` ``"oracle"`` or
-    ``"segmented"``), and on ``"features"`` observations through the same
-    perception pipeline as ``"segmented"`` (:class:`~omniform_env.vision.VisionPipeline`,
-    run here on the raw tracked points; it needs ``env`` for the sensor settings
-    and keeps one tracker per follower, started by the cue in the observation
-    after reset). Then G d = (observed flow) - H(p) (own-motion estimate), and
+    ``"segmented"``), and on ``"features"`` observations when built for them
+    (``env.obs_mode == "features"`` or ``obs_mode="features"``): then a
+    :class:`~omniform_env.policies.features.FeaturesAdapter` runs the same
+    perception pipeline as ``"segmented"`` on the raw tracked points, one tracker
+    per follower, started by the cue in the observation after reset. Then G d = (observed flow) - H(p) (own-motion estimate), and
     u_f = -H^-1 (G d + K e), scaled to the normalised action and saturated to
     [-1, 1] when the scenario has actuator limits (to +-``unbounded_limit``
     otherwise, so that nothing is ever infinite). When the observation says the
     followed robot is not measured (valid = 0) it repeats the last command.
 
     Args:
-        env: a :class:`~omniform_env.env.FormationEnv` (or anything with
+        env: a :class:`~omniform_env.env.parallel.FormationEnv` (or anything with
             ``scenario``) to take gains, Z_ground, action scale and limits from.
         k1, k2, z_ground, action_scale, saturate: override those values.
         unbounded_limit: bound on |action| when ``saturate`` is False.
+        obs_mode: the observations it will get (default: ``env.obs_mode``).
 
     Call it on the dict of observations from ``env.reset``/``env.step`` to get
     the dict of actions, or use :meth:`act` on a ``(..., D)`` array.
@@ -59,8 +58,10 @@ class FeedbackLinearizationPolicy:
 
     def __init__(self, env: Any = None, *, k1: float | None = None, k2: float | None = None,
                  z_ground: float | None = None, action_scale=None, saturate: bool | None = None,
-                 unbounded_limit: float = 1e3, det_eps: float = 1e-6):
+                 unbounded_limit: float = 1e3, det_eps: float = 1e-6, obs_mode: str | None = None):
         sc = getattr(env, "scenario", None)
+        if obs_mode == "features" and sc is None:
+            raise ValueError("FeedbackLinearizationPolicy on features observations needs env= (its sensor settings)")
         if sc is None and None in (k1, k2, z_ground, action_scale, saturate):
             raise ValueError("FeedbackLinearizationPolicy needs env= or all of "
                              "k1, k2, z_ground, action_scale, saturate")
@@ -78,45 +79,30 @@ class FeedbackLinearizationPolicy:
         self.saturate = bool(sc.actuator_limits if saturate is None else saturate)
         self.limit = 1.0 if self.saturate else float(unbounded_limit)
         self.det_eps = float(det_eps)
-        self.vision = None                      # the features path: sensor layout and one pipeline
-        if sc is not None:
-            cfg = SensorConfig.from_dict(sc.sensor)
-            K, per = features_layout(cfg)
-            self.features_size = HEADER_SIZE + K * per
-            self.vision = VisionPipeline(self.z_ground, sc.dt, cfg, rng=0)
-            self._agents: list[str] = []
+        mode = getattr(env, "obs_mode", None) if obs_mode is None else obs_mode
+        # the features path, explicit: only a policy built for features observations runs a pipeline
+        self.features = FeaturesAdapter(sc) if mode == "features" else None
+        self.obs_mode = mode
 
     def reset(self) -> None:
         """Forget the trackers of the features path (the next observation carries the cue)."""
-        if self.vision is not None:
-            self.vision.resize(0)
-            self._agents = []
-
-    def summary_from_features(self, obs) -> np.ndarray:
-        """The ``segmented`` summary ``(B, 15)`` from features observations ``(B, D)`` (pipeline state kept)."""
-        o = np.asarray(obs, dtype=np.float64)
-        B = o.shape[0]
-        K, per = features_layout(self.vision.config)
-        head = o[:, :HEADER_SIZE]
-        pts = o[:, HEADER_SIZE:].reshape(B, K, per)
-        est = self.vision.update(pts, head[:, HEADER_FIELDS["frames"]][:, 0], head[:, HEADER_FIELDS["cue"]],
-                                 head[:, HEADER_FIELDS["cue_valid"]][:, 0] > 0.5)
-        return summary_vector(est["pixel"], est["flow"], est["own_motion"], head[:, HEADER_FIELDS["desired"]],
-                              est["leader_term"], est["valid"], head[:, HEADER_FIELDS["last_command"]])
+        if self.features is not None:
+            self.features.reset()
 
     def act(self, obs) -> np.ndarray:
         """Normalised actions ``(..., 2)`` float32 from summary ``(..., 15)`` or features observations.
 
-        Features observations go through the shared :class:`~omniform_env.vision.VisionPipeline`
+        On a features policy the observations go through its :class:`FeaturesAdapter`
         first (its trackers keep state between calls: one row per follower, in order).
         """
         o = np.asarray(obs, dtype=np.float64)
-        if self.vision is not None and o.shape[-1] == self.features_size and o.shape[-1] != SUMMARY_SIZE:
+        if self.features is not None:
             lead = o.shape[:-1]
-            o = self.summary_from_features(o.reshape(-1, o.shape[-1])).astype(np.float64).reshape(lead + (-1,))
+            o = self.features(o.reshape(-1, o.shape[-1])).astype(np.float64).reshape(lead + (-1,))
         if o.shape[-1] != SUMMARY_SIZE:
             raise ValueError(f"FeedbackLinearizationPolicy needs the summary observation layout "
-                             f"(size {SUMMARY_SIZE}), got size {o.shape[-1]}")
+                             f"(size {SUMMARY_SIZE}), got size {o.shape[-1]}; for features "
+                             f"observations build it with obs_mode='features' (or from a features env)")
         o = np.nan_to_num(o, nan=0.0, posinf=0.0, neginf=0.0)
         p = o[..., SUMMARY_FIELDS["pixel"]]
         H, _ = interaction_matrices(p, self.z_ground)
@@ -134,14 +120,9 @@ class FeedbackLinearizationPolicy:
             return {}
         agents = list(observations)
         obs = np.stack([observations[a] for a in agents])
-        if self.vision is not None and obs.shape[-1] == self.features_size:
+        if self.features is not None:
             # one tracker row per follower for the whole episode, even as followers finish
-            if any(a not in self._agents for a in agents):
-                self._agents = list(agents)
-                self.vision.resize(len(agents))
-            rows = [self._agents.index(a) for a in agents]
-            full = np.zeros((len(self._agents), obs.shape[-1]), dtype=obs.dtype)
-            full[rows] = obs
+            full, rows = self.features.rows(agents, obs)
             return {a: actions for a, actions in zip(agents, self.act(full)[rows])}
         actions = self.act(obs)
         return {a: actions[i] for i, a in enumerate(agents)}

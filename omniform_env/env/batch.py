@@ -1,0 +1,112 @@
+"""The batched simulator core: ``num_worlds`` copies of one scenario stepped together."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..sim.scenario import Scenario, load_scenario
+from ..sim.world import FormationWorld
+from .modes import make_observation_model
+
+__all__ = ["FormationBatch"]
+
+
+class FormationBatch:
+    """``num_worlds`` copies of one scenario stepped together on ``(W, F, ...)`` arrays.
+
+    This is the simulator core that every front end uses: :class:`FormationEnv`
+    is a batch of one; vectorised RL adapters use larger batches. Actions are
+    normalised: ``command = action * (v_max, omega_max)``; with actuator limits the
+    action is first clipped to [-1, 1], without them (the paper's unsaturated
+    controller) the Box is only the nominal range and larger actions are applied.
+
+    Reward of follower i per step (zero once it has terminated)::
+
+        r_i = -c(|e_i|) + precision_bonus * exp(-|e_i| / error_scale)
+              - effort_weight * || a_i ||^2 - termination_penalty * [ends now]
+
+    with ``e_i`` the true image error of the followed robot (eq. 13's x - x_d,
+    y - y_d), ``a_i`` the applied normalised action and ``c`` the scenario's
+    ``reward.error_shape``: ``linear`` c(e) = e (default), or ``log``
+    c(e) = log(1 + e / error_scale). Both shaping terms reward precision below
+    ``error_scale`` (for RL; the metrics never change). The ``log`` cost is large
+    and negative everywhere, so ending an episode early can pay more than the
+    termination penalty costs; the bounded, positive ``precision_bonus`` does not
+    have that failure.
+    """
+
+    def __init__(self, scenario: str | Scenario | dict = "v_formation", num_worlds: int = 1,
+                 obs_mode: str | None = None, **overrides: Any):
+        self.scenario = sc = load_scenario(scenario, **overrides)
+        self.world = FormationWorld(sc, num_worlds)
+        self.obs_mode = obs_mode or sc.obs_mode
+        self.obs_model = make_observation_model(self.obs_mode, self.world, sc.sensor)
+        self.num_worlds = self.world.num_worlds
+        self.num_followers = self.world.num_followers
+        self.action_scale = np.array([sc.v_max, sc.omega_max])
+        self.rng = np.random.default_rng()
+        self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> np.ndarray:
+        """Reset the worlds in ``mask`` (all when None); returns observations ``(W, F, D)``."""
+        if seed is not None:
+            self.seed(seed)
+        self.world.reset(self.rng, mask)
+        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self.last_action[m] = 0.0
+        self.obs_model.reset(self.rng, mask)
+        return self.obs_model.observe()
+
+    def check_actions(self, actions) -> np.ndarray:
+        """Return ``actions`` as ``(W, F, 2)`` float64; NaN/inf or a wrong shape raise ``ValueError``."""
+        a = np.asarray(actions, dtype=np.float64)
+        shape = (self.num_worlds, self.num_followers, 2)
+        if a.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        bad = ~np.isfinite(a) & self.world.alive[..., None]
+        if bad.any():
+            w, f, _ = np.argwhere(bad)[0]
+            raise ValueError(f"action of follower_{f} (world {w}) is not finite: {a[w, f].tolist()}")
+        return a
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
+        a = self.check_actions(actions)
+        if self.scenario.actuator_limits:
+            a = np.clip(a, -1.0, 1.0)
+        a = np.where(self.world.alive[..., None], a, 0.0)
+        was_alive = self.world.alive.copy()
+        self.last_action = a
+        self.world.step(a * self.action_scale)
+        ended = self.world.update_terminations()
+        obs = self.obs_model.observe()
+        sc = self.scenario
+        err = np.linalg.norm(self.image_error(), axis=-1)
+        cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
+        reward = -cost - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
+        if sc.precision_bonus > 0.0:
+            reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
+        reward = np.where(was_alive, reward, 0.0)
+        truncated = self.world.step_count >= sc.num_steps
+        return obs, reward, ended, truncated
+
+    def image_error(self) -> np.ndarray:
+        """True image error of the followed robot, ``(W, F, 2)``."""
+        return self.world.followed_pixel() - self.world.desired
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Ground-truth quantities for infos and evaluation (never part of an observation)."""
+        w = self.world
+        return {
+            "image_error": np.linalg.norm(self.image_error(), axis=-1),
+            "world_error": w.world_error(),
+            "pose": w.poses[:, w.follower_index].copy(),
+            "command": w.follower_inputs().copy(),
+            "time": w.time.copy(),
+            "reason": w.reason.copy(),
+        }

@@ -1,0 +1,183 @@
+"""A stable-baselines3 ``VecEnv`` over a :class:`~omniform_env.env.batch.FormationBatch`, with parameter sharing.
+
+**Dead follower slots.** A VecEnv slot must return an observation and a reward
+on every step, so a follower that has terminated while its world runs on would
+feed PPO transitions in which its action does nothing (SuperSuit's
+"black death": zero observations, zero rewards). Those are not experience of the
+task. Here, instead, *a world ends as soon as any of its followers terminates*:
+the terminated slot is ``done`` (a true termination, penalty included), every
+surviving slot of that world is ``done`` as a truncation
+(``infos["TimeLimit.truncated"] = True`` with its ``terminal_observation``, so
+SB3 bootstraps its value), and the world is reset. Every transition PPO sees was
+produced by a live follower. The cost: survivors' episodes are cut short, which
+the bootstrap makes unbiased for the value target; states where a neighbour has
+already died are never trained on (the evaluation harness still runs them).
+
+stable-baselines3 is imported on first use of :class:`SB3VecEnv` (extra ``train``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+
+from ..env.batch import FormationBatch
+from ..extras import require
+from ..policies.reference import FeedbackLinearizationPolicy
+from ..sim.scenario import Scenario
+from ..sim.world import TERMINATION_REASONS
+
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]
+
+
+def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, actions: np.ndarray,
+                    scale: float) -> np.ndarray:
+    """Residual policy action: eq. (13)'s normalised action plus ``scale`` times the learned one."""
+    return reference.act(obs).astype(np.float64) + scale * np.asarray(actions, dtype=np.float64)
+
+
+def make_sb3_vec_env(scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
+                     obs_mode: str | None = None, **overrides: Any):
+    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots)."""
+    return __getattr__("SB3VecEnv")(scenario, num_worlds, obs_mode, **overrides)
+
+
+_LAZY: dict[str, type] = {}
+
+
+def __getattr__(name: str):
+    """``SB3VecEnv`` subclasses SB3's ``VecEnv``; it is built on first access (SB3 is optional)."""
+    if name != "SB3VecEnv":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name not in _LAZY:
+        require("stable_baselines3", "train")
+        from stable_baselines3.common.vec_env import VecEnv
+
+        _LAZY[name] = type("SB3VecEnv", (_SB3VecEnvBody, VecEnv),
+                           {"__doc__": _SB3VecEnvBody.__doc__, "__module__": __name__, "__qualname__": "SB3VecEnv"})
+    return _LAZY[name]
+
+
+class _SB3VecEnvBody:
+    """A stable-baselines3 ``VecEnv`` over a :class:`FormationBatch`, with parameter sharing.
+
+    Slot ``k`` is follower ``k % F`` of world ``k // F``; every slot has the
+    follower's observation space and ``Box(-1, 1, (2,))``. A world is reset
+    automatically when it truncates or when any of its followers terminates (see
+    the module docstring for why), and its slots' ``infos`` then hold
+    ``terminal_observation`` (and ``TimeLimit.truncated`` for truncations), plus
+    SB3's ``episode`` record ``{"r", "l", "t"}`` per slot.
+
+    Residual learning: with ``residual_scale`` set, the action applied to follower
+    i is ``a_ref + residual_scale * a_i``, ``a_ref`` the reference policy's (eq. 13)
+    on the same observation, so an agent that outputs zeros is the reference.
+
+    Seeding: ``seed(s)`` (what ``PPO(..., seed=s)`` calls) or ``reset(seed=s)``
+    reseed the batch's generator; every later autoreset draws from it, so a run
+    is a function of ``s``. ``infos`` also carry the ground-truth
+    ``image_error`` and ``termination_reason`` of each slot (never observed).
+    """
+
+    def __init__(self, scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
+                 obs_mode: str | None = None, residual_scale: float | None = None, **overrides: Any):
+        if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale > 0):
+            raise ValueError(f"residual_scale must be a positive number or None, got {residual_scale!r}")
+        if isinstance(scenario, FormationBatch):
+            if overrides or obs_mode is not None:
+                raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
+            batch = scenario
+        else:
+            batch = FormationBatch(scenario, num_worlds, obs_mode, **overrides)
+        self.batch = batch
+        self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
+        self.render_mode = None
+        super().__init__(W * F, batch.obs_model.space(), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        self._actions = np.zeros((W, F, 2))
+        self._ep_return = np.zeros((W, F))
+        self._ep_length = np.zeros(W, dtype=np.int64)
+        self._pending_seed: int | None = None
+        # residual learning: the applied action is eq. (13)'s plus residual_scale * the agent's
+        self.residual_scale = None if residual_scale is None else float(residual_scale)
+        self.reference = FeedbackLinearizationPolicy(batch) if residual_scale is not None else None
+        self._obs = np.zeros((W, F, self.observation_space.shape[0]))
+
+    # ------------------------------------------------------------------ VecEnv API
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the next :meth:`reset` (SB3 calls this from ``PPO(seed=...)``)."""
+        self._pending_seed = None if seed is None else int(seed)
+        return [self._pending_seed] * self.num_envs
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every world; observations ``(W * F, D)``."""
+        if seed is not None:
+            self.seed(seed)
+        seed, self._pending_seed = self._pending_seed, None
+        obs = self._obs = self.batch.reset(seed=seed)
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._flat(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_worlds, self.num_followers, 2)
+        if self.reference is not None:
+            self._actions = residual_action(self.reference, self._obs, self._actions, self.residual_scale)
+
+    def step_wait(self):
+        b = self.batch
+        obs, reward, ended, truncated = b.step(self._actions)
+        image_error = np.linalg.norm(b.image_error(), axis=-1)
+        reason = b.world.reason.copy()
+        self._ep_return += reward
+        self._ep_length += 1
+        world_done = truncated | ended.any(axis=1)  # a termination ends the world: no dead slots
+        done = np.repeat(world_done, self.num_followers)
+        flat_obs = self._flat(obs)
+        infos: list[dict[str, Any]] = []
+        for k in range(self.num_envs):
+            w, f = divmod(k, self.num_followers)
+            info = {"image_error": float(image_error[w, f]),
+                    "termination_reason": TERMINATION_REASONS[int(reason[w, f])]}
+            if world_done[w]:
+                info["terminal_observation"] = flat_obs[k].copy()
+                info["TimeLimit.truncated"] = not bool(ended[w, f])
+                info["episode"] = {"r": float(self._ep_return[w, f]), "l": int(self._ep_length[w]), "t": 0.0}
+            infos.append(info)
+        self._obs = obs
+        if world_done.any():
+            self._obs = b.reset(mask=world_done)
+            flat_obs = self._flat(self._obs)
+            self._ep_return[world_done] = 0.0
+            self._ep_length[world_done] = 0
+        return flat_obs, reward.reshape(-1).astype(np.float32), done, infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"SB3VecEnv slots share one batch: cannot set {attr_name!r} per slot")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"SB3VecEnv slots share one batch: no per-slot method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(self._indices(indices))
+
+    def get_images(self):
+        raise NotImplementedError("SB3VecEnv does not render; use FormationEnv(render_mode=...)")
+
+    # ------------------------------------------------------------------ helpers
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+    def _flat(self, obs: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(obs.reshape(self.num_envs, -1), dtype=np.float32)

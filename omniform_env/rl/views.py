@@ -1,0 +1,133 @@
+"""Single-agent Gymnasium views of a formation task, the entry point of ``gymnasium.make("omniform_env/<Task>-v0")``.
+
+==================================  ==============================================================
+View                                What learns
+==================================  ==============================================================
+:class:`CentralisedFormationEnv`    one Gymnasium agent commands every follower (obs F*D, act 2F)
+:class:`SingleFollowerEnv`          one follower learns; the others run the reference, eq. (13)
+==================================  ==============================================================
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from ..env.batch import FormationBatch
+from ..policies.reference import FeedbackLinearizationPolicy
+from ..sim.scenario import Scenario
+from ..sim.world import TERMINATION_REASONS
+
+__all__ = ["CentralisedFormationEnv", "SingleFollowerEnv", "single_agent_env", "VIEWS"]
+
+
+class _SingleAgentView(gymnasium.Env):
+    """Common part of the single-agent Gymnasium views (a batch of one world)."""
+
+    metadata = {"render_modes": [], "render_fps": 20}
+
+    def __init__(self, scenario: str | Scenario | dict = "random_leader", *, obs_mode: str | None = None,
+                 render_mode: str | None = None, **overrides: Any):
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} not supported by the single-agent views "
+                             f"(render the PettingZoo FormationEnv instead)")
+        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.scenario = self.batch.scenario
+        self.render_mode = None
+        self.num_followers = self.batch.num_followers
+        self._done = True
+
+    def _info(self) -> dict[str, Any]:
+        m = self.batch.metrics()
+        return {"image_error": m["image_error"][0].copy(), "world_error": m["world_error"][0].copy(),
+                "time": float(m["time"][0]),
+                "termination_reasons": [TERMINATION_REASONS[int(r)] for r in m["reason"][0]]}
+
+    def _reset_batch(self, seed):
+        super().reset(seed=seed)
+        # the batch draws from the env's own generator, seeded by gymnasium.Env.reset
+        self.batch.rng = self.np_random
+        self._done = False
+        return self.batch.reset()[0]
+
+
+class CentralisedFormationEnv(_SingleAgentView):
+    """One agent commands every follower: the centralised single-agent view.
+
+    Observation ``Box(-inf, inf, (F * D,), float32)``: the followers' observations
+    (see :class:`~omniform_env.env.parallel.FormationEnv`) concatenated in follower order.
+    Action ``Box(-1, 1, (2 F,), float32)``: follower ``i``'s normalised
+    (v_f, omega_f) at ``[2 i, 2 i + 1]``. Reward: the sum of the followers'
+    rewards. Terminated when any follower terminates (reason in
+    ``info["termination_reasons"]``); truncated at the scenario's duration.
+    """
+
+    def __init__(self, scenario="random_leader", **kwargs):
+        super().__init__(scenario, **kwargs)
+        space = self.batch.obs_model.space()
+        D, F = space.shape[0], self.num_followers
+        self.observation_space = spaces.Box(-np.inf, np.inf, (F * D,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * F,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs = self._reset_batch(seed)
+        return obs.reshape(-1).astype(np.float32), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        a = np.asarray(action, dtype=np.float64).reshape(1, self.num_followers, 2)
+        obs, reward, ended, truncated = self.batch.step(a)
+        terminated = bool(ended[0].any())
+        self._done = terminated or bool(truncated[0])
+        return (obs[0].reshape(-1).astype(np.float32), float(reward[0].sum()), terminated,
+                bool(truncated[0]), self._info())
+
+
+class SingleFollowerEnv(_SingleAgentView):
+    """One follower (``learner``) learns; every other follower runs the reference policy, eq. (13).
+
+    Observation: the learner's follower observation ``(D,)``; action ``Box(-1, 1, (2,))``;
+    reward: the learner's reward. Terminated when the learner terminates; the
+    others, if they terminate, stand still as in the PettingZoo env. Truncated at
+    the scenario's duration.
+    """
+
+    def __init__(self, scenario="random_leader", *, learner: int = 0, **kwargs):
+        super().__init__(scenario, **kwargs)
+        if not 0 <= int(learner) < self.num_followers:
+            raise ValueError(f"learner must be in [0, {self.num_followers}), got {learner!r}")
+        self.learner = int(learner)
+        self.reference = FeedbackLinearizationPolicy(self.batch)
+        self.observation_space = self.batch.obs_model.space()
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._obs = self._reset_batch(seed)
+        return self._obs[self.learner].copy(), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        a = self.reference.act(self._obs).astype(np.float64)
+        a[self.learner] = np.asarray(action, dtype=np.float64).reshape(2)
+        obs, reward, ended, truncated = self.batch.step(a[None])
+        self._obs = obs[0]
+        terminated = bool(ended[0, self.learner])
+        self._done = terminated or bool(truncated[0])
+        return (self._obs[self.learner].copy(), float(reward[0, self.learner]), terminated,
+                bool(truncated[0]), self._info())
+
+
+VIEWS = {"centralised": CentralisedFormationEnv, "single_follower": SingleFollowerEnv}
+
+
+def single_agent_env(scenario: str | Scenario | dict = "random_leader", view: str = "centralised",
+                     **kwargs: Any) -> gymnasium.Env:
+    """Entry point of the Gymnasium ids: ``view`` is ``"centralised"`` or ``"single_follower"``."""
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r} (available: {', '.join(VIEWS)})")
+    return VIEWS[view](scenario, **kwargs)

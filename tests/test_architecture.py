@@ -1,0 +1,93 @@
+"""The package's layers import one way only, with no cycle and no private name crossing modules.
+
+Walks every module's ``import`` statements (those inside functions too) with
+:mod:`ast`, so it tests what the code does, not what a docstring says.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "omniform_env"
+
+# docs/architecture.md: each layer may import itself and the layers before it
+LAYERS = ["numerics", "extras", "geometry", "sim", "vision", "perception", "env", "policies", "evaluation", "rl"]
+RANK = {"numerics": 0, "extras": 0, **{name: i for i, name in enumerate(LAYERS) if i >= 2}}
+TOP = len(LAYERS)               # omniform_env/__init__.py, cli.py, wrappers.py: the package's front door
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path):
+    """(imported module, names) for every import of an omniform_env module in ``path``."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.startswith("omniform_env"):
+                    yield alias.name, []
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith("omniform_env"):
+                yield target, [a.name for a in node.names]
+
+
+def _rank(module: str) -> int:
+    parts = module.split(".")
+    return RANK.get(parts[1], TOP) if len(parts) > 1 else TOP
+
+
+MODULES = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+
+
+def test_every_module_is_in_a_layer():
+    for name in MODULES:
+        parts = name.split(".")
+        if len(parts) > 1 and parts[1] not in RANK:
+            assert parts[1] in ("cli", "wrappers"), f"{name} is in no layer of docs/architecture.md"
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_go_down_the_layers_only(name):
+    for target, names in _imports(MODULES[name]):
+        assert _rank(target) <= _rank(name), f"{name} (layer {_rank(name)}) imports {target} ({_rank(target)})"
+        private = [n for n in names if n.startswith("_") and n != "__future__"]
+        assert not private, f"{name} imports private {private} from {target}"
+
+
+def test_no_import_cycle():
+    graph = {}
+    for name, path in MODULES.items():
+        deps = set()
+        for target, names in _imports(path):
+            for n in names:                 # "from .pkg import module" imports the module
+                if f"{target}.{n}" in MODULES:
+                    deps.add(f"{target}.{n}")
+            if target in MODULES:
+                deps.add(target)
+        # a package's __init__ importing its own modules is not a cycle through them
+        graph[name] = {d for d in deps if d != name and not name.startswith(d + ".")}
+    state: dict[str, int] = {}
+
+    def visit(node, stack):
+        state[node] = 1
+        for dep in graph.get(node, ()):
+            if state.get(dep) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack + [node, dep]))
+            if dep not in state:
+                visit(dep, stack + [node])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [])
