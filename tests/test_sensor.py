@@ -1,0 +1,109 @@
+"""Tests of the simulated feature tracker (omniform_env.vision): settings, layout, measurements, occlusion."""
+
+import numpy as np
+import pytest
+
+from omniform_env import make
+from omniform_env.env import FormationBatch
+from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
+from omniform_env.geometry.camera import interaction_matrices
+from omniform_env.vision import SENSOR_DEFAULTS, SensorConfig, point_size
+
+
+def features_layout(cfg):
+    """(K, numbers per point) of a features observation."""
+    return cfg.max_features, point_size(cfg)
+
+EXACT = {"pixel_noise_px": 0.0, "quantization_px": 0.0, "outlier_fraction": 0.0, "dropout": 0.0}
+
+
+
+
+def _batch(mode="features", num_worlds=1, **sensor):
+    b = FormationBatch("v_formation", num_worlds, mode, sensor=sensor)
+    b.reset(seed=0)
+    return b
+
+
+def test_sensor_config_defaults_and_validation():
+    cfg = SensorConfig.from_dict({})
+    assert cfg.as_dict() == {k: v for k, (v, _) in SENSOR_DEFAULTS.items()}
+    with pytest.raises(ValueError, match="sensor.bogus"):
+        SensorConfig.from_dict({"bogus": 1})
+    with pytest.raises(ValueError, match="sensor.window"):
+        SensorConfig.from_dict({"window": 0})
+    with pytest.raises(ValueError, match="sensor.dropout"):
+        SensorConfig.from_dict({"dropout": 1.5})
+    with pytest.raises(ValueError, match="sensor.window"):
+        SensorConfig.from_dict({"window": 2.5})
+    with pytest.raises(ValueError, match="unknown key sensor.bogus"):
+        make("v_formation", obs_mode="segmented", sensor={"bogus": 1})
+
+
+def test_features_layout_shapes_and_padding():
+    b = _batch()
+    obs = b.obs_model.observe()
+    K, per = features_layout(b.obs_model.config)
+    assert obs.shape == (1, 2, HEADER_SIZE + K * per) and obs.dtype == np.float32
+    assert b.obs_model.space().shape == (HEADER_SIZE + K * per,)
+    for _ in range(7):
+        obs, *_ = b.step(np.zeros((1, 2, 2)))
+    pts = obs[0, :, HEADER_SIZE:].reshape(2, K, per)
+    assert np.all(obs[0, :, HEADER_FIELDS["frames"]] == 5)
+    assert np.all(obs[0, :, HEADER_FIELDS["cue_valid"]] == 0)
+    valid = pts[..., -1] == 1
+    assert valid.sum(1).min() > 50
+    assert np.all(pts[~valid] == 0)                                  # explicit zero padding
+    r = np.linalg.norm(pts[valid][:, :2], axis=-1)
+    sc = b.scenario
+    assert r.min() >= sc.r_min - 0.01 and r.max() < sc.r_max + 0.01   # the sensor annulus
+    assert np.all(np.isfinite(obs))
+
+
+def test_features_cue_is_given_only_after_reset():
+    b = _batch()
+    obs0 = b.reset(seed=1)
+    np.testing.assert_allclose(obs0[0, :, HEADER_FIELDS["cue"]], b.world.followed_pixel()[0], atol=1e-6)
+    assert np.all(obs0[0, :, HEADER_FIELDS["cue_valid"]] == 1)
+    obs1, *_ = b.step(np.zeros((1, 2, 2)))
+    assert np.all(obs1[0, :, HEADER_FIELDS["cue"]] == 0) and np.all(obs1[0, :, HEADER_FIELDS["frames"]] == 1)
+
+
+def test_exact_sensor_flows_match_eq_12_on_the_floor():
+    b = _batch(**EXACT)
+    u = np.array([0.4, 0.3])
+    for _ in range(6):
+        obs, *_ = b.step(np.broadcast_to(u / b.action_scale, (1, 2, 2)))
+    K, per = features_layout(b.obs_model.config)
+    pts = obs[0, 0, HEADER_SIZE:].reshape(K, per).astype(np.float64)
+    pts = pts[pts[:, -1] == 1]
+    flow = pts[:, 2 + 2 * 4: 2 + 2 * 5]                                # newest frame
+    mid = pts[:, :2] - 0.5 * b.scenario.dt * flow
+    H, _ = interaction_matrices(mid, -1.0)
+    resid = np.linalg.norm(flow - H @ u, axis=-1)
+    # most points are floor: eq. (12) with d = 0 holds up to the finite difference (and float32)
+    assert np.median(resid) < 1e-3
+    assert np.median(resid) < 0.02 * np.median(np.linalg.norm(flow, axis=-1))
+
+
+def test_point_order_carries_no_label():
+    b = _batch(**EXACT)
+    seen_positions = []
+    K, per = features_layout(b.obs_model.config)
+    for _ in range(8):
+        obs, *_ = b.step(np.zeros((1, 2, 2)))
+        pts = obs[0, 0, HEADER_SIZE:].reshape(K, per)
+        seen_positions.append(np.argsort(pts[:, 0])[:5])
+    assert len({tuple(p) for p in seen_positions}) > 1             # reshuffled every step
+
+
+def test_body_hides_floor_behind_it():
+    counts = []
+    for height in (0.0, 1.0):
+        b = _batch(body_height=height, **EXACT)
+        # put follower_1 one mirror height in front of follower_0
+        b.world.poses[0, 2] = b.world.poses[0, 1] + [np.cos(b.world.poses[0, 1, 2]), np.sin(b.world.poses[0, 1, 2]), 0]
+        b.obs_model.reset(np.random.default_rng(0))
+        b.obs_model.tracker.measure()
+        counts.append(int(b.obs_model.tracker.last_tracked[0, 0].sum()))
+    assert counts[1] < counts[0]

@@ -1,0 +1,135 @@
+"""Tests of the features / segmented observation modes in closed loop with the reference policy."""
+
+import numpy as np
+import pytest
+
+from omniform_env import FeedbackLinearizationPolicy, make
+from omniform_env.env import FormationBatch
+from omniform_env.vision import point_size
+
+
+def features_layout(cfg):
+    """(K, numbers per point) of a features observation."""
+    return cfg.max_features, point_size(cfg)
+
+EXACT = {"pixel_noise_px": 0.0, "quantization_px": 0.0, "outlier_fraction": 0.0, "dropout": 0.0}
+
+
+
+
+
+def _batch(mode="features", num_worlds=1, **sensor):
+    b = FormationBatch("v_formation", num_worlds, mode, sensor=sensor)
+    b.reset(seed=0)
+    return b
+
+
+def _run(mode, steps, seed=0, **sensor):
+    env = make("v_formation", obs_mode=mode, sensor=sensor) if sensor else make("v_formation", obs_mode=mode)
+    obs, infos = env.reset(seed=seed)
+    policy = FeedbackLinearizationPolicy(env)
+    policy.reset()
+    errors, valid = [], []
+    for _ in range(steps):
+        actions = policy(obs)
+        assert all(np.all(np.isfinite(a)) for a in actions.values())
+        obs, _, term, trunc, infos = env.step(actions)
+        assert not any(term.values()), {a: i["termination_reason"] for a, i in infos.items()}
+        errors.append([infos[a]["image_error"] for a in env.possible_agents])
+        if env.obs_mode == "segmented":
+            valid.append([obs[a][12] for a in env.possible_agents])
+        assert all(np.all(np.isfinite(o)) for o in obs.values())
+    return np.array(errors), np.array(valid), env
+
+
+@pytest.mark.parametrize("mode", ["segmented", "features"])
+def test_reference_policy_holds_v_formation_on_vision_observations(mode):
+    # 20 s of the paper's run (the flip, then the start of the circle) with default sensor noise
+    errors, valid, env = _run(mode, 400)
+    after = errors[int(10.0 / env.scenario.dt):]
+    assert after.mean() < 0.01 and after.max() < 0.03
+    if mode == "segmented":
+        assert valid.mean() > 0.9
+
+
+def test_validity_drops_when_followed_robot_leaves_view_and_nothing_is_nan():
+    env = make("v_formation", obs_mode="segmented", termination={"lost": False, "collision": False})
+    obs, _ = env.reset(seed=0)
+    policy = FeedbackLinearizationPolicy(env)
+    for _ in range(30):
+        obs, *_ = env.step(policy(obs))
+    assert obs["follower_0"][12] == 1.0
+    w = env.world
+    saved = w.poses.copy()
+    # the leader jumps far out of every camera's annulus for a few steps
+    for _ in range(4):
+        w.poses[0, 0, :2] = saved[0, 0, :2] + [60.0, 60.0]
+        obs, *_ = env.step(policy(obs))
+        assert all(o[12] == 0.0 for o in obs.values())
+        assert all(np.all(np.isfinite(o)) for o in obs.values())
+        actions = policy(obs)
+        assert all(np.all(np.isfinite(a)) for a in actions.values())
+    # the held estimate is what the policy sees; it repeats the last command meanwhile
+    np.testing.assert_allclose(actions["follower_0"] * env.batch.action_scale, obs["follower_0"][13:15], atol=1e-5)
+
+
+def test_validity_drops_when_followed_robot_is_occluded():
+    env = make("v_formation", obs_mode="segmented", termination={"lost": False, "collision": False})
+    obs, _ = env.reset(seed=0)
+    policy = FeedbackLinearizationPolicy(env)
+    for _ in range(30):
+        obs, *_ = env.step(policy(obs))
+    w = env.world
+    # put follower_1 halfway between follower_0 and the leader, moving with the leader
+    for _ in range(6):
+        w.poses[0, 2, :2] = 0.5 * (w.poses[0, 0, :2] + w.poses[0, 1, :2])
+        obs, *_ = env.step(policy(obs))
+    assert obs["follower_0"][12] == 0.0
+    assert all(np.all(np.isfinite(o)) for o in obs.values())
+
+
+def test_segmented_mode_partial_reset_in_a_batch():
+    b = _batch("segmented", num_worlds=2)
+    for _ in range(8):
+        obs, *_ = b.step(np.zeros((2, 2, 2)))
+    obs = b.reset(mask=np.array([False, True]))
+    assert obs.shape == (2, 2, 15) and np.all(np.isfinite(obs))
+    assert b.obs_model.tracker.frames.tolist() == [5, 0]
+
+
+class _NoAssociation:
+    """World view for the observation model that refuses the followed robot's true image/motion."""
+
+    forbidden = {"followed_pixel", "followed_point", "followed_position", "external_input"}
+
+    def __init__(self, world):
+        self._world = world
+
+    def __getattr__(self, name):
+        if name in self.forbidden:
+            raise AssertionError(f"observation read world.{name} after reset")
+        return getattr(self._world, name)
+
+
+@pytest.mark.parametrize("mode", ["segmented", "features"])
+def test_vision_modes_never_read_the_association_after_reset(mode):
+    env = make("v_formation", obs_mode=mode)
+    obs, _ = env.reset(seed=0)
+    model = env.batch.obs_model
+    model.world = model.tracker.world = _NoAssociation(env.world)
+    policy = FeedbackLinearizationPolicy(env)
+    for _ in range(10):
+        obs, *_ = env.step(policy(obs))
+    assert all(np.all(np.isfinite(o)) for o in obs.values())
+
+
+def test_reference_policy_on_segmented_random_leader_with_actuator_limits():
+    env = make("random_leader", obs_mode="segmented")
+    obs, _ = env.reset(seed=3)
+    policy = FeedbackLinearizationPolicy(env)
+    errors = []
+    for _ in range(150):
+        obs, _, term, _, infos = env.step(policy(obs))
+        assert not any(term.values())
+        errors.append([i["image_error"] for i in infos.values()])
+    assert np.mean(errors[80:]) < 0.01
