@@ -97,14 +97,6 @@ def test_pretrained_policy_is_small_and_loads(name, residual):
     assert np.isfinite(checkpoint_policy(ck).act(obs)).all()
 
 
-def test_benchmark_script_reports_figures(tmp_path):
-    figures = load_baseline("benchmark_env").main(["--worlds", "1", "4", "--steps", "5", "--out", str(tmp_path)])
-    assert set(figures) == {1, 4} and all(f["follower_steps_per_s"] > 0 for f in figures.values())
-    saved = json.loads((tmp_path / "results.json").read_text())
-    assert saved["config"]["worlds"] == [1, 4] and saved["config"]["obs_mode"] == "oracle"
-    assert saved["figures"]["4"]["follower_steps_per_s"] == figures[4]["follower_steps_per_s"]
-
-
 def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
     """A residual checkpoint acts as eq. (13) + scale * PPO, in the environment it runs in."""
     out = tmp_path / "residual"

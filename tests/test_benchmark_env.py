@@ -1,0 +1,134 @@
+"""baselines/benchmark_env.py: the side-by-side benchmark, run for real on a tiny budget (no timing thresholds)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from omniform_env import FormationBatch
+
+from baseline_scripts import load_baseline
+
+bench = load_baseline("benchmark_env")
+TINY = bench.Budget(max_steps=3, max_seconds=5.0, warmup_steps=1, warmup_seconds=1.0)
+
+
+def _positive(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
+    returned = bench.main(["--worlds", "1", "2", "--followers", "3", "--steps", "3", "--seconds", "5",
+                           "--warmup-steps", "1", "--warmup-seconds", "1", "--no-peers", "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved == json.loads(json.dumps(returned))
+    assert saved["settings"]["worlds"] == [1, 2] and saved["settings"]["followers"] == [3]
+    assert saved["settings"]["budget"] == {"max_steps": 3, "max_seconds": 5.0, "warmup_steps": 1,
+                                           "warmup_seconds": 1.0}
+    assert saved["settings"]["scenarios"]["column_3"]["termination"] == {"lost": False, "collision": False}
+    machine = saved["machine"]
+    assert machine["cpus"] >= 1 and machine["versions"]["numpy"] == np.__version__ and "thread_env" in machine
+    cells = saved["cells"]
+    # 3 modes x (single + batch at W = 1, 2 + column of 3 followers)
+    assert [(c["group"], c["num_worlds"]) for c in cells] == (
+        [("single", 1)] * 3 + [("batch", 1)] * 3 + [("batch", 2)] * 3 + [("followers", 1)] * 3)
+    assert [c["obs_mode"] for c in cells] == ["oracle", "features", "segmented"] * 4
+    for c in cells:
+        assert "error" not in c, c
+        for key in ("env_steps_per_s", "agent_steps_per_s", "batch_steps_per_s", "seconds", "build_s",
+                    "reset_s", "peak_rss_mb", "import_rss_mb"):
+            assert _positive(c[key]), (key, c)
+        assert math.isfinite(c["net_rss_mb"]) and c["net_rss_mb"] >= 0  # may not rise above the imports' peak
+        assert c["net_rss_per_world_mb"] == pytest.approx(c["net_rss_mb"] / c["num_worlds"])
+        assert 1 <= c["steps"] <= 3 and c["warmup_steps"] == 1
+        assert c["agents_per_world"] == (3 if c["group"] == "followers" else 2)
+        assert c["env_steps_per_s"] == pytest.approx(c["steps"] / c["seconds"] * c["num_worlds"])
+        assert c["agent_steps_per_s"] == pytest.approx(c["env_steps_per_s"] * c["agents_per_world"])
+        assert 0.0 <= c["in_view"] <= 1.0
+    assert saved["skipped"] == ["peers: skipped (--no-peers)"]
+    r = saved["ratios"]
+    assert r["batch2_segmented_peak_rss_gb"]["value"] == pytest.approx(cells[8]["peak_rss_mb"] / 1024)
+    assert r["single_segmented_vs_mpe2"]["value"] is None  # no peer measured
+    assert r["segmented_follower_scaling"]["value"] is None  # one follower count
+    table = (tmp_path / "table.txt").read_text()
+    assert table.count("FormationBatch column_3") == 3 and table.count("FormationEnv random_leader") == 3
+
+
+def test_a_failing_cell_is_reported_not_raised():
+    cell = bench.run_cell({"group": "batch", "kind": "warp_drive", "name": "x", "num_worlds": 1,
+                           "budget": vars(TINY)})
+    assert "warp_drive" in cell["error"] and cell["kind"] == "warp_drive"
+
+
+def test_peers_measure_zero_action_steps():
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("vmas")
+    pytest.importorskip("mpe2")
+    threads = torch.get_num_threads()
+    try:
+        nav = bench.measure({"kind": "vmas", "name": "navigation", "num_worlds": 2, "torch_threads": 1,
+                             "budget": vars(TINY)})
+    finally:
+        torch.set_num_threads(threads)
+    mpe = bench.measure({"kind": "mpe2", "name": bench.MPE2_ENV, "num_worlds": 1, "max_cycles": 10,
+                         "budget": vars(TINY)})
+    assert (nav["num_worlds"], nav["agents_per_world"]) == (2, 4)
+    assert (mpe["num_worlds"], mpe["agents_per_world"]) == (1, 3)
+    for out in (nav, mpe):
+        assert all(_positive(out[k]) for k in ("env_steps_per_s", "agent_steps_per_s", "peak_rss_mb"))
+        assert out["agent_steps_per_s"] == pytest.approx(out["env_steps_per_s"] * out["agents_per_world"])
+
+
+def test_missing_peers_are_skipped_with_a_line_naming_the_extra(monkeypatch):
+    monkeypatch.setattr(bench, "peers_available", lambda: {"mpe2": False, "vmas": True})
+    specs, skipped = bench.cell_specs(worlds=(1, 4), followers=(2,), budget=TINY)
+    assert not any(s["kind"] == "mpe2" for s in specs)
+    assert [(s["name"], s["num_worlds"]) for s in specs if s["kind"] == "vmas"] == [
+        ("navigation", 1), ("simple_spread", 1), ("navigation", 4), ("simple_spread", 4)]
+    assert len(skipped) == 1 and "mpe2" in skipped[0] and "omniform_env[bench]" in skipped[0]
+
+
+def test_column_scenario_is_a_chain_of_f_followers():
+    data = bench.benchmark_scenario(bench.column_scenario(8), TINY)
+    batch = FormationBatch(data, 2)
+    assert batch.num_followers == 8
+    assert batch.world.parent.tolist() == list(range(8))  # follower_i follows robot i: the leader, then follower_i-1
+    assert batch.scenario.num_steps >= TINY.warmup_steps + TINY.max_steps
+    assert not batch.scenario.terminate_lost and not batch.scenario.terminate_collision
+
+
+def test_ratios_divide_the_cells_the_issue_compares():
+    def cell(**kw):
+        return {"net_rss_per_world_mb": 0.1, **kw}
+
+    cells = [cell(group="single", kind="formation_env", name="rl", obs_mode="segmented", num_worlds=1,
+                  env_steps_per_s=50.0),
+             cell(group="peer", kind="mpe2", name=bench.MPE2_ENV, num_worlds=1, env_steps_per_s=200.0),
+             cell(group="batch", kind="formation_batch", name="rl", obs_mode="oracle", num_worlds=64,
+                  env_steps_per_s=1000.0),
+             cell(group="peer", kind="vmas", name="simple_spread", num_worlds=64, env_steps_per_s=400.0),
+             cell(group="batch", kind="formation_batch", name="rl", obs_mode="segmented", num_worlds=64,
+                  env_steps_per_s=10.0, peak_rss_mb=512.0),
+             cell(group="peer", kind="vmas", name="navigation", num_worlds=64, error="boom", env_steps_per_s=1.0),
+             cell(group="followers", obs_mode="segmented", num_followers=32, agent_steps_per_s=40.0),
+             cell(group="followers", obs_mode="segmented", num_followers=2, agent_steps_per_s=100.0)]
+    r = bench.ratios(cells, "rl", big_world=64)
+    assert (r["single_segmented_vs_mpe2"]["value"], r["single_segmented_vs_mpe2"]["met"]) == (0.25, False)
+    assert (r["batch64_oracle_vs_vmas_simple_spread"]["value"], r["batch64_oracle_vs_vmas_simple_spread"]["met"]) \
+        == (2.5, True)
+    assert r["batch64_segmented_vs_vmas_navigation"]["value"] is None  # the peer cell failed
+    assert r["single_features_vs_mpe2"]["value"] is None
+    assert (r["batch64_segmented_peak_rss_gb"]["value"], r["batch64_segmented_peak_rss_gb"]["met"]) == (0.5, True)
+    assert (r["segmented_follower_scaling"]["value"], r["segmented_follower_scaling"]["met"]) == (2.5, False)
+
+
+def test_bad_settings_raise_naming_the_value():
+    with pytest.raises(ValueError, match="sgmented"):
+        bench.cell_specs(obs_modes=("sgmented",), peers=False, budget=TINY)
+    with pytest.raises(ValueError, match="worlds"):
+        bench.cell_specs(worlds=(0,), peers=False, budget=TINY)
+    with pytest.raises(ValueError, match="max_steps"):
+        bench.Budget(max_steps=0)
