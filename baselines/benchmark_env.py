@@ -17,19 +17,23 @@ peak memory does not accumulate:
 
 Every environment gets the same policy: zero actions for every agent. One env-step
 is one step of one world (all its agents); agent-steps (follower-steps for
-omniform_env) are env-steps times agents per world. Terminations are switched off
-and the episode is longer than the cell, so every timed step steps every agent and
-no reset happens while timing (mpe2's ``max_cycles`` likewise). With zero actions the
-followers stand still and their leader drives away: ``in_view`` says what fraction
-of followers still saw the robot they follow at the end of the cell.
+omniform_env) are env-steps times agents per world. Terminations are switched off, so
+every step steps every agent. With zero actions the followers stand still and their
+leader drives away; so that every cell times the same part of an episode (the
+followed robot in view, whatever the number of steps a cell gets), every environment
+is reset after ``--episode-steps`` steps, outside the clock (mpe2's ``max_cycles`` and
+the scenarios' ``duration`` are longer than that). ``in view``: the fraction of
+followers that saw the robot they follow at the end of the cell.
 
-Each cell builds, resets (timed: ``reset_s``), warms up (at most ``--warmup-steps``
-steps or ``--warmup-seconds``), then times at most ``--steps`` steps or ``--seconds``
-seconds, whichever comes first (at least one step each). Memory: the child's peak
+Each cell builds, resets (``reset_s``), warms up (at most ``--warmup-steps`` steps or
+``--warmup-seconds``), then times at most ``--steps`` steps or ``--seconds`` seconds of
+stepping, whichever comes first (at least one step each). Memory: the child's peak
 RSS (``ru_maxrss``), and ``net`` = peak minus the peak right after the imports, i.e.
-what the environment added; ``MB/world`` = net / W. Torch (VMAS, SB3) runs with
-``--torch-threads`` threads and no autograd; numpy uses its BLAS as configured by the
-environment (the thread variables are saved with the machine information).
+what the environment added; ``MB/world`` = net / W. Torch (VMAS, SB3) runs without
+autograd on ``--torch-threads`` threads: default 1, since the numpy code mostly runs on
+one core, and more torch threads stall when other processes share the cores. numpy
+uses its BLAS as the environment configures it (the thread variables are saved with
+the machine information).
 
 The ratios the issue's targets are stated in are printed after the table; with
 ``--out`` everything is written to ``results.json`` together with the resolved
@@ -69,15 +73,19 @@ _RESULT_MARK = "BENCHMARK_CELL "
 
 @dataclass(frozen=True)
 class Budget:
-    """Time box of one cell: warm-up, then at most ``max_steps`` steps or ``max_seconds`` seconds."""
+    """Time box of one cell: warm-up, then at most ``max_steps`` steps or ``max_seconds`` seconds.
+
+    Every ``episode_steps`` steps (warm-up included) the environment is reset, off the clock.
+    """
 
     max_steps: int = 10_000
     max_seconds: float = 5.0
     warmup_steps: int = 20
     warmup_seconds: float = 2.0
+    episode_steps: int = 100
 
     def __post_init__(self):
-        for name in ("max_steps", "warmup_steps"):
+        for name in ("max_steps", "warmup_steps", "episode_steps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         for name in ("max_seconds", "warmup_seconds"):
@@ -85,18 +93,18 @@ class Budget:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
 
-QUICK = Budget(max_steps=2_000, max_seconds=1.0, warmup_steps=3, warmup_seconds=0.5)
+QUICK = Budget(max_steps=2_000, max_seconds=1.0, warmup_steps=3, warmup_seconds=0.5, episode_steps=100)
 
 
 # ----------------------------------------------------------------------------- scenarios
 
 
 def benchmark_scenario(scenario: str | dict, budget: Budget) -> dict:
-    """``scenario`` as a plain dict, terminations off and long enough that no agent finishes in a cell."""
+    """``scenario`` as a plain dict, terminations off and longer than an episode of the benchmark."""
     sc = load_scenario(scenario)
     data = copy.deepcopy(sc.raw)
     data["termination"] = {"lost": False, "collision": False}
-    data["duration"] = sc.dt * (budget.warmup_steps + budget.max_steps + 2)
+    data["duration"] = sc.dt * (budget.episode_steps + 2)
     return data
 
 
@@ -122,15 +130,28 @@ def _peak_rss_mb() -> float:
     return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes on macOS, KiB on Linux
 
 
-def _time_steps(step, max_steps: int, max_seconds: float) -> tuple[int, float]:
-    """Call ``step`` until ``max_steps`` calls or ``max_seconds`` have passed (at least once)."""
-    n, start = 0, time.perf_counter()
-    now = start
-    while n < max_steps and (n == 0 or now - start < max_seconds):
-        step()
-        n += 1
-        now = time.perf_counter()
-    return n, now - start
+class _Episodes:
+    """Steps ``step`` on the clock and calls ``reset`` off it every ``episode_steps`` steps."""
+
+    def __init__(self, reset, step, episode_steps: int):
+        self.reset, self.step, self.episode_steps = reset, step, episode_steps
+        self.since_reset = 0
+        self.resets = 0
+
+    def run(self, max_steps: int, max_seconds: float) -> tuple[int, float]:
+        """Step until ``max_steps`` steps or ``max_seconds`` of stepping (at least once); ``(steps, seconds)``."""
+        n, clock = 0, 0.0
+        while n < max_steps and (n == 0 or clock < max_seconds):
+            if self.since_reset >= self.episode_steps:
+                self.reset()
+                self.since_reset = 0
+                self.resets += 1
+            t = time.perf_counter()
+            self.step()
+            clock += time.perf_counter() - t
+            n += 1
+            self.since_reset += 1
+        return n, clock
 
 
 def _in_view(world) -> float:
@@ -147,7 +168,8 @@ def _import(kind: str) -> None:
     elif kind == "mpe2":
         from mpe2 import simple_spread_v3  # noqa: F401
     elif kind == "sb3_vec_env":
-        import omniform_env.rl  # noqa: F401
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
 
 
 def _build(spec: dict):
@@ -181,7 +203,6 @@ def _build(spec: dict):
         if W != 1 or spec["name"] != MPE2_ENV:
             raise ValueError(f"mpe2 cells are one {MPE2_ENV} env, got {spec['name']!r} at num_worlds={W}")
         env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=int(spec["max_cycles"]))
-        env.reset(seed=0)
         actions = {a: np.zeros(env.action_space(a).shape, env.action_space(a).dtype) for a in env.possible_agents}
         return (lambda: env.reset(seed=0)), (lambda: env.step(actions)), 1, len(env.possible_agents), None, \
             contextlib.nullcontext()
@@ -211,13 +232,14 @@ def measure(spec: dict) -> dict:
     with context:
         reset()
         t2 = time.perf_counter()
-        warm, _ = _time_steps(step, budget.warmup_steps, budget.warmup_seconds)
-        steps, seconds = _time_steps(step, budget.max_steps, budget.max_seconds)
+        episodes = _Episodes(reset, step, budget.episode_steps)
+        warm, _ = episodes.run(budget.warmup_steps, budget.warmup_seconds)
+        steps, seconds = episodes.run(budget.max_steps, budget.max_seconds)
     peak = _peak_rss_mb()
     rate = steps / seconds
     out = {
         "build_s": t1 - t0, "reset_s": t2 - t1, "warmup_steps": warm, "steps": steps, "seconds": seconds,
-        "num_worlds": W, "agents_per_world": agents,
+        "resets": episodes.resets, "num_worlds": W, "agents_per_world": agents,
         "batch_steps_per_s": rate, "env_steps_per_s": rate * W, "agent_steps_per_s": rate * W * agents,
         "peak_rss_mb": peak, "import_rss_mb": import_rss, "net_rss_mb": max(peak - import_rss, 0.0),
     }
@@ -257,7 +279,7 @@ def _cell_main(spec_json: str, memory_limit_gb: float | None) -> int:
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     try:
         out = measure(json.loads(spec_json))
-    except (Exception, MemoryError) as exc:  # reported in the table, the run goes on
+    except Exception as exc:  # MemoryError included: reported in the table, the run goes on
         out = {"error": f"{type(exc).__name__}: {exc}"[:500]}
     print(_RESULT_MARK + json.dumps(out), flush=True)
     return 0
@@ -297,7 +319,7 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
                   budget=b) for m in obs_modes]
     if have["mpe2"]:
         specs.append(dict(group="peer", kind="mpe2", name=MPE2_ENV, obs_mode=None, num_worlds=1, budget=b,
-                          max_cycles=budget.warmup_steps + budget.max_steps + 2))
+                          max_cycles=budget.episode_steps + 2))
     for W in worlds:
         specs += [dict(group="batch", kind="formation_batch", name=name, obs_mode=m, num_worlds=int(W),
                        scenario=base, budget=b) for m in obs_modes]
@@ -375,8 +397,9 @@ def format_table(results: dict) -> str:
     """The printed report: settings line, one row per cell, skipped lines, ratios."""
     s = results["settings"]
     b = s["budget"]
-    lines = [f"zero actions, terminations off; each cell in a fresh process; warm-up <= {b['warmup_steps']} steps "
-             f"or {b['warmup_seconds']} s, then <= {b['max_steps']} steps or {b['max_seconds']} s; "
+    lines = [f"zero actions, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
+             f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
+             f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"torch threads {s['torch_threads']}; {results['machine']['cpus']} CPUs",
              f"{'group':<9} {'environment':<30} {'mode':<9} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
              f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
@@ -443,16 +466,15 @@ def time_ppo(scenario: str, threads: int, timesteps: int) -> float:
 
 def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
-                  torch_threads: int | None = None, budget: Budget = Budget(), ppo_timesteps: int = 0,
+                  torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
                   progress=print) -> dict:
     """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios."""
-    torch_threads = int(torch_threads or os.cpu_count() or 1)
     settings = dict(scenario=scenario, obs_modes=list(obs_modes), worlds=[int(w) for w in worlds],
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
-                    vec_env=vec_env, torch_threads=torch_threads, budget=asdict(budget),
+                    vec_env=vec_env, torch_threads=int(torch_threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
-                    policy="zero actions", terminations="off", command=" ".join(sys.argv))
+                    policy="zero actions", terminations="off")
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
                                 torch_threads=torch_threads, budget=budget)
@@ -486,9 +508,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seconds", type=float, default=None, help="most timed seconds per cell")
     parser.add_argument("--warmup-steps", type=int, default=None)
     parser.add_argument("--warmup-seconds", type=float, default=None)
+    parser.add_argument("--episode-steps", type=int, default=None, help="steps between (untimed) resets")
     parser.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
     parser.add_argument("--vec-env", action="store_true", help="also time the SB3 adapter")
-    parser.add_argument("--torch-threads", type=int, default=None, help="torch threads (default: CPU count)")
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch threads of VMAS and SB3 cells")
     parser.add_argument("--cell-timeout", type=float, default=900.0, help="seconds before a cell is abandoned")
     parser.add_argument("--memory-limit-gb", type=float, default=16.0,
                         help="address-space limit of each cell's process (0: none)")
@@ -503,13 +526,15 @@ def main(argv: list[str] | None = None) -> dict:
     base = QUICK if args.quick else Budget()
     budget = Budget(max_steps=args.steps or base.max_steps, max_seconds=args.seconds or base.max_seconds,
                     warmup_steps=args.warmup_steps or base.warmup_steps,
-                    warmup_seconds=args.warmup_seconds or base.warmup_seconds)
+                    warmup_seconds=args.warmup_seconds or base.warmup_seconds,
+                    episode_steps=args.episode_steps or base.episode_steps)
     results = run_benchmark(scenario=args.scenario, obs_modes=args.obs_modes, worlds=args.worlds,
                             followers=args.followers, follower_worlds=args.follower_worlds,
                             peers=not args.no_peers, vec_env=args.vec_env, torch_threads=args.torch_threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
                             cell_timeout_s=args.cell_timeout, memory_limit_gb=limit)
-    results["settings"]["quick"] = args.quick
+    results["settings"].update(quick=args.quick, command=" ".join(
+        ["python", "baselines/benchmark_env.py", *(sys.argv[1:] if argv is None else argv)]))
     table = format_table(results)
     if "ppo" in results:
         table += "\n" + "\n".join(f"PPO end to end, {k.split('_')[1]} torch thread(s): {v:,.0f} follower-steps/s"

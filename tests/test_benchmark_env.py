@@ -22,12 +22,12 @@ def _positive(x) -> bool:
 
 def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
     returned = bench.main(["--worlds", "1", "2", "--followers", "3", "--steps", "3", "--seconds", "5",
-                           "--warmup-steps", "1", "--warmup-seconds", "1", "--no-peers", "--out", str(tmp_path)])
+                           "--warmup-steps", "1", "--warmup-seconds", "1", "--episode-steps", "2", "--no-peers", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved == json.loads(json.dumps(returned))
     assert saved["settings"]["worlds"] == [1, 2] and saved["settings"]["followers"] == [3]
     assert saved["settings"]["budget"] == {"max_steps": 3, "max_seconds": 5.0, "warmup_steps": 1,
-                                           "warmup_seconds": 1.0}
+                                           "warmup_seconds": 1.0, "episode_steps": 2}
     assert saved["settings"]["scenarios"]["column_3"]["termination"] == {"lost": False, "collision": False}
     machine = saved["machine"]
     assert machine["cpus"] >= 1 and machine["versions"]["numpy"] == np.__version__ and "thread_env" in machine
@@ -44,6 +44,7 @@ def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
         assert math.isfinite(c["net_rss_mb"]) and c["net_rss_mb"] >= 0  # may not rise above the imports' peak
         assert c["net_rss_per_world_mb"] == pytest.approx(c["net_rss_mb"] / c["num_worlds"])
         assert 1 <= c["steps"] <= 3 and c["warmup_steps"] == 1
+        assert c["resets"] == (c["warmup_steps"] + c["steps"] - 1) // 2  # off the clock, every 2 steps
         assert c["agents_per_world"] == (3 if c["group"] == "followers" else 2)
         assert c["env_steps_per_s"] == pytest.approx(c["steps"] / c["seconds"] * c["num_worlds"])
         assert c["agent_steps_per_s"] == pytest.approx(c["env_steps_per_s"] * c["agents_per_world"])
@@ -55,6 +56,15 @@ def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
     assert r["segmented_follower_scaling"]["value"] is None  # one follower count
     table = (tmp_path / "table.txt").read_text()
     assert table.count("FormationBatch column_3") == 3 and table.count("FormationEnv random_leader") == 3
+
+
+def test_episodes_reset_off_the_clock_every_episode_steps():
+    calls = []
+    episodes = bench._Episodes(lambda: calls.append("reset"), lambda: calls.append("step"), episode_steps=2)
+    assert episodes.run(max_steps=1, max_seconds=60.0)[0] == 1
+    steps, seconds = episodes.run(max_steps=4, max_seconds=60.0)
+    assert steps == 4 and seconds > 0 and episodes.resets == 2
+    assert calls == ["step", "step", "reset", "step", "step", "reset", "step"]
 
 
 def test_a_failing_cell_is_reported_not_raised():
