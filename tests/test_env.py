@@ -55,6 +55,40 @@ def test_infos_are_fresh_and_complete():
     assert infos0["follower_0"]["world_error"] == pytest.approx(2 * 2 * np.sqrt(2) * np.sin(np.pi / 6))
 
 
+def test_batch_info_records_are_per_world_and_follower():
+    """One builder: record k is follower k % F of world k // F, the same numbers the env reports."""
+    batch = FormationBatch("random_leader", num_worlds=3)
+    batch.reset(seed=4)
+    batch.step(np.full((3, 2, 2), 0.3))
+    records = batch.infos()
+    assert len(records) == 6 and records[0] is not records[1]
+    err = np.linalg.norm(batch.image_error(), axis=-1)
+    for k, rec in enumerate(records):
+        w, f = divmod(k, 2)
+        assert rec["image_error"] == err[w, f]
+        np.testing.assert_array_equal(rec["pose"], batch.world.poses[w, batch.world.follower_index[f]])
+        np.testing.assert_allclose(rec["command"], [0.45, 0.45])
+        assert rec["time"] == pytest.approx(0.1) and rec["termination_reason"] is None
+    assert list(batch.infos(("time", "image_error"))[5]) == ["time", "image_error"]
+    with pytest.raises(ValueError, match="unknown info key 'pos'"):
+        batch.infos(("pos",))
+
+
+def test_batch_tracks_running_episodes_for_the_one_guard():
+    batch = FormationBatch("v_formation", num_worlds=2, duration=0.1)
+    with pytest.raises(RuntimeError, match="finished episode .world 0.: call reset"):
+        batch.check_running()  # no episode before the first reset
+    batch.reset(seed=0)
+    batch.check_running()
+    batch.step(np.zeros((2, 2, 2)))
+    assert batch.running.tolist() == [True, True]
+    batch.end_episode(np.array([False, True]))
+    assert batch.running.tolist() == [True, False]
+    batch.reset(mask=np.array([False, True]))
+    batch.step(np.zeros((2, 2, 2)))  # world 0 reaches its 2 steps, world 1 has one left
+    assert batch.running.tolist() == [False, True]
+
+
 def test_oracle_observation_is_consistent():
     """Fields agree with each other and with eq. (12): flow = H u_f + G d."""
     env = omniform_env.make("random_leader")

@@ -133,6 +133,24 @@ def test_centralised_view_sums_rewards_and_matches_the_batch():
     assert reward == pytest.approx(float(ref_reward.sum()))
 
 
+@pytest.mark.parametrize("view", [CentralisedFormationEnv, SingleFollowerEnv])
+def test_views_end_on_termination_and_refuse_to_step_on(view):
+    env = view("random_leader", termination={"collision": False})
+    env.reset(seed=1)
+    backwards = np.zeros(env.action_space.shape, dtype=np.float32)
+    backwards[0] = -1.0  # follower 0 (the learner of the single-follower view) drives backwards
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(backwards)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["termination_reasons"][0] == "lost_horizon"
+    assert info["image_error"].shape == (2,) and info["world_error"].shape == (2,)
+    with pytest.raises(RuntimeError, match="finished episode: call reset"):
+        env.step(backwards)
+    env.reset(seed=1)
+    env.step(backwards)
+
+
 def test_single_follower_view_others_run_the_reference():
     """With the reference action for the learner too, the view replays the reference run."""
     view = SingleFollowerEnv("random_leader", learner=1)

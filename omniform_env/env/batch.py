@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..sim.scenario import Scenario, load_scenario
-from ..sim.world import FormationWorld
+from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .modes import make_observation_model
 
-__all__ = ["FormationBatch"]
+__all__ = ["FormationBatch", "INFO_KEYS"]
+
+INFO_KEYS = ("image_error", "world_error", "pose", "command", "time", "termination_reason")
+"""The keys of a follower's info record (:meth:`FormationBatch.infos`), ground truth never observed."""
+
+_REASON_NAMES = [TERMINATION_REASONS[code] for code in sorted(TERMINATION_REASONS)]
 
 
 class FormationBatch:
@@ -48,6 +53,7 @@ class FormationBatch:
         self.action_scale = np.array([sc.v_max, sc.omega_max])
         self.rng = np.random.default_rng()
         self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
+        self.running = np.zeros(self.num_worlds, dtype=bool)  # no episode before the first reset
 
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
@@ -59,6 +65,7 @@ class FormationBatch:
         self.world.reset(self.rng, mask)
         m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         self.last_action[m] = 0.0
+        self.running[m] = True
         self.obs_model.reset(self.rng, mask)
         return self.obs_model.observe()
 
@@ -93,20 +100,45 @@ class FormationBatch:
             reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
         reward = np.where(was_alive, reward, 0.0)
         truncated = self.world.step_count >= sc.num_steps
+        self.running &= ~truncated & self.world.alive.any(axis=1)
         return obs, reward, ended, truncated
+
+    def end_episode(self, mask: np.ndarray | None = None) -> None:
+        """Mark the episodes of the worlds in ``mask`` (all when None) as finished."""
+        self.running[slice(None) if mask is None else np.asarray(mask, dtype=bool)] = False
+
+    def check_running(self) -> None:
+        """Raise ``RuntimeError`` if a world's episode has finished (or never started): reset first."""
+        if not self.running.all():
+            world = "" if self.num_worlds == 1 else f" (world {int(np.argmin(self.running))})"
+            raise RuntimeError(f"step() called on a finished episode{world}: call reset() first")
 
     def image_error(self) -> np.ndarray:
         """True image error of the followed robot, ``(W, F, 2)``."""
         return self.world.followed_pixel() - self.world.desired
 
-    def metrics(self) -> dict[str, np.ndarray]:
-        """Ground-truth quantities for infos and evaluation (never part of an observation)."""
-        w = self.world
-        return {
-            "image_error": np.linalg.norm(self.image_error(), axis=-1),
-            "world_error": w.world_error(),
-            "pose": w.poses[:, w.follower_index].copy(),
-            "command": w.follower_inputs().copy(),
-            "time": w.time.copy(),
-            "reason": w.reason.copy(),
+    def infos(self, keys: Sequence[str] = INFO_KEYS) -> list[dict[str, Any]]:
+        """A fresh info record per follower and world, ``W * F`` dicts, world-major.
+
+        Record ``k`` is follower ``k % F`` of world ``k // F``. ``keys`` (a subset of
+        :data:`INFO_KEYS`, all by default) are: ``image_error`` (float, norm of
+        :meth:`image_error`), ``world_error`` (float, distance to the desired slot in
+        the followed robot's frame), ``pose`` ((3,) world pose x, y, theta),
+        ``command`` ((2,) (v_f, omega_f) applied in the last step), ``time`` (float
+        [s]) and ``termination_reason`` (None or a name of ``TERMINATION_REASONS``).
+        Ground truth for infos and evaluation, never part of an observation; the
+        views choose the keys they report and their format.
+        """
+        unknown = [k for k in keys if k not in INFO_KEYS]
+        if unknown:
+            raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")
+        w, F = self.world, self.num_followers
+        column = {  # each a list of W * F values, built only when asked for
+            "image_error": lambda: np.linalg.norm(self.image_error(), axis=-1).ravel().tolist(),
+            "world_error": lambda: w.world_error().ravel().tolist(),
+            "pose": lambda: list(w.poses[:, w.follower_index].reshape(-1, 3)),
+            "command": lambda: list(w.follower_inputs().reshape(-1, 2)),
+            "time": lambda: np.repeat(w.time, F).tolist(),
+            "termination_reason": lambda: [_REASON_NAMES[r] for r in w.reason.ravel().tolist()],
         }
+        return [dict(zip(keys, values)) for values in zip(*(column[k]() for k in keys))]

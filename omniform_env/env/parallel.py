@@ -9,7 +9,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..sim.scenario import Scenario
-from ..sim.world import TERMINATION_REASONS, FormationWorld
+from ..sim.world import FormationWorld
 from .batch import FormationBatch
 from .layouts import SUMMARY_FIELDS, SUMMARY_LAYOUT, layout_table
 
@@ -56,9 +56,9 @@ class FormationEnv(ParallelEnv):
     each switchable in the scenario's ``termination`` block. A terminated
     follower stands still; ``infos[agent]["termination_reason"]`` says why.
 
-    **Infos** (a fresh dict per agent and call): ``image_error``, ``world_error``
-    (distance to the desired slot in the followed robot's frame), ``pose`` (x, y,
-    theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
+    **Infos** (a fresh dict per agent and call, :meth:`FormationBatch.infos`): ``image_error``,
+    ``world_error`` (distance to the desired slot in the followed robot's frame), ``pose``
+    (x, y, theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
 
     **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping or a
     :class:`~omniform_env.sim.scenario.Scenario`), ``obs_mode``, ``render_mode``
@@ -114,8 +114,7 @@ class FormationEnv(ParallelEnv):
         return {a: obs[self._index[a]] for a in self.agents}, infos
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode: call reset() first")
+        self.batch.check_running()
         unknown = sorted(set(actions) - set(self.possible_agents))
         if unknown:
             raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
@@ -146,19 +145,8 @@ class FormationEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _infos(self, agents: list[str]) -> dict[str, dict]:
-        m = self.batch.metrics()
-        out = {}
-        for a in agents:
-            i = self._index[a]
-            out[a] = {
-                "image_error": float(m["image_error"][0, i]),
-                "world_error": float(m["world_error"][0, i]),
-                "pose": m["pose"][0, i].copy(),
-                "command": m["command"][0, i].copy(),
-                "time": float(m["time"][0]),
-                "termination_reason": TERMINATION_REASONS[int(m["reason"][0, i])],
-            }
-        return out
+        records = self.batch.infos()  # one world: record i is follower i
+        return {a: records[self._index[a]] for a in agents}
 
     def render(self):
         if self.render_mode is None:

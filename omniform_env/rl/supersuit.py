@@ -39,6 +39,7 @@ class EndWorldOnTermination(BaseParallelWrapper):
         if any(term.values()):
             trunc = {a: trunc[a] or not term[a] for a in trunc}
             self.env.agents = []
+            self.env.batch.end_episode()
         for a in infos:
             infos[a]["TimeLimit.truncated"] = bool(trunc[a] and not term[a])
         return obs, rew, term, trunc, infos

@@ -27,9 +27,8 @@ from ..env.batch import FormationBatch
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
-from ..sim.world import TERMINATION_REASONS
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]  # noqa: F822 (SB3VecEnv: module __getattr__)
 
 
 def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, actions: np.ndarray,
@@ -129,23 +128,18 @@ class _SB3VecEnvBody:
     def step_wait(self):
         b = self.batch
         obs, reward, ended, truncated = b.step(self._actions)
-        image_error = np.linalg.norm(b.image_error(), axis=-1)
-        reason = b.world.reason.copy()
         self._ep_return += reward
         self._ep_length += 1
         world_done = truncated | ended.any(axis=1)  # a termination ends the world: no dead slots
         done = np.repeat(world_done, self.num_followers)
         flat_obs = self._flat(obs)
-        infos: list[dict[str, Any]] = []
-        for k in range(self.num_envs):
-            w, f = divmod(k, self.num_followers)
-            info = {"image_error": float(image_error[w, f]),
-                    "termination_reason": TERMINATION_REASONS[int(reason[w, f])]}
-            if world_done[w]:
-                info["terminal_observation"] = flat_obs[k].copy()
-                info["TimeLimit.truncated"] = not bool(ended[w, f])
-                info["episode"] = {"r": float(self._ep_return[w, f]), "l": int(self._ep_length[w]), "t": 0.0}
-            infos.append(info)
+        infos = b.infos(("image_error", "termination_reason"))  # slot k is record k
+        ended_flat, returns = ended.reshape(-1), self._ep_return.reshape(-1)
+        for k in np.flatnonzero(done):
+            infos[k]["terminal_observation"] = flat_obs[k].copy()
+            infos[k]["TimeLimit.truncated"] = not bool(ended_flat[k])
+            infos[k]["episode"] = {"r": float(returns[k]), "l": int(self._ep_length[k // self.num_followers]),
+                                   "t": 0.0}
         self._obs = obs
         if world_done.any():
             self._obs = b.reset(mask=world_done)

@@ -10,7 +10,7 @@ View                                What learns
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium
 import numpy as np
@@ -19,7 +19,6 @@ from gymnasium import spaces
 from ..env.batch import FormationBatch
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
-from ..sim.world import TERMINATION_REASONS
 
 __all__ = ["CentralisedFormationEnv", "SingleFollowerEnv", "single_agent_env", "VIEWS"]
 
@@ -38,20 +37,28 @@ class _SingleAgentView(gymnasium.Env):
         self.scenario = self.batch.scenario
         self.render_mode = None
         self.num_followers = self.batch.num_followers
-        self._done = True
 
     def _info(self) -> dict[str, Any]:
-        m = self.batch.metrics()
-        return {"image_error": m["image_error"][0].copy(), "world_error": m["world_error"][0].copy(),
-                "time": float(m["time"][0]),
-                "termination_reasons": [TERMINATION_REASONS[int(r)] for r in m["reason"][0]]}
+        """The batch's records of the followers (:meth:`FormationBatch.infos`) as one dict of ``(F,)`` arrays."""
+        records = self.batch.infos(("image_error", "world_error", "time", "termination_reason"))
+        return {"image_error": np.array([r["image_error"] for r in records]),
+                "world_error": np.array([r["world_error"] for r in records]),
+                "time": records[0]["time"],
+                "termination_reasons": [r["termination_reason"] for r in records]}
 
     def _reset_batch(self, seed):
         super().reset(seed=seed)
         # the batch draws from the env's own generator, seeded by gymnasium.Env.reset
         self.batch.rng = self.np_random
-        self._done = False
         return self.batch.reset()[0]
+
+    def _step_batch(self, actions: np.ndarray, terminated: Callable[[np.ndarray], bool]):
+        """Step the batch with ``actions`` ``(F, 2)``; the episode ends where ``terminated(ended (F,))``."""
+        obs, reward, ended, truncated = self.batch.step(actions[None])
+        done = bool(terminated(ended[0]))
+        if done:
+            self.batch.end_episode()
+        return obs[0], reward[0], done, bool(truncated[0])
 
 
 class CentralisedFormationEnv(_SingleAgentView):
@@ -77,14 +84,10 @@ class CentralisedFormationEnv(_SingleAgentView):
         return obs.reshape(-1).astype(np.float32), self._info()
 
     def step(self, action):
-        if self._done:
-            raise RuntimeError("step() called on a finished episode: call reset() first")
-        a = np.asarray(action, dtype=np.float64).reshape(1, self.num_followers, 2)
-        obs, reward, ended, truncated = self.batch.step(a)
-        terminated = bool(ended[0].any())
-        self._done = terminated or bool(truncated[0])
-        return (obs[0].reshape(-1).astype(np.float32), float(reward[0].sum()), terminated,
-                bool(truncated[0]), self._info())
+        self.batch.check_running()
+        a = np.asarray(action, dtype=np.float64).reshape(self.num_followers, 2)
+        obs, reward, terminated, truncated = self._step_batch(a, np.any)
+        return obs.reshape(-1).astype(np.float32), float(reward.sum()), terminated, truncated, self._info()
 
 
 class SingleFollowerEnv(_SingleAgentView):
@@ -110,16 +113,11 @@ class SingleFollowerEnv(_SingleAgentView):
         return self._obs[self.learner].copy(), self._info()
 
     def step(self, action):
-        if self._done:
-            raise RuntimeError("step() called on a finished episode: call reset() first")
+        self.batch.check_running()
         a = self.reference.act(self._obs).astype(np.float64)
         a[self.learner] = np.asarray(action, dtype=np.float64).reshape(2)
-        obs, reward, ended, truncated = self.batch.step(a[None])
-        self._obs = obs[0]
-        terminated = bool(ended[0, self.learner])
-        self._done = terminated or bool(truncated[0])
-        return (self._obs[self.learner].copy(), float(reward[0, self.learner]), terminated,
-                bool(truncated[0]), self._info())
+        self._obs, reward, terminated, truncated = self._step_batch(a, lambda ended: ended[self.learner])
+        return self._obs[self.learner].copy(), float(reward[self.learner]), terminated, truncated, self._info()
 
 
 VIEWS = {"centralised": CentralisedFormationEnv, "single_follower": SingleFollowerEnv}
