@@ -26,10 +26,10 @@ from omniform_env.cli import parse_overrides
 
 
 def make_rllib_env(env_config: dict):
-    """The RLlib multi-agent env of ``env_config`` (``scenario``, ``scenario_overrides``)."""
+    """The RLlib multi-agent env of ``env_config`` (``scenario``, ``scenario_overrides``, ``obs_mode``)."""
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    from omniform_env.env import FormationEnv
+    from omniform_env.env import FormationEnv, TaskSpec
     from omniform_env.rl import EndWorldOnTermination
 
     class FormationRLlibEnv(ParallelPettingZooEnv):
@@ -40,7 +40,7 @@ def make_rllib_env(env_config: dict):
             trunc["__all__"] = ended and not term["__all__"]
             return obs, rew, term, trunc, infos
 
-    env = FormationEnv(env_config.get("scenario", "random_leader"), **(env_config.get("scenario_overrides") or {}))
+    env = FormationEnv(TaskSpec.from_config({"scenario": "random_leader", **env_config}))
     return FormationRLlibEnv(EndWorldOnTermination(env))
 
 

@@ -7,6 +7,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import omniform_env
 from omniform_env import FormationBatch, FeedbackLinearizationPolicy
+from omniform_env.env import TaskSpec
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.env.layouts import SUMMARY_FIELDS
 
@@ -53,6 +54,23 @@ def test_infos_are_fresh_and_complete():
     assert infos1["follower_0"]["time"] == pytest.approx(0.05)
     # the flip starts with each follower in the other's slot: world error = distance between slots
     assert infos0["follower_0"]["world_error"] == pytest.approx(2 * 2 * np.sqrt(2) * np.sin(np.pi / 6))
+
+
+def test_task_spec_is_the_one_home_of_scenario_obs_mode_and_overrides():
+    cfg = {"scenario": "random_leader", "obs_mode": None, "scenario_overrides": {"dt": 0.05, "duration": 2.0}}
+    task = TaskSpec.from_config(cfg)
+    assert task == TaskSpec.of("random_leader", dt=0.05, duration=2.0)
+    assert task.obs_mode == "oracle" and task.scenario.num_steps == 40
+    assert TaskSpec.of(task) is task
+    with pytest.raises(ValueError, match="TaskSpec is complete"):
+        TaskSpec.of(task, dt=0.1)
+    with pytest.raises(ValueError, match="unknown key rewrd"):
+        TaskSpec.from_config(dict(cfg, scenario_overrides={"rewrd": {}}))
+    # every front end builds the same batch from the spec as from the triple
+    a, b = task.batch(2), FormationBatch("random_leader", 2, None, dt=0.05, duration=2.0)
+    np.testing.assert_array_equal(a.reset(seed=3), b.reset(seed=3))
+    env = omniform_env.make(task)
+    assert env.batch.task is task and env.scenario.dt == 0.05
 
 
 def test_batch_info_records_are_per_world_and_follower():

@@ -1,8 +1,16 @@
-"""The batched simulator core: ``num_worlds`` copies of one scenario stepped together."""
+"""The batched simulator core: ``num_worlds`` copies of one task stepped together.
+
+A :class:`TaskSpec` is what a task is, apart from how many worlds run it: a
+loaded scenario (overrides applied) and an observation mode. Every front end
+(the PettingZoo env, the Gymnasium views, the vectorised adapters, training
+configs and checkpoints) turns its ``(scenario, obs_mode, **overrides)`` into one
+here, and builds its :class:`FormationBatch` from it.
+"""
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -10,12 +18,47 @@ from ..sim.scenario import Scenario, load_scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .modes import make_observation_model
 
-__all__ = ["FormationBatch", "INFO_KEYS"]
+__all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS"]
 
 INFO_KEYS = ("image_error", "world_error", "pose", "command", "time", "termination_reason")
 """The keys of a follower's info record (:meth:`FormationBatch.infos`), ground truth never observed."""
 
 _REASON_NAMES = [TERMINATION_REASONS[code] for code in sorted(TERMINATION_REASONS)]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A formation task: a validated scenario (overrides applied) and the observation mode.
+
+    Build one with :meth:`of` (a scenario name, YAML path, mapping, Scenario or
+    TaskSpec, plus ``obs_mode`` and scenario overrides) or :meth:`from_config`
+    (the ``scenario``, ``obs_mode`` and ``scenario_overrides`` keys of a training
+    config or a checkpoint's ``config.yaml``); :meth:`batch` runs it in
+    ``num_worlds`` worlds. ``obs_mode`` None in :meth:`of` means the scenario's own.
+    """
+
+    scenario: Scenario
+    obs_mode: str
+
+    @classmethod
+    def of(cls, scenario: str | Scenario | dict | TaskSpec = "v_formation", obs_mode: str | None = None,
+           **overrides: Any) -> TaskSpec:
+        """The task of ``scenario`` with ``obs_mode`` and ``overrides``; a TaskSpec alone is returned as is."""
+        if isinstance(scenario, TaskSpec):
+            if obs_mode is not None or overrides:
+                raise ValueError("a TaskSpec is complete: pass obs_mode and overrides to TaskSpec.of, not beside it")
+            return scenario
+        sc = load_scenario(scenario, **overrides)
+        return cls(sc, obs_mode or sc.obs_mode)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> TaskSpec:
+        """The task of a training config: its ``scenario``, ``obs_mode`` and ``scenario_overrides`` keys."""
+        return cls.of(cfg["scenario"], cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+
+    def batch(self, num_worlds: int = 1) -> FormationBatch:
+        """A :class:`FormationBatch` of ``num_worlds`` worlds of this task."""
+        return FormationBatch(self, num_worlds)
 
 
 class FormationBatch:
@@ -42,11 +85,12 @@ class FormationBatch:
     have that failure.
     """
 
-    def __init__(self, scenario: str | Scenario | dict = "v_formation", num_worlds: int = 1,
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec = "v_formation", num_worlds: int = 1,
                  obs_mode: str | None = None, **overrides: Any):
-        self.scenario = sc = load_scenario(scenario, **overrides)
+        self.task = TaskSpec.of(scenario, obs_mode, **overrides)
+        self.scenario = sc = self.task.scenario
         self.world = FormationWorld(sc, num_worlds)
-        self.obs_mode = obs_mode or sc.obs_mode
+        self.obs_mode = self.task.obs_mode
         self.obs_model = make_observation_model(self.obs_mode, self.world, sc.sensor)
         self.num_worlds = self.world.num_worlds
         self.num_followers = self.world.num_followers

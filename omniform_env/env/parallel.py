@@ -10,7 +10,7 @@ from pettingzoo import ParallelEnv
 
 from ..sim.scenario import Scenario
 from ..sim.world import FormationWorld
-from .batch import FormationBatch
+from .batch import TaskSpec
 from .layouts import SUMMARY_FIELDS, SUMMARY_LAYOUT, layout_table
 
 __all__ = ["FormationEnv"]
@@ -60,10 +60,10 @@ class FormationEnv(ParallelEnv):
     ``world_error`` (distance to the desired slot in the followed robot's frame), ``pose``
     (x, y, theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
 
-    **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping or a
-    :class:`~omniform_env.sim.scenario.Scenario`), ``obs_mode``, ``render_mode``
-    (``"rgb_array"`` or ``"human"``) and scenario keys as overrides
-    (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
+    **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping, a
+    :class:`~omniform_env.sim.scenario.Scenario` or a :class:`~omniform_env.env.batch.TaskSpec`),
+    ``obs_mode``, ``render_mode`` (``"rgb_array"`` or ``"human"``) and scenario keys as
+    overrides (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
 
     **Version history**: v0: initial release.
     """
@@ -73,11 +73,11 @@ class FormationEnv(ParallelEnv):
     metadata = {"render_modes": ["human", "rgb_array"], "name": "omniform_env_v0", "render_fps": 20,
                 "is_parallelizable": True}
 
-    def __init__(self, scenario: str | Scenario | dict = "v_formation", *, obs_mode: str | None = None,
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec = "v_formation", *, obs_mode: str | None = None,
                  render_mode: str | None = None, **overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r} (available: human, rgb_array)")
-        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(1)
         self.scenario = self.batch.scenario
         self.render_mode = render_mode
         self.possible_agents = [f.name for f in self.scenario.followers]

@@ -4,7 +4,7 @@ Every task ``<Task>-v0`` of :data:`TASKS` is registered twice from the same list
 ``pettingzoo.make("parallel", "omniform_env/<Task>-v0")`` (the multi-agent
 :class:`~omniform_env.env.parallel.FormationEnv`) and
 ``gymnasium.make("omniform_env/<Task>-v0", view="centralised" | "single_follower")``
-(:mod:`omniform_env.wrappers`; ``centralised`` by default, ``learner=i`` picks the
+(:mod:`omniform_env.rl.views`; ``centralised`` by default, ``learner=i`` picks the
 learning follower of the ``single_follower`` view). The Gymnasium ids carry
 ``max_episode_steps`` = the scenario's steps (the views truncate there themselves).
 """
@@ -18,6 +18,7 @@ import gymnasium
 import pettingzoo
 
 from ..sim.scenario import Scenario, ScenarioError, load_scenario, scenario_files
+from .batch import TaskSpec
 
 __all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids"]
 
@@ -48,12 +49,12 @@ def register_all() -> None:
                                kwargs={"scenario": name}, max_episode_steps=_SHIPPED[name].num_steps)
 
 
-def make(scenario: str | Path | dict | Scenario = "v_formation", **kwargs: Any):
+def make(scenario: str | Path | dict | Scenario | TaskSpec = "v_formation", **kwargs: Any):
     """Build a :class:`~omniform_env.env.parallel.FormationEnv`.
 
     ``scenario``: a shipped scenario name (``"v_formation"``), a registered id
     (``"VFormation-v0"`` or ``"omniform_env/VFormation-v0"``), a YAML path, a
-    mapping or a Scenario. ``kwargs``: ``obs_mode``, ``render_mode`` and scenario
+    mapping, a Scenario or a :class:`~omniform_env.env.batch.TaskSpec`. ``kwargs``: ``obs_mode``, ``render_mode`` and scenario
     overrides; unknown names raise an error that names them.
     """
     from .parallel import FormationEnv

@@ -15,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
+from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..evaluation.harness import POLICIES
 from ..evaluation.harness import make_policy as make_named_policy
@@ -126,7 +127,7 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
                      custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
     normalizer = None
     if (folder / "vecnormalize.pkl").is_file():
-        dummy = make_sb3_vec_env(cfg["scenario"], 1, cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+        dummy = make_sb3_vec_env(TaskSpec.from_config(cfg), 1)
         normalizer = VecNormalize.load(str(folder / "vecnormalize.pkl"), dummy)
         normalizer.training = False
         normalizer.norm_reward = False
@@ -149,8 +150,8 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
 
 
 def checkpoint_env(cfg: dict) -> FormationEnv:
-    """The evaluation environment of a training config: its scenario, overrides and obs_mode."""
-    return FormationEnv(cfg["scenario"], obs_mode=cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+    """The evaluation environment of a training config (:meth:`TaskSpec.from_config`)."""
+    return FormationEnv(TaskSpec.from_config(cfg))
 
 
 def make_policy(name: str, env: FormationEnv) -> Callable:

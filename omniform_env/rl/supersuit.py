@@ -9,6 +9,7 @@ from typing import Any
 
 from pettingzoo.utils import BaseParallelWrapper
 
+from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..extras import require
 from ..sim.scenario import Scenario
@@ -45,7 +46,7 @@ class EndWorldOnTermination(BaseParallelWrapper):
         return obs, rew, term, trunc, infos
 
 
-def supersuit_vec_env(scenario: str | Scenario | dict = "random_leader", num_copies: int = 4,
+def supersuit_vec_env(scenario: str | Scenario | dict | TaskSpec = "random_leader", num_copies: int = 4,
                       obs_mode: str | None = None, **overrides: Any):
     """The SuperSuit route: PettingZoo env -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1``.
 
@@ -71,7 +72,7 @@ def supersuit_vec_env(scenario: str | Scenario | dict = "random_leader", num_cop
             observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
             return observations
 
-    par = EndWorldOnTermination(FormationEnv(scenario, obs_mode=obs_mode, **overrides))
+    par = EndWorldOnTermination(FormationEnv(TaskSpec.of(scenario, obs_mode, **overrides)))
     vec = ss.pettingzoo_env_to_vec_env_v1(par)
     concat = ss.concat_vec_envs_v1(vec, num_copies, num_cpus=0, base_class="gymnasium")
     return SeededSB3VecEnvWrapper(concat)

@@ -26,7 +26,8 @@ from ..evaluation.harness import EvalSettings, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
-from ..sim.scenario import CONFIG_DIR, ScenarioError, load_scenario, merge_overrides
+from ..env.batch import TaskSpec
+from ..sim.scenario import CONFIG_DIR, ScenarioError, merge_overrides
 from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, save_checkpoint
 from .vec_env import make_sb3_vec_env
 
@@ -76,7 +77,7 @@ def _check_config(cfg: dict) -> dict:
         raise ScenarioError(f"policy.activation must be one of {', '.join(_ACTIVATIONS)}, "
                             f"got {cfg['policy']['activation']!r}")
     # the scenario with its overrides must load (unknown scenario keys are named there)
-    load_scenario(cfg["scenario"], **(cfg.get("scenario_overrides") or {}))
+    TaskSpec.from_config(cfg)
     return cfg
 
 
@@ -99,8 +100,8 @@ def load_train_config(scenario: str = "random_leader", path: str | Path | None =
 
 def make_training_env(cfg: dict, num_worlds: int | None = None):
     """The :class:`~omniform_env.rl.vec_env.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
-    venv = make_sb3_vec_env(cfg["scenario"], num_worlds or cfg["num_worlds"], cfg.get("obs_mode"),
-                            residual_scale=cfg.get("residual_scale"), **(cfg.get("scenario_overrides") or {}))
+    venv = make_sb3_vec_env(TaskSpec.from_config(cfg), num_worlds or cfg["num_worlds"],
+                            residual_scale=cfg.get("residual_scale"))
     norm = cfg.get("normalize", {})
     if norm.get("obs") or norm.get("reward"):
         from stable_baselines3.common.vec_env import VecNormalize

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from ..env.batch import FormationBatch
+from ..env.batch import FormationBatch, TaskSpec
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
@@ -37,9 +37,9 @@ def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, act
     return reference.act(obs).astype(np.float64) + scale * np.asarray(actions, dtype=np.float64)
 
 
-def make_sb3_vec_env(scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
-                     obs_mode: str | None = None, **overrides: Any):
-    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots)."""
+def make_sb3_vec_env(scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
+                     num_worlds: int = 8, obs_mode: str | None = None, **overrides: Any):
+    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots); arguments as for SB3VecEnv."""
     return __getattr__("SB3VecEnv")(scenario, num_worlds, obs_mode, **overrides)
 
 
@@ -79,8 +79,9 @@ class _SB3VecEnvBody:
     ``image_error`` and ``termination_reason`` of each slot (never observed).
     """
 
-    def __init__(self, scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
-                 obs_mode: str | None = None, residual_scale: float | None = None, **overrides: Any):
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
+                 num_worlds: int = 8, obs_mode: str | None = None, residual_scale: float | None = None,
+                 **overrides: Any):
         if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale > 0):
             raise ValueError(f"residual_scale must be a positive number or None, got {residual_scale!r}")
         if isinstance(scenario, FormationBatch):
@@ -88,7 +89,7 @@ class _SB3VecEnvBody:
                 raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
             batch = scenario
         else:
-            batch = FormationBatch(scenario, num_worlds, obs_mode, **overrides)
+            batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(num_worlds)
         self.batch = batch
         self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
         self.render_mode = None

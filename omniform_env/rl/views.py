@@ -16,7 +16,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..env.batch import FormationBatch
+from ..env.batch import TaskSpec
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
 
@@ -28,18 +28,18 @@ class _SingleAgentView(gymnasium.Env):
 
     metadata = {"render_modes": [], "render_fps": 20}
 
-    def __init__(self, scenario: str | Scenario | dict = "random_leader", *, obs_mode: str | None = None,
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec = "random_leader", *, obs_mode: str | None = None,
                  render_mode: str | None = None, **overrides: Any):
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} not supported by the single-agent views "
                              f"(render the PettingZoo FormationEnv instead)")
-        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(1)
         self.scenario = self.batch.scenario
         self.render_mode = None
         self.num_followers = self.batch.num_followers
 
     def _info(self) -> dict[str, Any]:
-        """The batch's records of the followers (:meth:`FormationBatch.infos`) as one dict of ``(F,)`` arrays."""
+        """The batch's records of the followers (:meth:`~omniform_env.env.batch.FormationBatch.infos`) as one dict of ``(F,)`` arrays."""
         records = self.batch.infos(("image_error", "world_error", "time", "termination_reason"))
         return {"image_error": np.array([r["image_error"] for r in records]),
                 "world_error": np.array([r["world_error"] for r in records]),
@@ -123,7 +123,7 @@ class SingleFollowerEnv(_SingleAgentView):
 VIEWS = {"centralised": CentralisedFormationEnv, "single_follower": SingleFollowerEnv}
 
 
-def single_agent_env(scenario: str | Scenario | dict = "random_leader", view: str = "centralised",
+def single_agent_env(scenario: str | Scenario | dict | TaskSpec = "random_leader", view: str = "centralised",
                      **kwargs: Any) -> gymnasium.Env:
     """Entry point of the Gymnasium ids: ``view`` is ``"centralised"`` or ``"single_follower"``."""
     if view not in VIEWS:
