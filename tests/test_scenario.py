@@ -8,7 +8,7 @@ import yaml
 
 import omniform_env
 from omniform_env.env.registration import TASKS
-from omniform_env.sim.scenario import ScenarioError, load_scenario, scenario_files
+from omniform_env.sim.scenario import DEFAULTS, ScenarioError, load_scenario, parse_scenario, scenario_files
 
 
 def test_shipped_scenarios_exist():
@@ -32,6 +32,15 @@ def test_v_formation_is_the_papers():
     assert sc.leaders[0].schedule == ((0.0, 0.5, 0.0), (10.0, 0.5, 0.1), (88.0, 0.5, 0.0))
     assert sc.duration == 120.0 and sc.z_ground == -1.0 and not sc.actuator_limits
     assert [f.init_slot_of for f in sc.followers] == ["follower_1", "follower_0"]
+
+
+def test_optional_keys_take_the_scenario_field_defaults():
+    """Each default is declared once, on the Scenario field; a file that omits the key gets it."""
+    sc = parse_scenario({"name": "m", "id": "M-v0", "dt": 0.1, "duration": 1.0, "leaders": [{"schedule": [
+        {"t": 0.0, "v": 0.5, "omega": 0.0}]}], "followers": [{"follows": "leader_0", "r_d": 0.5, "alpha_d": 0.3}]})
+    assert {k: getattr(sc, k) for k in DEFAULTS} == {**DEFAULTS, "source": "<dict>"}
+    assert (sc.z_ground, sc.r_max, sc.k1, sc.k2, sc.actuator_limits, sc.obs_mode) == (-1.0, 0.9, 2.5, 1.76, True, "oracle")
+    assert sc.leaders[0].pose == (0.0, 0.0, 0.0)
 
 
 def test_column_is_a_chain_and_wedge_has_four():

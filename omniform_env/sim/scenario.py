@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ __all__ = [
     "Scenario",
     "Leader",
     "Follower",
+    "DEFAULTS",
     "CONFIG_DIR",
     "scenario_files",
     "load_scenario",
@@ -115,12 +116,12 @@ def _mapping(value, where: str, allowed: set[str], required: set[str] = frozense
 # ----------------------------------------------------------------------------- data
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Leader:
     """A leader robot: initial pose and a schedule of piecewise constant (v, omega)."""
 
     name: str
-    pose: tuple[float, float, float]
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     schedule: tuple[tuple[float, float, float], ...] | None  # (t_start, v, omega); None: random
 
 
@@ -136,20 +137,24 @@ class Follower:
     init_offset: tuple[float, float, float] | None  # pose in the followed robot's frame
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
-    """A validated formation task (see ``configs/*.yaml`` for the documented keys)."""
+    """A validated formation task (see ``configs/*.yaml`` for the documented keys).
+
+    The field defaults are the defaults of the optional YAML keys: the parser
+    reads them from here (:data:`DEFAULTS`), so each is declared once.
+    """
 
     name: str
     task_id: str
-    description: str
+    description: str = ""
     dt: float
-    substeps: int
+    substeps: int = 1
     duration: float
-    z_ground: float
-    r_min: float
-    r_max: float
-    robot_radius: float
+    z_ground: float = -1.0
+    r_min: float = 0.1
+    r_max: float = 0.9
+    robot_radius: float = 0.15
     leaders: tuple[Leader, ...]
     followers: tuple[Follower, ...]
     random_schedule: dict = field(default_factory=dict)
@@ -181,6 +186,10 @@ class Scenario:
         return tuple(l_.name for l_ in self.leaders) + tuple(f.name for f in self.followers)
 
 
+DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(Scenario) if f.default is not MISSING}
+"""Default of each optional scenario key, by :class:`Scenario` field (``camera.z_ground`` -> ``z_ground``)."""
+_LEADER_POSE = next(f.default for f in fields(Leader) if f.name == "pose")
+
 _TOP_KEYS = {
     "name", "id", "description", "dt", "substeps", "duration", "camera", "robot_radius",
     "leaders", "random_schedule", "followers", "init_noise", "controller", "actuators",
@@ -193,10 +202,10 @@ ERROR_SHAPES = ("linear", "log")  # reward.error_shape: -|e|, or -log(1 + |e| / 
 def _parse_leader(i: int, spec) -> Leader:
     where = f"leaders[{i}]"
     spec = _mapping(spec, where, {"pose", "schedule"}, {"schedule"})
-    pose = _vector(spec.get("pose", [0.0, 0.0, 0.0]), 3, f"{where}.pose")
+    pose = _vector(spec.get("pose", _LEADER_POSE), 3, f"{where}.pose")
     sched = spec["schedule"]
     if sched == "random":
-        return Leader(f"leader_{i}", pose, None)
+        return Leader(name=f"leader_{i}", pose=pose, schedule=None)
     if not isinstance(sched, list) or not sched:
         raise ScenarioError(f"{where}.schedule must be 'random' or a non-empty list of {{t, v, omega}}")
     segs = []
@@ -210,7 +219,7 @@ def _parse_leader(i: int, spec) -> Leader:
     for j in range(1, len(segs)):
         if segs[j][0] <= segs[j - 1][0]:
             raise ScenarioError(f"{where}.schedule[{j}].t must increase, got {segs[j][0]!r}")
-    return Leader(f"leader_{i}", pose, tuple(segs))
+    return Leader(name=f"leader_{i}", pose=pose, schedule=tuple(segs))
 
 
 def _parse_follower(i: int, spec, r_max: float) -> Follower:
@@ -258,10 +267,10 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     """Validate a scenario mapping (as loaded from YAML) and return a :class:`Scenario`."""
     data = _mapping(data, "", _TOP_KEYS, _REQUIRED)
     cam = _mapping(data.get("camera", {}), "camera", {"z_ground", "r_min", "r_max"})
-    z_ground = _number(cam.get("z_ground", -1.0), "camera.z_ground", high=0.0, high_open=True)
-    r_max = _number(cam.get("r_max", 0.9), "camera.r_max", low=0.0, high=1.0, low_open=True,
+    z_ground = _number(cam.get("z_ground", DEFAULTS["z_ground"]), "camera.z_ground", high=0.0, high_open=True)
+    r_max = _number(cam.get("r_max", DEFAULTS["r_max"]), "camera.r_max", low=0.0, high=1.0, low_open=True,
                     high_open=True)
-    r_min = _number(cam.get("r_min", 0.1), "camera.r_min", low=0.0, high=r_max, high_open=True)
+    r_min = _number(cam.get("r_min", DEFAULTS["r_min"]), "camera.r_min", low=0.0, high=r_max, high_open=True)
     leaders_spec = data["leaders"]
     if not isinstance(leaders_spec, list) or not leaders_spec:
         raise ScenarioError("leaders must be a non-empty list")
@@ -286,7 +295,7 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     act = _mapping(data.get("actuators", {}), "actuators", {"v_max", "omega_max", "limits"})
     rew = _mapping(data.get("reward", {}), "reward",
                    {"effort_weight", "termination_penalty", "error_shape", "error_scale", "precision_bonus"})
-    error_shape = _string(rew.get("error_shape", "linear"), "reward.error_shape")
+    error_shape = _string(rew.get("error_shape", DEFAULTS["error_shape"]), "reward.error_shape")
     if error_shape not in ERROR_SHAPES:
         raise ScenarioError(f"reward.error_shape must be one of {', '.join(ERROR_SHAPES)}, got {error_shape!r}")
     term = _mapping(data.get("termination", {}), "termination", {"lost", "collision"})
@@ -300,33 +309,33 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     return Scenario(
         name=_string(data["name"], "name"),
         task_id=_string(data["id"], "id"),
-        description=str(data.get("description", "")),
+        description=str(data.get("description", DEFAULTS["description"])),
         dt=dt,
-        substeps=_integer(data.get("substeps", 1), "substeps", low=1),
+        substeps=_integer(data.get("substeps", DEFAULTS["substeps"]), "substeps", low=1),
         duration=duration,
         z_ground=z_ground,
         r_min=r_min,
         r_max=r_max,
-        robot_radius=_number(data.get("robot_radius", 0.15), "robot_radius", low=0.0, low_open=True),
+        robot_radius=_number(data.get("robot_radius", DEFAULTS["robot_radius"]), "robot_radius", low=0.0, low_open=True),
         leaders=leaders,
         followers=followers,
         random_schedule=rs,
-        init_noise_xy=_number(noise.get("xy", 0.0), "init_noise.xy", low=0.0),
-        init_noise_theta=_number(noise.get("theta", 0.0), "init_noise.theta", low=0.0),
-        k1=_number(ctrl.get("k1", 2.5), "controller.k1", low=0.0, low_open=True),
-        k2=_number(ctrl.get("k2", 1.76), "controller.k2", low=0.0, low_open=True),
-        v_max=_number(act.get("v_max", 1.0), "actuators.v_max", low=0.0, low_open=True),
-        omega_max=_number(act.get("omega_max", 1.0), "actuators.omega_max", low=0.0, low_open=True),
-        actuator_limits=_boolean(act.get("limits", True), "actuators.limits"),
-        effort_weight=_number(rew.get("effort_weight", 0.01), "reward.effort_weight", low=0.0),
-        termination_penalty=_number(rew.get("termination_penalty", 0.0), "reward.termination_penalty",
+        init_noise_xy=_number(noise.get("xy", DEFAULTS["init_noise_xy"]), "init_noise.xy", low=0.0),
+        init_noise_theta=_number(noise.get("theta", DEFAULTS["init_noise_theta"]), "init_noise.theta", low=0.0),
+        k1=_number(ctrl.get("k1", DEFAULTS["k1"]), "controller.k1", low=0.0, low_open=True),
+        k2=_number(ctrl.get("k2", DEFAULTS["k2"]), "controller.k2", low=0.0, low_open=True),
+        v_max=_number(act.get("v_max", DEFAULTS["v_max"]), "actuators.v_max", low=0.0, low_open=True),
+        omega_max=_number(act.get("omega_max", DEFAULTS["omega_max"]), "actuators.omega_max", low=0.0, low_open=True),
+        actuator_limits=_boolean(act.get("limits", DEFAULTS["actuator_limits"]), "actuators.limits"),
+        effort_weight=_number(rew.get("effort_weight", DEFAULTS["effort_weight"]), "reward.effort_weight", low=0.0),
+        termination_penalty=_number(rew.get("termination_penalty", DEFAULTS["termination_penalty"]), "reward.termination_penalty",
                                     low=0.0),
         error_shape=error_shape,
-        error_scale=_number(rew.get("error_scale", 1e-3), "reward.error_scale", low=0.0, low_open=True),
-        precision_bonus=_number(rew.get("precision_bonus", 0.0), "reward.precision_bonus", low=0.0),
-        terminate_lost=_boolean(term.get("lost", True), "termination.lost"),
-        terminate_collision=_boolean(term.get("collision", True), "termination.collision"),
-        obs_mode=_string(data.get("obs_mode", "oracle"), "obs_mode"),
+        error_scale=_number(rew.get("error_scale", DEFAULTS["error_scale"]), "reward.error_scale", low=0.0, low_open=True),
+        precision_bonus=_number(rew.get("precision_bonus", DEFAULTS["precision_bonus"]), "reward.precision_bonus", low=0.0),
+        terminate_lost=_boolean(term.get("lost", DEFAULTS["terminate_lost"]), "termination.lost"),
+        terminate_collision=_boolean(term.get("collision", DEFAULTS["terminate_collision"]), "termination.collision"),
+        obs_mode=_string(data.get("obs_mode", DEFAULTS["obs_mode"]), "obs_mode"),
         sensor=copy.deepcopy(sensor),
         source=source,
         raw=copy.deepcopy(data),
