@@ -36,6 +36,7 @@ __all__ = [
     "load_train_config",
     "make_training_env",
     "build_model",
+    "PeriodicEvaluation",
     "train",
 ]
 
@@ -138,62 +139,68 @@ def _score(results: dict) -> dict:
             "success_rate": s["success_rate"], "terminations": sum(s["terminations"].values())}
 
 
-def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print) -> Path:
-    """Train PPO as configured; returns the folder of the final checkpoint (``out_dir/final``).
+class PeriodicEvaluation:
+    """Training-time evaluation: the model on fixed seeds beside the reference policy (eq. 13).
 
-    Writes ``out_dir/final/`` and ``out_dir/best/`` (best periodic evaluation by
-    mean image error after the transient, failures ranked last), optional
-    ``out_dir/step_<n>/``, ``out_dir/config.yaml`` and ``out_dir/evaluations.json``
-    (every periodic evaluation beside the reference policy's metrics on the same seeds).
+    Built once per run (it evaluates the reference on the ``eval`` block's seeds
+    then); each call evaluates the model's deterministic policy, appends its
+    score to :attr:`history` (written to ``out/evaluations.json``) and saves
+    ``out/best/`` when the score is the best so far: success rate first, then mean
+    image error after the transient.
     """
-    require("stable_baselines3", "train")
+
+    def __init__(self, cfg: dict, model, venv, out: Path, log: Callable[[str], None] = print):
+        ev = cfg.get("eval", {})
+        self.cfg, self.model, self.venv, self.out, self.log = cfg, model, venv, out, log
+        self.settings = EvalSettings(transient=float(ev.get("transient", EvalSettings.transient)))
+        first = int(ev.get("seed_start", 1000))
+        self.seeds = list(range(first, first + int(ev.get("seeds", 4))))
+        self.env = checkpoint_env(cfg)
+        reference, _ = evaluate(self.env, FeedbackLinearizationPolicy(self.env), self.seeds, self.settings)
+        self.reference = _score(reference)
+        log(f"reference policy on eval seeds {self.seeds[0]}..{self.seeds[-1]}: image error after transient "
+            f"{self.reference['image_error_after_transient']:.3e}, success {self.reference['success_rate']:.2f}")
+        self.history = {"reference": self.reference, "seeds": self.seeds, "evaluations": []}
+        self._best = (math.inf, math.inf)
+
+    def policy(self) -> SB3Policy:
+        """The model as a harness policy, with the run's normaliser and residual reference."""
+        cfg = self.cfg
+        return SB3Policy(self.model, self.venv if hasattr(self.venv, "obs_rms") else None, deterministic=True,
+                         reference=FeedbackLinearizationPolicy(self.env) if cfg.get("residual_scale") else None,
+                         residual_scale=cfg.get("residual_scale"))
+
+    def __call__(self) -> dict:
+        res, _ = evaluate(self.env, self.policy(), self.seeds, self.settings)
+        score = dict(_score(res), timesteps=int(self.model.num_timesteps))
+        err = score["image_error_after_transient"]
+        ratio = (err / self.reference["image_error_after_transient"]
+                 if err is not None and math.isfinite(err) else math.nan)
+        score["ratio_to_reference"] = ratio
+        self.history["evaluations"].append(score)
+        self.write()
+        self.log(f"[{score['timesteps']:>9d} steps] image error after transient {err:.3e} "
+                 f"({ratio:.2f} x reference), success {score['success_rate']:.2f}, "
+                 f"terminations {score['terminations']}")
+        key = (1.0 - score["success_rate"], err if math.isfinite(err) else math.inf)
+        if key < self._best:
+            self._best = key
+            save_checkpoint(self.model, self.venv, self.cfg, self.out / "best", extra={"evaluation": score})
+        return score
+
+    def write(self) -> None:
+        (self.out / "evaluations.json").write_text(json.dumps(jsonable(self.history), indent=2))
+
+
+def _training_callback(cfg: dict, evaluation: PeriodicEvaluation, start: float, progress: bool,
+                       log: Callable[[str], None]):
+    """SB3 callback: progress bar, periodic evaluation and checkpoints, the ``max_minutes`` budget."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    tb = None
-    if cfg.get("tensorboard"):
-        require("tensorboard", "train")  # SB3 writes the logs through torch's SummaryWriter
-        tb = str(out / "tensorboard")
-    venv = make_training_env(cfg)
-    model = build_model(cfg, venv, tensorboard_log=tb)
-
-    ev = cfg.get("eval", {})
-    settings = EvalSettings(transient=float(ev.get("transient", EvalSettings.transient)))
-    seeds = list(range(int(ev.get("seed_start", 1000)), int(ev.get("seed_start", 1000)) + int(ev.get("seeds", 4))))
-    eval_env = checkpoint_env(cfg)
-    reference, _ = evaluate(eval_env, FeedbackLinearizationPolicy(eval_env), seeds, settings)
-    ref_score = _score(reference)
-    log(f"reference policy on eval seeds {seeds[0]}..{seeds[-1]}: image error after transient "
-        f"{ref_score['image_error_after_transient']:.3e}, success {ref_score['success_rate']:.2f}")
-    history = {"reference": ref_score, "seeds": seeds, "evaluations": []}
-    best = {"key": (math.inf, math.inf)}
-
-    def evaluate_now() -> None:
-        policy = SB3Policy(model, venv if hasattr(venv, "obs_rms") else None, deterministic=True,
-                           reference=FeedbackLinearizationPolicy(eval_env) if cfg.get("residual_scale") else None,
-                           residual_scale=cfg.get("residual_scale"))
-        res, _ = evaluate(eval_env, policy, seeds, settings)
-        score = dict(_score(res), timesteps=int(model.num_timesteps))
-        err = score["image_error_after_transient"]
-        ratio = err / ref_score["image_error_after_transient"] if err is not None and math.isfinite(err) else math.nan
-        score["ratio_to_reference"] = ratio
-        history["evaluations"].append(score)
-        (out / "evaluations.json").write_text(json.dumps(jsonable(history), indent=2))
-        log(f"[{score['timesteps']:>9d} steps] image error after transient {err:.3e} "
-            f"({ratio:.2f} x reference), success {score['success_rate']:.2f}, "
-            f"terminations {score['terminations']}")
-        key = (1.0 - score["success_rate"], err if math.isfinite(err) else math.inf)
-        if key < best["key"]:
-            best["key"] = key
-            save_checkpoint(model, venv, cfg, out / "best", extra={"evaluation": score})
-
-    start = time.monotonic()
-    max_minutes = cfg.get("max_minutes")
     total = int(cfg["total_timesteps"])
-    freq = int(ev.get("freq", 0) or 0)
+    freq = int(cfg.get("eval", {}).get("freq", 0) or 0)
     ck_freq = int(cfg.get("checkpoint_freq", 0) or 0)
+    max_minutes = cfg.get("max_minutes")
 
     class Periodic(BaseCallback):
         def _on_training_start(self) -> None:
@@ -213,10 +220,10 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
                 self.bar.update(self.training_env.num_envs)
             if self.num_timesteps >= self.next_eval:
                 self.next_eval += freq
-                evaluate_now()
+                evaluation()
             if self.num_timesteps >= self.next_ck:
                 self.next_ck += ck_freq
-                save_checkpoint(self.model, venv, cfg, out / f"step_{self.num_timesteps}")
+                save_checkpoint(self.model, evaluation.venv, cfg, evaluation.out / f"step_{self.num_timesteps}")
             if max_minutes is not None and time.monotonic() - start > 60.0 * float(max_minutes):
                 log(f"stopping at the {max_minutes} min budget ({self.num_timesteps} steps)")
                 return False
@@ -226,14 +233,37 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
             if self.bar is not None:
                 self.bar.close()
 
-    model.learn(total_timesteps=total, callback=Periodic(), progress_bar=False)
-    evaluate_now()
-    history["wall_seconds"] = time.monotonic() - start
-    (out / "evaluations.json").write_text(json.dumps(jsonable(history), indent=2))
+    return Periodic()
+
+
+def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print) -> Path:
+    """Train PPO as configured; returns the folder of the final checkpoint (``out_dir/final``).
+
+    Writes ``out_dir/final/`` and ``out_dir/best/`` (best periodic evaluation by
+    mean image error after the transient, failures ranked last), optional
+    ``out_dir/step_<n>/``, ``out_dir/config.yaml`` and ``out_dir/evaluations.json``
+    (every periodic evaluation beside the reference policy's metrics on the same seeds).
+    """
+    require("stable_baselines3", "train")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    tb = None
+    if cfg.get("tensorboard"):
+        require("tensorboard", "train")  # SB3 writes the logs through torch's SummaryWriter
+        tb = str(out / "tensorboard")
+    venv = make_training_env(cfg)
+    model = build_model(cfg, venv, tensorboard_log=tb)
+    evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
+
+    start = time.monotonic()
+    model.learn(total_timesteps=int(cfg["total_timesteps"]),
+                callback=_training_callback(cfg, evaluation, start, progress, log), progress_bar=False)
+    final_score = evaluation()
+    evaluation.history["wall_seconds"] = time.monotonic() - start
+    evaluation.write()
     final = save_checkpoint(model, venv, cfg, out / "final",
-                            extra={"evaluation": history["evaluations"][-1],
-                                   "wall_seconds": history["wall_seconds"]})
-    eval_env.close()
+                            extra={"evaluation": final_score, "wall_seconds": evaluation.history["wall_seconds"]})
+    evaluation.env.close()
     venv.close()
     return final
-

@@ -263,78 +263,115 @@ def _check_graph(leaders, followers) -> None:
             node = parent[node]
 
 
-def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
-    """Validate a scenario mapping (as loaded from YAML) and return a :class:`Scenario`."""
-    data = _mapping(data, "", _TOP_KEYS, _REQUIRED)
-    cam = _mapping(data.get("camera", {}), "camera", {"z_ground", "r_min", "r_max"})
-    z_ground = _number(cam.get("z_ground", DEFAULTS["z_ground"]), "camera.z_ground", high=0.0, high_open=True)
-    r_max = _number(cam.get("r_max", DEFAULTS["r_max"]), "camera.r_max", low=0.0, high=1.0, low_open=True,
-                    high_open=True)
-    r_min = _number(cam.get("r_min", DEFAULTS["r_min"]), "camera.r_min", low=0.0, high=r_max, high_open=True)
-    leaders_spec = data["leaders"]
-    if not isinstance(leaders_spec, list) or not leaders_spec:
-        raise ScenarioError("leaders must be a non-empty list")
-    followers_spec = data["followers"]
-    if not isinstance(followers_spec, list) or not followers_spec:
-        raise ScenarioError("followers must be a non-empty list")
-    leaders = tuple(_parse_leader(i, s) for i, s in enumerate(leaders_spec))
-    followers = tuple(_parse_follower(i, s, r_max) for i, s in enumerate(followers_spec))
-    _check_graph(leaders, followers)
+def _block(data: dict, key: str, allowed: set[str]) -> dict:
+    """The optional mapping ``data[key]`` ({} when absent), its keys checked."""
+    return _mapping(data.get(key, {}), key, allowed)
 
-    rs = {}
-    if any(l_.schedule is None for l_ in leaders) or "random_schedule" in data:
-        spec = _mapping(data.get("random_schedule", {}), "random_schedule",
-                        {"segment_duration", "v", "omega"}, {"segment_duration", "v", "omega"})
-        rs = {"segment_duration": _interval(spec["segment_duration"], "random_schedule.segment_duration"),
-              "v": _interval(spec["v"], "random_schedule.v"),
-              "omega": _interval(spec["omega"], "random_schedule.omega")}
-        if rs["segment_duration"][0] <= 0:
-            raise ScenarioError("random_schedule.segment_duration must be positive")
-    noise = _mapping(data.get("init_noise", {}), "init_noise", {"xy", "theta"})
-    ctrl = _mapping(data.get("controller", {}), "controller", {"k1", "k2"})
-    act = _mapping(data.get("actuators", {}), "actuators", {"v_max", "omega_max", "limits"})
-    rew = _mapping(data.get("reward", {}), "reward",
-                   {"effort_weight", "termination_penalty", "error_shape", "error_scale", "precision_bonus"})
-    error_shape = _string(rew.get("error_shape", DEFAULTS["error_shape"]), "reward.error_shape")
-    if error_shape not in ERROR_SHAPES:
-        raise ScenarioError(f"reward.error_shape must be one of {', '.join(ERROR_SHAPES)}, got {error_shape!r}")
-    term = _mapping(data.get("termination", {}), "termination", {"lost", "collision"})
-    sensor = data.get("sensor", {})
-    if not isinstance(sensor, dict):
-        raise ScenarioError(f"sensor must be a mapping, got {sensor!r}")
+
+def _parse_timing(data: dict) -> dict[str, Any]:
     dt = _number(data["dt"], "dt", low=0.0, low_open=True)
     duration = _number(data["duration"], "duration", low=dt)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ScenarioError(f"duration must be a whole number of steps dt, got {duration} / {dt}")
+    return {"dt": dt, "duration": duration,
+            "substeps": _integer(data.get("substeps", DEFAULTS["substeps"]), "substeps", low=1)}
+
+
+def _parse_camera(data: dict) -> dict[str, float]:
+    cam = _block(data, "camera", {"z_ground", "r_min", "r_max"})
+    r_max = _number(cam.get("r_max", DEFAULTS["r_max"]), "camera.r_max", low=0.0, high=1.0, low_open=True,
+                    high_open=True)
+    return {"z_ground": _number(cam.get("z_ground", DEFAULTS["z_ground"]), "camera.z_ground", high=0.0,
+                                high_open=True),
+            "r_min": _number(cam.get("r_min", DEFAULTS["r_min"]), "camera.r_min", low=0.0, high=r_max,
+                             high_open=True),
+            "r_max": r_max}
+
+
+def _parse_robots(data: dict, r_max: float) -> dict[str, tuple]:
+    """Leaders and followers, the formation graph checked (followers' r_d below ``r_max``)."""
+    for key in ("leaders", "followers"):
+        if not isinstance(data[key], list) or not data[key]:
+            raise ScenarioError(f"{key} must be a non-empty list")
+    leaders = tuple(_parse_leader(i, s) for i, s in enumerate(data["leaders"]))
+    followers = tuple(_parse_follower(i, s, r_max) for i, s in enumerate(data["followers"]))
+    _check_graph(leaders, followers)
+    return {"leaders": leaders, "followers": followers}
+
+
+def _parse_random_schedule(data: dict, leaders: tuple[Leader, ...]) -> dict:
+    """The ranges random leader schedules are drawn from ({} when no leader is random and none given)."""
+    if not any(l_.schedule is None for l_ in leaders) and "random_schedule" not in data:
+        return {}
+    keys = {"segment_duration", "v", "omega"}
+    spec = _mapping(data.get("random_schedule", {}), "random_schedule", keys, keys)
+    rs = {k: _interval(spec[k], f"random_schedule.{k}") for k in ("segment_duration", "v", "omega")}
+    if rs["segment_duration"][0] <= 0:
+        raise ScenarioError("random_schedule.segment_duration must be positive")
+    return rs
+
+
+def _parse_init_noise(data: dict) -> dict[str, float]:
+    noise = _block(data, "init_noise", {"xy", "theta"})
+    return {"init_noise_xy": _number(noise.get("xy", DEFAULTS["init_noise_xy"]), "init_noise.xy", low=0.0),
+            "init_noise_theta": _number(noise.get("theta", DEFAULTS["init_noise_theta"]), "init_noise.theta",
+                                        low=0.0)}
+
+
+def _parse_control(data: dict) -> dict[str, Any]:
+    """The ``controller`` gains of eq. (13) and the ``actuators`` scale and limits."""
+    ctrl = _block(data, "controller", {"k1", "k2"})
+    act = _block(data, "actuators", {"v_max", "omega_max", "limits"})
+    positive = {"low": 0.0, "low_open": True}
+    return {"k1": _number(ctrl.get("k1", DEFAULTS["k1"]), "controller.k1", **positive),
+            "k2": _number(ctrl.get("k2", DEFAULTS["k2"]), "controller.k2", **positive),
+            "v_max": _number(act.get("v_max", DEFAULTS["v_max"]), "actuators.v_max", **positive),
+            "omega_max": _number(act.get("omega_max", DEFAULTS["omega_max"]), "actuators.omega_max", **positive),
+            "actuator_limits": _boolean(act.get("limits", DEFAULTS["actuator_limits"]), "actuators.limits")}
+
+
+def _parse_reward(data: dict) -> dict[str, Any]:
+    rew = _block(data, "reward",
+                 {"effort_weight", "termination_penalty", "error_shape", "error_scale", "precision_bonus"})
+    error_shape = _string(rew.get("error_shape", DEFAULTS["error_shape"]), "reward.error_shape")
+    if error_shape not in ERROR_SHAPES:
+        raise ScenarioError(f"reward.error_shape must be one of {', '.join(ERROR_SHAPES)}, got {error_shape!r}")
+    out = {key: _number(rew.get(key, DEFAULTS[key]), f"reward.{key}", low=0.0)
+           for key in ("effort_weight", "termination_penalty", "precision_bonus")}
+    out["error_scale"] = _number(rew.get("error_scale", DEFAULTS["error_scale"]), "reward.error_scale",
+                                 low=0.0, low_open=True)
+    return dict(out, error_shape=error_shape)
+
+
+def _parse_termination(data: dict) -> dict[str, bool]:
+    term = _block(data, "termination", {"lost", "collision"})
+    return {"terminate_lost": _boolean(term.get("lost", DEFAULTS["terminate_lost"]), "termination.lost"),
+            "terminate_collision": _boolean(term.get("collision", DEFAULTS["terminate_collision"]),
+                                            "termination.collision")}
+
+
+def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate a scenario mapping (as loaded from YAML) and return a :class:`Scenario`.
+
+    Block by block (camera, robots, random schedule, initial noise, control,
+    reward, termination, sensor, timing); each error names its key.
+    """
+    data = _mapping(data, "", _TOP_KEYS, _REQUIRED)
+    camera = _parse_camera(data)
+    robots = _parse_robots(data, camera["r_max"])
+    blocks = {**camera, **robots, "random_schedule": _parse_random_schedule(data, robots["leaders"]),
+              **_parse_init_noise(data), **_parse_control(data), **_parse_reward(data), **_parse_termination(data)}
+    sensor = data.get("sensor", {})
+    if not isinstance(sensor, dict):
+        raise ScenarioError(f"sensor must be a mapping, got {sensor!r}")
     return Scenario(
         name=_string(data["name"], "name"),
         task_id=_string(data["id"], "id"),
         description=str(data.get("description", DEFAULTS["description"])),
-        dt=dt,
-        substeps=_integer(data.get("substeps", DEFAULTS["substeps"]), "substeps", low=1),
-        duration=duration,
-        z_ground=z_ground,
-        r_min=r_min,
-        r_max=r_max,
-        robot_radius=_number(data.get("robot_radius", DEFAULTS["robot_radius"]), "robot_radius", low=0.0, low_open=True),
-        leaders=leaders,
-        followers=followers,
-        random_schedule=rs,
-        init_noise_xy=_number(noise.get("xy", DEFAULTS["init_noise_xy"]), "init_noise.xy", low=0.0),
-        init_noise_theta=_number(noise.get("theta", DEFAULTS["init_noise_theta"]), "init_noise.theta", low=0.0),
-        k1=_number(ctrl.get("k1", DEFAULTS["k1"]), "controller.k1", low=0.0, low_open=True),
-        k2=_number(ctrl.get("k2", DEFAULTS["k2"]), "controller.k2", low=0.0, low_open=True),
-        v_max=_number(act.get("v_max", DEFAULTS["v_max"]), "actuators.v_max", low=0.0, low_open=True),
-        omega_max=_number(act.get("omega_max", DEFAULTS["omega_max"]), "actuators.omega_max", low=0.0, low_open=True),
-        actuator_limits=_boolean(act.get("limits", DEFAULTS["actuator_limits"]), "actuators.limits"),
-        effort_weight=_number(rew.get("effort_weight", DEFAULTS["effort_weight"]), "reward.effort_weight", low=0.0),
-        termination_penalty=_number(rew.get("termination_penalty", DEFAULTS["termination_penalty"]), "reward.termination_penalty",
-                                    low=0.0),
-        error_shape=error_shape,
-        error_scale=_number(rew.get("error_scale", DEFAULTS["error_scale"]), "reward.error_scale", low=0.0, low_open=True),
-        precision_bonus=_number(rew.get("precision_bonus", DEFAULTS["precision_bonus"]), "reward.precision_bonus", low=0.0),
-        terminate_lost=_boolean(term.get("lost", DEFAULTS["terminate_lost"]), "termination.lost"),
-        terminate_collision=_boolean(term.get("collision", DEFAULTS["terminate_collision"]), "termination.collision"),
+        **_parse_timing(data),
+        robot_radius=_number(data.get("robot_radius", DEFAULTS["robot_radius"]), "robot_radius", low=0.0,
+                             low_open=True),
+        **blocks,
         obs_mode=_string(data.get("obs_mode", DEFAULTS["obs_mode"]), "obs_mode"),
         sensor=copy.deepcopy(sensor),
         source=source,
