@@ -5,11 +5,13 @@ Walks every module's ``import`` statements (those inside functions too) with
 """
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parent.parent / "omniform_env"
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "omniform_env"
 
 # docs/architecture.md: each layer may import itself and the layers before it
 LAYERS = ["numerics", "extras", "geometry", "sim", "vision", "perception", "env", "policies", "evaluation", "rl"]
@@ -91,3 +93,15 @@ def test_no_import_cycle():
     for node in sorted(graph):
         if node not in state:
             visit(node, [])
+
+
+def test_docs_cite_tests_and_results_that_exist():
+    """docs/paper.md gives evidence by test name and by docs/ path: each must exist."""
+    for doc in ("paper.md",):
+        text = (ROOT / "docs" / doc).read_text()
+        cited = re.findall(r"tests/(test_\w+\.py)::(\w+)", text)
+        assert cited or doc != "paper.md", "docs/paper.md cites no test"
+        for file, name in cited:
+            assert f"def {name}(" in (ROOT / "tests" / file).read_text(), f"docs/{doc} cites missing {file}::{name}"
+        for path in re.findall(r"`((?:docs|omniform_env|configs|tests)/[\w/.]+)`", text):
+            assert (ROOT / path).exists(), f"docs/{doc} cites missing {path}"

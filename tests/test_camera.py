@@ -11,7 +11,7 @@ BATCHES = [(), (1,), (2, 3)]
 
 
 def unified_model(points, xi=1.0):
-    """Independent route (NOTES.md): unified central catadioptric model of (X, Y, -Z), identity intrinsics."""
+    """Independent route (docs/paper.md, frames): unified central catadioptric model of (X, Y, -Z), identity intrinsics."""
     q = np.asarray(points, dtype=float) * np.array([1.0, 1.0, -1.0])
     s = q / np.linalg.norm(q, axis=-1, keepdims=True)  # onto the unit sphere
     return s[..., :2] / (s[..., 2:3] + xi)
@@ -128,7 +128,7 @@ def test_interaction_matrices_match_eq2(shape):
 
 
 def test_static_point_flow_is_H_u():
-    """A follower driving at (v_f, omega_f) sees static ground points move as H u_f (NOTES.md)."""
+    """A follower driving at (v_f, omega_f) sees static ground points move as H u_f (docs/paper.md)."""
     rng = np.random.default_rng(6)
     q = random_ground_points(rng, (20,))
     v_f, w_f = 0.7, -0.3
@@ -161,7 +161,7 @@ def test_desired_pixel_and_radius_conversion():
     assert np.allclose(desired_pixel(0.5, 0.0), [0.5, 0.0])
     assert desired_pixel([0.5, 0.7], [0.1, 0.2]).shape == (2, 2)
     rho = image_radius_to_ground_distance(2**-0.5, -1.0)
-    assert np.isclose(rho, 2 * np.sqrt(2))  # NOTES.md
+    assert np.isclose(rho, 2 * np.sqrt(2))  # docs/paper.md
     # independent route: project the ground point at that distance
     assert np.isclose(np.linalg.norm(project([rho, 0.0, -1.0])), 2**-0.5)
     r = np.linspace(0.01, 0.95, 20)

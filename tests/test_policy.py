@@ -43,6 +43,16 @@ def test_v_formation_followers_swap_sides(v_formation_trace):
     assert leader_frame_y(trace, 120.0, 0) < -1.3 and leader_frame_y(trace, 120.0, 1) > 1.3  # slots: -+1.41
 
 
+def test_v_formation_flip_needs_unsaturated_speeds_and_crosses_paths(v_formation_trace):
+    """docs/paper.md: the paper's gains ask v ~ 9 at the start, and the flip brings the followers together."""
+    _, trace = v_formation_trace
+    assert np.abs(trace.command[0, :, 0]) == pytest.approx([9.12, 9.12], abs=0.01)
+    gap = np.linalg.norm(trace.poses[:, 1, :2] - trace.poses[:, 2, :2], axis=-1)
+    assert gap.min() < 2 * 0.15  # closer than two robot radii: a collision for bodies, not for points
+    env = omniform_env.make("v_formation", termination={"collision": True})
+    assert run_episode(env, FeedbackLinearizationPolicy(env), seed=0).reasons == ["collision", "collision"]
+
+
 def test_v_formation_image_error_below_1e3(v_formation_trace):
     _, trace = v_formation_trace
     err = trace.image_error
@@ -73,7 +83,7 @@ def test_v_formation_circles_of_different_radii(v_formation_trace):
 
 
 def test_closed_loop_error_decays_as_exp_minus_k_t():
-    """With exact G d, eq. (13) gives e' = -K e: per axis e(t) = e(0) exp(-k t) (NOTES.md)."""
+    """With exact G d, eq. (13) gives e' = -K e: per axis e(t) = e(0) exp(-k t) (docs/paper.md)."""
     env = omniform_env.make("v_formation", dt=0.002, duration=1.0)
     obs, _ = env.reset(seed=0)
     pol = FeedbackLinearizationPolicy(env)

@@ -1,4 +1,4 @@
-# The paper's section 4 simulation (Figure 4), as fixed in ../shared/paper/NOTES.md.
+# The paper's section 4 simulation (Figure 4), as read in docs/paper.md (schedule, initial condition, errata).
 name: v_formation
 id: VFormation-v0
 description: >

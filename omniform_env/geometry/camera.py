@@ -58,7 +58,7 @@ def project(points) -> np.ndarray:
 
 
 def ground_depth(pixels, z_ground) -> np.ndarray:
-    """lambda = Z_ground / z for an image point of the ground plane (NOTES.md: z = Z / lambda).
+    """lambda = Z_ground / z for an image point of the ground plane (docs/paper.md: z = Z / lambda).
 
     ``pixels``: ``(..., 2)`` strictly inside the unit disk; ``z_ground < 0``.
     """
@@ -86,7 +86,7 @@ def flow(pixels, lam, omega, v) -> np.ndarray:
 
     ``pixels``: ``(..., 2)``; ``lam``: ``(...)`` the depth lambda of eq. (1);
     ``omega``, ``v``: ``(..., 3)`` angular and linear velocity of the point
-    relative to the camera (NOTES.md). Returns ``(..., 2)``.
+    relative to the camera (docs/paper.md, frames). Returns ``(..., 2)``.
     """
     p = as_batch(pixels, 2, "pixels")
     om = as_batch(omega, 3, "omega")
@@ -143,7 +143,7 @@ def interaction_matrices(pixels, z_ground) -> tuple[np.ndarray, np.ndarray]:
 
 
 def interaction_determinant(pixels, z_ground) -> np.ndarray:
-    """det H = -x z^2 / ((1 + z) Z_ground) (NOTES.md): zero at x = 0 and on the horizon.
+    """det H = -x z^2 / ((1 + z) Z_ground) (docs/paper.md): zero at x = 0 and on the horizon.
 
     >>> float(interaction_determinant([0.5, 0.0], -1.0))
     0.1125
@@ -161,7 +161,7 @@ def desired_pixel(r_d, alpha_d) -> np.ndarray:
 
 
 def image_radius_to_ground_distance(r, z_ground) -> np.ndarray:
-    """rho = |Z_ground| 2 r / (1 - r^2) for a ground point at image radius r < 1 (NOTES.md).
+    """rho = |Z_ground| 2 r / (1 - r^2) for a ground point at image radius r < 1 (docs/paper.md).
 
     >>> round(float(image_radius_to_ground_distance(2 ** -0.5, -1.0)), 6)   # 2 sqrt(2)
     2.828427
