@@ -96,8 +96,8 @@ def test_no_import_cycle():
 
 
 def test_docs_cite_tests_and_results_that_exist():
-    """docs/paper.md gives evidence by test name and by docs/ path: each must exist."""
-    for doc in ("paper.md",):
+    """docs/paper.md and docs/architecture.md give evidence by test name and by docs/ path: each must exist."""
+    for doc in ("paper.md", "architecture.md"):
         text = (ROOT / "docs" / doc).read_text()
         cited = re.findall(r"tests/(test_\w+\.py)::(\w+)", text)
         assert cited or doc != "paper.md", "docs/paper.md cites no test"

@@ -206,3 +206,18 @@ def test_residual_vec_env_with_zero_actions_runs_the_reference():
                                np.clip(expected, -1, 1).reshape(4, 2) * 1.5, atol=1e-9)
     with pytest.raises(ValueError, match="residual_scale"):
         make_sb3_vec_env("random_leader", 2, residual_scale=-1.0)
+
+
+def test_readme_public_imports_keep_working():
+    """The README's imports: the rl layer, and omniform_env.wrappers as its alias."""
+    import omniform_env.wrappers as wrappers
+    from omniform_env import rl
+    from omniform_env.vision import SENSOR_DEFAULTS
+    from omniform_env.wrappers import SB3VecEnv as Aliased
+
+    assert Aliased is rl.SB3VecEnv and wrappers.supersuit_vec_env is rl.supersuit_vec_env
+    assert set(wrappers.__all__) == set(rl.__all__)
+    assert callable(omniform_env.make) and omniform_env.FeedbackLinearizationPolicy is FeedbackLinearizationPolicy
+    assert "resolution" in SENSOR_DEFAULTS
+    with pytest.raises(AttributeError):
+        wrappers.no_such_adapter
