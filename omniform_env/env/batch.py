@@ -83,6 +83,16 @@ class FormationBatch:
     and negative everywhere, so ending an episode early can pay more than the
     termination penalty costs; the bounded, positive ``precision_bonus`` does not
     have that failure.
+
+    Episodes: :attr:`running` ``(W,)`` is True from a world's reset until it
+    truncates or all its followers have terminated; a view whose episode ends
+    earlier (the centralised view: at the first termination) says so with
+    :meth:`end_episode`. :meth:`check_running` is the views' one "step() called on
+    a finished episode" guard; :meth:`step` itself never refuses, since the
+    vectorised adapters reset finished worlds themselves.
+
+    Infos: :meth:`infos` builds every front end's per-follower records
+    (:data:`INFO_KEYS`); each view picks its keys and its format.
     """
 
     def __init__(self, scenario: str | Scenario | dict | TaskSpec = "v_formation", num_worlds: int = 1,
