@@ -133,6 +133,24 @@ def test_centralised_view_sums_rewards_and_matches_the_batch():
     assert reward == pytest.approx(float(ref_reward.sum()))
 
 
+@pytest.mark.parametrize("view", [CentralisedFormationEnv, SingleFollowerEnv])
+def test_views_end_on_termination_and_refuse_to_step_on(view):
+    env = view("random_leader", termination={"collision": False})
+    env.reset(seed=1)
+    backwards = np.zeros(env.action_space.shape, dtype=np.float32)
+    backwards[0] = -1.0  # follower 0 (the learner of the single-follower view) drives backwards
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(backwards)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["termination_reasons"][0] == "lost_horizon"
+    assert info["image_error"].shape == (2,) and info["world_error"].shape == (2,)
+    with pytest.raises(RuntimeError, match="finished episode: call reset"):
+        env.step(backwards)
+    env.reset(seed=1)
+    env.step(backwards)
+
+
 def test_single_follower_view_others_run_the_reference():
     """With the reference action for the learner too, the view replays the reference run."""
     view = SingleFollowerEnv("random_leader", learner=1)
@@ -188,3 +206,18 @@ def test_residual_vec_env_with_zero_actions_runs_the_reference():
                                np.clip(expected, -1, 1).reshape(4, 2) * 1.5, atol=1e-9)
     with pytest.raises(ValueError, match="residual_scale"):
         make_sb3_vec_env("random_leader", 2, residual_scale=-1.0)
+
+
+def test_readme_public_imports_keep_working():
+    """The README's imports: the rl layer, and omniform_env.wrappers as its alias."""
+    import omniform_env.wrappers as wrappers
+    from omniform_env import rl
+    from omniform_env.vision import SENSOR_DEFAULTS
+    from omniform_env.wrappers import SB3VecEnv as Aliased
+
+    assert Aliased is rl.SB3VecEnv and wrappers.supersuit_vec_env is rl.supersuit_vec_env
+    assert set(wrappers.__all__) == set(rl.__all__)
+    assert callable(omniform_env.make) and omniform_env.FeedbackLinearizationPolicy is FeedbackLinearizationPolicy
+    assert "resolution" in SENSOR_DEFAULTS
+    with pytest.raises(AttributeError):
+        wrappers.no_such_adapter

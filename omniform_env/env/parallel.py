@@ -9,8 +9,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..sim.scenario import Scenario
-from ..sim.world import TERMINATION_REASONS, FormationWorld
-from .batch import FormationBatch
+from ..sim.world import FormationWorld
+from .batch import TaskSpec
 from .layouts import SUMMARY_FIELDS, SUMMARY_LAYOUT, layout_table
 
 __all__ = ["FormationEnv"]
@@ -56,14 +56,14 @@ class FormationEnv(ParallelEnv):
     each switchable in the scenario's ``termination`` block. A terminated
     follower stands still; ``infos[agent]["termination_reason"]`` says why.
 
-    **Infos** (a fresh dict per agent and call): ``image_error``, ``world_error``
-    (distance to the desired slot in the followed robot's frame), ``pose`` (x, y,
-    theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
+    **Infos** (a fresh dict per agent and call, :meth:`FormationBatch.infos`): ``image_error``,
+    ``world_error`` (distance to the desired slot in the followed robot's frame), ``pose``
+    (x, y, theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
 
-    **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping or a
-    :class:`~omniform_env.sim.scenario.Scenario`), ``obs_mode``, ``render_mode``
-    (``"rgb_array"`` or ``"human"``) and scenario keys as overrides
-    (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
+    **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping, a
+    :class:`~omniform_env.sim.scenario.Scenario` or a :class:`~omniform_env.env.batch.TaskSpec`),
+    ``obs_mode``, ``render_mode`` (``"rgb_array"`` or ``"human"``) and scenario keys as
+    overrides (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
 
     **Version history**: v0: initial release.
     """
@@ -73,11 +73,11 @@ class FormationEnv(ParallelEnv):
     metadata = {"render_modes": ["human", "rgb_array"], "name": "omniform_env_v0", "render_fps": 20,
                 "is_parallelizable": True}
 
-    def __init__(self, scenario: str | Scenario | dict = "v_formation", *, obs_mode: str | None = None,
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec = "v_formation", *, obs_mode: str | None = None,
                  render_mode: str | None = None, **overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r} (available: human, rgb_array)")
-        self.batch = FormationBatch(scenario, 1, obs_mode, **overrides)
+        self.batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(1)
         self.scenario = self.batch.scenario
         self.render_mode = render_mode
         self.possible_agents = [f.name for f in self.scenario.followers]
@@ -114,8 +114,7 @@ class FormationEnv(ParallelEnv):
         return {a: obs[self._index[a]] for a in self.agents}, infos
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode: call reset() first")
+        self.batch.check_running()
         unknown = sorted(set(actions) - set(self.possible_agents))
         if unknown:
             raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
@@ -146,19 +145,8 @@ class FormationEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _infos(self, agents: list[str]) -> dict[str, dict]:
-        m = self.batch.metrics()
-        out = {}
-        for a in agents:
-            i = self._index[a]
-            out[a] = {
-                "image_error": float(m["image_error"][0, i]),
-                "world_error": float(m["world_error"][0, i]),
-                "pose": m["pose"][0, i].copy(),
-                "command": m["command"][0, i].copy(),
-                "time": float(m["time"][0]),
-                "termination_reason": TERMINATION_REASONS[int(m["reason"][0, i])],
-            }
-        return out
+        records = self.batch.infos()  # one world: record i is follower i
+        return {a: records[self._index[a]] for a in agents}
 
     def render(self):
         if self.render_mode is None:

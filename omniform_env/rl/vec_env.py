@@ -23,13 +23,12 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from ..env.batch import FormationBatch
+from ..env.batch import FormationBatch, TaskSpec
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
-from ..sim.world import TERMINATION_REASONS
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]  # noqa: F822 (SB3VecEnv: module __getattr__)
 
 
 def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, actions: np.ndarray,
@@ -38,9 +37,9 @@ def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, act
     return reference.act(obs).astype(np.float64) + scale * np.asarray(actions, dtype=np.float64)
 
 
-def make_sb3_vec_env(scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
-                     obs_mode: str | None = None, **overrides: Any):
-    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots)."""
+def make_sb3_vec_env(scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
+                     num_worlds: int = 8, obs_mode: str | None = None, **overrides: Any):
+    """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots); arguments as for SB3VecEnv."""
     return __getattr__("SB3VecEnv")(scenario, num_worlds, obs_mode, **overrides)
 
 
@@ -80,8 +79,9 @@ class _SB3VecEnvBody:
     ``image_error`` and ``termination_reason`` of each slot (never observed).
     """
 
-    def __init__(self, scenario: str | Scenario | dict | FormationBatch = "random_leader", num_worlds: int = 8,
-                 obs_mode: str | None = None, residual_scale: float | None = None, **overrides: Any):
+    def __init__(self, scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
+                 num_worlds: int = 8, obs_mode: str | None = None, residual_scale: float | None = None,
+                 **overrides: Any):
         if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale > 0):
             raise ValueError(f"residual_scale must be a positive number or None, got {residual_scale!r}")
         if isinstance(scenario, FormationBatch):
@@ -89,7 +89,7 @@ class _SB3VecEnvBody:
                 raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
             batch = scenario
         else:
-            batch = FormationBatch(scenario, num_worlds, obs_mode, **overrides)
+            batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(num_worlds)
         self.batch = batch
         self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
         self.render_mode = None
@@ -129,23 +129,18 @@ class _SB3VecEnvBody:
     def step_wait(self):
         b = self.batch
         obs, reward, ended, truncated = b.step(self._actions)
-        image_error = np.linalg.norm(b.image_error(), axis=-1)
-        reason = b.world.reason.copy()
         self._ep_return += reward
         self._ep_length += 1
         world_done = truncated | ended.any(axis=1)  # a termination ends the world: no dead slots
         done = np.repeat(world_done, self.num_followers)
         flat_obs = self._flat(obs)
-        infos: list[dict[str, Any]] = []
-        for k in range(self.num_envs):
-            w, f = divmod(k, self.num_followers)
-            info = {"image_error": float(image_error[w, f]),
-                    "termination_reason": TERMINATION_REASONS[int(reason[w, f])]}
-            if world_done[w]:
-                info["terminal_observation"] = flat_obs[k].copy()
-                info["TimeLimit.truncated"] = not bool(ended[w, f])
-                info["episode"] = {"r": float(self._ep_return[w, f]), "l": int(self._ep_length[w]), "t": 0.0}
-            infos.append(info)
+        infos = b.infos(("image_error", "termination_reason"))  # slot k is record k
+        ended_flat, returns = ended.reshape(-1), self._ep_return.reshape(-1)
+        for k in np.flatnonzero(done):
+            infos[k]["terminal_observation"] = flat_obs[k].copy()
+            infos[k]["TimeLimit.truncated"] = not bool(ended_flat[k])
+            infos[k]["episode"] = {"r": float(returns[k]), "l": int(self._ep_length[k // self.num_followers]),
+                                   "t": 0.0}
         self._obs = obs
         if world_done.any():
             self._obs = b.reset(mask=world_done)
