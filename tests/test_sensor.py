@@ -7,7 +7,7 @@ from omniform_env import make
 from omniform_env.env import FormationBatch
 from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
 from omniform_env.geometry.camera import interaction_matrices
-from omniform_env.vision import SENSOR_DEFAULTS, SensorConfig, point_size
+from omniform_env.vision import SENSOR_DEFAULTS, FeatureSensor, SensorConfig, point_size
 
 
 def features_layout(cfg):
@@ -107,3 +107,103 @@ def test_body_hides_floor_behind_it():
         b.obs_model.tracker.measure()
         counts.append(int(b.obs_model.tracker.last_tracked[0, 0].sum()))
     assert counts[1] < counts[0]
+
+
+# ----------------------------------------------------------------------------- against the slow reference
+
+
+def _sensor_pair(scenario, num_worlds, **sensor):
+    """The production sensor and the slow reference on one world, reset alike."""
+    from omniform_env.sim.scenario import load_scenario
+    from omniform_env.sim.world import FormationWorld
+    from reference_sensor import ReferenceSensor
+
+    sc = load_scenario(scenario)
+    cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
+    world = FormationWorld(sc, num_worlds)
+    return world, FeatureSensor(world, cfg), ReferenceSensor(world, cfg)
+
+
+def _drive_pair(scenario, num_worlds=4, steps=30, seed=0, compare=None, **sensor):
+    """Step both sensors through random commands, big jumps and partial resets; compare after every measure.
+
+    Returns counts of the events that make the comparison meaningful.
+    """
+    world, new, ref = _sensor_pair(scenario, num_worlds, **sensor)
+    rng_world = np.random.default_rng(seed)
+    rng_new, rng_ref = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
+    events = {"occluded": 0, "cell_changes": 0, "resets": 0, "tracked": 0}
+    occluded, shift = new._occluded, new._shift_tracks
+
+    def count_occluded(*args):
+        hidden = occluded(*args)
+        events["occluded"] += int(hidden.sum())
+        return hidden
+
+    def count_shifts(ws, s, which):
+        events["cell_changes"] += int(which.sum())
+        return shift(ws, s, which)
+
+    new._occluded, new._shift_tracks = count_occluded, count_shifts
+
+    def check():
+        (a, fa), (b, fb) = new.measure(), ref.measure()
+        (compare or np.testing.assert_array_equal)(a, b)
+        np.testing.assert_array_equal(fa, fb)
+        np.testing.assert_array_equal(new.last_tracked, ref.last_tracked)
+        events["tracked"] += int(new.last_tracked.sum())
+
+    world.reset(rng_world)
+    new.reset(rng_new)
+    ref.reset(rng_ref)
+    scale = np.array([world.scenario.v_max, world.scenario.omega_max])
+    for t in range(steps):
+        check()
+        u = rng_world.uniform(-1.0, 1.0, (num_worlds, world.num_followers, 2)) * scale
+        if t % 7 == 3:
+            u[0] *= 10.0                             # a jump of several floor cells in one step
+        world.step(u)
+        if t % 9 == 4:
+            mask = rng_world.random(num_worlds) < 0.4
+            mask[t % num_worlds] = True
+            world.reset(rng_world, mask)
+            new.reset(rng_new, mask)
+            ref.reset(rng_ref, mask)
+            events["resets"] += int(mask.sum())
+            check()
+    return events
+
+
+NOISY = {"dropout": 0.05, "outlier_fraction": 0.05, "flow_noise": 0.01}
+
+
+@pytest.mark.parametrize("scenario", ["v_formation", "random_leader", "column", "wedge"])
+def test_sensor_matches_the_reference_bit_for_bit(scenario):
+    events = _drive_pair(scenario, **NOISY)
+    assert events["occluded"] > 1000 and events["cell_changes"] >= 5 and events["resets"] >= 4
+    assert events["tracked"] > 1000
+
+
+@pytest.mark.parametrize("sensor", [{"max_features": 1000}, {"max_features": 32, "window": 2},
+                                    {"window": 1, "body_height": 0.5, "texture_density": 2.0}])
+def test_sensor_matches_the_reference_with_other_settings(sensor):
+    _drive_pair("wedge", num_worlds=3, steps=16, **sensor)
+
+
+def test_float32_track_window_error_is_far_below_the_pixel_noise():
+    # float32 storage is exact on the default 1/8 px grid (above); off that grid it rounds
+    px = SensorConfig().pixel
+
+    def close(a, b):
+        assert np.abs(a[..., :2] - b[..., :2]).max() < 1e-7 < 1e-3 * 0.1 * px   # pixels: < 1/1000 of the noise
+        assert np.abs(a[..., 2:-1] - b[..., 2:-1]).max() < 4e-6                  # flows: 2e-7 / dt
+        np.testing.assert_array_equal(a[..., -1], b[..., -1])
+
+    _drive_pair("v_formation", num_worlds=2, steps=12, compare=close, quantization_px=0.1)
+    _drive_pair("v_formation", num_worlds=2, steps=12, compare=close, quantization_px=0.0)
+
+
+def test_measure_before_reset_is_an_error():
+    world, new, _ = _sensor_pair("v_formation", 1)
+    with pytest.raises(RuntimeError, match="before reset"):
+        new.measure()

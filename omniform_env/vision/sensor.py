@@ -7,6 +7,20 @@ and drop-outs are counter-based pseudo-random functions of (world, camera,
 feature, step) (:mod:`.noise`), so a feature seen in several windows carries
 the same measurement in each, as with a real tracker. Flows are finite
 differences of the measured pixels over one step.
+
+Like a real tracker, the sensor measures each frame once, when it is taken,
+and keeps the measurements of the last m + 1 frames of every track in a
+per-camera ring buffer. A floor feature is a cell of the floor grid; a camera
+tracks the cells within reach of its own cell (a fixed disk of cell offsets),
+and when it moves to another cell its tracks are re-indexed through a dense
+table from cell offset to index. A track's length is kept as a run count
+(frames in a row in which the point was measured), so a step costs one
+frame's work, whatever the window.
+
+Shapes: W worlds, F followers (cameras), N robots, R points per robot body,
+Pf floor features per frame, P = Pf + N R points per camera, S = m + 1 frames.
+Image positions are normalised image coordinates (the horizon is the unit
+circle), flows are image units per second.
 """
 
 from __future__ import annotations
@@ -15,10 +29,10 @@ import math
 
 import numpy as np
 
-from ..geometry.camera import image_radius_to_ground_distance, project
+from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from .config import SensorConfig
-from .noise import hash_keys, normal, uniform
+from .noise import hash_keys, mix, normal, uniform
 from .scene import sunflower
 
 __all__ = ["FeatureSensor"]
@@ -27,7 +41,8 @@ __all__ = ["FeatureSensor"]
 _CH_NOISE, _CH_DROP, _CH_OUTLIER, _CH_OUT_ERR, _CH_FLOW = 1, 3, 4, 5, 7
 _CH_PRIORITY, _CH_ORDER, _CH_FLOOR = 9, 10, 11
 
-
+# points per block of work: temporaries stay a few MB whatever the batch
+_CHUNK_POINTS = 1 << 17
 
 
 class FeatureSensor:
@@ -39,151 +54,339 @@ class FeatureSensor:
     zero where the window is not yet full), valid flag; and ``frames (W,)``, the
     number of valid flow frames (0 right after reset, then up to m). Points are
     in an order that carries no label (shuffled every step); padding rows are
-    all zero with valid = 0.
+    all zero with valid = 0. After :meth:`measure`, ``last_tracked (W, F, P)``
+    says which points had a usable track (before the K budget), floor
+    features first, then the robots' points in robot order.
+
+    State per world, O(F P S): the track window ``(F, P, S, 2)`` float32, the
+    run counts ``(F, P)`` and a cache of the current points' floor position,
+    hash and priority (``(F, P)`` each); about 80 kB with the defaults and two
+    followers. Work is done in blocks of worlds, so temporaries stay a few MB.
     """
 
     def __init__(self, world, config: SensorConfig):
         self.world = world
         self.config = cfg = config
         sc = world.scenario
-        self.m = cfg.window
-        W, N = world.num_worlds, world.num_robots
-        self.key = np.zeros(W, dtype=np.uint64)
-        self.history = np.zeros((W, self.m + 1, N, 3))
-        self.steps = np.zeros((W, self.m + 1), dtype=np.int64)
-        self.frames = np.zeros(W, dtype=np.int64)         # valid slots - 1 = valid flow frames
-        self.last_step = np.full(W, -1, dtype=np.int64)
+        self.m = m = cfg.window
+        S = m + 1
+        W, F, N = world.num_worlds, world.num_followers, world.num_robots
+        follower_index = np.asarray(world.follower_index)
+
+        # the floor: one feature per grid cell, the cells within reach around the camera's cell
         self.cell = 1.0 / math.sqrt(cfg.texture_density)
-        reach = min(float(image_radius_to_ground_distance(sc.r_max, sc.z_ground)), cfg.max_range)
+        self.visible_range = float(image_radius_to_ground_distance(sc.r_max, sc.z_ground))
+        reach = min(self.visible_range, cfg.max_range)
         g = int(math.ceil(reach / self.cell)) + 2
         gx, gy = np.meshgrid(np.arange(-g, g + 1), np.arange(-g, g + 1), indexing="ij")
         offsets = np.stack([gx.ravel(), gy.ravel()], -1)
         self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + 2 * self.cell]
-        self.reach = reach
+        self._box = g
+        self._offset_index = np.full((2 * g + 1, 2 * g + 1), -1, dtype=np.int64)   # cell offset -> index
+        self._offset_index[self.offsets[:, 0] + g, self.offsets[:, 1] + g] = np.arange(len(self.offsets))
+        # beyond max_range a floor feature is not detected (only binds when max_range < the visible range)
+        self._range_limit = cfg.max_range if cfg.max_range < self.visible_range else None
+
+        # the robots: a sunflower of points on each body
         self.body = sunflower(cfg.robot_points, 0.9 * sc.robot_radius)
         R = cfg.robot_points
         self.robot_of_point = np.repeat(np.arange(N), R)                     # (N R,)
         self.robot_ids = (np.uint64(1) << np.uint64(62)) + np.arange(N * R, dtype=np.uint64)
+        Pf = len(self.offsets)
+        self.num_floor = Pf
+        P = Pf + N * R
+        self._owner = np.concatenate([np.full(Pf, -1), self.robot_of_point])  # robot a point is on, (P,)
+        self._own = self._owner[None, :] == follower_index[:, None]           # (F, P): the camera's own body
+        self._follower_index = follower_index
 
-    @property
-    def num_points(self) -> int:
-        return len(self.offsets) + self.world.num_robots * self.config.robot_points
+        # per-world state
+        self.key = np.zeros(W, dtype=np.uint64)
+        self.frames = np.zeros(W, dtype=np.int64)         # valid frames - 1 = valid flow frames
+        self.last_step = np.full(W, -1, dtype=np.int64)
+        self._started = np.zeros(W, dtype=bool)
+        self._head = np.zeros(W, dtype=np.int64)          # ring slot of the newest frame
+        self._slot_step = np.zeros((W, S), dtype=np.int64)
+        self._base = np.zeros((W, F, 2), dtype=np.int64)  # each camera's floor cell in the newest frame
+        # the track window: measured pixels of the current points in each ring slot, (W, F, P, S, 2).
+        # float32 is exact when the quantisation step is a power of two of the image units (the
+        # default 1/8 px = 2^-11); otherwise it adds < 6e-8 image units, 1.5e-4 of the 0.1 px noise
+        self._hist = np.zeros((W, F, P, S, 2), dtype=np.float32)
+        self._run = np.zeros((W, F, P), dtype=np.int32)   # frames in a row (ending now) a point was measured
+        # the current floor features and every point's hash, refreshed when a camera changes cell
+        self._floor_xy = np.zeros((W, F, Pf, 2))
+        self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
+        self._priority = np.zeros((W, F, P))
+        self.last_tracked = np.zeros((W, F, P), dtype=bool)
+
+    # ------------------------------------------------------------------ public
 
     def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
-        idx = np.arange(self.world.num_worlds) if mask is None else np.flatnonzero(mask)
-        self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
-        self.history[idx] = self.world.poses[idx, None]
-        self.steps[idx] = self.world.step_count[idx, None]
-        self.frames[idx] = 0
-        self.last_step[idx] = self.world.step_count[idx]
+        """Start new tracks in the worlds of ``mask`` (``(W,)`` bool, all when None), after the world's reset.
 
-    def _record(self) -> None:
-        """Push the current poses into the window of worlds that stepped since the last call."""
-        moved = self.world.step_count != self.last_step
-        if not moved.any():
-            return
-        rolled = np.concatenate([self.history[:, 1:], self.world.poses[:, None]], axis=1)
-        steps = np.concatenate([self.steps[:, 1:], self.world.step_count[:, None]], axis=1)
-        self.history = np.where(moved[:, None, None, None], rolled, self.history)
-        self.steps = np.where(moved[:, None], steps, self.steps)
-        self.frames = np.where(moved, np.minimum(self.frames + 1, self.m), self.frames)
-        self.last_step = self.world.step_count.copy()
+        Draws one key per world from ``rng`` and measures the first frame.
+        """
+        w = self.world
+        idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
+        self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
+        self.frames[idx] = 0
+        self.last_step[idx] = w.step_count[idx]
+        self._started[idx] = True
+        self._record(idx, fresh=True)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        self._record()
-        w, cfg, sc = self.world, self.config, self.world.scenario
-        W, F, N, m = w.num_worlds, w.num_followers, w.num_robots, self.m
-        S = m + 1
-        cams = self.history[:, :, w.follower_index]                         # (W, S, F, 3)
-        key = self.key[:, None, None]                                       # (W, 1, 1)
-        fidx = np.arange(F)[None, :, None]
+        """Measure a new frame in the worlds that stepped; return ``(points (W, F, K, 2 + 2m + 1), frames (W,))``.
 
-        # floor features around each camera's current position: (W, F, Pf)
-        base = np.floor(cams[:, -1, :, :2] / self.cell).astype(np.int64)    # (W, F, 2)
-        cells = base[:, :, None, :] + self.offsets[None, None]               # (W, F, Pf, 2)
+        See the class docstring for the layout. Calling it twice without a step
+        returns the same values.
+        """
+        if not self._started.all():
+            raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
+        w = self.world
+        moved = w.step_count != self.last_step
+        if moved.any():
+            idx = np.flatnonzero(moved)
+            self._record(idx, fresh=False)
+            self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
+            self.last_step = w.step_count.copy()
+        return self._assemble(), self.frames.copy()
+
+    # ------------------------------------------------------------------ one new frame
+
+    def _chunks(self, idx: np.ndarray):
+        """``idx`` in blocks of worlds holding about ``_CHUNK_POINTS`` points each."""
+        n = max(1, _CHUNK_POINTS // (self.world.num_followers * self._hist.shape[2]))
+        for start in range(0, idx.size, n):
+            yield idx[start:start + n]
+
+    def _record(self, idx: np.ndarray, fresh: bool) -> None:
+        """Measure the current frame of worlds ``idx`` and push it into their track window.
+
+        ``fresh``: the first frame after a reset (every track starts again).
+        """
+        S = self.m + 1
+        for ws in self._chunks(idx):
+            poses = self.world.poses[ws]                                     # (n, N, 3)
+            cams = poses[:, self._follower_index]                            # (n, F, 3)
+            base = np.floor(cams[..., :2] / self.cell).astype(np.int64)      # (n, F, 2)
+            if fresh:
+                head = np.zeros(ws.size, dtype=np.int64)
+                self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
+                prev_run = None
+            else:
+                head = (self._head[ws] + 1) % S
+                shift = base - self._base[ws]
+                moved_cell = np.any(shift != 0, -1)
+                if moved_cell.any():
+                    self._refresh_floor(ws, base, moved_cell, fresh=False)
+                    self._shift_tracks(ws, shift, moved_cell)
+                prev_run = self._run[ws]
+
+            q = self._scene_points(ws, cams, poses)                         # (n, F, P, 2)
+            pix, seen = self._visible(q)
+            seen &= ~self._occluded(cams, poses, q)
+            step = self.world.step_count[ws]
+            frame, seen = self._measurements(ws, pix, seen, step)
+
+            run = seen.astype(np.int32)
+            if prev_run is not None:
+                run += np.where(seen, np.minimum(prev_run, self.m), 0)
+            self._run[ws] = run
+            self._hist[ws, :, :, head] = frame
+            self._base[ws] = base
+            self._slot_step[ws, head] = step
+            self._head[ws] = head
+
+    def _refresh_floor(self, ws: np.ndarray, base: np.ndarray, which: np.ndarray, fresh: bool) -> None:
+        """Floor features around the new cell ``base (n, F, 2)`` of the cameras ``which (n, F)``.
+
+        Each cell holds one feature, jittered inside the cell by a hash of
+        (world key, cell) (:mod:`.scene`). Also caches every point's hash
+        (world key, camera, feature) and its selection priority; ``fresh`` (after
+        a reset, new key) does the robots' points too.
+        """
+        wi, fi = np.nonzero(which)
+        w_idx = ws[wi]
+        key = self.key[w_idx][:, None]                                       # (c, 1)
+        cells = base[wi, fi][:, None, :] + self.offsets[None]                # (c, Pf, 2)
         cell_hash = hash_keys(key, cells[..., 0], cells[..., 1])
-        floor_xy = (cells + np.stack([uniform(cell_hash, _CH_FLOOR), uniform(cell_hash, _CH_FLOOR + 1)],
-                                     -1)) * self.cell
-        Pf = floor_xy.shape[2]
+        jitter = np.stack([uniform(cell_hash, _CH_FLOOR), uniform(cell_hash, _CH_FLOOR + 1)], -1)
+        self._floor_xy[w_idx, fi] = (cells + jitter) * self.cell
+        if fresh:
+            ids = np.concatenate([cell_hash, np.broadcast_to(self.robot_ids, (len(w_idx), len(self.robot_ids)))], -1)
+            part = slice(None)
+        else:
+            ids, part = cell_hash, slice(0, self.num_floor)
+        h = hash_keys(key, fi[:, None], ids)
+        self._point_hash[w_idx, fi, part] = h
+        self._priority[w_idx, fi, part] = uniform(h, _CH_PRIORITY)
 
-        # robot footprint points in the world at every slot: (W, S, N R, 2)
-        pose = self.history[:, :, self.robot_of_point]                      # (W, S, NR, 3)
+    def _lookup(self, offsets: np.ndarray) -> np.ndarray:
+        """Index of each integer cell offset ``(..., 2)`` in :attr:`offsets`, -1 where it is not kept."""
+        g = self._box
+        inside = np.all(np.abs(offsets) <= g, -1)
+        c = np.clip(offsets + g, 0, 2 * g)
+        return np.where(inside, self._offset_index[c[..., 0], c[..., 1]], -1)
+
+    def _shift_tracks(self, ws: np.ndarray, shift: np.ndarray, which: np.ndarray) -> None:
+        """Re-index the floor tracks of cameras ``which (n, F)`` whose cell moved by ``shift (n, F, 2)``.
+
+        Feature j of the new cell is the feature at offset ``offsets[j] + shift``
+        of the old one; features that were not kept start with a zero run.
+        """
+        wi, fi = np.nonzero(which)
+        w_idx, Pf = ws[wi], self.num_floor
+        old = self._lookup(self.offsets[None] + shift[wi, fi][:, None, :])  # (c, Pf)
+        kept = old >= 0
+        old = np.maximum(old, 0)
+        run = np.take_along_axis(self._run[w_idx, fi, :Pf], old, -1)
+        self._run[w_idx, fi, :Pf] = np.where(kept, run, 0)
+        self._hist[w_idx, fi, :Pf] = np.take_along_axis(self._hist[w_idx, fi, :Pf], old[..., None, None], 1)
+
+    def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """Every point each camera can see, in its frame: ``(n, F, P, 2)``, floor features first."""
+        pose = poses[:, self.robot_of_point]                                 # (n, N R, 3)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+        N = self.world.num_robots
         bx, by = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)
         robot_xy = np.stack([pose[..., 0] + c * bx - s * by, pose[..., 1] + s * bx + c * by], -1)
-
-        # everything in each camera's frame at each slot: (W, F, S, P, 2)
-        cam = np.swapaxes(cams, 1, 2)[:, :, :, None, :]                       # (W, F, S, 1, 3)
-        q_floor = relative_position(cam, floor_xy[:, :, None, :, :])
+        cam = cams[:, :, None, :]
+        q_floor = relative_position(cam, self._floor_xy[ws])
         q_robot = relative_position(cam, robot_xy[:, None])
-        q = np.concatenate([q_floor, np.broadcast_to(q_robot, (W, F, S) + q_robot.shape[-2:])], axis=3)
-        P = q.shape[3]
-        ids = np.concatenate([cell_hash, np.broadcast_to(self.robot_ids, (W, F, len(self.robot_ids)))], -1)
-        owner = np.concatenate([np.full(Pf, -1), self.robot_of_point])       # robot a point is on
-        own = owner[None, :] == w.follower_index[:, None]                     # (F, P): own body
+        return np.concatenate([q_floor, q_robot], axis=2)
 
-        pts3 = np.concatenate([q, np.full(q.shape[:-1] + (1,), sc.z_ground)], -1)
-        pix = project(pts3)                                                  # (W, F, S, P, 2)
+    def _visible(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (1) images ``(n, F, P, 2)`` of ground points ``q`` and whether each is in the annulus, off the own body."""
+        sc = self.world.scenario
+        z = float(sc.z_ground)
+        qx, qy = q[..., 0], q[..., 1]
+        lam = -z + np.sqrt(qx * qx + qy * qy + z * z)                        # eq. (1)'s lambda
+        pix = q / lam[..., None]
         r = np.linalg.norm(pix, axis=-1)
-        seen = (r >= sc.r_min) & (r < sc.r_max) & ~own[None, :, None, :]
+        seen = (r >= sc.r_min) & (r < sc.r_max) & ~self._own[None]
+        if self._range_limit is not None:
+            far = np.sum(q[..., :self.num_floor, :] ** 2, -1) >= self._range_limit ** 2
+            seen[..., :self.num_floor] &= ~far
+        return pix, seen
 
-        # occlusion: the ray from the camera to a floor point passes through another robot's body
-        centres = relative_position(cam, self.history[:, None, :, :, :2])           # (W, F, S, N, 2)
-        rho = np.linalg.norm(q, axis=-1)                                      # (W, F, S, P)
-        qhat = q / np.maximum(rho, 1e-12)[..., None]
-        along = np.einsum("wfspk,wfsnk->wfspn", qhat, centres)
-        perp2 = (centres ** 2).sum(-1)[:, :, :, None, :] - along ** 2
+    def _occluded(self, cams: np.ndarray, poses: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Points ``(n, F, P)`` whose ray from the camera passes through another robot's body.
+
+        Only the robots that can hide a visible point are tested: not the
+        camera's own, not one overlapping the camera (robots may drive through
+        each other with collisions off: an overlapping body hides nothing), and
+        none beyond the visible range plus a body; the candidates are padded to
+        the largest count among the cameras of the block.
+        """
+        sc, cfg = self.world.scenario, self.config
         R = sc.robot_radius
-        low = rho[..., None] * max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
-        hides = (perp2 < R * R) & (along - R < rho[..., None]) & (along + R > low) & (along > -R)
-        other = (owner[:, None] != np.arange(N)[None, :])                     # a robot does not hide itself
-        camera_robot = np.arange(N)[None, :] == w.follower_index[:, None]    # (F, N): nor the camera's own
-        # robots may drive through each other (collisions off): an overlapping body hides nothing
-        apart = (centres ** 2).sum(-1) >= (2.0 * R) ** 2                      # (W, F, S, N)
-        hides &= other[None, None, None] & ~camera_robot[None, :, None, None, :] & apart[:, :, :, None, :]
-        seen &= ~hides.any(-1)
+        N = self.world.num_robots
+        centres = relative_position(cams[:, :, None, :], poses[:, None, :, :2])   # (n, F, N, 2)
+        d2 = (centres ** 2).sum(-1)
+        limit = (self.visible_range + R) ** 2 + R * R
+        cand = (d2 >= (2.0 * R) ** 2) & (d2 < limit * (1.0 + 1e-9))
+        cand &= np.arange(N)[None, None, :] != self._follower_index[None, :, None]
+        nc = int(cand.sum(-1).max(initial=0))
+        if nc == 0:
+            return np.zeros(q.shape[:3], bool)
+        order = np.argsort(~cand, axis=-1, kind="stable")[..., :nc]           # candidates first, (n, F, nc)
+        valid = np.take_along_axis(cand, order, -1)
+        c = np.take_along_axis(centres, order[..., None], 2)[:, :, None]      # (n, F, 1, nc, 2)
+        c2 = np.take_along_axis(d2, order, -1)[:, :, None]                    # (n, F, 1, nc)
+        rho = np.linalg.norm(q, axis=-1)                                      # (n, F, P)
+        qhat = q / np.maximum(rho, 1e-12)[..., None]
+        along = qhat[..., 0:1] * c[..., 0] + qhat[..., 1:2] * c[..., 1]       # (n, F, P, nc)
+        perp2 = c2 - along ** 2
+        rho = rho[..., None]
+        low = rho * max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
+        hides = (perp2 < R * R) & (along - R < rho) & (along + R > low) & (along > -R)
+        hides &= valid[:, :, None, :] & (self._owner[None, None, :, None] != order[:, :, None, :])
+        return hides.any(-1)
 
-        # measurement randomness per (world, camera, feature, step)
-        step = self.steps[:, None, :, None]                                   # (W, 1, S, 1)
-        h = hash_keys(key[..., None], fidx[..., None], ids[:, :, None, :], step)  # (W, F, S, P)
-        seen &= uniform(h, _CH_DROP) >= cfg.dropout
-        first = S - 1 - self.frames                                           # first valid slot (W,)
-        in_window = np.arange(S)[None, :] >= first[:, None]                   # (W, S)
-        tracked = np.all(seen | ~in_window[:, None, :, None], axis=2)         # (W, F, P)
+    def _measurements(self, ws: np.ndarray, pix: np.ndarray, seen: np.ndarray,
+                      step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Drop-outs, pixel noise, outliers and quantisation of this frame: ``(frame (n, F, P, 2) float32, seen)``.
 
-        px = cfg.pixel
-        noise = np.stack([normal(h, _CH_NOISE), normal(h, _CH_NOISE + 1)], -1) * (cfg.pixel_noise_px * px)
-        bad = (uniform(h, _CH_OUTLIER) < cfg.outlier_fraction)[..., None]
-        mismatch = np.stack([normal(h, _CH_OUT_ERR), normal(h, _CH_OUT_ERR + 1)], -1) * (cfg.outlier_px * px)
-        meas = pix + noise + np.where(bad, mismatch, 0.0)
+        Only the points still seen get noise (gathered into a flat list); the
+        others' rows are zero (no track uses them).
+        """
+        cfg, px = self.config, self.config.pixel
+        n, F, P = seen.shape
+        where = np.flatnonzero(seen)
+        step_of = np.take(step.astype(np.uint64), where // (F * P))
+        h = mix(np.take(self._point_hash[ws], where) ^ step_of)             # (world, camera, feature, step)
+        kept = uniform(h, _CH_DROP) >= cfg.dropout
+        where, h = where[kept], h[kept]
+        meas = pix.reshape(-1, 2)[where]
+        meas += np.stack([normal(h, _CH_NOISE), normal(h, _CH_NOISE + 1)], -1) * (cfg.pixel_noise_px * px)
+        bad = uniform(h, _CH_OUTLIER) < cfg.outlier_fraction
+        if bad.any():
+            hb = h[bad]
+            meas[bad] += np.stack([normal(hb, _CH_OUT_ERR), normal(hb, _CH_OUT_ERR + 1)], -1) * (cfg.outlier_px * px)
         if cfg.quantization_px > 0:
             qstep = cfg.quantization_px * px
             meas = np.round(meas / qstep) * qstep
-        flows = (meas[:, :, 1:] - meas[:, :, :-1]) / sc.dt                  # (W, F, m, P, 2)
-        if cfg.flow_noise > 0:
-            flows = flows + cfg.flow_noise * np.stack(
-                [normal(h[:, :, 1:], _CH_FLOW), normal(h[:, :, 1:], _CH_FLOW + 1)], -1)
-        frame_ok = in_window[:, 1:]                                           # (W, m)
-        flows = np.where(frame_ok[:, None, :, None, None], flows, 0.0)
+        frame = np.zeros((n * F * P, 2), dtype=np.float32)
+        frame[where] = meas
+        seen = np.zeros(n * F * P, dtype=bool)
+        seen[where] = True
+        return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
+    # ------------------------------------------------------------------ the output
+
+    def _assemble(self) -> np.ndarray:
+        """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
+        w, cfg = self.world, self.config
+        W, F, m, K = w.num_worlds, w.num_followers, self.m, cfg.max_features
+        out = np.zeros((W, F, K, 2 + 2 * m + 1))
+        tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
-        # keep K points by a per-feature priority (no preference for robots), shuffle every step
-        K = cfg.max_features
-        base_h = hash_keys(key, fidx, ids)
-        priority = np.where(tracked, uniform(base_h, _CH_PRIORITY), 2.0)
+        for ws in self._chunks(np.arange(W)):
+            sl = slice(ws[0], ws[-1] + 1)
+            chosen, ok = self._select(sl, tracked[sl])
+            self._window(ws, chosen, ok, out[sl, :, :chosen.shape[-1]])
+        return out
+
+    def _select(self, sl: slice, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """K points per camera by a per-feature priority (no preference for robots), in a new order every step.
+
+        Returns indices ``(n, F, K')`` into the P points, K' = min(K, P), usable
+        tracks first, and their usable flag.
+        """
+        K = self.config.max_features
+        P = tracked.shape[-1]
+        priority = np.where(tracked, self._priority[sl], 2.0)
         if P > K:
             chosen = np.argpartition(priority, K - 1, axis=-1)[..., :K]
         else:
-            chosen = np.broadcast_to(np.arange(P), (W, F, P))
-        order_key = uniform(hash_keys(base_h, self.last_step[:, None, None]), _CH_ORDER)
-        order_key = np.where(np.take_along_axis(tracked, chosen, -1),
-                             np.take_along_axis(order_key, chosen, -1), 2.0)
-        chosen = np.take_along_axis(chosen, np.argsort(order_key, axis=-1), -1)   # valid first, shuffled
+            chosen = np.broadcast_to(np.arange(P), tracked.shape)
         ok = np.take_along_axis(tracked, chosen, -1)
-        cur = np.take_along_axis(meas[:, :, -1], chosen[..., None], 2)       # (W, F, K', 2)
-        fl = np.take_along_axis(np.moveaxis(flows, 2, 3), chosen[..., None, None], 2)   # (W, F, K', m, 2)
-        out = np.concatenate([cur, fl.reshape(fl.shape[:3] + (2 * m,)), ok[..., None]], -1)
-        out = np.where(ok[..., None], out, 0.0)
-        if out.shape[2] < K:                                                  # explicit padding
-            out = np.concatenate([out, np.zeros((W, F, K - out.shape[2], out.shape[-1]))], 2)
-        return out, self.frames.copy()
+        point_hash = np.take_along_axis(self._point_hash[sl], chosen, -1)
+        order_key = uniform(hash_keys(point_hash, self.last_step[sl, None, None]), _CH_ORDER)
+        order = np.argsort(np.where(ok, order_key, 2.0), axis=-1)
+        return np.take_along_axis(chosen, order, -1), np.take_along_axis(ok, order, -1)
+
+    def _window(self, ws: np.ndarray, chosen: np.ndarray, ok: np.ndarray, out: np.ndarray) -> None:
+        """Write the rows ``out (n, F, K', 2 + 2m + 1)`` of the chosen points: current pixel, m flows, valid flag."""
+        cfg, m, S = self.config, self.m, self.m + 1
+        n, F, Kc = chosen.shape
+        P = self._hist.shape[2]
+        # the chosen tracks' frames, oldest first: one gather of (x, y) pairs from the ring
+        slots = (self._head[ws][:, None] - np.arange(m, -1, -1)[None, :]) % S          # (n, S)
+        row = (ws[:, None, None] * F + np.arange(F)[None, :, None]) * P + chosen        # (n, F, K')
+        pairs = self._hist.view(np.complex64).reshape(-1)
+        meas = np.take(pairs, row[..., None] * S + slots[:, None, None, :])             # (n, F, K', S)
+        meas = meas.view(np.float32).reshape(n, F, Kc, S, 2).astype(np.float64)
+        meas[~ok] = 0.0
+        flows = (meas[:, :, :, 1:] - meas[:, :, :, :-1]) / self.world.scenario.dt   # (n, F, K', m, 2)
+        first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
+        flows = np.where((np.arange(m) >= first)[:, None, None, :, None], flows, 0.0)   # both frames in the track
+        if cfg.flow_noise > 0:
+            frame_ok = (np.arange(m) >= first - 1)[:, None, None, :]         # (n, 1, 1, m)
+            ph = np.take_along_axis(self._point_hash[ws], chosen, -1)[..., None]      # (n, F, K', 1)
+            step = self._slot_step[ws[:, None], slots[:, 1:]][:, None, None, :]      # (n, 1, 1, m)
+            h = mix(ph ^ step.astype(np.uint64))
+            noise = cfg.flow_noise * np.stack([normal(h, _CH_FLOW), normal(h, _CH_FLOW + 1)], -1)
+            flows += np.where((frame_ok & ok[..., None])[..., None], noise, 0.0)
+        out[..., :2] = meas[:, :, :, -1]
+        out[..., 2:2 + 2 * m] = flows.reshape(n, F, Kc, 2 * m)
+        out[..., -1] = ok
