@@ -5,6 +5,13 @@ It recomputes every frame of the track window on every step with
 makes it easy to read and slow. ``tests/test_sensor.py`` checks that the
 production sensor, which measures each frame once, returns the same output
 for the same seed.
+
+Two changes from the first implementation, made in the production sensor at
+the same time: every random quantity draws from its own stream
+(:data:`~omniform_env.vision.noise.SENSOR_STREAMS`; the first version's
+channels overlapped, a drop-out draw being the x-noise's second uniform), and
+flow noise is added only to flows whose two frames are both in the track
+(the first version also put it on the flow just before the window).
 """
 
 from __future__ import annotations
@@ -16,12 +23,12 @@ import numpy as np
 from omniform_env.geometry.camera import image_radius_to_ground_distance, project
 from omniform_env.geometry.kinematics import relative_position
 from omniform_env.vision.config import SensorConfig
-from omniform_env.vision.noise import hash_keys, normal, uniform
+from omniform_env.vision.noise import SENSOR_STREAMS, hash_keys, normal_pair, uniform, uniform_pair
 from omniform_env.vision.scene import sunflower
 
-# channels of the per-measurement randomness
-_CH_NOISE, _CH_DROP, _CH_OUTLIER, _CH_OUT_ERR, _CH_FLOW = 1, 3, 4, 5, 7
-_CH_PRIORITY, _CH_ORDER, _CH_FLOOR = 9, 10, 11
+
+def _word(h, name):
+    return SENSOR_STREAMS.word(h, name)
 
 
 class ReferenceSensor:
@@ -96,8 +103,7 @@ class ReferenceSensor:
         base = np.floor(cams[:, -1, :, :2] / self.cell).astype(np.int64)    # (W, F, 2)
         cells = base[:, :, None, :] + self.offsets[None, None]               # (W, F, Pf, 2)
         cell_hash = hash_keys(key, cells[..., 0], cells[..., 1])
-        floor_xy = (cells + np.stack([uniform(cell_hash, _CH_FLOOR), uniform(cell_hash, _CH_FLOOR + 1)],
-                                     -1)) * self.cell
+        floor_xy = (cells + np.stack(uniform_pair(_word(cell_hash, "floor_jitter")), -1)) * self.cell
         Pf = floor_xy.shape[2]
 
         # robot footprint points in the world at every slot: (W, S, N R, 2)
@@ -140,36 +146,35 @@ class ReferenceSensor:
         # measurement randomness per (world, camera, feature, step)
         step = self.steps[:, None, :, None]                                   # (W, 1, S, 1)
         h = hash_keys(key[..., None], fidx[..., None], ids[:, :, None, :], step)  # (W, F, S, P)
-        seen &= uniform(h, _CH_DROP) >= cfg.dropout
+        seen &= uniform(_word(h, "dropout")) >= cfg.dropout
         first = S - 1 - self.frames                                           # first valid slot (W,)
         in_window = np.arange(S)[None, :] >= first[:, None]                   # (W, S)
         tracked = np.all(seen | ~in_window[:, None, :, None], axis=2)         # (W, F, P)
 
         px = cfg.pixel
-        noise = np.stack([normal(h, _CH_NOISE), normal(h, _CH_NOISE + 1)], -1) * (cfg.pixel_noise_px * px)
-        bad = (uniform(h, _CH_OUTLIER) < cfg.outlier_fraction)[..., None]
-        mismatch = np.stack([normal(h, _CH_OUT_ERR), normal(h, _CH_OUT_ERR + 1)], -1) * (cfg.outlier_px * px)
+        noise = np.stack(normal_pair(_word(h, "pixel_noise")), -1) * (cfg.pixel_noise_px * px)
+        bad = (uniform(_word(h, "outlier")) < cfg.outlier_fraction)[..., None]
+        mismatch = np.stack(normal_pair(_word(h, "outlier_error")), -1) * (cfg.outlier_px * px)
         meas = pix + noise + np.where(bad, mismatch, 0.0)
         if cfg.quantization_px > 0:
             qstep = cfg.quantization_px * px
             meas = np.round(meas / qstep) * qstep
         flows = (meas[:, :, 1:] - meas[:, :, :-1]) / sc.dt                  # (W, F, m, P, 2)
         if cfg.flow_noise > 0:
-            flows = flows + cfg.flow_noise * np.stack(
-                [normal(h[:, :, 1:], _CH_FLOW), normal(h[:, :, 1:], _CH_FLOW + 1)], -1)
-        frame_ok = in_window[:, 1:]                                           # (W, m)
+            flows = flows + cfg.flow_noise * np.stack(normal_pair(_word(h[:, :, 1:], "flow_noise")), -1)
+        frame_ok = in_window[:, :-1]                                          # (W, m): both frames in the window
         flows = np.where(frame_ok[:, None, :, None, None], flows, 0.0)
 
         self.last_tracked = tracked                                           # before the K budget
         # keep K points by a per-feature priority (no preference for robots), shuffle every step
         K = cfg.max_features
         base_h = hash_keys(key, fidx, ids)
-        priority = np.where(tracked, uniform(base_h, _CH_PRIORITY), 2.0)
+        priority = np.where(tracked, uniform(_word(base_h, "priority")), 2.0)
         if P > K:
             chosen = np.argpartition(priority, K - 1, axis=-1)[..., :K]
         else:
             chosen = np.broadcast_to(np.arange(P), (W, F, P))
-        order_key = uniform(hash_keys(base_h, self.last_step[:, None, None]), _CH_ORDER)
+        order_key = uniform(_word(hash_keys(key, fidx, ids, self.last_step[:, None, None]), "order"))
         order_key = np.where(np.take_along_axis(tracked, chosen, -1),
                              np.take_along_axis(order_key, chosen, -1), 2.0)
         chosen = np.take_along_axis(chosen, np.argsort(order_key, axis=-1), -1)   # valid first, shuffled

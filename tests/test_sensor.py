@@ -207,3 +207,28 @@ def test_measure_before_reset_is_an_error():
     world, new, _ = _sensor_pair("v_formation", 1)
     with pytest.raises(RuntimeError, match="before reset"):
         new.measure()
+
+
+def _measure_after(steps, **sensor):
+    """Features of one world (same seed, so same world and key) after ``steps`` straight steps."""
+    b = FormationBatch("v_formation", 1, "features", sensor={**EXACT, **sensor})
+    b.reset(seed=3)
+    for _ in range(steps):
+        b.step(np.zeros((1, 2, 2)))
+    return b.obs_model.tracker
+
+
+def test_pixel_noise_and_dropout_have_the_configured_sizes():
+    px = SensorConfig().pixel
+    clean, noisy = _measure_after(6), _measure_after(6, pixel_noise_px=1.0)
+    a, b = clean.measure()[0], noisy.measure()[0]
+    assert np.array_equal(a[..., -1], b[..., -1])                    # noise moves points, never loses them
+    valid = a[..., -1] == 1
+    d = (b[valid][:, :2] - a[valid][:, :2]) / px                      # pixel noise in px, (n, 2)
+    assert d.shape[0] > 400
+    assert abs(d.std() - 1.0) < 0.05 and abs(np.corrcoef(d.T)[0, 1]) < 0.1
+    # a track of m + 1 frames survives each frame's drop-out independently
+    dropped = _measure_after(6, dropout=0.2)
+    dropped.measure()
+    kept = dropped.last_tracked.sum() / clean.last_tracked.sum()
+    assert abs(kept - 0.8 ** 6) < 0.03

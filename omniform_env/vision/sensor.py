@@ -4,8 +4,9 @@ A point is measured in a frame when it lies in the annulus ``r_min <= |p| < r_ma
 is not hidden by another robot's body and is not dropped; a track is usable
 when it has been measured in every frame of the window. Pixel noise, outliers
 and drop-outs are counter-based pseudo-random functions of (world, camera,
-feature, step) (:mod:`.noise`), so a feature seen in several windows carries
-the same measurement in each, as with a real tracker. Flows are finite
+feature, step), each quantity from its own stream (:data:`.noise.SENSOR_STREAMS`),
+so a feature seen in several windows carries the same measurement in each, as
+with a real tracker. Flows are finite
 differences of the measured pixels over one step.
 
 Like a real tracker, the sensor measures each frame once, when it is taken,
@@ -32,14 +33,10 @@ import numpy as np
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from .config import SensorConfig
-from .noise import hash_keys, mix, normal, uniform
-from .scene import sunflower
+from .noise import SENSOR_STREAMS, hash_keys, mix, normal_pair, uniform
+from .scene import floor_features, sunflower
 
 __all__ = ["FeatureSensor"]
-
-# channels of the per-measurement randomness
-_CH_NOISE, _CH_DROP, _CH_OUTLIER, _CH_OUT_ERR, _CH_FLOW = 1, 3, 4, 5, 7
-_CH_PRIORITY, _CH_ORDER, _CH_FLOOR = 9, 10, 11
 
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 1 << 17
@@ -208,9 +205,7 @@ class FeatureSensor:
         w_idx = ws[wi]
         key = self.key[w_idx][:, None]                                       # (c, 1)
         cells = base[wi, fi][:, None, :] + self.offsets[None]                # (c, Pf, 2)
-        cell_hash = hash_keys(key, cells[..., 0], cells[..., 1])
-        jitter = np.stack([uniform(cell_hash, _CH_FLOOR), uniform(cell_hash, _CH_FLOOR + 1)], -1)
-        self._floor_xy[w_idx, fi] = (cells + jitter) * self.cell
+        self._floor_xy[w_idx, fi], cell_hash = floor_features(key, cells, self.cell)
         if fresh:
             ids = np.concatenate([cell_hash, np.broadcast_to(self.robot_ids, (len(w_idx), len(self.robot_ids)))], -1)
             part = slice(None)
@@ -218,7 +213,7 @@ class FeatureSensor:
             ids, part = cell_hash, slice(0, self.num_floor)
         h = hash_keys(key, fi[:, None], ids)
         self._point_hash[w_idx, fi, part] = h
-        self._priority[w_idx, fi, part] = uniform(h, _CH_PRIORITY)
+        self._priority[w_idx, fi, part] = uniform(SENSOR_STREAMS.word(h, "priority"))
 
     def _lookup(self, offsets: np.ndarray) -> np.ndarray:
         """Index of each integer cell offset ``(..., 2)`` in :attr:`offsets`, -1 where it is not kept."""
@@ -314,14 +309,14 @@ class FeatureSensor:
         where = np.flatnonzero(seen)
         step_of = np.take(step.astype(np.uint64), where // (F * P))
         h = mix(np.take(self._point_hash[ws], where) ^ step_of)             # (world, camera, feature, step)
-        kept = uniform(h, _CH_DROP) >= cfg.dropout
+        kept = uniform(SENSOR_STREAMS.word(h, "dropout")) >= cfg.dropout
         where, h = where[kept], h[kept]
         meas = pix.reshape(-1, 2)[where]
-        meas += np.stack([normal(h, _CH_NOISE), normal(h, _CH_NOISE + 1)], -1) * (cfg.pixel_noise_px * px)
-        bad = uniform(h, _CH_OUTLIER) < cfg.outlier_fraction
+        meas += np.stack(normal_pair(SENSOR_STREAMS.word(h, "pixel_noise")), -1) * (cfg.pixel_noise_px * px)
+        bad = uniform(SENSOR_STREAMS.word(h, "outlier")) < cfg.outlier_fraction
         if bad.any():
-            hb = h[bad]
-            meas[bad] += np.stack([normal(hb, _CH_OUT_ERR), normal(hb, _CH_OUT_ERR + 1)], -1) * (cfg.outlier_px * px)
+            error = np.stack(normal_pair(SENSOR_STREAMS.word(h[bad], "outlier_error")), -1)
+            meas[bad] += error * (cfg.outlier_px * px)
         if cfg.quantization_px > 0:
             qstep = cfg.quantization_px * px
             meas = np.round(meas / qstep) * qstep
@@ -361,7 +356,8 @@ class FeatureSensor:
             chosen = np.broadcast_to(np.arange(P), tracked.shape)
         ok = np.take_along_axis(tracked, chosen, -1)
         point_hash = np.take_along_axis(self._point_hash[sl], chosen, -1)
-        order_key = uniform(hash_keys(point_hash, self.last_step[sl, None, None]), _CH_ORDER)
+        h = mix(point_hash ^ self.last_step[sl, None, None].astype(np.uint64))      # this step's hash
+        order_key = uniform(SENSOR_STREAMS.word(h, "order"))
         order = np.argsort(np.where(ok, order_key, 2.0), axis=-1)
         return np.take_along_axis(chosen, order, -1), np.take_along_axis(ok, order, -1)
 
@@ -379,14 +375,13 @@ class FeatureSensor:
         meas[~ok] = 0.0
         flows = (meas[:, :, :, 1:] - meas[:, :, :, :-1]) / self.world.scenario.dt   # (n, F, K', m, 2)
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
-        flows = np.where((np.arange(m) >= first)[:, None, None, :, None], flows, 0.0)   # both frames in the track
+        frame_ok = (np.arange(m) >= first)[:, None, None, :, None]           # both frames in the track
         if cfg.flow_noise > 0:
-            frame_ok = (np.arange(m) >= first - 1)[:, None, None, :]         # (n, 1, 1, m)
             ph = np.take_along_axis(self._point_hash[ws], chosen, -1)[..., None]      # (n, F, K', 1)
             step = self._slot_step[ws[:, None], slots[:, 1:]][:, None, None, :]      # (n, 1, 1, m)
-            h = mix(ph ^ step.astype(np.uint64))
-            noise = cfg.flow_noise * np.stack([normal(h, _CH_FLOW), normal(h, _CH_FLOW + 1)], -1)
-            flows += np.where((frame_ok & ok[..., None])[..., None], noise, 0.0)
+            h = mix(ph ^ step.astype(np.uint64))                              # the later frame's hash
+            flows += cfg.flow_noise * np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
+        flows = np.where(frame_ok & ok[..., None, None], flows, 0.0)
         out[..., :2] = meas[:, :, :, -1]
         out[..., 2:2 + 2 * m] = flows.reshape(n, F, Kc, 2 * m)
         out[..., -1] = ok
