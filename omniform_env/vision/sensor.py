@@ -110,7 +110,7 @@ class FeatureSensor:
         self._hist = np.zeros((W, F, P, S, 2), dtype=np.float32)
         self._run = np.zeros((W, F, P), dtype=np.int32)   # frames in a row (ending now) a point was measured
         # the current floor features and every point's hash, refreshed when a camera changes cell
-        self._floor_xy = np.zeros((W, F, Pf, 2))
+        self._floor_xy = np.zeros((W, F, 2, Pf))         # x row, y row
         self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
         self._priority = np.zeros((W, F, P))
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
@@ -178,11 +178,11 @@ class FeatureSensor:
                     self._shift_tracks(ws, shift, moved_cell)
                 prev_run = self._run[ws]
 
-            q = self._scene_points(ws, cams, poses)                         # (n, F, P, 2)
-            pix, seen = self._visible(q)
-            seen &= ~self._occluded(cams, poses, q)
+            qx, qy = self._scene_points(ws, cams, poses)                    # (n, F, P) each
+            px, py, rho, seen = self._visible(qx, qy)
+            seen &= ~self._occluded(cams, poses, qx, qy, rho)
             step = self.world.step_count[ws]
-            frame, seen = self._measurements(ws, pix, seen, step)
+            frame, seen = self._measurements(ws, px, py, seen, step)
 
             run = seen.astype(np.int32)
             if prev_run is not None:
@@ -205,7 +205,8 @@ class FeatureSensor:
         w_idx = ws[wi]
         key = self.key[w_idx][:, None]                                       # (c, 1)
         cells = base[wi, fi][:, None, :] + self.offsets[None]                # (c, Pf, 2)
-        self._floor_xy[w_idx, fi], cell_hash = floor_features(key, cells, self.cell)
+        xy, cell_hash = floor_features(key, cells, self.cell)
+        self._floor_xy[w_idx, fi] = np.moveaxis(xy, -1, 1)
         if fresh:
             ids = np.concatenate([cell_hash, np.broadcast_to(self.robot_ids, (len(w_idx), len(self.robot_ids)))], -1)
             part = slice(None)
@@ -237,44 +238,55 @@ class FeatureSensor:
         self._run[w_idx, fi, :Pf] = np.where(kept, run, 0)
         self._hist[w_idx, fi, :Pf] = np.take_along_axis(self._hist[w_idx, fi, :Pf], old[..., None, None], 1)
 
-    def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        """Every point each camera can see, in its frame: ``(n, F, P, 2)``, floor features first."""
+    def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
         pose = poses[:, self.robot_of_point]                                 # (n, N R, 3)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
         N = self.world.num_robots
         bx, by = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)
-        robot_xy = np.stack([pose[..., 0] + c * bx - s * by, pose[..., 1] + s * bx + c * by], -1)
-        cam = cams[:, :, None, :]
-        q_floor = relative_position(cam, self._floor_xy[ws])
-        q_robot = relative_position(cam, robot_xy[:, None])
-        return np.concatenate([q_floor, q_robot], axis=2)
+        n, F, Pf = len(ws), cams.shape[1], self.num_floor
+        X = np.empty((n, F, Pf + len(bx)))
+        Y = np.empty_like(X)
+        floor = self._floor_xy[ws]                                           # (n, F, 2, Pf)
+        X[..., :Pf], Y[..., :Pf] = floor[:, :, 0], floor[:, :, 1]
+        X[..., Pf:] = (pose[..., 0] + c * bx - s * by)[:, None]              # robot points in the world
+        Y[..., Pf:] = (pose[..., 1] + s * bx + c * by)[:, None]
+        dx, dy = X - cams[..., 0:1], Y - cams[..., 1:2]                      # as kinematics.relative_position
+        c, s = np.cos(cams[..., 2:3]), np.sin(cams[..., 2:3])
+        return c * dx + s * dy, -s * dx + c * dy
 
-    def _visible(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. (1) images ``(n, F, P, 2)`` of ground points ``q`` and whether each is in the annulus, off the own body."""
+    def _visible(self, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Eq. (1) images of ground points ``(qx, qy)``: ``(x, y, ground distance, seen)``, each ``(n, F, P)``.
+
+        ``seen``: in the annulus ``r_min <= r < r_max`` and not on the camera's own body.
+        """
         sc = self.world.scenario
         z = float(sc.z_ground)
-        qx, qy = q[..., 0], q[..., 1]
-        lam = -z + np.sqrt(qx * qx + qy * qy + z * z)                        # eq. (1)'s lambda
-        pix = q / lam[..., None]
-        r = np.linalg.norm(pix, axis=-1)
+        rho2 = qx * qx + qy * qy
+        lam = -z + np.sqrt(rho2 + z * z)                                     # eq. (1)'s lambda
+        px, py = qx / lam, qy / lam
+        r = np.sqrt(px * px + py * py)
         seen = (r >= sc.r_min) & (r < sc.r_max) & ~self._own[None]
         if self._range_limit is not None:
-            far = np.sum(q[..., :self.num_floor, :] ** 2, -1) >= self._range_limit ** 2
-            seen[..., :self.num_floor] &= ~far
-        return pix, seen
+            seen[..., :self.num_floor] &= rho2[..., :self.num_floor] < self._range_limit ** 2
+        return px, py, np.sqrt(rho2), seen
 
-    def _occluded(self, cams: np.ndarray, poses: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def _occluded(self, cams: np.ndarray, poses: np.ndarray, qx: np.ndarray, qy: np.ndarray,
+                  rho: np.ndarray) -> np.ndarray:
         """Points ``(n, F, P)`` whose ray from the camera passes through another robot's body.
 
-        Only the robots that can hide a visible point are tested: not the
-        camera's own, not one overlapping the camera (robots may drive through
-        each other with collisions off: an overlapping body hides nothing), and
-        none beyond the visible range plus a body; the candidates are padded to
-        the largest count among the cameras of the block.
+        A body is a disk of radius R at ground level, ``body_height`` tall: it
+        hides a point farther along the ray when the ray passes within R of its
+        centre. Only the robots that can hide a visible point are tested: not
+        the camera's own, not one overlapping the camera (robots may drive
+        through each other with collisions off: an overlapping body hides
+        nothing), and none beyond the visible range plus a body; the
+        candidates are padded (with NaN, which hides nothing) to the largest
+        count among the cameras of the block.
         """
         sc, cfg = self.world.scenario, self.config
         R = sc.robot_radius
-        N = self.world.num_robots
+        N, Pf = self.world.num_robots, self.num_floor
         centres = relative_position(cams[:, :, None, :], poses[:, None, :, :2])   # (n, F, N, 2)
         d2 = (centres ** 2).sum(-1)
         limit = (self.visible_range + R) ** 2 + R * R
@@ -282,46 +294,54 @@ class FeatureSensor:
         cand &= np.arange(N)[None, None, :] != self._follower_index[None, :, None]
         nc = int(cand.sum(-1).max(initial=0))
         if nc == 0:
-            return np.zeros(q.shape[:3], bool)
+            return np.zeros(qx.shape, bool)
         order = np.argsort(~cand, axis=-1, kind="stable")[..., :nc]           # candidates first, (n, F, nc)
         valid = np.take_along_axis(cand, order, -1)
-        c = np.take_along_axis(centres, order[..., None], 2)[:, :, None]      # (n, F, 1, nc, 2)
-        c2 = np.take_along_axis(d2, order, -1)[:, :, None]                    # (n, F, 1, nc)
-        rho = np.linalg.norm(q, axis=-1)                                      # (n, F, P)
-        qhat = q / np.maximum(rho, 1e-12)[..., None]
-        along = qhat[..., 0:1] * c[..., 0] + qhat[..., 1:2] * c[..., 1]       # (n, F, P, nc)
-        perp2 = c2 - along ** 2
-        rho = rho[..., None]
-        low = rho * max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
-        hides = (perp2 < R * R) & (along - R < rho) & (along + R > low) & (along > -R)
-        hides &= valid[:, :, None, :] & (self._owner[None, None, :, None] != order[:, :, None, :])
-        return hides.any(-1)
 
-    def _measurements(self, ws: np.ndarray, pix: np.ndarray, seen: np.ndarray,
+        def per_candidate(a):                                                 # (n, F, nc) -> (nc, n, F, 1)
+            return np.moveaxis(np.where(valid, np.take_along_axis(a, order, -1), np.nan), -1, 0)[..., None]
+
+        cx, cy, c2 = per_candidate(centres[..., 0]), per_candidate(centres[..., 1]), per_candidate(d2)
+        scale = np.maximum(rho, 1e-12)
+        along = (qx / scale) * cx + (qy / scale) * cy                         # (nc, n, F, P)
+        hides = c2 - along * along < R * R                                    # the ray passes within R
+        hides &= along - R < rho                                              # the body is nearer than the point
+        hides &= along > -R
+        low = max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
+        if low > 0.0:                                                         # a short body: the far floor shows
+            hides &= along + R > rho * low
+        hides[..., Pf:] &= self._owner[Pf:] != np.moveaxis(order, -1, 0)[..., None]   # not its own points
+        return np.logical_or.reduce(hides, axis=0)
+
+    def _measurements(self, ws: np.ndarray, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
                       step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drop-outs, pixel noise, outliers and quantisation of this frame: ``(frame (n, F, P, 2) float32, seen)``.
 
         Only the points still seen get noise (gathered into a flat list); the
         others' rows are zero (no track uses them).
         """
-        cfg, px = self.config, self.config.pixel
+        cfg, pixel = self.config, self.config.pixel
         n, F, P = seen.shape
         where = np.flatnonzero(seen)
         step_of = np.take(step.astype(np.uint64), where // (F * P))
         h = mix(np.take(self._point_hash[ws], where) ^ step_of)             # (world, camera, feature, step)
         kept = uniform(SENSOR_STREAMS.word(h, "dropout")) >= cfg.dropout
         where, h = where[kept], h[kept]
-        meas = pix.reshape(-1, 2)[where]
-        meas += np.stack(normal_pair(SENSOR_STREAMS.word(h, "pixel_noise")), -1) * (cfg.pixel_noise_px * px)
-        bad = uniform(SENSOR_STREAMS.word(h, "outlier")) < cfg.outlier_fraction
-        if bad.any():
-            error = np.stack(normal_pair(SENSOR_STREAMS.word(h[bad], "outlier_error")), -1)
-            meas[bad] += error * (cfg.outlier_px * px)
+        x, y = np.take(px, where), np.take(py, where)
+        nx, ny = normal_pair(SENSOR_STREAMS.word(h, "pixel_noise"))
+        x += nx * (cfg.pixel_noise_px * pixel)
+        y += ny * (cfg.pixel_noise_px * pixel)
+        bad = np.flatnonzero(uniform(SENSOR_STREAMS.word(h, "outlier")) < cfg.outlier_fraction)
+        if bad.size:
+            ex, ey = normal_pair(SENSOR_STREAMS.word(h[bad], "outlier_error"))
+            x[bad] += ex * (cfg.outlier_px * pixel)
+            y[bad] += ey * (cfg.outlier_px * pixel)
         if cfg.quantization_px > 0:
-            qstep = cfg.quantization_px * px
-            meas = np.round(meas / qstep) * qstep
+            qstep = cfg.quantization_px * pixel
+            x, y = np.round(x / qstep) * qstep, np.round(y / qstep) * qstep
         frame = np.zeros((n * F * P, 2), dtype=np.float32)
-        frame[where] = meas
+        frame[where, 0] = x
+        frame[where, 1] = y
         seen = np.zeros(n * F * P, dtype=bool)
         seen[where] = True
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
@@ -354,12 +374,14 @@ class FeatureSensor:
             chosen = np.argpartition(priority, K - 1, axis=-1)[..., :K]
         else:
             chosen = np.broadcast_to(np.arange(P), tracked.shape)
-        ok = np.take_along_axis(tracked, chosen, -1)
-        point_hash = np.take_along_axis(self._point_hash[sl], chosen, -1)
+        n, F, Kc = chosen.shape
+        flat = chosen + (np.arange(n * F) * P).reshape(n, F, 1)             # into the (n F P) points
+        ok = np.take(tracked, flat)
+        point_hash = np.take(self._point_hash[sl], flat)
         h = mix(point_hash ^ self.last_step[sl, None, None].astype(np.uint64))      # this step's hash
         order_key = uniform(SENSOR_STREAMS.word(h, "order"))
-        order = np.argsort(np.where(ok, order_key, 2.0), axis=-1)
-        return np.take_along_axis(chosen, order, -1), np.take_along_axis(ok, order, -1)
+        order = np.argsort(np.where(ok, order_key, 2.0), axis=-1) + (np.arange(n * F) * Kc).reshape(n, F, 1)
+        return np.take(chosen, order), np.take(ok, order)
 
     def _window(self, ws: np.ndarray, chosen: np.ndarray, ok: np.ndarray, out: np.ndarray) -> None:
         """Write the rows ``out (n, F, K', 2 + 2m + 1)`` of the chosen points: current pixel, m flows, valid flag."""
@@ -372,16 +394,19 @@ class FeatureSensor:
         pairs = self._hist.view(np.complex64).reshape(-1)
         meas = np.take(pairs, row[..., None] * S + slots[:, None, None, :])             # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2).astype(np.float64)
-        meas[~ok] = 0.0
-        flows = (meas[:, :, :, 1:] - meas[:, :, :, :-1]) / self.world.scenario.dt   # (n, F, K', m, 2)
+        flows = meas[:, :, :, 1:] - meas[:, :, :, :-1]                       # (n, F, K', m, 2)
+        flows /= self.world.scenario.dt
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
-        frame_ok = (np.arange(m) >= first)[:, None, None, :, None]           # both frames in the track
+        if np.any(first > 0):                                                 # a window not yet full
+            flows *= (np.arange(m) >= first)[:, None, None, :, None]          # both frames in the track
         if cfg.flow_noise > 0:
             ph = np.take_along_axis(self._point_hash[ws], chosen, -1)[..., None]      # (n, F, K', 1)
             step = self._slot_step[ws[:, None], slots[:, 1:]][:, None, None, :]      # (n, 1, 1, m)
             h = mix(ph ^ step.astype(np.uint64))                              # the later frame's hash
-            flows += cfg.flow_noise * np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
-        flows = np.where(frame_ok & ok[..., None, None], flows, 0.0)
+            noise = np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
+            flows += cfg.flow_noise * noise * (np.arange(m) >= first)[:, None, None, :, None]
         out[..., :2] = meas[:, :, :, -1]
         out[..., 2:2 + 2 * m] = flows.reshape(n, F, Kc, 2 * m)
         out[..., -1] = ok
+        if not ok.all():
+            out[~ok] = 0.0                                                    # padding rows
