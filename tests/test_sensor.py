@@ -133,18 +133,19 @@ def _drive_pair(scenario, num_worlds=4, steps=30, seed=0, compare=None, **sensor
     rng_world = np.random.default_rng(seed)
     rng_new, rng_ref = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
     events = {"occluded": 0, "cell_changes": 0, "resets": 0, "tracked": 0}
-    occluded, shift = new._occluded, new._shift_tracks
+    occluded, shift = new._hide_occluded, new._shift_tracks
 
     def count_occluded(*args):
-        hidden = occluded(*args)
-        events["occluded"] += int(hidden.sum())
-        return hidden
+        seen = args[-1]
+        before = int(seen.sum())
+        occluded(*args)
+        events["occluded"] += before - int(seen.sum())
 
     def count_shifts(ws, s, which):
         events["cell_changes"] += int(which.sum())
         return shift(ws, s, which)
 
-    new._occluded, new._shift_tracks = count_occluded, count_shifts
+    new._hide_occluded, new._shift_tracks = count_occluded, count_shifts
 
     def check():
         (a, fa), (b, fb) = new.measure(), ref.measure()

@@ -39,7 +39,7 @@ from .scene import floor_features, sunflower
 __all__ = ["FeatureSensor"]
 
 # points per block of work: temporaries stay a few MB whatever the batch
-_CHUNK_POINTS = 1 << 17
+_CHUNK_POINTS = 65536
 
 
 class FeatureSensor:
@@ -104,11 +104,12 @@ class FeatureSensor:
         self._head = np.zeros(W, dtype=np.int64)          # ring slot of the newest frame
         self._slot_step = np.zeros((W, S), dtype=np.int64)
         self._base = np.zeros((W, F, 2), dtype=np.int64)  # each camera's floor cell in the newest frame
-        # the track window: measured pixels of the current points in each ring slot, (W, F, P, S, 2).
+        # the track window: measured pixels of the current points in each ring slot, (W, S, F, P, 2).
         # float32 is exact when the quantisation step is a power of two of the image units (the
         # default 1/8 px = 2^-11); otherwise it adds < 6e-8 image units, 1.5e-4 of the 0.1 px noise
-        self._hist = np.zeros((W, F, P, S, 2), dtype=np.float32)
-        self._run = np.zeros((W, F, P), dtype=np.int32)   # frames in a row (ending now) a point was measured
+        self._hist = np.zeros((W, S, F, P, 2), dtype=np.float32)
+        # frames in a row (ending now) in which each point was measured, capped at S
+        self._run = np.zeros((W, F, P), dtype=np.int8 if S < 127 else np.int32)
         # the current floor features and every point's hash, refreshed when a camera changes cell
         self._floor_xy = np.zeros((W, F, 2, Pf))         # x row, y row
         self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
@@ -151,7 +152,7 @@ class FeatureSensor:
 
     def _chunks(self, idx: np.ndarray):
         """``idx`` in blocks of worlds holding about ``_CHUNK_POINTS`` points each."""
-        n = max(1, _CHUNK_POINTS // (self.world.num_followers * self._hist.shape[2]))
+        n = max(1, _CHUNK_POINTS // (self.world.num_followers * self._hist.shape[3]))
         for start in range(0, idx.size, n):
             yield idx[start:start + n]
 
@@ -180,15 +181,18 @@ class FeatureSensor:
 
             qx, qy = self._scene_points(ws, cams, poses)                    # (n, F, P) each
             px, py, rho, seen = self._visible(qx, qy)
-            seen &= ~self._occluded(cams, poses, qx, qy, rho)
+            self._hide_occluded(cams, poses, qx, qy, rho, seen)
             step = self.world.step_count[ws]
             frame, seen = self._measurements(ws, px, py, seen, step)
 
-            run = seen.astype(np.int32)
-            if prev_run is not None:
-                run += np.where(seen, np.minimum(prev_run, self.m), 0)
-            self._run[ws] = run
-            self._hist[ws, :, :, head] = frame
+            if prev_run is None:
+                self._run[ws] = seen
+            else:
+                np.minimum(prev_run, self.m, out=prev_run)
+                prev_run += 1
+                prev_run *= seen
+                self._run[ws] = prev_run
+            self._hist[ws, head] = frame
             self._base[ws] = base
             self._slot_step[ws, head] = step
             self._head[ws] = head
@@ -236,7 +240,7 @@ class FeatureSensor:
         old = np.maximum(old, 0)
         run = np.take_along_axis(self._run[w_idx, fi, :Pf], old, -1)
         self._run[w_idx, fi, :Pf] = np.where(kept, run, 0)
-        self._hist[w_idx, fi, :Pf] = np.take_along_axis(self._hist[w_idx, fi, :Pf], old[..., None, None], 1)
+        self._hist[w_idx, :, fi, :Pf] = np.take_along_axis(self._hist[w_idx, :, fi, :Pf], old[:, None, :, None], 2)
 
     def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
@@ -271,22 +275,23 @@ class FeatureSensor:
             seen[..., :self.num_floor] &= rho2[..., :self.num_floor] < self._range_limit ** 2
         return px, py, np.sqrt(rho2), seen
 
-    def _occluded(self, cams: np.ndarray, poses: np.ndarray, qx: np.ndarray, qy: np.ndarray,
-                  rho: np.ndarray) -> np.ndarray:
-        """Points ``(n, F, P)`` whose ray from the camera passes through another robot's body.
+    def _hide_occluded(self, cams: np.ndarray, poses: np.ndarray, qx: np.ndarray, qy: np.ndarray,
+                       rho: np.ndarray, seen: np.ndarray) -> None:
+        """Clear ``seen (n, F, P)`` where the ray from the camera to the point passes through another robot's body.
 
         A body is a disk of radius R at ground level, ``body_height`` tall: it
         hides a point farther along the ray when the ray passes within R of its
-        centre. Only the robots that can hide a visible point are tested: not
-        the camera's own, not one overlapping the camera (robots may drive
-        through each other with collisions off: an overlapping body hides
-        nothing), and none beyond the visible range plus a body; the
-        candidates are padded (with NaN, which hides nothing) to the largest
-        count among the cameras of the block.
+        centre. Only the points still seen are tested, and only against the
+        robots that can hide a visible point: not the camera's own, not one
+        overlapping the camera (robots may drive through each other with
+        collisions off: an overlapping body hides nothing), and none beyond the
+        visible range plus a body. The candidates are padded (with NaN, which
+        hides nothing) to the largest count among the cameras of the block.
         """
         sc, cfg = self.world.scenario, self.config
         R = sc.robot_radius
-        N, Pf = self.world.num_robots, self.num_floor
+        n, F, P = seen.shape
+        N = self.world.num_robots
         centres = relative_position(cams[:, :, None, :], poses[:, None, :, :2])   # (n, F, N, 2)
         d2 = (centres ** 2).sum(-1)
         limit = (self.visible_range + R) ** 2 + R * R
@@ -294,24 +299,29 @@ class FeatureSensor:
         cand &= np.arange(N)[None, None, :] != self._follower_index[None, :, None]
         nc = int(cand.sum(-1).max(initial=0))
         if nc == 0:
-            return np.zeros(qx.shape, bool)
+            return
         order = np.argsort(~cand, axis=-1, kind="stable")[..., :nc]           # candidates first, (n, F, nc)
         valid = np.take_along_axis(cand, order, -1)
+        where = np.flatnonzero(seen)                                          # the points still seen, (M,)
+        camera = where // P
 
-        def per_candidate(a):                                                 # (n, F, nc) -> (nc, n, F, 1)
-            return np.moveaxis(np.where(valid, np.take_along_axis(a, order, -1), np.nan), -1, 0)[..., None]
+        def per_point(a, pad):                                                # (n, F, N) -> (nc, M)
+            a = np.where(valid, np.take_along_axis(a, order, -1), pad).reshape(n * F, nc)
+            return np.take(np.ascontiguousarray(a.T), camera, axis=1)
 
-        cx, cy, c2 = per_candidate(centres[..., 0]), per_candidate(centres[..., 1]), per_candidate(d2)
-        scale = np.maximum(rho, 1e-12)
-        along = (qx / scale) * cx + (qy / scale) * cy                         # (nc, n, F, P)
+        cx, cy, c2 = per_point(centres[..., 0], np.nan), per_point(centres[..., 1], np.nan), per_point(d2, np.nan)
+        robot = per_point(np.broadcast_to(np.arange(N), d2.shape), -1)
+        x, y, r = np.take(qx, where), np.take(qy, where), np.take(rho, where)
+        scale = np.maximum(r, 1e-12)
+        along = (x / scale) * cx + (y / scale) * cy                           # (nc, M)
         hides = c2 - along * along < R * R                                    # the ray passes within R
-        hides &= along - R < rho                                              # the body is nearer than the point
+        hides &= along - R < r                                                # the body is nearer than the point
         hides &= along > -R
         low = max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
         if low > 0.0:                                                         # a short body: the far floor shows
-            hides &= along + R > rho * low
-        hides[..., Pf:] &= self._owner[Pf:] != np.moveaxis(order, -1, 0)[..., None]   # not its own points
-        return np.logical_or.reduce(hides, axis=0)
+            hides &= along + R > r * low
+        hides &= np.take(self._owner, where % P) != robot                   # a robot hides none of its points
+        seen.reshape(-1)[where[np.logical_or.reduce(hides, axis=0)]] = False
 
     def _measurements(self, ws: np.ndarray, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
                       step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -387,12 +397,12 @@ class FeatureSensor:
         """Write the rows ``out (n, F, K', 2 + 2m + 1)`` of the chosen points: current pixel, m flows, valid flag."""
         cfg, m, S = self.config, self.m, self.m + 1
         n, F, Kc = chosen.shape
-        P = self._hist.shape[2]
+        P = self._hist.shape[3]
         # the chosen tracks' frames, oldest first: one gather of (x, y) pairs from the ring
         slots = (self._head[ws][:, None] - np.arange(m, -1, -1)[None, :]) % S          # (n, S)
-        row = (ws[:, None, None] * F + np.arange(F)[None, :, None]) * P + chosen        # (n, F, K')
+        frame = (ws[:, None] * S + slots)[:, None, None, :] * F + np.arange(F)[None, :, None, None]
         pairs = self._hist.view(np.complex64).reshape(-1)
-        meas = np.take(pairs, row[..., None] * S + slots[:, None, None, :])             # (n, F, K', S)
+        meas = np.take(pairs, frame * P + chosen[..., None])                            # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2).astype(np.float64)
         flows = meas[:, :, :, 1:] - meas[:, :, :, :-1]                       # (n, F, K', m, 2)
         flows /= self.world.scenario.dt
