@@ -362,13 +362,15 @@ class FeatureSensor:
         """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
         w, cfg = self.world, self.config
         W, F, m, K = w.num_worlds, w.num_followers, self.m, cfg.max_features
-        out = np.zeros((W, F, K, 2 + 2 * m + 1))
+        out = np.empty((W, F, K, 2 + 2 * m + 1))                             # every row is written below
         tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
+        Kc = min(K, tracked.shape[-1])
+        out[:, :, Kc:] = 0.0                                                  # fewer points than K: padding
         for ws in self._chunks(np.arange(W)):
             sl = slice(ws[0], ws[-1] + 1)
             chosen, ok = self._select(sl, tracked[sl])
-            self._window(ws, chosen, ok, out[sl, :, :chosen.shape[-1]])
+            self._window(ws, chosen, ok, out[sl, :, :Kc])
         return out
 
     def _select(self, sl: slice, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -400,11 +402,15 @@ class FeatureSensor:
         P = self._hist.shape[3]
         # the chosen tracks' frames, oldest first: one gather of (x, y) pairs from the ring
         slots = (self._head[ws][:, None] - np.arange(m, -1, -1)[None, :]) % S          # (n, S)
-        frame = (ws[:, None] * S + slots)[:, None, None, :] * F + np.arange(F)[None, :, None, None]
+        frame = ((ws[:, None] * S + slots)[:, None, None, :] * F + np.arange(F)[None, :, None, None]) * P
         pairs = self._hist.view(np.complex64).reshape(-1)
-        meas = np.take(pairs, frame * P + chosen[..., None])                            # (n, F, K', S)
-        meas = meas.view(np.float32).reshape(n, F, Kc, S, 2).astype(np.float64)
-        flows = meas[:, :, :, 1:] - meas[:, :, :, :-1]                       # (n, F, K', m, 2)
+        meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
+        meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
+        out[..., :2] = meas[:, :, :, -1]
+        flows = out[..., 2:2 + 2 * m]
+        flows.shape = (n, F, Kc, m, 2)                                        # a view into out (never a copy)
+        # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
+        np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1], out=flows)
         flows /= self.world.scenario.dt
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
         if np.any(first > 0):                                                 # a window not yet full
@@ -415,8 +421,6 @@ class FeatureSensor:
             h = mix(ph ^ step.astype(np.uint64))                              # the later frame's hash
             noise = np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
             flows += cfg.flow_noise * noise * (np.arange(m) >= first)[:, None, None, :, None]
-        out[..., :2] = meas[:, :, :, -1]
-        out[..., 2:2 + 2 * m] = flows.reshape(n, F, Kc, 2 * m)
         out[..., -1] = ok
         if not ok.all():
             out[~ok] = 0.0                                                    # padding rows
