@@ -233,3 +233,27 @@ def test_pixel_noise_and_dropout_have_the_configured_sizes():
     dropped.measure()
     kept = dropped.last_tracked.sum() / clean.last_tracked.sum()
     assert abs(kept - 0.8 ** 6) < 0.03
+
+
+def test_memory_per_world_and_temporaries_are_bounded():
+    import tracemalloc
+
+    extra = {}
+    for W in (64, 256):
+        world, sensor, _ = _sensor_pair("v_formation", W)
+        rng = np.random.default_rng(0)
+        world.reset(rng)
+        sensor.reset(rng)
+        for _ in range(2):
+            world.step(np.zeros((W, 2, 2)))
+            sensor.measure()
+        world.step(np.zeros((W, 2, 2)))
+        tracemalloc.start()
+        out, _ = sensor.measure()
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        state = sum(v.nbytes for v in vars(sensor).values() if isinstance(v, np.ndarray))
+        assert state / W < 80e3                      # O(S F P): the track window is 44 kB of it
+        extra[W] = peak - out.nbytes - sensor.last_tracked.nbytes
+    # work in blocks of worlds: what measure() allocates beyond its output does not grow with W
+    assert extra[256] < 8e6 and extra[256] < 1.5 * extra[64]

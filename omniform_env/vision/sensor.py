@@ -6,12 +6,13 @@ when it has been measured in every frame of the window. Pixel noise, outliers
 and drop-outs are counter-based pseudo-random functions of (world, camera,
 feature, step), each quantity from its own stream (:data:`.noise.SENSOR_STREAMS`),
 so a feature seen in several windows carries the same measurement in each, as
-with a real tracker. Flows are finite
-differences of the measured pixels over one step.
+with a real tracker. Flows are finite differences of the measured pixels over
+one step.
 
 Like a real tracker, the sensor measures each frame once, when it is taken,
 and keeps the measurements of the last m + 1 frames of every track in a
-per-camera ring buffer. A floor feature is a cell of the floor grid; a camera
+per-camera ring buffer (exact, not an approximation: a measurement is a pure
+function of its feature, camera pose and step). A floor feature is a cell of the floor grid; a camera
 tracks the cells within reach of its own cell (a fixed disk of cell offsets),
 and when it moves to another cell its tracks are re-indexed through a dense
 table from cell offset to index. A track's length is kept as a run count
@@ -55,10 +56,11 @@ class FeatureSensor:
     says which points had a usable track (before the K budget), floor
     features first, then the robots' points in robot order.
 
-    State per world, O(F P S): the track window ``(F, P, S, 2)`` float32, the
+    State per world, O(S F P): the track window ``(S, F, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
-    hash and priority (``(F, P)`` each); about 80 kB with the defaults and two
-    followers. Work is done in blocks of worlds, so temporaries stay a few MB.
+    hash and priority (``(F, P)`` each): about 74 kB with the defaults and two
+    followers (P = 461). Work is done in blocks of worlds of about
+    ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W.
     """
 
     def __init__(self, world, config: SensorConfig):
@@ -279,7 +281,8 @@ class FeatureSensor:
                        rho: np.ndarray, seen: np.ndarray) -> None:
         """Clear ``seen (n, F, P)`` where the ray from the camera to the point passes through another robot's body.
 
-        A body is a disk of radius R at ground level, ``body_height`` tall: it
+        ``qx, qy, rho``: the points in the camera frame and their ground
+        distance ``(n, F, P)``; ``cams (n, F, 3)``, ``poses (n, N, 3)``. A body is a disk of radius R at ground level, ``body_height`` tall: it
         hides a point farther along the ray when the ray passes within R of its
         centre. Only the points still seen are tested, and only against the
         robots that can hide a visible point: not the camera's own, not one
@@ -407,8 +410,7 @@ class FeatureSensor:
         meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
         out[..., :2] = meas[:, :, :, -1]
-        flows = out[..., 2:2 + 2 * m]
-        flows.shape = (n, F, Kc, m, 2)                                        # a view into out (never a copy)
+        flows = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
         # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
         np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1], out=flows)
         flows /= self.world.scenario.dt
