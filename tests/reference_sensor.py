@@ -60,15 +60,10 @@ class ReferenceSensor:
         gx, gy = np.meshgrid(np.arange(-g, g + 1), np.arange(-g, g + 1), indexing="ij")
         offsets = np.stack([gx.ravel(), gy.ravel()], -1)
         self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + 2 * self.cell]
-        self.reach = reach
         self.body = sunflower(cfg.robot_points, 0.9 * sc.robot_radius)
         R = cfg.robot_points
         self.robot_of_point = np.repeat(np.arange(N), R)                     # (N R,)
         self.robot_ids = (np.uint64(1) << np.uint64(62)) + np.arange(N * R, dtype=np.uint64)
-
-    @property
-    def num_points(self) -> int:
-        return len(self.offsets) + self.world.num_robots * self.config.robot_points
 
     def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
         idx = np.arange(self.world.num_worlds) if mask is None else np.flatnonzero(mask)

@@ -308,12 +308,12 @@ class FeatureSensor:
         where = np.flatnonzero(seen)                                          # the points still seen, (M,)
         camera = where // P
 
-        def per_point(a, pad):                                                # (n, F, N) -> (nc, M)
-            a = np.where(valid, np.take_along_axis(a, order, -1), pad).reshape(n * F, nc)
-            return np.take(np.ascontiguousarray(a.T), camera, axis=1)
-
-        cx, cy, c2 = per_point(centres[..., 0], np.nan), per_point(centres[..., 1], np.nan), per_point(d2, np.nan)
-        robot = per_point(np.broadcast_to(np.arange(N), d2.shape), -1)
+        # each candidate's centre, squared distance and robot index, NaN where padding: (4, nc, n F) -> (4, nc, M)
+        per_camera = np.stack([centres[..., 0], centres[..., 1], d2, np.broadcast_to(np.arange(N), d2.shape)])
+        per_camera = np.take_along_axis(per_camera, order[None], -1)
+        per_camera[:, ~valid] = np.nan
+        per_camera = np.ascontiguousarray(np.moveaxis(per_camera.reshape(4, n * F, nc), -1, 1))
+        cx, cy, c2, robot = np.take(per_camera, camera, axis=2)
         x, y, r = np.take(qx, where), np.take(qy, where), np.take(rho, where)
         scale = np.maximum(r, 1e-12)
         along = (x / scale) * cx + (y / scale) * cy                           # (nc, M)
