@@ -257,3 +257,22 @@ def test_memory_per_world_and_temporaries_are_bounded():
         extra[W] = peak - out.nbytes - sensor.last_tracked.nbytes
     # work in blocks of worlds: what measure() allocates beyond its output does not grow with W
     assert extra[256] < 8e6 and extra[256] < 1.5 * extra[64]
+
+
+def test_floor_features_beyond_max_range_are_not_detected():
+    from omniform_env.geometry.camera import image_radius_to_ground_distance
+
+    b = _batch(max_range=3.0, **EXACT)
+    for _ in range(3):
+        b.step(np.zeros((1, 2, 2)))
+    sensor = b.obs_model.tracker
+    sensor.measure()
+    floor = sensor.last_tracked[0, :, :sensor.num_floor]
+    assert floor.sum() > 20
+    # the ground distance of each tracked floor point, from its measured pixel (exact sensor)
+    pts, _ = sensor.measure()
+    valid = pts[0, ..., -1] == 1
+    rho = image_radius_to_ground_distance(np.linalg.norm(pts[0][valid][:, :2], axis=-1), -1.0)
+    assert rho.max() < 3.0 + 0.2            # robot points (at most 0.2 farther than a body) included
+    full = _batch(**EXACT).obs_model.tracker
+    assert floor.sum() < 0.2 * full.last_tracked[0, :, :full.num_floor].sum()   # pi 3^2 of about pi 9.5^2
