@@ -260,19 +260,15 @@ def test_memory_per_world_and_temporaries_are_bounded():
 
 
 def test_floor_features_beyond_max_range_are_not_detected():
-    from omniform_env.geometry.camera import image_radius_to_ground_distance
-
     b = _batch(max_range=3.0, **EXACT)
     for _ in range(3):
         b.step(np.zeros((1, 2, 2)))
     sensor = b.obs_model.tracker
     sensor.measure()
-    floor = sensor.last_tracked[0, :, :sensor.num_floor]
-    assert floor.sum() > 20
-    # the ground distance of each tracked floor point, from its measured pixel (exact sensor)
-    pts, _ = sensor.measure()
-    valid = pts[0, ..., -1] == 1
-    rho = image_radius_to_ground_distance(np.linalg.norm(pts[0][valid][:, :2], axis=-1), -1.0)
-    assert rho.max() < 3.0 + 0.2            # robot points (at most 0.2 farther than a body) included
+    floor = sensor.last_tracked[0, :, :sensor.num_floor]                 # (F, Pf) tracked floor features
+    cams = b.world.poses[0, b.world.follower_index, :2]
+    xy = np.moveaxis(sensor._floor_xy[0], 1, 2)                          # (F, Pf, 2) in the world
+    dist = np.linalg.norm(xy - cams[:, None], axis=-1)
+    assert floor.sum() > 20 and dist[floor].max() < 3.0
     full = _batch(**EXACT).obs_model.tracker
     assert floor.sum() < 0.2 * full.last_tracked[0, :, :full.num_floor].sum()   # pi 3^2 of about pi 9.5^2
