@@ -213,7 +213,8 @@ def test_paper_criterion_works_for_point_like_groups():
 
 
 def test_paper_criterion_fails_on_realistic_scene_as_notes_say():
-    # NOTES.md erratum: u_1 varies within the background, so the criterion splits the floor
+    # docs/paper.md, errata (the leading-singular-vector criterion): u_1 varies within the
+    # background, so the criterion splits the floor
     err = _errors("paper", 6, n_motions=3, flow_noise=0.0)
     assert err.mean() > 0.2
     sc = synthetic_flow_scene(0, flow_noise=0.0)

@@ -127,9 +127,9 @@ class _VisionObservation(ObservationModel):
     def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
         self.rng = rng
         self.tracker.reset(rng, mask)
-        W = self.world.num_worlds
-        self._cue = np.zeros((W, self.world.num_followers), dtype=bool)
-        self._cue[np.arange(W) if mask is None else np.flatnonzero(mask)] = True
+        n_worlds = self.world.num_worlds
+        self._cue = np.zeros((n_worlds, self.world.num_followers), dtype=bool)
+        self._cue[np.arange(n_worlds) if mask is None else np.flatnonzero(mask)] = True
 
 
 class FeaturesObservation(_VisionObservation):
@@ -160,8 +160,8 @@ class FeaturesObservation(_VisionObservation):
     def observe(self) -> np.ndarray:
         w = self.world
         pts, frames = self.tracker.measure()
-        W, F = w.num_worlds, w.num_followers
-        header = np.zeros((W, F, HEADER_SIZE))
+        n_worlds, n_followers = w.num_worlds, w.num_followers
+        header = np.zeros((n_worlds, n_followers, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired
         header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
         if self._cue.any():                                     # the association, given at reset only
@@ -169,7 +169,7 @@ class FeaturesObservation(_VisionObservation):
         header[..., HEADER_FIELDS["cue_valid"]] = self._cue[..., None]
         header[..., HEADER_FIELDS["frames"]] = frames[:, None, None]
         self._cue[:] = False
-        return np.concatenate([header, pts.reshape(W, F, -1)], -1).astype(np.float32)
+        return np.concatenate([header, pts.reshape(n_worlds, n_followers, -1)], -1).astype(np.float32)
 
 
 class SegmentedObservation(_VisionObservation):
@@ -201,17 +201,19 @@ class SegmentedObservation(_VisionObservation):
 
     def observe(self) -> np.ndarray:
         w = self.world
-        W, F = w.num_worlds, w.num_followers
+        n_worlds, n_followers = w.num_worlds, w.num_followers
         pts, frames = self.tracker.measure()
         # the association is given at reset only (never read from the world state afterwards)
-        cue = np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any() else np.zeros((W, F, 2))
-        est = self.pipeline.update(pts.reshape(W * F, *pts.shape[2:]), np.repeat(frames, F),
-                                   cue.reshape(W * F, 2), self._cue.reshape(W * F))
+        cue = (np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any()
+               else np.zeros((n_worlds, n_followers, 2)))
+        cameras = n_worlds * n_followers
+        est = self.pipeline.update(pts.reshape(cameras, *pts.shape[2:]), np.repeat(frames, n_followers),
+                                   cue.reshape(cameras, 2), self._cue.reshape(cameras))
         self._cue[:] = False
-        shape = (W, F, 2)
+        shape = (n_worlds, n_followers, 2)
         return summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape),
                               est["own_motion"].reshape(shape), w.desired, est["leader_term"].reshape(shape),
-                              est["valid"].reshape(W, F), w.follower_inputs())
+                              est["valid"].reshape(n_worlds, n_followers), w.follower_inputs())
 
 
 OBSERVATION_MODES["features"] = FeaturesObservation

@@ -12,7 +12,8 @@ import numpy as np
 from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, as_batch, chi2_quantiles, masked_quantile, solve_2x2
 
-__all__ = ["ego_motion", "leader_term", "static_ground_consensus", "rigid_motion_frames", "INLIER_PROBABILITY"]
+__all__ = ["ego_motion", "leader_term", "static_ground_consensus", "rigid_motion_frames", "INLIER_PROBABILITY",
+           "SCALE_QUANTILE", "PAIR_RIDGE", "REFIT_RIDGE", "N_REFITS"]
 
 SINGULAR = 1e-14
 """A 2 x 2 normal matrix counts as singular when det < SINGULAR * trace^2."""
@@ -20,7 +21,17 @@ SINGULAR = 1e-14
 INLIER_PROBABILITY = 0.999
 """A point is an inlier of a motion when its residual is below this chi-square quantile of the noise."""
 
+SCALE_QUANTILE = 0.25
+"""Least quantile of squares: the noise scale is set by this quantile of a hypothesis' residuals."""
 
+PAIR_RIDGE = 1e-12
+"""Absolute ridge on the 2 x 2 normal matrix of a two-point hypothesis (a pair on x = 0 stays finite)."""
+
+REFIT_RIDGE = 1e-15
+"""Absolute ridge on the 2 x 2 normal matrix of a refit on the inliers."""
+
+N_REFITS = 3
+"""Least-squares refits on the inliers after the sample consensus."""
 
 
 def _weights(weights, shape, name="weights") -> np.ndarray:
@@ -100,7 +111,7 @@ def leader_term(pixels, flows, u_f, z_ground, weights=None) -> tuple[np.ndarray,
 
 
 def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None, rng=None, *,
-                            noise_std=None, n_hypotheses: int = 200, quantile: float = 0.25):
+                            noise_std=None, n_hypotheses: int = 200, quantile: float = SCALE_QUANTILE):
     """Robust fit of the static-ground flow model, eq. (12) with d = 0: flow_ij = H(p_ij) u_j.
 
     One unknown ``u_j = (v_f, omega_f)`` per frame (eq. 14), fitted to all
@@ -120,6 +131,26 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
     is the squared-residual threshold used. With fewer than two valid points or
     no valid frame every valid point is an inlier and ``u`` is zero.
     """
+    batch, (n, m), H, f, pm, fm = _consensus_arrays(pixels, flows, z_ground, mask, frame_mask)
+    B = H.shape[0]
+    D = 2 * fm.sum(1)                                            # residual dof: 2 per valid frame
+    count = pm.sum(1)
+    if n == 0 or B == 0:
+        return pm.reshape(batch + (n,)), np.zeros(batch + (m, 2)), np.zeros(batch)
+    rng = np.random.default_rng(rng)
+    u = _pair_hypotheses(H, f, pm, count, n_hypotheses, rng)    # (B, T, m, 2)
+    e = _hypothesis_residuals(H, f, u)                          # (B, T, n)
+    floor = _residual_floor(f, pm, count, D)
+    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, floor, noise_std, quantile)
+    inlier, u_ref, tau2 = _refit(H, f, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std)
+    degenerate = (count < 2) | (D == 0)
+    inlier = np.where(degenerate[:, None], pm, inlier)
+    u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
+    return inlier.reshape(batch + (n,)), u_ref.reshape(batch + (m, 2)), tau2.reshape(batch)
+
+
+def _consensus_arrays(pixels, flows, z_ground, mask, frame_mask):
+    """Flatten the batch to ``B`` and build the masked H ``(B, n, m, 2, 2)`` and flows ``(B, n, m, 2)``."""
     f = as_batch(flows, 2, "flows")
     if f.ndim < 3:
         raise ValueError(f"flows must have shape (..., n, m, 2), got {f.shape}")
@@ -137,17 +168,16 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
         np.broadcast_to(np.asarray(mask, bool), batch + (n,)).reshape(B, n)
     fm = np.ones((B, m), bool) if frame_mask is None else \
         np.broadcast_to(np.asarray(frame_mask, bool), batch + (m,)).reshape(B, m)
-    rng = np.random.default_rng(rng)
     H, _ = interaction_matrices(p, z_ground)                     # (B, n, m, 2, 2)
     keep = (pm[:, :, None] & fm[:, None, :]).astype(np.float64)
     H = H * keep[..., None, None]
     f = np.where(keep[..., None] > 0, f, 0.0)
-    D = 2 * fm.sum(1)
-    count = pm.sum(1)
-    if n == 0 or B == 0:
-        return pm.reshape(batch + (n,)), np.zeros(batch + (m, 2)), np.zeros(batch)
+    return batch, (n, m), H, f, pm, fm
 
-    # hypotheses from random pairs of valid points: (B, T, 2) indices
+
+def _pair_hypotheses(H, f, pm, count, n_hypotheses, rng) -> np.ndarray:
+    """``u (B, T, m, 2)``: eq. (14) per frame through random pairs of distinct valid points."""
+    B, n = pm.shape
     T = max(int(n_hypotheses), 1)
     order = np.argsort(~pm, axis=1, kind="stable")               # valid points first
     c = np.maximum(count, 2)[:, None]
@@ -157,35 +187,56 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
     pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
     bi = np.arange(B)[:, None, None]
     Hs, Fs = H[bi, pairs], f[bi, pairs]                          # (B, T, 2, m, 2, 2), (B, T, 2, m, 2)
-    HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + 1e-12 * np.eye(2)
+    HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + PAIR_RIDGE * np.eye(2)
     Htf = np.einsum("btsmki,btsmk->btmi", Hs, Fs)
-    u = np.linalg.solve(HtH, Htf[..., None])[..., 0]             # (B, T, m, 2)
+    return np.linalg.solve(HtH, Htf[..., None])[..., 0]
+
+
+def _hypothesis_residuals(H, f, u) -> np.ndarray:
+    """``e (B, T, n)``: squared residual of every point under every hypothesis, summed over frames."""
     # written out per component: far faster than einsum or small-axis reductions here
     u0, u1 = u[:, :, None, :, 0], u[:, :, None, :, 1]                      # (B, T, 1, m)
     Hx0, Hx1, Hy0, Hy1 = (H[:, None, :, :, i, j] for i in (0, 1) for j in (0, 1))
     rx = f[:, None, :, :, 0] - Hx0 * u0 - Hx1 * u1
     ry = f[:, None, :, :, 1] - Hy0 * u0 - Hy1 * u1
-    e = (rx * rx + ry * ry).sum(-1)                                          # (B, T, n)
+    return (rx * rx + ry * ry).sum(-1)
 
+
+def _residual_floor(f, pm, count, D) -> np.ndarray:
+    """Smallest threshold ``(B,)``: noise-free data leaves round-off only."""
     fsq = np.where(pm, (f ** 2).sum((-1, -2)), 0.0).sum(1)
     flow_scale2 = fsq / np.maximum(count * np.maximum(D, 1), 1)
-    floor = RIDGE * flow_scale2 * D + TINY                     # noise-free data: round-off only
+    return RIDGE * flow_scale2 * D + TINY
+
+
+def _inlier_threshold(sigma2, D, floor) -> np.ndarray:
+    """tau^2: the :data:`INLIER_PROBABILITY` chi-square quantile (D dof) of noise variance ``sigma2``."""
+    return np.maximum(sigma2 * chi2_quantiles(INLIER_PROBABILITY, D), floor)
+
+
+def _msac(e, u, pm, D, floor, noise_std, quantile):
+    """Noise scale by least quantile of squares, then the MSAC-best hypothesis and its inliers."""
+    B = e.shape[0]
     valid = np.broadcast_to(pm[:, None], e.shape)
     if noise_std is None:
         qe = masked_quantile(e, valid, quantile)                # (B, T)
         sigma2 = qe.min(1) / chi2_quantiles(quantile, D)
     else:
         sigma2 = np.full(B, float(noise_std) ** 2)
-    tau2 = np.maximum(sigma2 * chi2_quantiles(INLIER_PROBABILITY, D), floor)
+    tau2 = _inlier_threshold(sigma2, D, floor)
     score = np.where(valid, np.minimum(e, tau2[:, None, None]), 0.0).sum(-1)   # MSAC
     best = np.argmin(score, axis=1)
     eb = e[np.arange(B), best]
     inlier = pm & (eb < tau2[:, None])
-    u_ref = u[np.arange(B), best]
-    for _ in range(3):                                           # refit on the inliers, re-estimate scale
+    return inlier, u[np.arange(B), best], sigma2, tau2
+
+
+def _refit(H, f, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std):
+    """:data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
+    for _ in range(N_REFITS):
         w = inlier.astype(np.float64)
         wH = H * w[:, :, None, None, None]
-        A = (wH[..., :, None] * H[..., None, :]).sum((1, 3)) + 1e-15 * np.eye(2)
+        A = (wH[..., :, None] * H[..., None, :]).sum((1, 3)) + REFIT_RIDGE * np.eye(2)
         u_new = np.linalg.solve(A, (wH * f[..., None]).sum((1, 3))[..., None])[..., 0]
         enough = (inlier.sum(1) >= 2)[:, None, None]
         u_ref = np.where(enough, u_new, u_ref)
@@ -193,19 +244,16 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
         if noise_std is None:
             med = masked_quantile(eb, inlier, 0.5)
             sigma2 = np.where(inlier.sum(1) > 2, med / chi2_quantiles(0.5, D), sigma2)
-            tau2 = np.maximum(sigma2 * chi2_quantiles(INLIER_PROBABILITY, D), floor)
+            tau2 = _inlier_threshold(sigma2, D, floor)
         new = pm & (eb < tau2[:, None])
         inlier = np.where((new.sum(1) >= 2)[:, None], new, inlier)
-    degenerate = (count < 2) | (D == 0)
-    inlier = np.where(degenerate[:, None], pm, inlier)
-    u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
-    return inlier.reshape(batch + (n,)), u_ref.reshape(batch + (m, 2)), tau2.reshape(batch)
+    return inlier, u_ref, tau2
 
 
-def rigid_motion_frames(G, F, weights) -> np.ndarray:
+def rigid_motion_frames(G, flows, weights) -> np.ndarray:
     """Least-squares relative planar motion per frame of ground-height points: flow = G(p) theta_j (eq. 12).
 
-    ``G``: ``(..., n, m, 2, 3)`` interaction matrices at the points, ``F``:
+    ``G``: ``(..., n, m, 2, 3)`` interaction matrices at the points, ``flows``:
     ``(..., n, m, 2)`` their flows, ``weights``: ``(..., n)`` (0/1 is a mask).
     Returns ``theta (..., m, 3)`` = relative (V_x, V_y, Omega_z) per frame
     (eq. 12 with u_f folded in). A tiny ridge (:data:`~omniform_env.numerics.RIDGE`
@@ -215,5 +263,5 @@ def rigid_motion_frames(G, F, weights) -> np.ndarray:
     wG = G * w
     GtG = np.einsum("...nmki,...nmkj->...mij", wG, G)
     ridge = RIDGE * np.trace(GtG, axis1=-2, axis2=-1)[..., None, None] + TINY
-    Gtf = np.einsum("...nmki,...nmk->...mi", wG, F)
+    Gtf = np.einsum("...nmki,...nmk->...mi", wG, flows)
     return np.linalg.solve(GtG + ridge * np.eye(3), Gtf[..., None])[..., 0]

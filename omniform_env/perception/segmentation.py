@@ -41,9 +41,22 @@ __all__ = [
     "matrix_flows",
     "segment_motions",
     "misclassification_rate",
+    "LINK_FACTOR",
+    "LINK_NEIGHBOUR",
 ]
 
 SEGMENTATION_METHODS = ("paper", "shape_interaction", "ego_consensus")
+
+LINK_FACTOR = 2.5
+"""Proximity grouping links two unexplained points closer than this multiple of the median
+distance of those points to their :data:`LINK_NEIGHBOUR`-th nearest one: it bridges the gaps of
+a sparsely sampled footprint, rarely two robots (and those are split by motion afterwards)."""
+LINK_NEIGHBOUR = 3
+"""Which nearest neighbour (1 = the nearest) sets the link length."""
+PAPER_SPLIT_SIGMAS = 6.0
+"""``"paper"``: sorted entries of u_1 are split where they jump by this many first-order noise levels."""
+SHARED_MOTION_FIT = 0.9
+"""A group and the static consensus are one motion when one rigid fit explains this fraction of each."""
 
 
 # ----------------------------------------------------------------------------- W of eq. (3)
@@ -144,7 +157,7 @@ def _segment_paper(W, n_motions, noise_std, rng, max_motions):
         # "the same value for pixels of the same motion": split where sorted values jump by
         # more than the first-order noise of an entry of u_1 (sigma / s_1), six times over.
         sigma = _noise_std_from_singular_values(s, n, D) if noise_std is None else float(noise_std)
-        tol = max(6.0 * sigma / max(s[0], 1e-300), 1e-9 * (u1.max() - u1.min()), 1e-300)
+        tol = max(PAPER_SPLIT_SIGMAS * sigma / max(s[0], TINY), 1e-9 * (u1.max() - u1.min()), TINY)
         order = np.argsort(u1)
         gaps = np.diff(u1[order])
         # at most max_motions groups: cut at the largest jumps among those above tolerance
@@ -168,7 +181,7 @@ def _segment_shape_interaction(W, n_motions, noise_std, rng, max_motions):
     Ur = U[:, :r]
     A = (Ur @ Ur.T) ** 2                                         # squared: sharper blocks than |Q|
     deg = A.sum(1)
-    dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12 * max(deg.max(), 1e-300)))
+    dinv = 1.0 / np.sqrt(np.maximum(deg, RIDGE * max(deg.max(), TINY)))
     L = dinv[:, None] * A * dinv[None, :]
     evals, evecs = np.linalg.eigh(L)
     evals, evecs = evals[::-1], evecs[:, ::-1]
@@ -185,14 +198,14 @@ def _segment_shape_interaction(W, n_motions, noise_std, rng, max_motions):
     return _kmeans(X, k, rng)
 
 
-def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hypotheses,
+def _segment_ego_consensus(flows, pixels, z_ground, n_motions, noise_std, rng, n_hypotheses,
                            min_group_size, proximity):
     """Robust static-ground fit (eq. 14 per frame), then proximity + flow-consistency grouping."""
-    n, m, _ = F.shape
+    n, m, _ = flows.shape
     labels = np.zeros(n, dtype=np.int64)
-    if n < 2 or not np.any(F):
+    if n < 2 or not np.any(flows):
         return labels
-    inlier, _, tau2 = static_ground_consensus(pixels, F, z_ground, rng=rng, noise_std=noise_std,
+    inlier, _, tau2 = static_ground_consensus(pixels, flows, z_ground, rng=rng, noise_std=noise_std,
                                               n_hypotheses=n_hypotheses)
     tau2 = float(tau2)
     out = np.flatnonzero(~inlier)
@@ -207,10 +220,8 @@ def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hyp
     G = np.broadcast_to(G if G.ndim == 4 else G[:, None], (n, m, 2, 3))
     dist = np.linalg.norm(P[out][:, None] - P[out][None], axis=-1)
     if proximity is None:
-        # 2.5 x the median distance to the 3rd nearest unexplained point: bridges the gaps of a
-        # sparsely sampled footprint, rarely two robots (and those are split by motion below)
-        kth = np.sort(dist, axis=1)[:, min(3, out.size - 1)]
-        eps = 2.5 * float(np.median(kth)) if out.size > 1 else 0.0
+        kth = np.sort(dist, axis=1)[:, min(LINK_NEIGHBOUR, out.size - 1)]      # column 0: the point itself
+        eps = LINK_FACTOR * float(np.median(kth)) if out.size > 1 else 0.0
     else:
         eps = float(proximity)
     comp = connected_components(dist <= eps)
@@ -222,7 +233,7 @@ def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hyp
         idx = pending.pop()
         if idx.size < min_group_size:
             continue                                              # too small: background outliers
-        ok = _rigid_consensus(G[idx], F[idx], tau2, rng, n_hypotheses)
+        ok = _rigid_consensus(G[idx], flows[idx], tau2, rng, n_hypotheses)
         if ok.sum() >= min_group_size:
             groups.append(idx[ok])
         rest = idx[~ok]
@@ -238,9 +249,9 @@ def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hyp
         kept = []
         for g in groups:
             both = np.concatenate([static, g])
-            theta = rigid_motion_frames(G[both], F[both], np.ones(both.size, dtype=bool))
-            fit = ((F[both] - np.einsum("nmij,mj->nmi", G[both], theta)) ** 2).sum((-1, -2)) < tau2
-            if not (fit[:static.size].mean() >= 0.9 and fit[static.size:].mean() >= 0.9):
+            theta = rigid_motion_frames(G[both], flows[both], np.ones(both.size, dtype=bool))
+            fit = ((flows[both] - np.einsum("nmij,mj->nmi", G[both], theta)) ** 2).sum((-1, -2)) < tau2
+            if not (fit[:static.size].mean() >= SHARED_MOTION_FIT and fit[static.size:].mean() >= SHARED_MOTION_FIT):
                 kept.append(g)
         groups = kept
     if n_motions is not None:
@@ -250,15 +261,15 @@ def _segment_ego_consensus(F, pixels, z_ground, n_motions, noise_std, rng, n_hyp
     return labels
 
 
-def _rigid_consensus(G, F, tau2, rng, n_hypotheses) -> np.ndarray:
+def _rigid_consensus(G, flows, tau2, rng, n_hypotheses) -> np.ndarray:
     """Inliers (n,) of the one rigid planar motion that explains most of a candidate group.
 
     All points first; if some do not fit, sample consensus over random triples.
     """
-    n = F.shape[0]
+    n = flows.shape[0]
     ok = np.ones(n, dtype=bool)
-    theta = rigid_motion_frames(G, F, ok)
-    e = ((F - np.einsum("nmij,mj->nmi", G, theta)) ** 2).sum((-1, -2))
+    theta = rigid_motion_frames(G, flows, ok)
+    e = ((flows - np.einsum("nmij,mj->nmi", G, theta)) ** 2).sum((-1, -2))
     if (e < tau2).all() or n < 4:
         return e < tau2
     T = max(int(n_hypotheses) // 4, 8)
@@ -267,15 +278,15 @@ def _rigid_consensus(G, F, tau2, rng, n_hypotheses) -> np.ndarray:
     np.put_along_axis(mask, triples, 1.0, axis=1)
     GtG = np.einsum("tn,nmki,nmkj->tmij", mask, G, G)
     ridge = RIDGE * np.einsum("tmii->tm", GtG)[..., None, None] + TINY
-    Gtf = np.einsum("tn,nmki,nmk->tmi", mask, G, F)
+    Gtf = np.einsum("tn,nmki,nmk->tmi", mask, G, flows)
     theta = np.linalg.solve(GtG + ridge * np.eye(3), Gtf[..., None])[..., 0]
-    e = ((F[None] - np.einsum("nmij,tmj->tnmi", G, theta)) ** 2).sum((-1, -2))
+    e = ((flows[None] - np.einsum("nmij,tmj->tnmi", G, theta)) ** 2).sum((-1, -2))
     ok = e[np.argmax((e < tau2).sum(1))] < tau2
     for _ in range(2):                                            # polish on the consensus set
         if ok.sum() < 3:
             break
-        theta = rigid_motion_frames(G, F, ok)
-        ok = ((F - np.einsum("nmij,mj->nmi", G, theta)) ** 2).sum((-1, -2)) < tau2
+        theta = rigid_motion_frames(G, flows, ok)
+        ok = ((flows - np.einsum("nmij,mj->nmi", G, theta)) ** 2).sum((-1, -2)) < tau2
     return ok
 
 
@@ -297,8 +308,9 @@ def segment_motions(W, n_motions=None, method: str = "shape_interaction", pixels
     ``"ego_consensus"`` options: ``n_hypotheses`` random pairs of points,
     ``min_group_size`` (smaller clusters of unexplained points are taken as
     background outliers), ``proximity`` (image distance that links two points of
-    one robot; default three times the median nearest-neighbour distance of the
-    unexplained points). With ``n_motions`` given it returns at most that many
+    one robot; default :data:`LINK_FACTOR` = 2.5 times the median, over the
+    unexplained points, of the distance to their :data:`LINK_NEIGHBOUR`-th = 3rd
+    nearest unexplained point). With ``n_motions`` given it returns at most that many
     groups (fewer when fewer robots are found).
 
     Returns int labels ``(n,)``; label 0 is the background, i.e. the largest

@@ -124,10 +124,10 @@ def synthetic_flow_scene(rng=None, *, n_background: int = 300, n_robots: int = 2
     w_l = turn_rate * rng.standard_normal((n_robots, m))
     head = rng.uniform(-np.pi, np.pi, (n_robots, 1))
     cx, cy = centres[:, :1], centres[:, 1:]
-    F = np.stack([np.cos(head) * v_l + cy * w_l, np.sin(head) * v_l - cx * w_l], -1)
+    F_lf = np.stack([np.cos(head) * v_l + cy * w_l, np.sin(head) * v_l - cx * w_l], -1)   # eq. (11)
     omega = np.concatenate([-w_f[None], w_l - w_f[None]])                  # (k, m)
     V = np.concatenate([np.stack([-v_f, np.zeros(m)], -1)[None],
-                        F + np.stack([-v_f, np.zeros(m)], -1)[None]])       # (k, m, 2)
+                        F_lf + np.stack([-v_f, np.zeros(m)], -1)[None]])       # (k, m, 2)
 
     lam = ground_depth(pixels, zg)
     true_flows = planar_flow(pixels[:, None], lam[:, None], omega[labels], V[labels])
