@@ -15,6 +15,7 @@ __all__ = [
     "RIDGE",
     "TINY",
     "as_batch",
+    "as_float_batch",
     "solve_2x2",
     "masked_quantile",
     "connected_components",
@@ -44,6 +45,23 @@ def as_batch(array, last_dim: int | tuple[int, ...], name: str) -> np.ndarray:
     if arr.ndim == 0 or arr.shape[-1] not in allowed:
         want = " or ".join(str(d) for d in allowed)
         raise ValueError(f"{name} must have shape (..., {want}), got {arr.shape}")
+    return arr
+
+
+def as_float_batch(array, last_dim: int | tuple[int, ...], name: str) -> np.ndarray:
+    """:func:`as_batch`, but float32 input stays float32 (anything else becomes float64).
+
+    For callers that choose their working precision by their input's.
+
+    >>> as_float_batch(np.zeros(2, np.float32), 2, "xy").dtype, as_float_batch([1, 2], 2, "xy").dtype
+    (dtype('float32'), dtype('float64'))
+    """
+    arr = np.asarray(array)
+    if arr.dtype != np.float32:
+        return as_batch(arr, last_dim, name)
+    allowed = (last_dim,) if isinstance(last_dim, int) else tuple(last_dim)
+    if arr.ndim == 0 or arr.shape[-1] not in allowed:
+        as_batch(arr, last_dim, name)                             # raises the one error message
     return arr
 
 

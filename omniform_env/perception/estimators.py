@@ -10,10 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.camera import interaction_matrices
-from ..numerics import RIDGE, TINY, as_batch, chi2_quantiles, masked_quantile, solve_2x2
+from ..numerics import RIDGE, TINY, as_batch, as_float_batch, chi2_quantiles, masked_quantile, solve_2x2
 
-__all__ = ["ego_motion", "leader_term", "static_ground_consensus", "rigid_motion_frames", "INLIER_PROBABILITY",
-           "SCALE_QUANTILE", "PAIR_RIDGE", "REFIT_RIDGE", "N_REFITS"]
+__all__ = ["ego_motion", "leader_term", "static_ground_consensus", "rigid_motion_frames", "flow_moments",
+           "moment_residuals", "ego_motion_from_moments", "consensus_from_moments", "INLIER_PROBABILITY",
+           "SCALE_QUANTILE", "PAIR_RIDGE", "REFIT_RIDGE", "N_REFITS", "MOMENTS"]
 
 SINGULAR = 1e-14
 """A 2 x 2 normal matrix counts as singular when det < SINGULAR * trace^2."""
@@ -110,54 +111,152 @@ def leader_term(pixels, flows, u_f, z_ground, weights=None) -> tuple[np.ndarray,
 
 
 
+def flow_moments(pixels, flows, z_ground, mask=None, frame_mask=None) -> np.ndarray:
+    """Per point and frame, the sufficient statistics of eq. (14)'s least squares ``flow = H(p) u``.
+
+    ``pixels``: ``(..., n, 2)`` or ``(..., n, m, 2)`` (one per frame); ``flows``:
+    ``(..., n, m, 2)``; ``mask (..., n)`` valid points, ``frame_mask (..., m)``
+    valid frames. Returns ``(..., n, m, 6)``: ``[|f|^2, (H^T f)_0, (H^T f)_1,
+    (H^T H)_00, (H^T H)_01, (H^T H)_11]``, zero where masked. Any weighted sum of
+    them is a normal equation of eq. (14) (:func:`ego_motion_from_moments`) and
+    ``|f - H u|^2 = |f|^2 - 2 u . H^T f + u^T H^T H u`` (:func:`moment_residuals`).
+
+    Precision: the moments are float64, because that residual is a difference of
+    terms up to 1e3 times larger than a noise-level residual (1e12 times on
+    noise-free data). Float32 ``pixels`` and ``flows`` keep the geometry (H) in
+    float32: the products of float32 numbers are exact in float64, so the
+    moments are those of a model perturbed by 6e-8 relative (3e-8 image units/s
+    on a flow of 0.5, over 1e5 times below the sensor's flow noise of 0.01).
+    """
+    batch, (n, m), M, _, _ = _moments_flat(pixels, flows, z_ground, mask, frame_mask)
+    return M.reshape(batch + (n, m, MOMENTS))
+
+
+def moment_residuals(moments, u, frames=None) -> np.ndarray:
+    """``|f - H u|^2`` summed over the frames, from :func:`flow_moments` ``(..., n, m, 6)``.
+
+    ``u``: ``(..., T, m, 2)``, T hypotheses of the per-frame own motion;
+    ``frames``: ``(..., m)`` bool, sum over these frames only (default all).
+    Returns ``(..., T, n)``, clipped at zero (the expansion can round below it),
+    one matrix product per batch entry.
+
+    >>> p, u = np.array([[0.5, 0.1], [-0.3, 0.4]]), np.array([[0.5, 0.2]])
+    >>> f = (interaction_matrices(p, -1.0)[0] @ u[0])[:, None]
+    >>> M = flow_moments(p, f + [0.01, 0.0], -1.0)
+    >>> moment_residuals(M, u[None]).round(12).tolist()
+    [[0.0001, 0.0001]]
+    """
+    M = np.asarray(moments, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    n, m = M.shape[-3:-1]
+    coef = _residual_coefficients(u)                              # (..., T, m, 6)
+    if frames is not None:
+        coef = coef * np.asarray(frames, bool)[..., None, :, None]
+    e = np.matmul(coef.reshape(coef.shape[:-2] + (m * MOMENTS,)),
+                  np.swapaxes(M.reshape(M.shape[:-3] + (n, m * MOMENTS)), -1, -2))
+    return np.maximum(e, 0.0)
+
+
+def ego_motion_from_moments(moments, weights=None, ridge: float = 0.0) -> np.ndarray:
+    """Eq. (14) by weighted least squares from :func:`flow_moments` of one frame, ``(..., n, 6)``.
+
+    The same estimate as :func:`ego_motion` on the points the moments were built
+    from (``weights (..., n)``; 0/1 is a mask), NaN where the normal matrix is
+    singular; ``ridge`` is added to its diagonal. Returns ``(..., 2)``.
+    """
+    M = np.asarray(moments, dtype=np.float64)
+    if weights is None:
+        S = M.sum(-2)
+    else:
+        w = np.broadcast_to(np.asarray(weights, np.float64), M.shape[:-1])
+        S = np.matmul(w[..., None, :], M)[..., 0, :]
+    u, ok = _solve_moment_sums(S, ridge)
+    return np.where(ok[..., None], u, np.nan)
+
+
 def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None, rng=None, *,
-                            noise_std=None, n_hypotheses: int = 200, quantile: float = SCALE_QUANTILE):
+                            noise_std=None, n_hypotheses: int = 200, quantile: float = SCALE_QUANTILE,
+                            warm_start=None):
     """Robust fit of the static-ground flow model, eq. (12) with d = 0: flow_ij = H(p_ij) u_j.
 
     One unknown ``u_j = (v_f, omega_f)`` per frame (eq. 14), fitted to all
     frames at once by sample consensus over random pairs of points: the
     hypothesis with the lowest ``quantile`` of residuals sets the noise scale
     (least quantile of squares: the background is the largest group, not
-    necessarily a majority), the MSAC score picks the hypothesis, three
-    least-squares refits on the inliers polish it and re-estimate the scale.
-    A point is an inlier when its squared residual over the valid frames is
-    below the :data:`INLIER_PROBABILITY` (0.999) chi-square quantile of that scale.
+    necessarily a majority), the MSAC score picks the hypothesis, up to three
+    least-squares refits on the inliers polish it and re-estimate the scale
+    (fewer when the inliers stop changing: a fixed point). A point is an inlier
+    when its squared residual over the valid frames is below the
+    :data:`INLIER_PROBABILITY` (0.999) chi-square quantile of that scale.
 
     ``pixels``: ``(..., n, 2)`` or ``(..., n, m, 2)`` (one per frame);
     ``flows``: ``(..., n, m, 2)``; ``mask``: ``(..., n)`` valid points;
     ``frame_mask``: ``(..., m)`` valid frames; ``noise_std``: flow noise per
     component if known. Batched over the leading axes with no loop over them.
+
+    ``warm_start``: ``(..., m, 2)``, an extra hypothesis tried before the
+    ``n_hypotheses`` random pairs, e.g. last step's estimate shifted by one
+    frame; its NaN frames (the newest one) are filled by eq. (14) on the points
+    whose residuals over its known frames are in their lowest ``quantile``.
+    With a good warm start a few random pairs suffice (a tracker uses 8, not 64).
+
     Returns ``(inlier (..., n) bool, u (..., m, 2), tau2 (...))`` where ``tau2``
     is the squared-residual threshold used. With fewer than two valid points or
     no valid frame every valid point is an inlier and ``u`` is zero.
     """
-    batch, (n, m), H, f, pm, fm = _consensus_arrays(pixels, flows, z_ground, mask, frame_mask)
-    B = H.shape[0]
+    batch, (n, m), M, pm, fm = _moments_flat(pixels, flows, z_ground, mask, frame_mask)
+    warm = None
+    if warm_start is not None:
+        warm = np.broadcast_to(np.asarray(warm_start, dtype=np.float64), batch + (m, 2)).reshape(-1, m, 2)
+    inlier, u, tau2 = consensus_from_moments(M, pm, fm, rng, noise_std=noise_std, n_hypotheses=n_hypotheses,
+                                             quantile=quantile, warm_start=warm)
+    return inlier.reshape(batch + (n,)), u.reshape(batch + (m, 2)), tau2.reshape(batch)
+
+
+def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=None, n_hypotheses: int = 200,
+                           quantile: float = SCALE_QUANTILE, warm_start=None, draws=None):
+    """:func:`static_ground_consensus` on :func:`flow_moments` ``(B, n, m, 6)``, ``mask (B, n)``, ``frame_mask (B, m)``.
+
+    For a caller that keeps the moments for other estimates (the tracker's own
+    motion). ``warm_start``: ``(B, m, 2)`` or None. ``draws``: ``(B, T, 2)``
+    uniforms in [0, 1) that pick the T random pairs instead of ``rng`` (so a
+    caller can make each camera's hypotheses independent of how the batch is
+    split). Returns ``(inlier (B, n), u (B, m, 2), tau2 (B,))``.
+    """
+    M = np.asarray(moments, dtype=np.float64)
+    B, n, m, _ = M.shape
+    pm, fm = np.asarray(mask, bool), np.asarray(frame_mask, bool)
     D = 2 * fm.sum(1)                                            # residual dof: 2 per valid frame
     count = pm.sum(1)
     if n == 0 or B == 0:
-        return pm.reshape(batch + (n,)), np.zeros(batch + (m, 2)), np.zeros(batch)
-    rng = np.random.default_rng(rng)
-    u = _pair_hypotheses(H, f, pm, count, n_hypotheses, rng)    # (B, T, m, 2)
-    e = _hypothesis_residuals(H, f, u)                          # (B, T, n)
-    floor = _residual_floor(f, pm, count, D)
+        return pm.copy(), np.zeros((B, m, 2)), np.zeros(B)
+    rng = np.random.default_rng(rng) if draws is None else None
+    u = _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws)   # (B, T, m, 2)
+    if warm_start is not None:
+        u = np.concatenate([_complete_warm_start(M, pm, np.asarray(warm_start, np.float64), quantile)[:, None], u], 1)
+    e = moment_residuals(M, u)                                   # (B, T, n)
+    floor = _residual_floor(M, pm, count, D)
     inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, floor, noise_std, quantile)
-    inlier, u_ref, tau2 = _refit(H, f, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std)
+    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std)
     degenerate = (count < 2) | (D == 0)
     inlier = np.where(degenerate[:, None], pm, inlier)
     u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
-    return inlier.reshape(batch + (n,)), u_ref.reshape(batch + (m, 2)), tau2.reshape(batch)
+    return inlier, u_ref, tau2
 
 
-def _consensus_arrays(pixels, flows, z_ground, mask, frame_mask):
-    """Flatten the batch to ``B`` and build the masked H ``(B, n, m, 2, 2)`` and flows ``(B, n, m, 2)``."""
-    f = as_batch(flows, 2, "flows")
+MOMENTS = 6
+"""Numbers per point and frame in :func:`flow_moments`."""
+
+
+def _moments_flat(pixels, flows, z_ground, mask, frame_mask):
+    """Flatten the batch to ``B``; returns ``batch, (n, m), moments (B, n, m, 6), mask (B, n), frame_mask (B, m)``."""
+    f = as_float_batch(flows, 2, "flows")
     if f.ndim < 3:
         raise ValueError(f"flows must have shape (..., n, m, 2), got {f.shape}")
     batch, (n, m) = f.shape[:-3], f.shape[-3:-1]
     B = int(np.prod(batch, dtype=np.int64))
     f = f.reshape(B, n, m, 2)
-    p = as_batch(pixels, 2, "pixels")
+    p = as_float_batch(pixels, 2, "pixels")
     per_frame = p.ndim == len(batch) + 3                          # (..., n, m, 2) vs (..., n, 2)
     try:
         p = np.broadcast_to(p if per_frame else p[..., None, :], batch + (n, m, 2)).reshape(B, n, m, 2)
@@ -168,43 +267,97 @@ def _consensus_arrays(pixels, flows, z_ground, mask, frame_mask):
         np.broadcast_to(np.asarray(mask, bool), batch + (n,)).reshape(B, n)
     fm = np.ones((B, m), bool) if frame_mask is None else \
         np.broadcast_to(np.asarray(frame_mask, bool), batch + (m,)).reshape(B, m)
-    H, _ = interaction_matrices(p, z_ground)                     # (B, n, m, 2, 2)
-    keep = (pm[:, :, None] & fm[:, None, :]).astype(np.float64)
-    H = H * keep[..., None, None]
-    f = np.where(keep[..., None] > 0, f, 0.0)
-    return batch, (n, m), H, f, pm, fm
+    keep = pm[:, :, None] & fm[:, None, :]
+    return batch, (n, m), _moments(p[..., 0], p[..., 1], f[..., 0], f[..., 1], z_ground, keep), pm, fm
 
 
-def _pair_hypotheses(H, f, pm, count, n_hypotheses, rng) -> np.ndarray:
+def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
+    """:func:`flow_moments` ``(..., 6)`` from pixel and flow components ``(...)``, zero where not ``keep``.
+
+    H of eq. (12) entry by entry, in the inputs' precision (the formula of
+    :func:`~omniform_env.geometry.camera.interaction_matrices` without building G;
+    a test checks they agree): H = [[s x^2 - q, y], [s x y, -x]] with
+    z = (x^2 + y^2 - 1) / 2, q = z / Z_ground, s = q / (1 + z). The products are
+    taken in float64, so the six are the exact moments of one H (no mixed rounding).
+    """
+    z = 0.5 * (x * x + y * y - 1.0)
+    q = z * (1.0 / float(z_ground))
+    s = q / (1.0 + z)
+    h00, h10 = s * x * x - q, s * x * y                          # h01 = y, h11 = -x
+
+    def prod(a, b):
+        return np.multiply(a, b, dtype=np.float64)
+
+    M = np.empty(x.shape + (MOMENTS,))
+    M[..., 0] = prod(fx, fx) + prod(fy, fy)                       # |f|^2
+    M[..., 1] = prod(h00, fx) + prod(h10, fy)                     # H^T f
+    M[..., 2] = prod(y, fx) - prod(x, fy)
+    M[..., 3] = prod(h00, h00) + prod(h10, h10)                   # H^T H
+    M[..., 4] = prod(h00, y) - prod(h10, x)                       # all six from the same (rounded) H
+    M[..., 5] = prod(y, y) + prod(x, x)
+    M *= keep[..., None]
+    return M
+
+
+def _residual_coefficients(u) -> np.ndarray:
+    """``(..., 6)`` coefficients of the moments in ``|f - H u|^2``: 1, -2 u_0, -2 u_1, u_0^2, 2 u_0 u_1, u_1^2."""
+    u0, u1 = u[..., 0], u[..., 1]
+    return np.stack([np.ones_like(u0), -2.0 * u0, -2.0 * u1, u0 * u0, 2.0 * u0 * u1, u1 * u1], -1)
+
+
+def _solve_moment_sums(S, ridge):
+    """``u`` from summed moments ``S (..., 6)``: (H^T H + ridge I) u = H^T f; also ``ok``: not singular (eq. 14)."""
+    A = np.stack([np.stack([S[..., 3] + ridge, S[..., 4]], -1), np.stack([S[..., 4], S[..., 5] + ridge], -1)], -2)
+    u, det = solve_2x2(A, S[..., 1:3])
+    scale = (S[..., 3] + S[..., 5] + 2 * ridge) ** 2
+    return u, np.abs(det) > SINGULAR * np.maximum(scale, TINY)
+
+
+def _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws=None) -> np.ndarray:
     """``u (B, T, m, 2)``: eq. (14) per frame through random pairs of distinct valid points."""
     B, n = pm.shape
-    T = max(int(n_hypotheses), 1)
+    if draws is None:
+        T = max(int(n_hypotheses), 1)
+        r1, r2 = rng.random((B, T)), rng.random((B, T))
+    else:
+        draws = np.asarray(draws, dtype=np.float64)
+        if draws.ndim != 3 or draws.shape[0] != B or draws.shape[2] != 2 or draws.shape[1] < 1:
+            raise ValueError(f"draws must have shape ({B}, T >= 1, 2), got {draws.shape}")
+        T, r1, r2 = draws.shape[1], draws[..., 0], draws[..., 1]
     order = np.argsort(~pm, axis=1, kind="stable")               # valid points first
     c = np.maximum(count, 2)[:, None]
-    k1 = np.floor(rng.random((B, T)) * c).astype(np.int64)
-    k2 = (k1 + 1 + np.floor(rng.random((B, T)) * (c - 1)).astype(np.int64)) % c
+    k1 = np.floor(r1 * c).astype(np.int64)
+    k2 = (k1 + 1 + np.floor(r2 * (c - 1)).astype(np.int64)) % c
     picks = np.minimum(np.stack([k1, k2], -1).reshape(B, 2 * T), n - 1)   # n = 1: a degenerate pair
     pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
     bi = np.arange(B)[:, None, None]
-    Hs, Fs = H[bi, pairs], f[bi, pairs]                          # (B, T, 2, m, 2, 2), (B, T, 2, m, 2)
-    HtH = np.einsum("btsmki,btsmkj->btmij", Hs, Hs) + PAIR_RIDGE * np.eye(2)
-    Htf = np.einsum("btsmki,btsmk->btmi", Hs, Fs)
-    return np.linalg.solve(HtH, Htf[..., None])[..., 0]
+    S = M[bi, pairs].sum(2)                                      # (B, T, m, 6)
+    u, _ = _solve_moment_sums(S, PAIR_RIDGE)
+    return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)     # a singular pair: a hypothesis that loses
 
 
-def _hypothesis_residuals(H, f, u) -> np.ndarray:
-    """``e (B, T, n)``: squared residual of every point under every hypothesis, summed over frames."""
-    # written out per component: far faster than einsum or small-axis reductions here
-    u0, u1 = u[:, :, None, :, 0], u[:, :, None, :, 1]                      # (B, T, 1, m)
-    Hx0, Hx1, Hy0, Hy1 = (H[:, None, :, :, i, j] for i in (0, 1) for j in (0, 1))
-    rx = f[:, None, :, :, 0] - Hx0 * u0 - Hx1 * u1
-    ry = f[:, None, :, :, 1] - Hy0 * u0 - Hy1 * u1
-    return (rx * rx + ry * ry).sum(-1)
+def _complete_warm_start(M, pm, warm, quantile) -> np.ndarray:
+    """Fill the NaN frames of ``warm (B, m, 2)`` by eq. (14) on the points its known frames explain best."""
+    known = np.all(np.isfinite(warm), -1)                        # (B, m)
+    if known.all():
+        return warm
+    u_known = np.where(known[..., None], warm, 0.0)
+    e = moment_residuals(M, u_known[:, None], frames=known)[:, 0]                 # (B, n) over known frames
+    best = pm & (e <= masked_quantile(e, pm, quantile)[:, None])
+    u_fill, ok = _solve_moment_sums(_weighted_sum(M, best), REFIT_RIDGE)
+    u_fill = np.where(ok[..., None], u_fill, 0.0)
+    return np.where(known[..., None], warm, u_fill)
 
 
-def _residual_floor(f, pm, count, D) -> np.ndarray:
+def _weighted_sum(M, w) -> np.ndarray:
+    """``sum_n w_n M_n``: ``M (B, n, m, 6)``, ``w (B, n)`` -> ``(B, m, 6)``, one matrix product per camera."""
+    B, n, m, k = M.shape
+    return np.matmul(w.astype(np.float64)[:, None, :], M.reshape(B, n, m * k))[:, 0].reshape(B, m, k)
+
+
+def _residual_floor(M, pm, count, D) -> np.ndarray:
     """Smallest threshold ``(B,)``: noise-free data leaves round-off only."""
-    fsq = np.where(pm, (f ** 2).sum((-1, -2)), 0.0).sum(1)
+    fsq = M[..., 0].sum((1, 2))                                  # masked points and frames are zero
     flow_scale2 = fsq / np.maximum(count * np.maximum(D, 1), 1)
     return RIDGE * flow_scale2 * D + TINY
 
@@ -231,22 +384,22 @@ def _msac(e, u, pm, D, floor, noise_std, quantile):
     return inlier, u[np.arange(B), best], sigma2, tau2
 
 
-def _refit(H, f, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std):
-    """:data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
+def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std):
+    """Up to :data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
     for _ in range(N_REFITS):
-        w = inlier.astype(np.float64)
-        wH = H * w[:, :, None, None, None]
-        A = (wH[..., :, None] * H[..., None, :]).sum((1, 3)) + REFIT_RIDGE * np.eye(2)
-        u_new = np.linalg.solve(A, (wH * f[..., None]).sum((1, 3))[..., None])[..., 0]
+        u_new, _ = _solve_moment_sums(_weighted_sum(M, inlier), REFIT_RIDGE)
         enough = (inlier.sum(1) >= 2)[:, None, None]
         u_ref = np.where(enough, u_new, u_ref)
-        eb = ((f - (H * u_ref[:, None, :, None, :]).sum(-1)) ** 2).sum((-1, -2))
+        eb = moment_residuals(M, u_ref[:, None])[:, 0]
         if noise_std is None:
             med = masked_quantile(eb, inlier, 0.5)
             sigma2 = np.where(inlier.sum(1) > 2, med / chi2_quantiles(0.5, D), sigma2)
             tau2 = _inlier_threshold(sigma2, D, floor)
         new = pm & (eb < tau2[:, None])
-        inlier = np.where((new.sum(1) >= 2)[:, None], new, inlier)
+        new = np.where((new.sum(1) >= 2)[:, None], new, inlier)
+        if np.array_equal(new, inlier):                          # a fixed point: further refits repeat it
+            break
+        inlier = new
     return inlier, u_ref, tau2
 
 
@@ -261,7 +414,7 @@ def rigid_motion_frames(G, flows, weights) -> np.ndarray:
     """
     w = np.asarray(weights, dtype=np.float64)[..., None, None, None]
     wG = G * w
-    GtG = np.einsum("...nmki,...nmkj->...mij", wG, G)
+    GtG = np.einsum("...nmki,...nmkj->...mij", wG, G, dtype=np.float64)   # float64 even for float32 input
     ridge = RIDGE * np.trace(GtG, axis1=-2, axis2=-1)[..., None, None] + TINY
-    Gtf = np.einsum("...nmki,...nmk->...mi", wG, flows)
+    Gtf = np.einsum("...nmki,...nmk->...mi", wG, flows, dtype=np.float64)
     return np.linalg.solve(GtG + ridge * np.eye(3), Gtf[..., None])[..., 0]

@@ -2,11 +2,17 @@
 
 :class:`VisionPipeline` runs, batched over cameras, the static-ground consensus
 (eq. 14, :func:`~omniform_env.perception.estimators.static_ground_consensus`),
-finds the followed robot's group (the points the consensus does not explain,
-grouped by image proximity, the group nearest the robot's predicted pixel,
-checked by a rigid-motion fit) and returns its pixel, flow, G d (eq. 15) and a
-validity flag. The association is given once at reset (the followed robot's
-pixel) and kept by tracking; the world state is never read.
+warm-started from the camera's last estimate, finds the followed robot's group
+(the points the consensus does not explain near the robot's predicted pixel,
+grouped by image proximity, checked by a rigid-motion fit) and returns its
+pixel, flow, G d (eq. 15) and a validity flag. The association is given once at
+reset (the followed robot's pixel) and kept by tracking; the world state is
+never read.
+
+Cost and memory per camera are fixed: the consensus works on ``K x m`` moments
+and ``(hypotheses x K)`` residuals, the grouping on the ``C`` =
+:data:`CANDIDATES` points nearest the prediction, and a batch is processed in
+chunks of :data:`CHUNK_CAMERAS` cameras.
 """
 
 from __future__ import annotations
@@ -14,12 +20,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.camera import interaction_matrices
+from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
-from ..numerics import connected_components, masked_quantile
-from .estimators import ego_motion, rigid_motion_frames, static_ground_consensus
+from .estimators import (INLIER_PROBABILITY, consensus_from_moments, ego_motion_from_moments, flow_moments,
+                         rigid_motion_frames)
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
 
-__all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR"]
+__all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR",
+           "CANDIDATES", "WARM_HYPOTHESES", "WARM_KEEP", "WARM_SCALE_GROWTH", "CHUNK_CAMERAS"]
 
 GATE_WIDENING = 0.1
 """The search gate grows by this fraction of ``sensor.gate`` per step the robot stays lost ..."""
@@ -27,6 +35,18 @@ GATE_CAP = 4.0
 """... up to this multiple of ``sensor.gate``."""
 RIGID_RESIDUAL_FACTOR = 4.0
 """A group point is dropped when its rigid-fit residual exceeds this multiple of the consensus threshold tau^2."""
+CANDIDATES = 48
+"""Points the grouping looks at: the unexplained points nearest the one found near the prediction.
+Three robots' footprints (16 points each) fit; with fewer unexplained points the grouping is the
+all-pairs one exactly."""
+WARM_HYPOTHESES = 8
+"""Random pairs tried beside the warm start (the cold start tries ``sensor.n_hypotheses``)."""
+WARM_KEEP = 0.8
+"""A warm-started consensus is kept when it explains at least this share of last step's inlier fraction ..."""
+WARM_SCALE_GROWTH = 4.0
+"""... and its noise variance grew by less than this factor; otherwise the camera is refitted cold."""
+CHUNK_CAMERAS = 128
+"""Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
 
 class VisionPipeline:
@@ -34,52 +54,107 @@ class VisionPipeline:
 
     One object per stream of observations: the environment's ``segmented`` mode
     runs one on its sensor, the reference policy runs one on ``features``
-    observations. State: the followed robot's last pixel (dead-reckoned by eq. 12
-    with the measured own motion and its last G d while it is lost) and the last
-    estimates, ``(B, ...)``. Each update searches around that pixel moved over one
-    step, within ``gate`` (widening while lost).
+    observations. State per camera: the followed robot's last pixel (dead-reckoned
+    by eq. 12 with the measured own motion and its last G d while it is lost), the
+    last estimates, and the last consensus (own motion per frame, inlier fraction,
+    noise scale) that warm-starts the next one. Each update searches around the
+    robot's pixel moved over one step, within ``gate`` (widening while lost).
 
     :meth:`update` takes ``points (B, K, 2 + 2m + 1)`` (layout of
     :class:`FeatureSensor`), ``frames (B,)`` valid flow frames, and the
     association ``cue (B, 2)`` with ``cue_valid (B,)`` (given at reset only), and
     returns a dict of ``pixel, flow, own_motion, leader_term (B, 2)`` and
     ``valid (B,)``, never NaN (held values while invalid).
+
+    Keyword options (defaults: the module constants): ``warm_hypotheses`` random
+    pairs beside the warm start (``None``: no warm start, every step cold with
+    ``sensor.n_hypotheses``), ``candidates`` for the grouping, ``chunk`` cameras
+    per pass, ``dtype`` of the geometry (float32: see below).
+
+    Precision: the tracked pixels, the frames' pixels, H for the moments and the
+    proximity grouping run in ``dtype``, float32 by default: its rounding, 6e-8
+    relative (4e-8 image units on a pixel, 3e-8 image units/s on a flow), is
+    about 1e-4 of the sensor's noise (0.1 px = 3.9e-4 image units; flows about
+    0.01 image units/s). The moments, every sum and solve, the rigid-motion
+    check and the estimates are float64 (``tests/test_tracker.py`` compares
+    float32 with float64 on the sensor's output). ``counts`` tallies the consensus paths taken (``warm``, ``cold``,
+    ``refit_cold``: a warm start that failed its check).
     """
 
-    def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None):
+    def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
+                 warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
+                 chunk: int = CHUNK_CAMERAS, dtype=np.float32):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
         self.m = config.window
         self.rng = np.random.default_rng(rng)
+        if warm_hypotheses is not None and int(warm_hypotheses) < 1:
+            raise ValueError(f"warm_hypotheses must be >= 1 or None, got {warm_hypotheses!r}")
+        for name, value in (("candidates", candidates), ("chunk", chunk)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value!r}")
+        self.warm_hypotheses = None if warm_hypotheses is None else int(warm_hypotheses)
+        self.candidates, self.chunk = int(candidates), int(chunk)
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.float32, np.float64):
+            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+        self.counts = {"warm": 0, "cold": 0, "refit_cold": 0}
         self.resize(batch)
 
     def resize(self, batch: int) -> None:
-        self.batch = int(batch)
+        self.batch = batch = int(batch)
         self.pred = np.zeros((batch, 2))
         self.flow = np.zeros((batch, 2))
         self.own = np.zeros((batch, 2))
         self.gd = np.zeros((batch, 2))
         self.lost = np.zeros(batch, dtype=np.int64)                # steps since the robot was last found
+        # the last consensus, for the warm start: own motion per frame, valid frames, inlier share, noise
+        self.u_last = np.zeros((batch, self.m, 2))
+        self.frames_last = np.full(batch, -1, dtype=np.int64)      # -1: nothing to start from
+        self.inlier_share = np.zeros(batch)
+        self.noise_var = np.zeros(batch)
 
     def update(self, points, frames, cue, cue_valid) -> dict[str, np.ndarray]:
-        pts = np.asarray(points, dtype=np.float64)
+        pts = np.asarray(points)
+        if pts.ndim != 3 or pts.shape[-1] != 2 + 2 * self.m + 1:
+            raise ValueError(f"points must have shape (B, K, {2 + 2 * self.m + 1}), got {pts.shape}")
         B = pts.shape[0]
         if B != self.batch:
             self.resize(B)
         frames = np.asarray(frames).reshape(B).astype(np.int64)
         cue_valid = self._take_cue(cue, cue_valid)
+        # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
+        # on the chunks the batch is cut into, nor on which other cameras needed a cold start
+        draws = self.rng.random((B, (self.warm_hypotheses or 0) + self.config.n_hypotheses, 2))
+        out = {"pixel": np.zeros((B, 2)), "flow": np.zeros((B, 2)), "own_motion": np.zeros((B, 2)),
+               "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
+        for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time
+            c = slice(lo, min(lo + self.chunk, B))
+            chunk = self._update_chunk(c, pts[c].astype(self.dtype), frames[c], cue_valid[c], draws[c])
+            for key, value in chunk.items():
+                out[key][c] = value
+        return out
+
+    def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         p, fl, ok, fmask, mid = track_geometry(pts, frames, self.m, self.dt)
-        inlier, u, tau2 = static_ground_consensus(mid, fl, self.z_ground, mask=ok, frame_mask=fmask, rng=self.rng,
-                                                  n_hypotheses=self.config.n_hypotheses)
+        moments = flow_moments(mid, fl, self.z_ground, ok, fmask)              # (b, K, m, 6)
         fresh = frames == 0
+        inlier, u, tau2 = self._consensus(c, moments, ok, fmask, frames, cue_valid, draws)
         moving = ok & ~inlier & ~fresh[:, None]
-        pred = self._predict(u, fresh | cue_valid)
-        gate = self.config.gate * np.minimum(1.0 + GATE_WIDENING * self.lost, GATE_CAP)
-        dpred = np.linalg.norm(p - pred[:, None], axis=-1)
-        group = self._proximity_group(p, moving, dpred, gate)
-        group = self._rigid_check(group, mid, fl, fmask, tau2)
-        # no flow yet (right after reset): the points around the given association
-        group = np.where(fresh[:, None], ok & (dpred < gate[:, None]), group)
-        return self._estimates(group, inlier & ok, p, fl, mid, pred, fresh, cue_valid)
+        pred = self._predict(c, u, fresh | cue_valid)
+        gate = self.config.gate * np.minimum(1.0 + GATE_WIDENING * self.lost[c], GATE_CAP)
+        pred_ = pred.astype(self.dtype)
+        dpred = np.sqrt(((p - pred_[:, None]) ** 2).sum(-1))
+        cand, group = self._local_group(p, ok, moving, dpred, pred_, gate.astype(self.dtype), fresh)
+        # the group lies in the first R candidates (nearest first): the rigid check and estimates look there
+        R = min(int(np.flatnonzero(group.any(0)).max(initial=0)) + 1, group.shape[1]) if group.any() else 1
+        cand, group = cand[:, :R], group[:, :R]
+        midc = np.take_along_axis(mid, cand[..., None, None], 1).astype(np.float64)   # (b, R, m, 2)
+        flc = np.take_along_axis(fl, cand[..., None, None], 1).astype(np.float64)
+        group = np.where(fresh[:, None], group, self._rigid_check(group, midc, flc, fmask, tau2))
+        group_all = np.zeros_like(ok)                                          # the group over all K points
+        np.put_along_axis(group_all, cand, group, 1)
+        pc = np.take_along_axis(p, cand[..., None], 1).astype(np.float64)
+        return self._estimates(c, group, group_all, inlier & ok, pc, flc, moments, pred, fresh, cue_valid)
 
     def _take_cue(self, cue, cue_valid) -> np.ndarray:
         """Where the association is given (reset), it replaces the tracked pixel and clears the state."""
@@ -90,47 +165,105 @@ class VisionPipeline:
         self.lost = np.where(cue_valid, 0, self.lost)
         return cue_valid
 
-    def _predict(self, u, hold) -> np.ndarray:
+    def _consensus(self, c, moments, ok, fmask, frames, cue_valid, draws):
+        """Static-ground consensus per camera: warm-started where last step's fit continues, else cold.
+
+        Warm: last step's own motion per frame shifted by one frame (the same tracks, one
+        frame older: the sensor measures each frame once), its newest frame filled by eq. (14),
+        plus :data:`WARM_HYPOTHESES` random pairs. A warm fit whose inlier share or noise
+        scale jumps (:data:`WARM_KEEP`, :data:`WARM_SCALE_GROWTH`) is redone cold. No flow
+        yet (``frames = 0``): every valid point counts as static, ``u = 0``.
+        """
+        b, K = ok.shape
+        m = self.m
+        inlier, u, tau2 = ok.copy(), np.zeros((b, m, 2)), np.zeros(b)
+        last = self.frames_last[c]
+        warm = (self.warm_hypotheses is not None) & (last >= 1) & (frames == np.minimum(last + 1, m)) & ~cue_valid
+        cold = ~warm & (frames > 0)
+        iw = np.flatnonzero(warm)
+        if iw.size:
+            start = np.concatenate([self.u_last[c][iw, 1:], np.full((iw.size, 1, 2), np.nan)], 1)
+            res = consensus_from_moments(moments[iw], ok[iw], fmask[iw], warm_start=start,
+                                         draws=draws[iw, :self.warm_hypotheses])
+            share, var = _inlier_share(res[0], ok[iw]), _noise_variance(res[2], fmask[iw])
+            keep = (share >= WARM_KEEP * self.inlier_share[c][iw]) & (var <= WARM_SCALE_GROWTH * self.noise_var[c][iw])
+            inlier[iw], u[iw], tau2[iw] = res
+            cold[iw[~keep]] = True
+            self.counts["warm"] += int(keep.sum())
+            self.counts["refit_cold"] += int((~keep).sum())
+        ic = np.flatnonzero(cold)
+        if ic.size:
+            inlier[ic], u[ic], tau2[ic] = consensus_from_moments(moments[ic], ok[ic], fmask[ic],
+                                                                 draws=draws[ic, self.warm_hypotheses or 0:])
+            self.counts["cold"] += int(ic.size - (warm[ic]).sum())
+        self.u_last[c] = u
+        self.frames_last[c] = frames
+        self.inlier_share[c] = _inlier_share(inlier, ok)
+        self.noise_var[c] = _noise_variance(tau2, fmask)
+        return inlier, u, tau2
+
+    def _predict(self, c, u, hold) -> np.ndarray:
         """Where the robot should be now: its last pixel moved over one step by eq. (12).
 
         Uses this step's measured own motion (the static consensus, newest frame)
-        and the robot's last G d; ``hold`` (B,) keeps the last pixel (no flow yet, or a new cue).
+        and the robot's last G d; ``hold`` (b,) keeps the last pixel (no flow yet, or a new cue).
         """
-        H_last, _ = interaction_matrices(self.pred, self.z_ground)
+        last = self.pred[c]
+        H_last, _ = interaction_matrices(last, self.z_ground)
         u_now = np.nan_to_num(u[:, -1])
-        pred = self.pred + self.dt * (np.einsum("bij,bj->bi", H_last, u_now) + self.gd)
-        return np.where(hold[:, None], self.pred, pred)
+        pred = last + self.dt * (np.einsum("bij,bj->bi", H_last, u_now) + self.gd[c])
+        return np.where(hold[:, None], last, pred)
 
-    def _proximity_group(self, p, moving, dpred, gate) -> np.ndarray:
-        """The followed robot: the proximity group of the unexplained point nearest the prediction.
+    def _local_group(self, p, ok, moving, dpred, pred, gate, fresh):
+        """The followed robot's group among the :data:`CANDIDATES` points nearest it: ``(cand (b, C), group (b, C))``.
 
-        The unexplained points are linked within :data:`LINK_FACTOR` times the median distance
-        to their :data:`LINK_NEIGHBOUR`-th nearest unexplained point; the group of the one
-        nearest the prediction, if it lies within ``gate``, kept within the sensor's gate of it.
+        With flow: the unexplained point nearest the prediction, if within ``gate``, and the
+        unexplained points in its proximity group (linked within :data:`LINK_FACTOR` times the
+        median distance to the :data:`LINK_NEIGHBOUR`-th nearest point, both taken over the
+        candidates) within the sensor's gate of it (a robot is compact). Without flow (right
+        after reset): the valid points within ``gate`` of the given association. Both are the
+        all-pairs grouping's result whenever the candidates hold every eligible point.
         """
-        B, K = moving.shape
-        dx, dy = p[:, :, None, 0] - p[:, None, :, 0], p[:, :, None, 1] - p[:, None, :, 1]
-        d = np.sqrt(dx * dx + dy * dy)                                        # (B, K, K)
-        both = moving[:, :, None] & moving[:, None, :]
-        dm = np.where(both & ~np.eye(K, dtype=bool), d, np.inf)
-        kth = np.sort(dm, axis=-1)[..., min(LINK_NEIGHBOUR - 1, max(K - 1, 0))]
-        link = LINK_FACTOR * masked_quantile(kth, moving, 0.5, empty=0.0)
-        comp = connected_components(both & (d <= link[:, None, None]))
+        b, K = ok.shape
+        C = min(self.candidates, K)
+        rows = np.arange(b)
         dmov = np.where(moving, dpred, np.inf)
         j = np.argmin(dmov, axis=1)
-        near = dmov[np.arange(B), j] < gate
-        # a robot is compact: its group stays within the gate of the point that was found
-        dj = d[np.arange(B), j]                                               # (B, K)
-        return moving & (comp == comp[np.arange(B), j][:, None]) & near[:, None] & (dj < self.config.gate)
+        near = dmov[rows, j] < gate
+        anchor = np.where(fresh[:, None], pred, p[rows, j])
+        eligible = np.where(fresh[:, None], ok, moving)
+        d_anchor = np.where(eligible, np.sqrt(((p - anchor[:, None]) ** 2).sum(-1)), np.inf)
+        cand = np.argpartition(d_anchor, C - 1, axis=1)[:, :C] if C < K else np.broadcast_to(np.arange(K), (b, K))
+        dc = np.take_along_axis(d_anchor, cand, 1)                             # (b, C)
+        order = np.argsort(dc, axis=1, kind="stable")                          # nearest first
+        cand, dc = np.take_along_axis(cand, order, 1), np.take_along_axis(dc, order, 1)
+        radius = np.where(fresh, gate, self.config.gate)
+        inside = (dc < radius[:, None]) & (fresh | near)[:, None]
+        # proximity components among the candidates
+        pc = np.take_along_axis(p, cand[..., None], 1)
+        dx, dy = pc[:, :, None, 0] - pc[:, None, :, 0], pc[:, :, None, 1] - pc[:, None, :, 1]
+        d = np.sqrt(dx * dx + dy * dy)                                         # (b, C, C)
+        real = np.isfinite(dc)
+        both = real[:, :, None] & real[:, None, :]
+        dm = np.where(both & ~np.eye(C, dtype=bool), d, np.inf)
+        k = min(LINK_NEIGHBOUR - 1, max(C - 1, 0))
+        kth = np.partition(dm, k, axis=-1)[..., k]
+        link = LINK_FACTOR * masked_quantile(kth, real, 0.5, empty=0.0)
+        comp = connected_components(both & (d <= link[:, None, None]))
+        grouped = real & (comp == comp[:, :1])                                 # the anchor's component: column 0
+        return cand, inside & np.where(fresh[:, None], True, grouped)
 
     def _rigid_check(self, group, mid, fl, fmask, tau2) -> np.ndarray:
-        """Drop the group's points that one rigid planar motion per frame does not explain (flow = G(p) theta_j)."""
+        """Drop the group's points that one rigid planar motion per frame does not explain (flow = G(p) theta_j).
+
+        ``group (b, C)`` over the candidates' ``mid, fl (b, C, m, 2)``.
+        """
         _, G = interaction_matrices(mid, self.z_ground)
         theta = rigid_motion_frames(G, np.where(group[..., None, None], fl, 0.0), group)
         res = ((fl - (G * theta[:, None, :, None, :]).sum(-1)) ** 2 * fmask[:, None, :, None]).sum((-1, -2))
         return group & (res < RIGID_RESIDUAL_FACTOR * tau2[:, None])
 
-    def _estimates(self, group, static, p, fl, mid, pred, fresh, cue_valid) -> dict[str, np.ndarray]:
+    def _estimates(self, c, group, group_all, static, pc, flc, moments, pred, fresh, cue_valid):
         """Pixel and flow of the group, own motion (eq. 14 on the static points but the group), G d (eq. 15)."""
         zg = self.z_ground
         size = group.sum(1)
@@ -140,23 +273,23 @@ class VisionPipeline:
 
         w = group.astype(np.float64)
         n_ = np.maximum(size, 1)[:, None]
-        pixel = np.where(given[:, None], pred, np.einsum("bk,bkc->bc", w, p) / n_)
-        flow = np.einsum("bk,bkc->bc", w, fl[:, :, -1]) / n_
-        own = ego_motion(mid[:, :, -1], fl[:, :, -1], zg, weights=(static & ~group))
+        pixel = np.where(given[:, None], pred, np.einsum("bk,bkc->bc", w, pc) / n_)
+        flow = np.einsum("bk,bkc->bc", w, flc[:, :, -1]) / n_
+        own = ego_motion_from_moments(moments[:, :, -1], static & ~group_all)
         own_ok = np.all(np.isfinite(own), -1) & ~fresh
-        own = np.where(own_ok[:, None], own, np.where(fresh[:, None], 0.0, self.own))
+        own = np.where(own_ok[:, None], own, np.where(fresh[:, None], 0.0, self.own[c]))
         H, _ = interaction_matrices(pixel, zg)
         gd = flow - np.einsum("bij,bj->bi", H, own)                           # eq. (15)
         valid &= fresh | own_ok
 
-        self.own = own
+        self.own[c] = own
         # found: its measured pixel; lost: the prediction (dead reckoning) and a wider search
-        self.pred = np.where(valid[:, None], pixel, pred)
-        self.lost = np.where(valid, 0, self.lost + 1)
-        self.flow = np.where(valid[:, None], flow, self.flow)
-        self.gd = np.where(valid[:, None], gd, self.gd)
-        return {"pixel": _finite(self.pred), "flow": _finite(self.flow), "own_motion": _finite(own),
-                "leader_term": _finite(self.gd), "valid": valid}
+        self.pred[c] = np.where(valid[:, None], pixel, pred)
+        self.lost[c] = np.where(valid, 0, self.lost[c] + 1)
+        self.flow[c] = np.where(valid[:, None], flow, self.flow[c])
+        self.gd[c] = np.where(valid[:, None], gd, self.gd[c])
+        return {"pixel": _finite(self.pred[c]), "flow": _finite(self.flow[c]), "own_motion": _finite(own),
+                "leader_term": _finite(self.gd[c]), "valid": valid}
 
 
 def track_geometry(pts, frames, m, dt):
@@ -172,9 +305,18 @@ def track_geometry(pts, frames, m, dt):
     fl = pts[..., 2:2 + 2 * m].reshape(B, K, m, 2)
     ok = pts[..., -1] > 0.5
     fmask = np.arange(m)[None, :] >= (m - frames)[:, None]                   # (B, m)
-    later = np.flip(np.cumsum(np.flip(fl, 2), 2), 2)                         # sum of flows j..m-1
-    mid = p[:, :, None] - dt * later + 0.5 * dt * fl
+    before = np.cumsum(fl, 2)                                                # sum of flows 0..j
+    mid = p[:, :, None] - dt * (before[:, :, -1:] - before) - 0.5 * dt * fl  # minus flows j+1..m-1, half of j
     return p, fl, ok, fmask, mid
+
+
+def _inlier_share(inlier, ok) -> np.ndarray:
+    return inlier.sum(1) / np.maximum(ok.sum(1), 1)
+
+
+def _noise_variance(tau2, fmask) -> np.ndarray:
+    """Flow noise variance per component behind a consensus threshold tau^2 (its dof: 2 per valid frame)."""
+    return tau2 / chi2_quantiles(INLIER_PROBABILITY, 2 * fmask.sum(1))
 
 
 def _finite(a: np.ndarray) -> np.ndarray:
