@@ -330,8 +330,8 @@ def _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws=None) -> np.ndarray:
     k2 = (k1 + 1 + np.floor(r2 * (c - 1)).astype(np.int64)) % c
     picks = np.minimum(np.stack([k1, k2], -1).reshape(B, 2 * T), n - 1)   # n = 1: a degenerate pair
     pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
-    bi = np.arange(B)[:, None, None]
-    S = M[bi, pairs].sum(2)                                      # (B, T, m, 6)
+    bi = np.arange(B)[:, None]
+    S = M[bi, pairs[..., 0]] + M[bi, pairs[..., 1]]             # (B, T, m, 6)
     u, _ = _solve_moment_sums(S, PAIR_RIDGE)
     return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)     # a singular pair: a hypothesis that loses
 
@@ -412,9 +412,10 @@ def rigid_motion_frames(G, flows, weights) -> np.ndarray:
     (eq. 12 with u_f folded in). A tiny ridge (:data:`~omniform_env.numerics.RIDGE`
     times the trace) keeps a near-degenerate (small footprint) fit finite.
     """
-    w = np.asarray(weights, dtype=np.float64)[..., None, None, None]
-    wG = G * w
-    GtG = np.einsum("...nmki,...nmkj->...mij", wG, G, dtype=np.float64)   # float64 even for float32 input
+    Gm = np.moveaxis(np.asarray(G, dtype=np.float64), -4, -2)            # (..., m, 2, n, 3): matrix products
+    wGt = np.swapaxes(Gm * np.asarray(weights, dtype=np.float64)[..., None, None, :, None], -1, -2)
+    GtG = np.matmul(wGt, Gm).sum(-3)                                      # (..., m, 3, 3)
     ridge = RIDGE * np.trace(GtG, axis1=-2, axis2=-1)[..., None, None] + TINY
-    Gtf = np.einsum("...nmki,...nmk->...mi", wG, flows, dtype=np.float64)
+    Fm = np.moveaxis(np.asarray(flows, dtype=np.float64), -3, -1)[..., None]   # (..., m, 2, n, 1)
+    Gtf = np.matmul(wGt, Fm)[..., 0].sum(-2)
     return np.linalg.solve(GtG + ridge * np.eye(3), Gtf[..., None])[..., 0]

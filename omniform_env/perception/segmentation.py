@@ -57,6 +57,12 @@ PAPER_SPLIT_SIGMAS = 6.0
 """``"paper"``: sorted entries of u_1 are split where they jump by this many first-order noise levels."""
 SHARED_MOTION_FIT = 0.9
 """A group and the static consensus are one motion when one rigid fit explains this fraction of each."""
+NOISE_EDGE_MARGIN = 1.1
+"""Singular values count as signal above this multiple of the Marchenko-Pastur noise edge."""
+RANK_FLOOR = 1e-10
+"""... and above this fraction of the largest one (noise-free data)."""
+SPLIT_FLOOR = 1e-9
+"""``"paper"``: the split tolerance is at least this fraction of the spread of u_1 (noise-free data)."""
 
 
 # ----------------------------------------------------------------------------- W of eq. (3)
@@ -139,9 +145,9 @@ def _noise_std_from_singular_values(s: np.ndarray, n: int, D: int) -> float:
 
 
 def _noise_rank(s: np.ndarray, n: int, D: int, noise_std) -> int:
-    """Number of singular values above the noise edge sigma (sqrt n + sqrt D) (Marchenko-Pastur), x 1.1."""
+    """Singular values above :data:`NOISE_EDGE_MARGIN` x the Marchenko-Pastur noise edge sigma (sqrt n + sqrt D)."""
     sigma = _noise_std_from_singular_values(s, n, D) if noise_std is None else float(noise_std)
-    tau = max(1.1 * sigma * (math.sqrt(n) + math.sqrt(D)), 1e-10 * s[0])
+    tau = max(NOISE_EDGE_MARGIN * sigma * (math.sqrt(n) + math.sqrt(D)), RANK_FLOOR * s[0])
     return max(int((s > tau).sum()), 1)
 
 
@@ -157,7 +163,7 @@ def _segment_paper(W, n_motions, noise_std, rng, max_motions):
         # "the same value for pixels of the same motion": split where sorted values jump by
         # more than the first-order noise of an entry of u_1 (sigma / s_1), six times over.
         sigma = _noise_std_from_singular_values(s, n, D) if noise_std is None else float(noise_std)
-        tol = max(PAPER_SPLIT_SIGMAS * sigma / max(s[0], TINY), 1e-9 * (u1.max() - u1.min()), TINY)
+        tol = max(PAPER_SPLIT_SIGMAS * sigma / max(s[0], TINY), SPLIT_FLOOR * (u1.max() - u1.min()), TINY)
         order = np.argsort(u1)
         gaps = np.diff(u1[order])
         # at most max_motions groups: cut at the largest jumps among those above tolerance
@@ -194,7 +200,7 @@ def _segment_shape_interaction(W, n_motions, noise_std, rng, max_motions):
     if k <= 1:
         return np.zeros(n, dtype=np.int64)
     X = evecs[:, :k]
-    X = X / np.maximum(np.linalg.norm(X, axis=1, keepdims=True), 1e-12)
+    X = X / np.maximum(np.linalg.norm(X, axis=1, keepdims=True), RIDGE)     # rows of unit vectors: 1e-12 is zero
     return _kmeans(X, k, rng)
 
 

@@ -143,7 +143,7 @@ class VisionPipeline:
         pred = self._predict(c, u, fresh | cue_valid)
         gate = self.config.gate * np.minimum(1.0 + GATE_WIDENING * self.lost[c], GATE_CAP)
         pred_ = pred.astype(self.dtype)
-        dpred = np.sqrt(((p - pred_[:, None]) ** 2).sum(-1))
+        dpred = _distance(p, pred_[:, None])
         cand, group = self._local_group(p, ok, moving, dpred, pred_, gate.astype(self.dtype), fresh)
         # the group lies in the first R candidates (nearest first): the rigid check and estimates look there
         R = min(int(np.flatnonzero(group.any(0)).max(initial=0)) + 1, group.shape[1]) if group.any() else 1
@@ -232,7 +232,7 @@ class VisionPipeline:
         near = dmov[rows, j] < gate
         anchor = np.where(fresh[:, None], pred, p[rows, j])
         eligible = np.where(fresh[:, None], ok, moving)
-        d_anchor = np.where(eligible, np.sqrt(((p - anchor[:, None]) ** 2).sum(-1)), np.inf)
+        d_anchor = np.where(eligible, _distance(p, anchor[:, None]), np.inf)
         cand = np.argpartition(d_anchor, C - 1, axis=1)[:, :C] if C < K else np.broadcast_to(np.arange(K), (b, K))
         dc = np.take_along_axis(d_anchor, cand, 1)                             # (b, C)
         order = np.argsort(dc, axis=1, kind="stable")                          # nearest first
@@ -241,8 +241,7 @@ class VisionPipeline:
         inside = (dc < radius[:, None]) & (fresh | near)[:, None]
         # proximity components among the candidates
         pc = np.take_along_axis(p, cand[..., None], 1)
-        dx, dy = pc[:, :, None, 0] - pc[:, None, :, 0], pc[:, :, None, 1] - pc[:, None, :, 1]
-        d = np.sqrt(dx * dx + dy * dy)                                         # (b, C, C)
+        d = _distance(pc[:, :, None], pc[:, None])                            # (b, C, C)
         real = np.isfinite(dc)
         both = real[:, :, None] & real[:, None, :]
         dm = np.where(both & ~np.eye(C, dtype=bool), d, np.inf)
@@ -305,9 +304,19 @@ def track_geometry(pts, frames, m, dt):
     fl = pts[..., 2:2 + 2 * m].reshape(B, K, m, 2)
     ok = pts[..., -1] > 0.5
     fmask = np.arange(m)[None, :] >= (m - frames)[:, None]                   # (B, m)
-    before = np.cumsum(fl, 2)                                                # sum of flows 0..j
-    mid = p[:, :, None] - dt * (before[:, :, -1:] - before) - 0.5 * dt * fl  # minus flows j+1..m-1, half of j
+    mid = np.empty(fl.shape, fl.dtype)
+    back = p.copy()                                                          # walking back from the current pixel
+    for j in range(m - 1, -1, -1):                                           # over the m frames (m = 5)
+        half = (0.5 * dt) * fl[:, :, j]
+        mid[:, :, j] = back - half
+        back -= half + half
     return p, fl, ok, fmask, mid
+
+
+def _distance(a, b) -> np.ndarray:
+    """Image distance between pixels ``(..., 2)`` (written out: a sum over an axis of 2 is slow)."""
+    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def _inlier_share(inlier, ok) -> np.ndarray:
