@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from omniform_env.geometry.camera import (back_project_to_ground, desired_pixel, flow, ground_distance_to_image_radius,
-                                 image_radius_to_ground_distance, interaction_determinant, interaction_matrices,
+                                 image_radius_to_ground_distance, image_velocity_terms, interaction_determinant,
+                                 interaction_matrices,
                                  planar_flow, project, projection_depth)
 
 BATCHES = [(), (1,), (2, 3)]
@@ -167,3 +168,14 @@ def test_desired_pixel_and_radius_conversion():
     r = np.linspace(0.01, 0.95, 20)
     assert np.allclose(ground_distance_to_image_radius(image_radius_to_ground_distance(r, -2.0), -2.0), r)
 
+
+
+def test_image_velocity_terms_equal_the_matrix_products_of_eq_12():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-0.6, 0.6, (4, 5, 2))
+    u = rng.normal(size=(4, 5, 2))
+    d = rng.normal(size=(4, 5, 3))
+    H, G = interaction_matrices(p, -1.3)
+    Hu, Gd = image_velocity_terms(p, -1.3, u, d)
+    np.testing.assert_allclose(Hu, (H @ u[..., None])[..., 0], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(Gd, (G @ d[..., None])[..., 0], rtol=1e-13, atol=1e-15)

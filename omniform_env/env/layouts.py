@@ -97,11 +97,19 @@ def layout_table(layout, offset: int = 0, indent: str = "    ") -> str:
 
 
 def summary_vector(pixel, flow, own_motion, desired, leader_term, valid, last_command) -> np.ndarray:
-    """Assemble the summary layout ``(..., 15)`` float32 from its parts (each ``(..., k)``; ``valid (...)``)."""
+    """Assemble the summary layout ``(..., 15)`` float32 from its parts (each ``(..., k)``; ``valid (...)``).
+
+    Each part is written into its slice of one preallocated array (no concatenation).
+    """
     pixel = np.asarray(pixel)
-    desired = np.broadcast_to(desired, pixel.shape)
-    parts = {"pixel": pixel, "flow": flow, "own_motion": own_motion, "desired": desired,
-             "error": pixel - desired, "leader_term": leader_term,
-             "valid": np.asarray(valid, dtype=np.float64)[..., None], "last_command": last_command}
-    return np.concatenate([np.broadcast_to(parts[name], pixel.shape[:-1] + (size,))
-                           for name, size, _, _ in SUMMARY_LAYOUT], axis=-1).astype(np.float32)
+    out = np.empty(pixel.shape[:-1] + (SUMMARY_SIZE,), dtype=np.float32)
+    f = SUMMARY_FIELDS
+    out[..., f["pixel"]] = pixel
+    out[..., f["flow"]] = flow
+    out[..., f["own_motion"]] = own_motion
+    out[..., f["desired"]] = desired
+    np.subtract(pixel, desired, out=out[..., f["error"]], casting="unsafe")
+    out[..., f["leader_term"]] = leader_term
+    out[..., f["valid"].start] = valid
+    out[..., f["last_command"]] = last_command
+    return out

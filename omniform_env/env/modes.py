@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from ..geometry.camera import interaction_matrices
+from ..geometry.camera import image_velocity_terms
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
@@ -85,14 +85,12 @@ class OracleObservation(ObservationModel):
     def observe(self) -> np.ndarray:
         w = self.world
         p = w.followed_pixel()
-        H, G = interaction_matrices(p, w.z_ground)
         u_f = w.follower_inputs()
-        gd = (G @ w.external_input()[..., None])[..., 0]
-        flow = (H @ u_f[..., None])[..., 0] + gd
-        r = np.linalg.norm(p, axis=-1)
+        hu, gd = image_velocity_terms(p, w.z_ground, u_f, w.external_input())
+        r = np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2)
         sc = w.scenario
         valid = (r >= sc.r_min) & (r < sc.r_max)
-        return summary_vector(p, flow, u_f, w.desired, gd, valid, u_f)
+        return summary_vector(p, hu + gd, u_f, w.desired, gd, valid, u_f)
 
 
 OBSERVATION_MODES: dict[str, type[ObservationModel]] = {

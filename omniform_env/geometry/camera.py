@@ -21,6 +21,7 @@ __all__ = [
     "flow",
     "planar_flow",
     "interaction_matrices",
+    "image_velocity_terms",
     "interaction_determinant",
     "desired_pixel",
     "image_radius_to_ground_distance",
@@ -132,14 +133,40 @@ def interaction_matrices(pixels, z_ground) -> tuple[np.ndarray, np.ndarray]:
     """
     p = as_batch(pixels, 2, "pixels")
     x, y = p[..., 0], p[..., 1]
-    z = _image_z(p)
-    s = z / (np.asarray(z_ground, dtype=np.float64) * (1.0 + z))  # 1 / ((1 + z) lambda)
-    a = s * (1.0 + z - x * x)
-    b = -s * x * y
-    c = s * (1.0 + z - y * y)
+    a, b, c = _interaction_coefficients(p, z_ground)
     H = np.stack([np.stack([-a, y], -1), np.stack([-b, -x], -1)], -2)
     G = np.stack([np.stack([a, b, -y], -1), np.stack([b, c, x], -1)], -2)
     return H, G
+
+
+def _interaction_coefficients(p, z_ground):
+    """The entries a, b, c of eq. (12)'s H and G of pixels ``p (..., 2)`` (the one place their formula is written)."""
+    x, y = p[..., 0], p[..., 1]
+    z = _image_z(p)
+    s = z / (np.asarray(z_ground, dtype=np.float64) * (1.0 + z))  # 1 / ((1 + z) lambda)
+    return s * (1.0 + z - x * x), -s * x * y, s * (1.0 + z - y * y)
+
+
+def image_velocity_terms(pixels, z_ground, u_f, d_lf) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (12)'s two terms, ``H(p) u_f`` and ``G(p) d_lf``, without forming H and G.
+
+    ``pixels``: ``(..., 2)``; ``u_f``: ``(..., 2)`` = (v_f, omega_f); ``d_lf``:
+    ``(..., 3)`` = (F_lf, omega_l). Returns two ``(..., 2)`` arrays whose sum is
+    the image velocity p'. Written out per component: on a large batch this is
+    several times faster than the matrix products with :func:`interaction_matrices`.
+
+    >>> Hu, Gd = image_velocity_terms([0.5, 0.0], -1.0, [1.0, 0.0], [0.0, 0.0, 1.0])
+    >>> Hu.round(4).tolist(), Gd.round(4).tolist()
+    ([-0.225, 0.0], [0.0, 0.5])
+    """
+    p = as_batch(pixels, 2, "pixels")
+    u = as_batch(u_f, 2, "u_f")
+    d = as_batch(d_lf, 3, "d_lf")
+    x, y = p[..., 0], p[..., 1]
+    a, b, c = _interaction_coefficients(p, z_ground)
+    Hu = np.stack([-a * u[..., 0] + y * u[..., 1], -b * u[..., 0] - x * u[..., 1]], -1)
+    Gd = np.stack([a * d[..., 0] + b * d[..., 1] - y * d[..., 2], b * d[..., 0] + c * d[..., 1] + x * d[..., 2]], -1)
+    return Hu, Gd
 
 
 def interaction_determinant(pixels, z_ground) -> np.ndarray:
