@@ -14,9 +14,10 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "omniform_env"
 
 # docs/architecture.md: each layer may import itself and the layers before it
-LAYERS = ["numerics", "extras", "geometry", "sim", "vision", "perception", "env", "policies", "evaluation", "rl"]
-RANK = {"numerics": 0, "extras": 0, **{name: i for i, name in enumerate(LAYERS) if i >= 2}}
-TOP = len(LAYERS)               # omniform_env/__init__.py, cli.py, wrappers.py: the package's front door
+LAYERS = ["numerics", "extras", "checks", "geometry", "sim", "vision", "perception", "env", "policies", "evaluation",
+          "rl"]
+RANK = {"numerics": 0, "extras": 0, "checks": 0, **{name: i - 2 for i, name in enumerate(LAYERS) if i >= 3}}
+TOP = len(LAYERS)               # omniform_env/__init__.py, __main__.py, cli, wrappers.py: the package's front door
 
 
 def _module_name(path: Path) -> str:
@@ -56,7 +57,7 @@ def test_every_module_is_in_a_layer():
     for name in MODULES:
         parts = name.split(".")
         if len(parts) > 1 and parts[1] not in RANK:
-            assert parts[1] in ("cli", "wrappers"), f"{name} is in no layer of docs/architecture.md"
+            assert parts[1] in ("cli", "wrappers", "__main__"), f"{name} is in no layer of docs/architecture.md"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
@@ -96,8 +97,8 @@ def test_no_import_cycle():
 
 
 def test_docs_cite_tests_and_results_that_exist():
-    """docs/paper.md and docs/architecture.md give evidence by test name and by docs/ path: each must exist."""
-    for doc in ("paper.md", "architecture.md"):
+    """docs/paper.md, architecture.md and reliability.md give evidence by test name and by path: each must exist."""
+    for doc in ("paper.md", "architecture.md", "reliability.md"):
         text = (ROOT / "docs" / doc).read_text()
         cited = re.findall(r"tests/(test_\w+\.py)::(\w+)", text)
         assert cited or doc != "paper.md", "docs/paper.md cites no test"

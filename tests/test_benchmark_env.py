@@ -1,4 +1,7 @@
-"""baselines/benchmark_env.py: the side-by-side benchmark, run for real on a tiny budget (no timing thresholds)."""
+"""The side-by-side benchmark (omniform_env.cli.benchmark, baselines/benchmark_env.py), for real on a tiny budget.
+
+No timing thresholds: a benchmark reports figures.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +12,14 @@ import numpy as np
 import pytest
 
 from omniform_env import FormationBatch
+from omniform_env.cli import benchmark as bench
 
 from baseline_scripts import load_baseline
 
-bench = load_baseline("benchmark_env")
+
+def test_the_script_is_the_package_command():
+    script = load_baseline("benchmark_env")
+    assert script.main is bench.main and script.Budget is bench.Budget and script.cell_specs is bench.cell_specs
 TINY = bench.Budget(max_steps=3, max_seconds=5.0, warmup_steps=1, warmup_seconds=1.0)
 
 

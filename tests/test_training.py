@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 
 from omniform_env import FormationEnv  # noqa: E402
-from omniform_env.sim.scenario import ScenarioError  # noqa: E402
+from omniform_env.rl.config import ConfigError  # noqa: E402
 from omniform_env.rl.training import load_train_config
 from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint  # noqa: E402
 
@@ -36,9 +36,9 @@ def test_config_merges_default_scenario_and_overrides():
     cfg = load_train_config("random_leader", overrides={"ppo": {"learning_rate": 1e-4}, "seed": 9})
     assert cfg["ppo"]["learning_rate"] == 1e-4 and cfg["seed"] == 9
     assert cfg["ppo"]["n_epochs"] == 10  # from the default block
-    with pytest.raises(ScenarioError, match="ppo.lerning_rate"):
+    with pytest.raises(ConfigError, match="ppo.lerning_rate"):
         load_train_config("random_leader", overrides={"ppo": {"lerning_rate": 1e-4}})
-    with pytest.raises(ScenarioError, match="unknown key rewrd"):
+    with pytest.raises(ConfigError, match="unknown key rewrd"):
         load_train_config("random_leader", overrides={"scenario_overrides": {"rewrd": {}}})
 
 
@@ -112,5 +112,5 @@ def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
 
     expected = FeedbackLinearizationPolicy(env).act(obs) + 0.05 * plain.act(obs)
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-6)
-    with pytest.raises(ScenarioError, match="residual_scale"):
+    with pytest.raises(ConfigError, match="residual_scale"):
         load_train_config("random_leader", overrides={"residual_scale": 0})

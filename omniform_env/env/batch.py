@@ -13,12 +13,23 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from gymnasium import spaces
 
+from ..checks import check_integer, check_mask, check_real_array, check_seed, shown
 from ..sim.scenario import Scenario, load_scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
-from .modes import make_observation_model
+from .layouts import layout_table
+from .modes import OBSERVATION_MODES, make_observation_model
 
-__all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS"]
+__all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS", "ACTION_BOUND"]
+
+ACTION_BOUND = 1e3
+"""Without actuator limits, normalised actions are clipped to ``[-ACTION_BOUND, ACTION_BOUND]``.
+
+The paper's unsaturated controller asks for a few times the nominal range at most
+(the reference policy holds itself to the same bound); far larger finite actions
+(1e38 and up) would make poses, observations and rewards overflow to inf.
+"""
 
 INFO_KEYS = ("image_error", "world_error", "pose", "command", "time", "termination_reason")
 """The keys of a follower's info record (:meth:`FormationBatch.infos`), ground truth never observed."""
@@ -48,17 +59,42 @@ class TaskSpec:
             if obs_mode is not None or overrides:
                 raise ValueError("a TaskSpec is complete: pass obs_mode and overrides to TaskSpec.of, not beside it")
             return scenario
+        if obs_mode is not None and (not isinstance(obs_mode, str) or obs_mode not in OBSERVATION_MODES):
+            raise ValueError(f"unknown obs_mode {shown(obs_mode)} (available: {', '.join(OBSERVATION_MODES)}; "
+                             f"None: the scenario's)")
         sc = load_scenario(scenario, **overrides)
-        return cls(sc, obs_mode or sc.obs_mode)
+        return cls(sc, sc.obs_mode if obs_mode is None else obs_mode)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> TaskSpec:
         """The task of a training config: its ``scenario``, ``obs_mode`` and ``scenario_overrides`` keys."""
-        return cls.of(cfg["scenario"], cfg.get("obs_mode"), **(cfg.get("scenario_overrides") or {}))
+        if not isinstance(cfg, Mapping) or "scenario" not in cfg:
+            raise ValueError(f"a task config needs a 'scenario' key, got {shown(cfg)}")
+        overrides = cfg.get("scenario_overrides") or {}
+        if not isinstance(overrides, Mapping):
+            raise ValueError(f"scenario_overrides must be a mapping of scenario keys, got {shown(overrides)}")
+        return cls.of(cfg["scenario"], cfg.get("obs_mode"), **overrides)
 
     def batch(self, num_worlds: int = 1) -> FormationBatch:
         """A :class:`FormationBatch` of ``num_worlds`` worlds of this task."""
         return FormationBatch(self, num_worlds)
+
+
+STATE_ROBOT_LAYOUT = (
+    ("position", 2, "world position (X, Y) of the robot", "mirror heights"),
+    ("heading", 2, "(cos theta, sin theta) of its world heading", "-"),
+    ("input", 2, "(v, omega) it applied during the last step (0 after reset for followers)", "m/s, rad/s"),
+    ("alive", 1, "1 while it runs (leaders always), 0 once a follower has terminated", "-"),
+)
+"""Block of the global state per robot, robots in scenario order (leaders, then followers)."""
+STATE_ROBOT_SIZE = sum(size for _, size, _, _ in STATE_ROBOT_LAYOUT)
+STATE_TAIL_LAYOUT = (("progress", 1, "time / duration of the episode, 0 at reset, 1 at truncation", "-"),)
+"""Entries of the global state after the N robot blocks."""
+
+
+def state_size(num_robots: int) -> int:
+    """Size of the global state of ``num_robots`` robots: 7 per robot, then the episode's progress."""
+    return STATE_ROBOT_SIZE * num_robots + len(STATE_TAIL_LAYOUT)
 
 
 class FormationBatch:
@@ -68,7 +104,10 @@ class FormationBatch:
     is a batch of one; vectorised RL adapters use larger batches. Actions are
     normalised: ``command = action * (v_max, omega_max)``; with actuator limits the
     action is first clipped to [-1, 1], without them (the paper's unsaturated
-    controller) the Box is only the nominal range and larger actions are applied.
+    controller) the Box is only the nominal range and larger actions are applied,
+    up to :data:`ACTION_BOUND` in magnitude (clipped there, so that nothing a step
+    returns is ever infinite). Actions must be real numbers (not strings, None,
+    complex or booleans), finite for every live follower, of shape ``(W, F, 2)``.
 
     Reward of follower i per step (zero once it has terminated)::
 
@@ -84,6 +123,15 @@ class FormationBatch:
     termination penalty costs; the bounded, positive ``precision_bonus`` does not
     have that failure.
 
+    Seeding: every world has its own generator (:attr:`world_rngs`). ``reset(seed=s)``
+    seeds world ``i`` with ``s + i``, and every later reset of world ``i`` (a
+    masked reset, an autoreset) draws from that generator alone. So world ``i`` of
+    a batch seeded ``s`` runs the same episodes as a batch of one (a
+    :class:`FormationEnv`) seeded ``s + i``, whatever the batch size; vectorised
+    and one-at-a-time evaluation agree. (The observation modes draw from
+    :attr:`rng`: world 0's generator in a batch of one, a separate generator seeded
+    from ``s`` in larger batches.)
+
     Episodes: :attr:`running` ``(W,)`` is True from a world's reset until it
     truncates or all its followers have terminated; a view whose episode ends
     earlier (the centralised view: at the first termination) says so with
@@ -93,10 +141,19 @@ class FormationBatch:
 
     Infos: :meth:`infos` builds every front end's per-follower records
     (:data:`INFO_KEYS`); each view picks its keys and its format.
+
+    Global state (:meth:`state`, for a centralised critic): ``(W, 7 N + 1)``,
+    robot ``j`` (leaders first, then followers) at ``[7 j, 7 j + 7)``, then:
+
+{state_table}
     """
+
+    __doc__ = __doc__.replace("{state_table}", layout_table(STATE_ROBOT_LAYOUT) + "\n\n"
+                              + layout_table(STATE_TAIL_LAYOUT).replace("    0    ", "    7 N  "))
 
     def __init__(self, scenario: str | Scenario | dict | TaskSpec = "v_formation", num_worlds: int = 1,
                  obs_mode: str | None = None, **overrides: Any):
+        num_worlds = check_integer(num_worlds, "num_worlds", low=1)
         self.task = TaskSpec.of(scenario, obs_mode, **overrides)
         self.scenario = sc = self.task.scenario
         self.world = FormationWorld(sc, num_worlds)
@@ -105,30 +162,63 @@ class FormationBatch:
         self.num_worlds = self.world.num_worlds
         self.num_followers = self.world.num_followers
         self.action_scale = np.array([sc.v_max, sc.omega_max])
-        self.rng = np.random.default_rng()
+        self.action_bound = 1.0 if sc.actuator_limits else ACTION_BOUND
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.world.num_robots),), np.float32)
+        """The Box of one world's :meth:`state`."""
+        self.seed(None)
         self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
         self.running = np.zeros(self.num_worlds, dtype=bool)  # no episode before the first reset
 
+    # ------------------------------------------------------------------ seeding
+
     def seed(self, seed: int | None) -> None:
-        self.rng = np.random.default_rng(seed)
+        """Seed world ``i``'s generator with ``seed + i`` (fresh entropy for every world when None)."""
+        seed = check_seed(seed)
+        W = self.num_worlds
+        if seed is None:
+            self.world_rngs = [np.random.default_rng() for _ in range(W)]
+        else:
+            self.world_rngs = [np.random.default_rng(seed + i) for i in range(W)]
+        self.rng = self.world_rngs[0] if W == 1 else np.random.default_rng(None if seed is None else [W, seed])
+
+    def use_generator(self, rng: np.random.Generator) -> None:
+        """A batch of one draws from ``rng`` from now on (a Gymnasium view hands it its ``np_random``)."""
+        if self.num_worlds != 1 or not isinstance(rng, np.random.Generator):
+            raise ValueError("use_generator takes one numpy Generator, for a batch of one world")
+        self.world_rngs = [rng]
+        self.rng = rng
+
+    def reset_rngs(self, mask: np.ndarray | None = None) -> list[np.random.Generator]:
+        """The generators of the worlds ``mask`` selects (all when None), in world order."""
+        idx = range(self.num_worlds) if mask is None else np.flatnonzero(check_mask(mask, self.num_worlds))
+        return [self.world_rngs[i] for i in idx]
+
+    # ------------------------------------------------------------------ episodes
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> np.ndarray:
-        """Reset the worlds in ``mask`` (all when None); returns observations ``(W, F, D)``."""
+        """Reset the worlds in ``mask`` (a ``(W,)`` bool array; all when None); returns observations ``(W, F, D)``.
+
+        ``seed`` (None or an integer >= 0) reseeds every world first (world ``i``: ``seed + i``).
+        Both are checked before anything changes.
+        """
+        seed = check_seed(seed)
+        m = None if mask is None else check_mask(mask, self.num_worlds)
         if seed is not None:
             self.seed(seed)
-        self.world.reset(self.rng, mask)
-        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
-        self.last_action[m] = 0.0
-        self.running[m] = True
-        self.obs_model.reset(self.rng, mask)
+        self.world.reset(self.world_rngs, m)
+        sel = slice(None) if m is None else m
+        self.last_action[sel] = 0.0
+        self.running[sel] = True
+        self.obs_model.reset(self.rng, m)
         return self.obs_model.observe()
 
     def check_actions(self, actions) -> np.ndarray:
-        """Return ``actions`` as ``(W, F, 2)`` float64; NaN/inf or a wrong shape raise ``ValueError``."""
-        a = np.asarray(actions, dtype=np.float64)
+        """Return ``actions`` as ``(W, F, 2)`` float64; non-real, NaN/inf or a wrong shape raise ``ValueError``.
+
+        Entries of followers that have terminated are not checked (they are ignored).
+        """
         shape = (self.num_worlds, self.num_followers, 2)
-        if a.shape != shape:
-            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        a = check_real_array(actions, shape, "actions")
         bad = ~np.isfinite(a) & self.world.alive[..., None]
         if bad.any():
             w, f, _ = np.argwhere(bad)[0]
@@ -138,8 +228,7 @@ class FormationBatch:
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
         a = self.check_actions(actions)
-        if self.scenario.actuator_limits:
-            a = np.clip(a, -1.0, 1.0)
+        a = np.clip(a, -self.action_bound, self.action_bound)
         a = np.where(self.world.alive[..., None], a, 0.0)
         was_alive = self.world.alive.copy()
         self.last_action = a
@@ -156,6 +245,17 @@ class FormationBatch:
         truncated = self.world.step_count >= sc.num_steps
         self.running &= ~truncated & self.world.alive.any(axis=1)
         return obs, reward, ended, truncated
+
+    def state(self) -> np.ndarray:
+        """The global state of every world, ``(W, 7 N + 1)`` float32 (class docstring): ground truth."""
+        w = self.world
+        alive = np.concatenate([np.ones((self.num_worlds, w.num_leaders)), w.alive], axis=1)
+        th = w.poses[..., 2]
+        robots = np.concatenate([w.poses[..., :2], np.cos(th)[..., None], np.sin(th)[..., None], w.inputs,
+                                 alive[..., None]], axis=-1)
+        progress = (w.step_count / self.scenario.num_steps)[:, None]
+        return np.concatenate([robots.reshape(self.num_worlds, -1), progress], axis=1).astype(np.float32)
+
 
     def end_episode(self, mask: np.ndarray | None = None) -> None:
         """Mark the episodes of the worlds in ``mask`` (all when None) as finished."""

@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from ..checks import check_real_array, shown
 from ..sim.scenario import Scenario
 from ..sim.world import FormationWorld
 from .batch import TaskSpec
 from .layouts import SUMMARY_FIELDS, SUMMARY_LAYOUT, layout_table
 
-__all__ = ["FormationEnv"]
+__all__ = ["FormationEnv", "frames_per_second"]
+
+
+def frames_per_second(dt: float) -> float | int:
+    """``render_fps`` of a scenario stepping every ``dt`` seconds: one frame per step, in real time."""
+    fps = 1.0 / dt
+    return int(round(fps)) if abs(fps - round(fps)) < 1e-9 else fps
 
 
 class FormationEnv(ParallelEnv):
@@ -45,6 +52,13 @@ class FormationEnv(ParallelEnv):
     (the paper's unsaturated V-formation) larger actions are applied as scaled.
     NaN or infinite actions raise ``ValueError`` naming the follower; an action for
     an unknown agent name is an error, one for an already finished agent is ignored.
+    Without limits the applied action is clipped to +-:data:`~omniform_env.env.batch.ACTION_BOUND`.
+
+    **State** (:meth:`state`, :attr:`state_space`, for a centralised critic):
+    ``Box(-inf, inf, (7 N + 1,), float32)`` for N robots, ground truth by robot
+    (:class:`~omniform_env.env.batch.FormationBatch`): robot ``j`` (leaders first)
+    at ``[7 j, 7 j + 7)`` = X, Y, cos theta, sin theta, v, omega, alive; then the
+    episode's progress t / duration at ``7 N``.
 
     **Reward**: ``-||e|| - effort_weight * ||a||^2`` (shaping options ``reward.error_shape``,
     ``error_scale``, ``precision_bonus``: see :class:`FormationBatch`), minus ``termination_penalty``
@@ -64,6 +78,13 @@ class FormationEnv(ParallelEnv):
     :class:`~omniform_env.sim.scenario.Scenario` or a :class:`~omniform_env.env.batch.TaskSpec`),
     ``obs_mode``, ``render_mode`` (``"rgb_array"`` or ``"human"``) and scenario keys as
     overrides (``dt=0.1``, ``actuators={"limits": True}``); unknown keys raise an error.
+
+    **Rendering**: ``metadata["render_fps"]`` is ``1 / dt`` of the scenario (one frame
+    per step, real time).
+
+    **Seeding**: ``reset(seed=s)`` (None or an integer >= 0) seeds the world's own
+    generator; a batch seeded ``s`` runs this env's episodes in its world 0, and those
+    of an env seeded ``s + i`` in its world ``i``.
 
     **Version history**: v0: initial release.
     """
@@ -86,7 +107,9 @@ class FormationEnv(ParallelEnv):
         obs_space = self.batch.obs_model.space()
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
-        self.metadata = dict(self.metadata, name=f"omniform_env/{self.scenario.task_id}")
+        self.metadata = dict(self.metadata, name=f"omniform_env/{self.scenario.task_id}",
+                             render_fps=frames_per_second(self.scenario.dt))
+        self.state_space = self.batch.state_space
         self._renderer = None
         self._trail: list[np.ndarray] = []
 
@@ -105,6 +128,10 @@ class FormationEnv(ParallelEnv):
     def obs_mode(self) -> str:
         return self.batch.obs_mode
 
+    def state(self) -> np.ndarray:
+        """The global state ``(7 N + 1,)`` float32 (class docstring, **State**)."""
+        return self.batch.state()[0]
+
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs = self.batch.reset(seed=seed)[0]
         self.agents = list(self.possible_agents)
@@ -115,7 +142,9 @@ class FormationEnv(ParallelEnv):
 
     def step(self, actions: dict[str, Any]):
         self.batch.check_running()
-        unknown = sorted(set(actions) - set(self.possible_agents))
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict of agent name -> action, got {shown(actions)}")
+        unknown = [a for a in actions if a not in self._index]
         if unknown:
             raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
         missing = [a for a in self.agents if a not in actions]
@@ -123,11 +152,7 @@ class FormationEnv(ParallelEnv):
             raise ValueError(f"no action for live agent {missing[0]!r}")
         full = np.zeros((1, self.batch.num_followers, 2))
         for agent in self.agents:  # actions for already finished agents are ignored
-            action = actions[agent]
-            arr = np.asarray(action, dtype=np.float64)
-            if arr.shape != (2,):
-                raise ValueError(f"action of {agent} must have shape (2,), got {arr.shape}")
-            full[0, self._index[agent]] = arr
+            full[0, self._index[agent]] = check_real_array(actions[agent], (2,), f"action of {agent}")
         obs, reward, ended, truncated = self.batch.step(full)
         obs, reward, ended = obs[0], reward[0], ended[0]
         live = self.agents

@@ -5,8 +5,13 @@ Every task ``<Task>-v0`` of :data:`TASKS` is registered twice from the same list
 :class:`~omniform_env.env.parallel.FormationEnv`) and
 ``gymnasium.make("omniform_env/<Task>-v0", view="centralised" | "single_follower")``
 (:mod:`omniform_env.rl.views`; ``centralised`` by default, ``learner=i`` picks the
-learning follower of the ``single_follower`` view). The Gymnasium ids carry
-``max_episode_steps`` = the scenario's steps (the views truncate there themselves).
+learning follower of the ``single_follower`` view).
+
+An id fixes its scenario: ``scenario=`` is refused (use :func:`make` for another
+one); every other keyword is a scenario override or an argument of the view. The
+Gymnasium ids carry no ``max_episode_steps``: the views truncate at the loaded
+scenario's ``duration`` themselves, so ``gymnasium.make(id, duration=80.0)`` runs
+80 s (a fixed step count at registration would cut it at the shipped duration).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import pettingzoo
 from ..sim.scenario import Scenario, ScenarioError, load_scenario, scenario_files
 from .batch import TaskSpec
 
-__all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids"]
+__all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids", "registered_scenario", "registered_env"]
 
 NAMESPACE = "omniform_env"
 
@@ -36,17 +41,31 @@ def task_ids() -> list[str]:
     return [f"{NAMESPACE}/{tid}" for tid in TASKS]
 
 
+def registered_scenario(task_id: str, kwargs: dict[str, Any]) -> str:
+    """The scenario name of the registered ``task_id``; a ``scenario`` keyword beside it is an error."""
+    if "scenario" in kwargs:
+        raise ValueError(f"the registered id {NAMESPACE}/{task_id} runs scenario {TASKS[task_id]!r}; "
+                         f"scenario={kwargs['scenario']!r} cannot replace it (use omniform_env.make(scenario, ...))")
+    return TASKS[task_id]
+
+
+def registered_env(task_id: str, **kwargs: Any):
+    """Entry point of the PettingZoo ids: the :class:`~omniform_env.env.parallel.FormationEnv` of ``task_id``."""
+    from .parallel import FormationEnv
+
+    return FormationEnv(registered_scenario(task_id, kwargs), **kwargs)
+
+
 def register_all() -> None:
     """Register every task with ``pettingzoo.register`` and ``gymnasium.register`` (idempotent)."""
     registered = set(pettingzoo.parallel_registry.keys()) if hasattr(pettingzoo, "parallel_registry") else set()
-    for tid, name in TASKS.items():
+    for tid in TASKS:
         full = f"{NAMESPACE}/{tid}"
         if full not in registered:
-            pettingzoo.register("parallel", full, entry_point="omniform_env.env.parallel:FormationEnv",
-                                kwargs={"scenario": name})
+            pettingzoo.register("parallel", full, entry_point="omniform_env.env.registration:registered_env",
+                                kwargs={"task_id": tid})
         if full not in gymnasium.registry:
-            gymnasium.register(full, entry_point="omniform_env.rl.views:single_agent_env",
-                               kwargs={"scenario": name}, max_episode_steps=_SHIPPED[name].num_steps)
+            gymnasium.register(full, entry_point="omniform_env.rl.views:registered_view", kwargs={"task_id": tid})
 
 
 def make(scenario: str | Path | dict | Scenario | TaskSpec = "v_formation", **kwargs: Any):

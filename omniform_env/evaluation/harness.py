@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
+from ..checks import check_real, check_seed
 from ..env.parallel import FormationEnv
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.world import TERMINATION_REASONS
@@ -41,6 +42,11 @@ class EvalSettings:
     transient: float = 10.0  # [s] metrics "after the transient" use t >= transient
     settle_tol: float = 1e-2  # image-error level for the settling time
     success_tol: float = 5e-2  # success: never terminated and final image error below this
+
+    def __post_init__(self):
+        self.transient = check_real(self.transient, "transient [s]", low=0.0)
+        self.settle_tol = check_real(self.settle_tol, "settle_tol", low=0.0, low_open=True)
+        self.success_tol = check_real(self.success_tol, "success_tol", low=0.0, low_open=True)
 
 
 @dataclass
@@ -192,7 +198,9 @@ def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings
     ``results`` holds the per-episode metrics, their summary and the settings.
     """
     settings = settings or EvalSettings()
-    seeds = list(seeds)
+    seeds = [check_seed(s, "evaluation seed") for s in seeds]
+    if not seeds or None in seeds:
+        raise ValueError(f"evaluate needs at least one seed, each an integer >= 0, got {seeds!r}")
     iterator: Iterable[int] = seeds
     if progress:
         try:

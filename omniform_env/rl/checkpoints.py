@@ -21,10 +21,13 @@ from ..evaluation.harness import POLICIES
 from ..evaluation.harness import make_policy as make_named_policy
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
+from ..sim.scenario import read_yaml
+from .config import ConfigError, check_train_config
 from .vec_env import make_sb3_vec_env, residual_action
 
-__all__ = ["LinearSchedule", "SB3Policy", "Checkpoint", "save_checkpoint", "load_checkpoint", "checkpoint_policy",
-           "checkpoint_env", "make_policy"]
+__all__ = ["LinearSchedule", "SB3Policy", "RLlibPolicy", "Checkpoint", "save_checkpoint", "load_checkpoint",
+           "load_rllib_checkpoint", "load_any_checkpoint", "is_rllib_checkpoint", "checkpoint_policy",
+           "check_observation_size", "checkpoint_env", "make_policy", "RLLIB_MODULE_PATH"]
 
 
 class LinearSchedule:
@@ -96,52 +99,193 @@ def save_checkpoint(model, venv, cfg: dict, folder: Path, extra: dict | None = N
 
 @dataclass
 class Checkpoint:
-    """A loaded checkpoint: the PPO model, its ``VecNormalize`` (or None) and its config."""
+    """A loaded checkpoint: the model, its ``VecNormalize`` (or None), its config and its kind.
+
+    ``kind`` is ``"ppo"`` (stable-baselines3: ``model`` is the ``PPO``) or ``"rllib"``
+    (``model`` is the shared policy's RLlib ``RLModule``; no normaliser).
+    """
 
     model: Any
     normalizer: Any
     config: dict
     folder: Path
+    kind: str = "ppo"
+
+
+class RLlibPolicy:
+    """An RLlib ``RLModule`` (the shared policy of ``baselines/train_rllib.py``) as a harness policy.
+
+    :meth:`act` runs ``forward_inference`` on observations ``(..., D)`` and takes the
+    action distribution's deterministic action (its mean; a sample when
+    ``deterministic`` is False), clipped to the action box [-1, 1] as RLlib's
+    action unsquashing does for ``Box(-1, 1)``.
+    """
+
+    def __init__(self, module, deterministic: bool = True):
+        self.module = module
+        self.deterministic = deterministic
+
+    def act(self, obs) -> np.ndarray:
+        import torch
+
+        o = np.asarray(obs, dtype=np.float32)
+        flat = torch.as_tensor(o.reshape(-1, o.shape[-1]))
+        with torch.no_grad():
+            out = self.module.forward_inference({"obs": flat})
+        dist = self.module.get_inference_action_dist_cls().from_logits(out["action_dist_inputs"])
+        if self.deterministic:
+            dist = dist.to_deterministic()
+        actions = np.asarray(dist.sample().detach().cpu().numpy(), dtype=np.float32)
+        return np.clip(actions, -1.0, 1.0).reshape(o.shape[:-1] + (-1,))
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        agents = list(observations)
+        actions = self.act(np.stack([observations[a] for a in agents]))
+        return {a: actions[i] for i, a in enumerate(agents)}
+
+
+RLLIB_MODULE_PATH = ("learner_group", "learner", "rl_module")
+"""Where an RLlib (new API stack) algorithm checkpoint keeps its RLModules, one folder per policy id."""
+
+
+def is_rllib_checkpoint(folder: str | Path) -> bool:
+    """Whether ``folder`` is a run of ``baselines/train_rllib.py`` (its config says ``framework: rllib``)
+    or an RLlib algorithm checkpoint itself."""
+    folder = Path(folder)
+    if (folder / Path(*RLLIB_MODULE_PATH)).is_dir():
+        return True
+    if not (folder / "config.yaml").is_file() or (folder / "model.zip").is_file():
+        return False
+    try:
+        cfg = read_yaml(folder / "config.yaml", ConfigError)
+    except ConfigError:
+        return False
+    return isinstance(cfg, dict) and cfg.get("framework") == "rllib"
+
+
+def load_rllib_checkpoint(folder: str | Path) -> Checkpoint:
+    """Load the shared policy of a ``baselines/train_rllib.py`` run (extra ``rllib``, ray in its own environment).
+
+    ``folder`` is the run's ``--out`` (its ``config.yaml`` names the checkpoint
+    folder and the policy id) or the checkpoint folder inside it.
+    """
+    folder = Path(folder)
+    run_dir = folder if (folder / "config.yaml").is_file() else folder.parent
+    if not (run_dir / "config.yaml").is_file():
+        raise ConfigError(f"no config.yaml beside the RLlib checkpoint {folder} (train_rllib.py writes it)")
+    cfg = read_yaml(run_dir / "config.yaml", ConfigError)
+    if not isinstance(cfg, dict) or "scenario" not in cfg:
+        raise ConfigError(f"{run_dir / 'config.yaml'}: an RLlib run config needs a 'scenario' key")
+    checkpoint = folder if (folder / Path(*RLLIB_MODULE_PATH)).is_dir() else run_dir / cfg.get("checkpoint", "checkpoint")
+    module_dir = checkpoint / Path(*RLLIB_MODULE_PATH) / str(cfg.get("policy_id", "shared"))
+    if not module_dir.is_dir():
+        raise FileNotFoundError(f"no RLModule of policy {cfg.get('policy_id', 'shared')!r} in {checkpoint} "
+                                f"(expected {module_dir})")
+    require("ray.rllib", "rllib")
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    try:
+        module = RLModule.from_checkpoint(str(module_dir))
+    except Exception as exc:  # ray raises its own kinds on a bad or incompatible checkpoint
+        raise ConfigError(f"{module_dir} is not a loadable RLlib RLModule: {type(exc).__name__}: {exc}") from None
+    return Checkpoint(module, None, cfg, checkpoint, kind="rllib")
+
+
+def load_any_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
+    """A PPO checkpoint (:func:`load_checkpoint`) or an RLlib one (:func:`load_rllib_checkpoint`), by its files."""
+    if is_rllib_checkpoint(folder):
+        return load_rllib_checkpoint(folder)
+    return load_checkpoint(folder, device)
 
 
 def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
     """Load a checkpoint folder written by :func:`save_checkpoint` (or by :func:`train`: its ``final/``).
 
     ``folder`` may be a training run's output folder; its ``final`` checkpoint is used.
+    Refused with :class:`~omniform_env.rl.config.ConfigError` naming the file: a missing
+    or corrupt ``model.zip`` or ``config.yaml``, a config without ``scenario`` or with a
+    bad key, a corrupt ``vecnormalize.pkl``, and a config that normalised observations
+    (``normalize.obs: true``) without its ``vecnormalize.pkl`` (the policy would see
+    raw observations it was never trained on).
     """
     require("stable_baselines3", "train")
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"checkpoint folder not found: {folder}")
     if not (folder / "model.zip").is_file() and (folder / "final" / "model.zip").is_file():
         folder = folder / "final"
     if not (folder / "model.zip").is_file():
-        raise FileNotFoundError(f"no model.zip in {folder}")
-    cfg = yaml.safe_load((folder / "config.yaml").read_text())
+        raise FileNotFoundError(f"no model.zip in {folder} (a checkpoint folder holds model.zip and config.yaml)")
+    if not (folder / "config.yaml").is_file():
+        raise ConfigError(f"no config.yaml in {folder}: a checkpoint needs the config it was trained with")
+    cfg = read_yaml(folder / "config.yaml", ConfigError)
+    try:
+        check_train_config(cfg, checkpoint=True)
+    except ConfigError as exc:
+        raise ConfigError(f"{folder / 'config.yaml'}: {exc}") from None
+    normalized_obs = bool((cfg.get("normalize") or {}).get("obs"))
+    if normalized_obs and not (folder / "vecnormalize.pkl").is_file():
+        raise ConfigError(f"{folder} has no vecnormalize.pkl, but its config.yaml says normalize.obs: true: "
+                          f"the policy expects normalised observations (copy vecnormalize.pkl beside model.zip)")
     # the learning-rate schedule is rebuilt from the config rather than unpickled, so a checkpoint
     # does not depend on the module path its schedule class had when it was saved
-    lr = float(cfg.get("ppo", {}).get("learning_rate", 3e-4))
+    lr = float((cfg.get("ppo") or {}).get("learning_rate", 3e-4))
     schedule = LinearSchedule(lr, float(cfg["lr_final"])) if cfg.get("lr_final") is not None else LinearSchedule(lr, lr)
-    model = PPO.load(folder / "model.zip", device=device,
-                     custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+    try:
+        model = PPO.load(folder / "model.zip", device=device,
+                         custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+    except Exception as exc:  # zipfile, pickle, torch and SB3 each raise their own kinds on a bad file
+        raise ConfigError(f"{folder / 'model.zip'} is not a loadable stable-baselines3 PPO model: "
+                          f"{type(exc).__name__}: {exc}") from None
     normalizer = None
     if (folder / "vecnormalize.pkl").is_file():
         dummy = make_sb3_vec_env(TaskSpec.from_config(cfg), 1)
-        normalizer = VecNormalize.load(str(folder / "vecnormalize.pkl"), dummy)
+        try:
+            normalizer = VecNormalize.load(str(folder / "vecnormalize.pkl"), dummy)
+        except Exception as exc:  # pickle raises many kinds on a corrupt file
+            raise ConfigError(f"{folder / 'vecnormalize.pkl'} is not a VecNormalize save: "
+                              f"{type(exc).__name__}: {exc}") from None
         normalizer.training = False
         normalizer.norm_reward = False
-    return Checkpoint(model, normalizer, cfg, folder)
+    ck = Checkpoint(model, normalizer, cfg, folder)
+    check_observation_size(ck, TaskSpec.from_config(cfg).batch(1).obs_model.space().shape[0], "its own config")
+    return ck
 
 
-def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True, env=None) -> SB3Policy:
-    """A harness policy (dict of observations -> dict of actions) from a checkpoint.
+def check_observation_size(ck: Checkpoint, size: int, where: str) -> None:
+    """Refuse to run checkpoint ``ck`` on observations of ``size`` entries if it was trained on another size."""
+    trained = ck.model.observation_space.shape
+    mode = ck.config.get("obs_mode") or TaskSpec.from_config(ck.config).obs_mode
+    where_cfg = "" if ck.kind == "ppo" else " (RLlib)"
+    if trained != (size,):
+        raise ConfigError(f"checkpoint {ck.folder}{where_cfg} was trained on obs_mode {mode!r} observations of shape {trained}, "
+                          f"but {where} gives shape ({size},): evaluate it with --obs-mode {mode} "
+                          f"(or the same sensor settings)")
+    norm = ck.normalizer
+    if norm is not None and getattr(norm, "obs_rms", None) is not None and norm.obs_rms.mean.shape != (size,):
+        raise ConfigError(f"{ck.folder / 'vecnormalize.pkl'} normalises observations of shape "
+                          f"{norm.obs_rms.mean.shape}, but {where} gives shape ({size},)")
+
+
+def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True, env=None):
+    """A harness policy (dict of observations -> dict of actions) from a PPO or RLlib checkpoint.
 
     A residual checkpoint (config ``residual_scale``) adds its learned action to
     eq. (13)'s, taken with the gains and actuator scale of ``env`` (the environment
-    it will run in; default: the checkpoint's training scenario).
+    it will run in; default: the checkpoint's training scenario). With ``env`` the
+    observation size is checked first (:func:`check_observation_size`).
     """
-    ck = folder if isinstance(folder, Checkpoint) else load_checkpoint(folder)
+    ck = folder if isinstance(folder, Checkpoint) else load_any_checkpoint(folder)
+    if env is not None:  # a FormationEnv, or a FormationBatch
+        space = env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
+        check_observation_size(ck, space.shape[0], f"the environment ({env.scenario.name}, obs_mode {env.obs_mode!r})")
+    if ck.kind == "rllib":
+        return RLlibPolicy(ck.model, deterministic=deterministic)
     reference = None
     if ck.config.get("residual_scale") is not None:
         reference = FeedbackLinearizationPolicy(env if env is not None else checkpoint_env(ck.config))
@@ -155,7 +299,7 @@ def checkpoint_env(cfg: dict) -> FormationEnv:
 
 
 def make_policy(name: str, env: FormationEnv) -> Callable:
-    """A named harness policy (``reference``, ``zero``, ``random``) or a checkpoint folder's policy, for ``env``."""
+    """A named harness policy (``reference``, ``zero``, ``random``) or a checkpoint folder's (PPO or RLlib), for ``env``."""
     if name in POLICIES or not Path(name).is_dir():
         try:
             return make_named_policy(name, env)

@@ -9,6 +9,7 @@ from typing import Any
 
 from pettingzoo.utils import BaseParallelWrapper
 
+from ..checks import check_integer, check_seed
 from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..extras import require
@@ -56,6 +57,7 @@ def supersuit_vec_env(scenario: str | Scenario | dict | TaskSpec = "random_leade
     ``PPO(..., seed=s)`` raises ``AttributeError``): it seeds the next reset, copy
     ``i`` with ``s + i``.
     """
+    num_copies = check_integer(num_copies, "num_copies", low=1)
     require("supersuit", "supersuit")
     require("stable_baselines3", "train")
     import supersuit as ss
@@ -63,7 +65,7 @@ def supersuit_vec_env(scenario: str | Scenario | dict | TaskSpec = "random_leade
 
     class SeededSB3VecEnvWrapper(SB3VecEnvWrapper):
         def seed(self, seed=None):
-            self._next_seed = seed
+            self._next_seed = check_seed(seed)
             return [seed] * self.num_envs
 
         def reset(self, seed=None, options=None):

@@ -2,8 +2,8 @@
 
 Library functions behind ``baselines/train_ppo.py`` and ``baselines/compare.py``:
 
-* :func:`load_train_config`: ``configs/ppo.yaml`` (``default`` merged with the
-  scenario's block) plus overrides, validated key by key.
+* :func:`load_train_config` (:mod:`.config`): ``configs/ppo.yaml`` (``default``
+  merged with the scenario's block) plus overrides, validated key by key.
 * :func:`train`: builds the :class:`~omniform_env.rl.vec_env.SB3VecEnv` (optionally
   under ``VecNormalize``), runs PPO with a progress bar and periodic evaluation
   against the reference policy, and writes checkpoints.
@@ -22,82 +22,25 @@ from typing import Callable
 
 import yaml
 
+from ..env.batch import TaskSpec
 from ..evaluation.harness import EvalSettings, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
-from ..env.batch import TaskSpec
-from ..sim.scenario import CONFIG_DIR, ScenarioError, merge_overrides
 from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, save_checkpoint
+from .config import PPO_CONFIG, ConfigError, check_train_config, load_train_config
 from .vec_env import make_sb3_vec_env
 
 __all__ = [
     "PPO_CONFIG",
+    "ConfigError",
     "load_train_config",
+    "check_train_config",
     "make_training_env",
     "build_model",
     "PeriodicEvaluation",
     "train",
 ]
-
-PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
-
-_KEYS = {
-    "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
-    "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale",
-}
-_SUB_KEYS = {
-    "normalize": {"obs", "reward", "clip_obs"},
-    "policy": {"net_arch", "activation", "log_std_init", "ortho_init"},
-    "ppo": {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
-            "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "normalize_advantage", "use_sde"},
-    "eval": {"freq", "seeds", "seed_start", "transient"},
-}
-_ACTIVATIONS = ("tanh", "relu", "elu")
-
-
-def _check_config(cfg: dict) -> dict:
-    unknown = sorted(set(cfg) - _KEYS)
-    if unknown:
-        raise ScenarioError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(_KEYS))})")
-    for block, allowed in _SUB_KEYS.items():
-        value = cfg.get(block, {})
-        if not isinstance(value, dict):
-            raise ScenarioError(f"{block} must be a mapping, got {value!r}")
-        bad = sorted(set(value) - allowed)
-        if bad:
-            raise ScenarioError(f"unknown key {block}.{bad[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
-    for key in ("num_worlds", "total_timesteps"):
-        if not isinstance(cfg.get(key), int) or isinstance(cfg.get(key), bool) or cfg[key] < 1:
-            raise ScenarioError(f"{key} must be a positive integer, got {cfg.get(key)!r}")
-    rs = cfg.get("residual_scale")
-    if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (int, float)) or not 0 < rs < math.inf):
-        raise ScenarioError(f"residual_scale must be a positive number or null, got {rs!r}")
-    if cfg.get("policy", {}).get("activation", "tanh") not in _ACTIVATIONS:
-        raise ScenarioError(f"policy.activation must be one of {', '.join(_ACTIVATIONS)}, "
-                            f"got {cfg['policy']['activation']!r}")
-    # the scenario with its overrides must load (unknown scenario keys are named there)
-    TaskSpec.from_config(cfg)
-    return cfg
-
-
-def load_train_config(scenario: str = "random_leader", path: str | Path | None = None,
-                      overrides: dict | None = None) -> dict:
-    """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
-
-    ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
-    unknown keys raise :class:`~omniform_env.sim.scenario.ScenarioError` naming them.
-    """
-    path = Path(path) if path is not None else PPO_CONFIG
-    data = yaml.safe_load(path.read_text()) or {}
-    if "default" not in data:
-        raise ScenarioError(f"{path}: needs a 'default' block")
-    cfg = merge_overrides(data["default"], data.get(scenario) or {})
-    cfg = merge_overrides(cfg, overrides or {})
-    cfg["scenario"] = scenario
-    return _check_config(cfg)
-
 
 def make_training_env(cfg: dict, num_worlds: int | None = None):
     """The :class:`~omniform_env.rl.vec_env.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
@@ -128,8 +71,12 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     if cfg.get("lr_final") is not None:  # linear decay over total_timesteps, for a precise final policy
         lr0, lr1 = float(ppo.get("learning_rate", 3e-4)), float(cfg["lr_final"])
         ppo["learning_rate"] = LinearSchedule(lr0, lr1)
-    return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"), verbose=0,
-               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
+    ppo.setdefault("verbose", 0)
+    try:
+        return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"),
+                   policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
+    except AssertionError as exc:  # SB3 checks some values (n_steps * worlds vs batch_size, ...) by assert
+        raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
 
 
 def _score(results: dict) -> dict:

@@ -23,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
+from ..checks import check_real, check_real_array, check_seed
 from ..env.batch import FormationBatch, TaskSpec
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
@@ -82,8 +83,8 @@ class _SB3VecEnvBody:
     def __init__(self, scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
                  num_worlds: int = 8, obs_mode: str | None = None, residual_scale: float | None = None,
                  **overrides: Any):
-        if residual_scale is not None and not (np.isfinite(residual_scale) and residual_scale > 0):
-            raise ValueError(f"residual_scale must be a positive number or None, got {residual_scale!r}")
+        if residual_scale is not None:
+            residual_scale = check_real(residual_scale, "residual_scale (None or a number)", low=0.0, low_open=True)
         if isinstance(scenario, FormationBatch):
             if overrides or obs_mode is not None:
                 raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
@@ -107,7 +108,7 @@ class _SB3VecEnvBody:
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seed the next :meth:`reset` (SB3 calls this from ``PPO(seed=...)``)."""
-        self._pending_seed = None if seed is None else int(seed)
+        self._pending_seed = check_seed(seed)
         return [self._pending_seed] * self.num_envs
 
     def reset(self, seed: int | None = None) -> np.ndarray:
@@ -122,7 +123,8 @@ class _SB3VecEnvBody:
         return self._flat(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_worlds, self.num_followers, 2)
+        a = check_real_array(actions, (self.num_envs, 2), "actions (one row per slot)")
+        self._actions = a.reshape(self.num_worlds, self.num_followers, 2)
         if self.reference is not None:
             self._actions = residual_action(self.reference, self._obs, self._actions, self.residual_scale)
 

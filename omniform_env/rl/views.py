@@ -16,11 +16,14 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from ..checks import check_integer, check_real_array, check_seed
 from ..env.batch import TaskSpec
+from ..env.parallel import frames_per_second
+from ..env.registration import registered_scenario
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
 
-__all__ = ["CentralisedFormationEnv", "SingleFollowerEnv", "single_agent_env", "VIEWS"]
+__all__ = ["CentralisedFormationEnv", "SingleFollowerEnv", "single_agent_env", "registered_view", "VIEWS"]
 
 
 class _SingleAgentView(gymnasium.Env):
@@ -37,6 +40,7 @@ class _SingleAgentView(gymnasium.Env):
         self.scenario = self.batch.scenario
         self.render_mode = None
         self.num_followers = self.batch.num_followers
+        self.metadata = dict(self.metadata, render_fps=frames_per_second(self.scenario.dt))
 
     def _info(self) -> dict[str, Any]:
         """The batch's records of the followers (:meth:`~omniform_env.env.batch.FormationBatch.infos`) as one dict of ``(F,)`` arrays."""
@@ -47,10 +51,14 @@ class _SingleAgentView(gymnasium.Env):
                 "termination_reasons": [r["termination_reason"] for r in records]}
 
     def _reset_batch(self, seed):
+        check_seed(seed)
         super().reset(seed=seed)
         # the batch draws from the env's own generator, seeded by gymnasium.Env.reset
-        self.batch.rng = self.np_random
+        self.batch.use_generator(self.np_random)
         return self.batch.reset()[0]
+
+    def _action(self, action, shape: tuple[int, ...]) -> np.ndarray:
+        return check_real_array(action, shape, "action")
 
     def _step_batch(self, actions: np.ndarray, terminated: Callable[[np.ndarray], bool]):
         """Step the batch with ``actions`` ``(F, 2)``; the episode ends where ``terminated(ended (F,))``."""
@@ -85,7 +93,7 @@ class CentralisedFormationEnv(_SingleAgentView):
 
     def step(self, action):
         self.batch.check_running()
-        a = np.asarray(action, dtype=np.float64).reshape(self.num_followers, 2)
+        a = self._action(action, self.action_space.shape).reshape(self.num_followers, 2)
         obs, reward, terminated, truncated = self._step_batch(a, np.any)
         return obs.reshape(-1).astype(np.float32), float(reward.sum()), terminated, truncated, self._info()
 
@@ -101,9 +109,7 @@ class SingleFollowerEnv(_SingleAgentView):
 
     def __init__(self, scenario="random_leader", *, learner: int = 0, **kwargs):
         super().__init__(scenario, **kwargs)
-        if not 0 <= int(learner) < self.num_followers:
-            raise ValueError(f"learner must be in [0, {self.num_followers}), got {learner!r}")
-        self.learner = int(learner)
+        self.learner = check_integer(learner, "learner", low=0, high=self.num_followers - 1)
         self.reference = FeedbackLinearizationPolicy(self.batch)
         self.observation_space = self.batch.obs_model.space()
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -115,7 +121,7 @@ class SingleFollowerEnv(_SingleAgentView):
     def step(self, action):
         self.batch.check_running()
         a = self.reference.act(self._obs).astype(np.float64)
-        a[self.learner] = np.asarray(action, dtype=np.float64).reshape(2)
+        a[self.learner] = self._action(action, (2,))
         self._obs, reward, terminated, truncated = self._step_batch(a, lambda ended: ended[self.learner])
         return self._obs[self.learner].copy(), float(reward[self.learner]), terminated, truncated, self._info()
 
@@ -126,6 +132,11 @@ VIEWS = {"centralised": CentralisedFormationEnv, "single_follower": SingleFollow
 def single_agent_env(scenario: str | Scenario | dict | TaskSpec = "random_leader", view: str = "centralised",
                      **kwargs: Any) -> gymnasium.Env:
     """Entry point of the Gymnasium ids: ``view`` is ``"centralised"`` or ``"single_follower"``."""
-    if view not in VIEWS:
+    if not isinstance(view, str) or view not in VIEWS:
         raise ValueError(f"unknown view {view!r} (available: {', '.join(VIEWS)})")
     return VIEWS[view](scenario, **kwargs)
+
+
+def registered_view(task_id: str, **kwargs: Any) -> gymnasium.Env:
+    """Entry point of the Gymnasium ids (:mod:`omniform_env.env.registration`): the view of ``task_id``'s scenario."""
+    return single_agent_env(registered_scenario(task_id, kwargs), **kwargs)

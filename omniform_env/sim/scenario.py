@@ -29,6 +29,10 @@ __all__ = [
     "scenario_files",
     "load_scenario",
     "merge_overrides",
+    "read_yaml",
+    "MAX_MAGNITUDE",
+    "MAX_STEPS",
+    "MAX_SUBSTEPS",
 ]
 
 def _config_dir() -> Path:
@@ -47,6 +51,53 @@ class ScenarioError(ValueError):
     """A scenario file or override is invalid; the message names the key."""
 
 
+MAX_MAGNITUDE = 1e9
+"""Largest magnitude of any number in a scenario: beyond it products of poses, speeds and times overflow."""
+MAX_STEPS = 1_000_000
+"""Most steps (``duration / dt``) an episode may have: the harness records every step of an episode."""
+MAX_SUBSTEPS = 1000
+"""Most integration substeps per step (each is a Python-level pass over every world)."""
+MIN_ERROR_SCALE = 1e-12
+"""Smallest ``reward.error_scale``: below it ``|e| / error_scale`` overflows for image errors of order 1."""
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping with a repeated key (plain YAML keeps the last one)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if isinstance(key, (str, int, float)):  # other keys are left to the parser to refuse
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (each key may appear once)", key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def read_yaml(path: str | Path, error: type[Exception] = None):
+    """Parse the YAML file ``path`` strictly: UTF-8 text, no repeated keys.
+
+    A missing file, non-UTF-8 bytes or invalid YAML raise ``error`` (default
+    :class:`ScenarioError`) naming the file.
+    """
+    error = error or ScenarioError
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise error(f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise error(f"{path} is a folder, not a YAML file") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start}: {exc.object[exc.start:exc.start + 1]!r})") from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {exc}") from None
+
+
 # ----------------------------------------------------------------------------- value checks
 
 
@@ -56,6 +107,8 @@ def _number(value, where: str, *, low=None, high=None, low_open=False, high_open
     x = float(value)
     if not math.isfinite(x):
         raise ScenarioError(f"{where} must be finite, got {value!r}")
+    if abs(x) > MAX_MAGNITUDE:
+        raise ScenarioError(f"{where} must be at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}")
     if low is not None and (x < low or (low_open and x == low)):
         raise ScenarioError(f"{where} must be {'>' if low_open else '>='} {low}, got {value!r}")
     if high is not None and (x > high or (high_open and x == high)):
@@ -63,11 +116,13 @@ def _number(value, where: str, *, low=None, high=None, low_open=False, high_open
     return x
 
 
-def _integer(value, where: str, *, low=None) -> int:
+def _integer(value, where: str, *, low=None, high=None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ScenarioError(f"{where} must be an integer, got {value!r}")
     if low is not None and value < low:
         raise ScenarioError(f"{where} must be >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ScenarioError(f"{where} must be <= {high}, got {value!r}")
     return int(value)
 
 
@@ -222,7 +277,7 @@ def _parse_leader(i: int, spec) -> Leader:
     return Leader(name=f"leader_{i}", pose=pose, schedule=tuple(segs))
 
 
-def _parse_follower(i: int, spec, r_max: float) -> Follower:
+def _parse_follower(i: int, spec, r_min: float, r_max: float) -> Follower:
     where = f"followers[{i}]"
     spec = _mapping(spec, where, {"follows", "r_d", "alpha_d", "alpha_d_deg", "init"},
                     {"follows", "r_d"})
@@ -230,7 +285,8 @@ def _parse_follower(i: int, spec, r_max: float) -> Follower:
         raise ScenarioError(f"{where} needs exactly one of alpha_d (radians) or alpha_d_deg")
     alpha = (_number(spec["alpha_d"], f"{where}.alpha_d") if "alpha_d" in spec
              else math.radians(_number(spec["alpha_d_deg"], f"{where}.alpha_d_deg")))
-    r_d = _number(spec["r_d"], f"{where}.r_d", low=0.0, high=r_max, low_open=True, high_open=True)
+    # inside the sensor's annulus r_min < r_d < r_max: elsewhere the follower would end lost on step 1
+    r_d = _number(spec["r_d"], f"{where}.r_d", low=r_min, high=r_max, low_open=True, high_open=True)
     if abs(r_d * math.cos(alpha)) < 1e-3:
         raise ScenarioError(f"{where}: desired pixel has x = r_d cos(alpha_d) ~ 0, where H is singular")
     init = _mapping(spec.get("init", {}), f"{where}.init", {"slot_of", "offset"})
@@ -273,8 +329,11 @@ def _parse_timing(data: dict) -> dict[str, Any]:
     duration = _number(data["duration"], "duration", low=dt)
     if abs(duration / dt - round(duration / dt)) > 1e-6:
         raise ScenarioError(f"duration must be a whole number of steps dt, got {duration} / {dt}")
+    if round(duration / dt) > MAX_STEPS:
+        raise ScenarioError(f"duration must be at most {MAX_STEPS} steps of dt, got {duration} / {dt} "
+                            f"= {round(duration / dt)} steps")
     return {"dt": dt, "duration": duration,
-            "substeps": _integer(data.get("substeps", DEFAULTS["substeps"]), "substeps", low=1)}
+            "substeps": _integer(data.get("substeps", DEFAULTS["substeps"]), "substeps", low=1, high=MAX_SUBSTEPS)}
 
 
 def _parse_camera(data: dict) -> dict[str, float]:
@@ -288,13 +347,13 @@ def _parse_camera(data: dict) -> dict[str, float]:
             "r_max": r_max}
 
 
-def _parse_robots(data: dict, r_max: float) -> dict[str, tuple]:
-    """Leaders and followers, the formation graph checked (followers' r_d below ``r_max``)."""
+def _parse_robots(data: dict, r_min: float, r_max: float) -> dict[str, tuple]:
+    """Leaders and followers, the formation graph checked (followers' r_d in the annulus ``(r_min, r_max)``)."""
     for key in ("leaders", "followers"):
         if not isinstance(data[key], list) or not data[key]:
             raise ScenarioError(f"{key} must be a non-empty list")
     leaders = tuple(_parse_leader(i, s) for i, s in enumerate(data["leaders"]))
-    followers = tuple(_parse_follower(i, s, r_max) for i, s in enumerate(data["followers"]))
+    followers = tuple(_parse_follower(i, s, r_min, r_max) for i, s in enumerate(data["followers"]))
     _check_graph(leaders, followers)
     return {"leaders": leaders, "followers": followers}
 
@@ -339,7 +398,7 @@ def _parse_reward(data: dict) -> dict[str, Any]:
     out = {key: _number(rew.get(key, DEFAULTS[key]), f"reward.{key}", low=0.0)
            for key in ("effort_weight", "termination_penalty", "precision_bonus")}
     out["error_scale"] = _number(rew.get("error_scale", DEFAULTS["error_scale"]), "reward.error_scale",
-                                 low=0.0, low_open=True)
+                                 low=MIN_ERROR_SCALE)
     return dict(out, error_shape=error_shape)
 
 
@@ -358,7 +417,7 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     """
     data = _mapping(data, "", _TOP_KEYS, _REQUIRED)
     camera = _parse_camera(data)
-    robots = _parse_robots(data, camera["r_max"])
+    robots = _parse_robots(data, camera["r_min"], camera["r_max"])
     blocks = {**camera, **robots, "random_schedule": _parse_random_schedule(data, robots["leaders"]),
               **_parse_init_noise(data), **_parse_control(data), **_parse_reward(data), **_parse_termination(data)}
     sensor = data.get("sensor", {})
@@ -417,10 +476,9 @@ def load_scenario(scenario: str | Path | dict | Scenario, **overrides: Any) -> S
             raise ScenarioError(f"scenario file not found: {text}")
     else:
         raise ScenarioError(f"unknown scenario {text!r} (shipped: {', '.join(files)}; or a .yaml path)")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
+    data = read_yaml(path)
+    if data is not None and not isinstance(data, dict):
+        raise ScenarioError(f"{path.name}: a scenario file must be a mapping of keys, got {type(data).__name__}")
     try:
         return parse_scenario(merge_overrides(data or {}, overrides), str(path))
     except ScenarioError as exc:

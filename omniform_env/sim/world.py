@@ -8,8 +8,11 @@ followers. No Python loop over worlds, robots or points runs on the step path.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from ..checks import check_integer
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from .scenario import Scenario
@@ -39,10 +42,8 @@ class FormationWorld:
     """
 
     def __init__(self, scenario: Scenario, num_worlds: int = 1):
-        if int(num_worlds) < 1:
-            raise ValueError(f"num_worlds must be >= 1, got {num_worlds!r}")
         self.scenario = sc = scenario
-        self.num_worlds = W = int(num_worlds)
+        self.num_worlds = W = check_integer(num_worlds, "num_worlds", low=1)
         self.num_leaders = L = len(sc.leaders)
         self.num_followers = F = len(sc.followers)
         self.num_robots = N = L + F
@@ -96,22 +97,33 @@ class FormationWorld:
         a = th + alpha
         return np.stack([parent_pose[..., 0] - rho * np.cos(a), parent_pose[..., 1] - rho * np.sin(a), th], -1)
 
-    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
-        """Reset the worlds where ``mask`` (``(W,)`` bool, default all) is True."""
+    def reset(self, rngs: np.random.Generator | Sequence[np.random.Generator], mask: np.ndarray | None = None) -> None:
+        """Reset the worlds where ``mask`` (``(W,)`` bool, default all) is True.
+
+        ``rngs``: one generator per world (``W`` of them): world ``i`` draws its
+        random schedule and initial pose noise from ``rngs[i]`` alone, in a fixed
+        order, so that what world ``i`` gets does not depend on the other worlds
+        or on the batch size. A single generator serves every reset world in turn.
+        """
         sc = self.scenario
         idx = np.arange(self.num_worlds) if mask is None else np.flatnonzero(mask)
         if idx.size == 0:
             return
-        n = idx.size
+        gens = [rngs] * idx.size if isinstance(rngs, np.random.Generator) else [rngs[i] for i in idx]
+        schedules, noise = self._draw(gens)
         self.time[idx] = 0.0
         self.step_count[idx] = 0
         self.alive[idx] = True
         self.reason[idx] = 0
         self.inputs[idx] = 0.0
+        random_leaders = [j for j, l_ in enumerate(sc.leaders) if l_.schedule is None]
         for j, l_ in enumerate(sc.leaders):
             self.poses[idx, j] = l_.pose
-            if l_.schedule is None:
-                self._draw_schedule(rng, idx, j)
+        if random_leaders:
+            lengths, v, omega = schedules[:, :, 0], schedules[:, :, 1], schedules[:, :, 2]  # (n, R, S)
+            starts = np.concatenate([np.zeros(lengths.shape[:2] + (1,)), np.cumsum(lengths, axis=-1)[..., :-1]], -1)
+            self.seg_start[idx[:, None], random_leaders] = starts
+            self.seg_input[idx[:, None], random_leaders] = np.stack([v, omega], -1)
         names = {f.name: i for i, f in enumerate(sc.followers)}
         for i in self._order:  # parents are placed first; loops over the (few) followers at reset only
             f = sc.followers[i]
@@ -125,19 +137,32 @@ class FormationWorld:
             else:
                 slot = names[f.init_slot_of] if f.init_slot_of is not None else i
                 pose = self.slot_pose(parent_pose, slot)
-            pose = pose + np.concatenate([rng.normal(0.0, sc.init_noise_xy, (n, 2)),
-                                          rng.normal(0.0, sc.init_noise_theta, (n, 1))], -1)
-            self.poses[idx, self.num_leaders + i] = pose
+            self.poses[idx, self.num_leaders + i] = pose + noise[:, i]
         self.inputs[idx, : self.num_leaders] = self.leader_inputs()[idx]
         self._refresh()
 
-    def _draw_schedule(self, rng: np.random.Generator, idx: np.ndarray, j: int) -> None:
-        rs, n, S = self.scenario.random_schedule, idx.size, self.seg_start.shape[-1]
-        lengths = rng.uniform(*rs["segment_duration"], size=(n, S))
-        starts = np.concatenate([np.zeros((n, 1)), np.cumsum(lengths, axis=1)[:, :-1]], axis=1)
-        self.seg_start[idx, j] = starts
-        self.seg_input[idx, j, :, 0] = rng.uniform(*rs["v"], size=(n, S))
-        self.seg_input[idx, j, :, 1] = rng.uniform(*rs["omega"], size=(n, S))
+    def _draw(self, gens: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        """Each reset world's random numbers, from its own generator.
+
+        Returns the random leaders' schedules ``(n, R, 3, S)`` (segment lengths,
+        v, omega) and the followers' initial pose noise ``(n, F, 3)``. Per world,
+        the order is fixed: each random leader's lengths, v, omega, then each
+        follower's (x, y) and theta noise in placement order. The loop runs over
+        the reset worlds (at reset only), a few generator calls each.
+        """
+        sc, S = self.scenario, self.seg_start.shape[-1]
+        rs = sc.random_schedule
+        R = sum(l_.schedule is None for l_ in sc.leaders)
+        schedules = np.zeros((len(gens), R, 3, S))
+        noise = np.zeros((len(gens), self.num_followers, 3))
+        for k, g in enumerate(gens):
+            for r in range(R):
+                for q, key in enumerate(("segment_duration", "v", "omega")):
+                    schedules[k, r, q] = g.uniform(*rs[key], size=S)
+            for i in self._order:
+                noise[k, i, :2] = g.normal(0.0, sc.init_noise_xy, 2)
+                noise[k, i, 2] = g.normal(0.0, sc.init_noise_theta)
+        return schedules, noise
 
     # ------------------------------------------------------------------ dynamics
 

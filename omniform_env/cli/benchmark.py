@@ -1,0 +1,556 @@
+"""Stepping speed and peak memory of omniform_env beside mpe2 and VMAS, in one run (figures only).
+
+    python -m omniform_env benchmark --ppo --out docs/benchmark_env    # the full grid, ~7 min on 2 cores
+    python -m omniform_env benchmark --quick                           # shorter time boxes
+
+(``python baselines/benchmark_env.py`` runs the same.)
+
+One run measures, each configuration ("cell") in a fresh Python process so that
+peak memory does not accumulate:
+
+- ``single``: the PettingZoo :class:`FormationEnv` (``--scenario``) in every observation mode;
+- ``batch``: :class:`FormationBatch` at every ``--worlds`` W in every mode;
+- ``followers``: a column (each follower follows the robot ahead, built from
+  ``configs/scenarios/column.yaml``) with F = ``--followers`` followers, W = ``--follower-worlds``;
+- ``peer`` (with the ``bench`` extra, ``pip install 'omniform_env[bench]'``): mpe2
+  ``simple_spread_v3`` (continuous actions, one parallel env) and VMAS ``navigation``
+  (lidar) and ``simple_spread`` on the CPU at every W;
+- ``vec_env`` (``--vec-env``): the SB3 adapter at every W.
+
+Every environment gets the same policy: zero actions for every agent. One env-step
+is one step of one world (all its agents); agent-steps (follower-steps for
+omniform_env) are env-steps times agents per world. Terminations are switched off, so
+every step steps every agent. With zero actions the followers stand still and their
+leader drives away; so that every cell times the same part of an episode (the
+followed robot in view, whatever the number of steps a cell gets), every environment
+is reset after ``--episode-steps`` steps, outside the clock (mpe2's ``max_cycles`` and
+the scenarios' ``duration`` are longer than that). ``in view``: the fraction of
+followers that saw the robot they follow at the end of the cell.
+
+Each cell builds, resets (``reset_s``), warms up (at most ``--warmup-steps`` steps or
+``--warmup-seconds``), then times at most ``--steps`` steps or ``--seconds`` seconds of
+stepping, whichever comes first (at least one step each). Memory: the child's peak
+RSS (``ru_maxrss``), and ``net`` = peak minus the peak right after the imports, i.e.
+what the environment added; ``MB/world`` = net / W. Torch (VMAS, SB3) runs without
+autograd on ``--torch-threads`` threads: default 1, since the numpy code mostly runs on
+one core, and more torch threads stall when other processes share the cores. numpy
+uses its BLAS as the environment configures it (the thread variables are saved with
+the machine information).
+
+The ratios the issue's targets are stated in are printed after the table; with
+``--out`` everything is written to ``results.json`` together with the resolved
+settings and the machine, and the printed table to ``table.txt``. ``--ppo`` also
+times PPO end to end (configs/ppo.yaml's settings, 1 and 2 torch threads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import importlib.util
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..env.batch import FormationBatch
+from ..env.parallel import FormationEnv
+from ..sim.scenario import CONFIG_DIR, load_scenario
+from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
+
+OBS_MODES = ("oracle", "features", "segmented")
+VMAS_SCENARIOS = ("navigation", "simple_spread")
+MPE2_ENV = "simple_spread_v3"
+BENCH_EXTRA = "pip install 'omniform_env[bench]'"
+_RESULT_MARK = "BENCHMARK_CELL "
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Time box of one cell: warm-up, then at most ``max_steps`` steps or ``max_seconds`` seconds.
+
+    Every ``episode_steps`` steps (warm-up included) the environment is reset, off the clock.
+    """
+
+    max_steps: int = 10_000
+    max_seconds: float = 5.0
+    warmup_steps: int = 20
+    warmup_seconds: float = 2.0
+    episode_steps: int = 100
+
+    def __post_init__(self):
+        for name in ("max_steps", "warmup_steps", "episode_steps"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("max_seconds", "warmup_seconds"):
+            if not float(getattr(self, name)) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+QUICK = Budget(max_steps=2_000, max_seconds=1.0, warmup_steps=3, warmup_seconds=0.5, episode_steps=100)
+
+
+# ----------------------------------------------------------------------------- scenarios
+
+
+def benchmark_scenario(scenario: str | dict, budget: Budget) -> dict:
+    """``scenario`` as a plain dict, terminations off and longer than an episode of the benchmark."""
+    sc = load_scenario(scenario)
+    data = copy.deepcopy(sc.raw)
+    data["termination"] = {"lost": False, "collision": False}
+    data["duration"] = sc.dt * (budget.episode_steps + 2)
+    return data
+
+
+def column_scenario(num_followers: int, template: str | Path = CONFIG_DIR / "scenarios" / "column.yaml") -> dict:
+    """A chain of ``num_followers`` followers, each following the robot ahead (``column.yaml``'s slot)."""
+    if int(num_followers) < 1:
+        raise ValueError(f"num_followers must be >= 1, got {num_followers!r}")
+    data = yaml.safe_load(Path(template).read_text())
+    slot = {k: data["followers"][0][k] for k in ("r_d", "alpha_d_deg")}
+    F = int(num_followers)
+    data.update(name=f"column_{F}", id=f"Column{F}-v0",
+                description=f"{F} followers in single file, each following the one ahead.",
+                followers=[{"follows": "leader_0" if i == 0 else f"follower_{i - 1}", **slot} for i in range(F)])
+    load_scenario(data)  # validate here, not in the child
+    return data
+
+
+# ----------------------------------------------------------------------------- one cell, in this process
+
+
+def _peak_rss_mb() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes on macOS, KiB on Linux
+
+
+class _Episodes:
+    """Steps ``step`` on the clock and calls ``reset`` off it every ``episode_steps`` steps."""
+
+    def __init__(self, reset, step, episode_steps: int):
+        self.reset, self.step, self.episode_steps = reset, step, episode_steps
+        self.since_reset = 0
+        self.resets = 0
+
+    def run(self, max_steps: int, max_seconds: float) -> tuple[int, float]:
+        """Step until ``max_steps`` steps or ``max_seconds`` of stepping (at least once); ``(steps, seconds)``."""
+        n, clock = 0, 0.0
+        while n < max_steps and (n == 0 or clock < max_seconds):
+            if self.since_reset >= self.episode_steps:
+                self.reset()
+                self.since_reset = 0
+                self.resets += 1
+            t = time.perf_counter()
+            self.step()
+            clock += time.perf_counter() - t
+            n += 1
+            self.since_reset += 1
+        return n, clock
+
+
+def _in_view(world) -> float:
+    """Fraction of followers whose followed robot is inside the sensor annulus."""
+    r = np.linalg.norm(world.followed_pixel(), axis=-1)
+    return float(np.mean((r >= world.scenario.r_min) & (r < world.scenario.r_max)))
+
+
+def _import(kind: str) -> None:
+    """Import what ``kind`` needs before the memory baseline is read."""
+    if kind == "vmas":
+        import torch  # noqa: F401
+        import vmas  # noqa: F401
+    elif kind == "mpe2":
+        from mpe2 import simple_spread_v3  # noqa: F401
+    elif kind == "sb3_vec_env":
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+
+
+def _build(spec: dict):
+    """``(reset, step, num_worlds, agents_per_world, world_or_None, context)`` for one cell."""
+    kind, W = spec["kind"], int(spec["num_worlds"])
+    if kind == "formation_env":
+        if W != 1:
+            raise ValueError(f"formation_env is one world, got num_worlds={W}")
+        env = FormationEnv(spec["scenario"], obs_mode=spec["obs_mode"])
+        actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+        return (lambda: env.reset(seed=0)), (lambda: env.step(actions)), 1, len(env.possible_agents), \
+            env.world, contextlib.nullcontext()
+    if kind == "formation_batch":
+        batch = FormationBatch(spec["scenario"], W, spec["obs_mode"])
+        actions = np.zeros((W, batch.num_followers, 2))
+        return (lambda: batch.reset(seed=0)), (lambda: batch.step(actions)), W, batch.num_followers, \
+            batch.world, contextlib.nullcontext()
+    if kind == "sb3_vec_env":
+        import torch
+
+        from ..rl import make_sb3_vec_env
+
+        torch.set_num_threads(int(spec["torch_threads"]))
+        venv = make_sb3_vec_env(spec["scenario"], W, obs_mode=spec["obs_mode"])
+        actions = np.zeros((venv.num_envs, 2), np.float32)
+        F = venv.num_envs // W
+        return (lambda: venv.reset(seed=0)), (lambda: venv.step(actions)), W, F, None, contextlib.nullcontext()
+    if kind == "mpe2":
+        from mpe2 import simple_spread_v3
+
+        if W != 1 or spec["name"] != MPE2_ENV:
+            raise ValueError(f"mpe2 cells are one {MPE2_ENV} env, got {spec['name']!r} at num_worlds={W}")
+        env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=int(spec["max_cycles"]))
+        actions = {a: np.zeros(env.action_space(a).shape, env.action_space(a).dtype) for a in env.possible_agents}
+        return (lambda: env.reset(seed=0)), (lambda: env.step(actions)), 1, len(env.possible_agents), None, \
+            contextlib.nullcontext()
+    if kind == "vmas":
+        import torch
+        import vmas
+
+        torch.set_num_threads(int(spec["torch_threads"]))
+        env = vmas.make_env(scenario=spec["name"], num_envs=W, device="cpu", continuous_actions=True, seed=0)
+        actions = [torch.zeros((W, env.get_agent_action_size(a))) for a in env.agents]
+        return env.reset, (lambda: env.step(actions)), W, env.n_agents, None, torch.no_grad()
+    raise ValueError(f"unknown cell kind {kind!r} (formation_env, formation_batch, sb3_vec_env, mpe2, vmas)")
+
+
+def measure(spec: dict) -> dict:
+    """Run one cell in this process and return its figures (``spec``: see :func:`cell_specs`).
+
+    Memory figures are only per-configuration when this process ran nothing before:
+    :func:`run_cell` calls this in a fresh interpreter.
+    """
+    budget = Budget(**spec["budget"])
+    _import(spec["kind"])
+    import_rss = _peak_rss_mb()
+    t0 = time.perf_counter()
+    reset, step, W, agents, world, context = _build(spec)
+    t1 = time.perf_counter()
+    with context:
+        reset()
+        t2 = time.perf_counter()
+        episodes = _Episodes(reset, step, budget.episode_steps)
+        warm, _ = episodes.run(budget.warmup_steps, budget.warmup_seconds)
+        steps, seconds = episodes.run(budget.max_steps, budget.max_seconds)
+    peak = _peak_rss_mb()
+    rate = steps / seconds
+    out = {
+        "build_s": t1 - t0, "reset_s": t2 - t1, "warmup_steps": warm, "steps": steps, "seconds": seconds,
+        "resets": episodes.resets, "num_worlds": W, "agents_per_world": agents,
+        "batch_steps_per_s": rate, "env_steps_per_s": rate * W, "agent_steps_per_s": rate * W * agents,
+        "peak_rss_mb": peak, "import_rss_mb": import_rss, "net_rss_mb": max(peak - import_rss, 0.0),
+    }
+    out["net_rss_per_world_mb"] = out["net_rss_mb"] / W
+    if world is not None:
+        out["in_view"] = _in_view(world)
+    return out
+
+
+# ----------------------------------------------------------------------------- one cell, in a fresh process
+
+
+def run_cell(spec: dict, *, timeout_s: float = 900.0, memory_limit_gb: float | None = None) -> dict:
+    """Run ``measure(spec)`` in a fresh interpreter; returns the spec with its figures or an ``error``."""
+    env = dict(os.environ, PYGAME_HIDE_SUPPORT_PROMPT="1")
+    package_root = str(Path(__file__).resolve().parents[2])  # the child imports this same package
+    env["PYTHONPATH"] = os.pathsep.join([package_root] + [p for p in [env.get("PYTHONPATH")] if p])
+    cmd = [sys.executable, "-m", __name__, "--cell", json.dumps(spec)]
+    if memory_limit_gb is not None:
+        cmd += ["--memory-limit-gb", str(memory_limit_gb)]
+    result = {k: v for k, v in spec.items() if k not in ("scenario", "budget")}
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    except subprocess.TimeoutExpired:
+        return {**result, "error": f"timed out after {timeout_s:.0f} s"}
+    lines = [line for line in proc.stdout.splitlines() if line.startswith(_RESULT_MARK)]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        return {**result, "error": f"exit code {proc.returncode}: {' | '.join(tail)}"}
+    return {**result, **json.loads(lines[-1][len(_RESULT_MARK):])}
+
+
+def _cell_main(spec_json: str, memory_limit_gb: float | None) -> int:
+    """Child side of :func:`run_cell`: print one marked JSON line (figures or the error)."""
+    if memory_limit_gb is not None:  # a runaway cell fails alone instead of taking the machine with it
+        limit = int(memory_limit_gb * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    try:
+        out = measure(json.loads(spec_json))
+    except Exception as exc:  # MemoryError included: reported in the table, the run goes on
+        out = {"error": f"{type(exc).__name__}: {exc}"[:500]}
+    print(_RESULT_MARK + json.dumps(out), flush=True)
+    return 0
+
+
+# ----------------------------------------------------------------------------- the grid
+
+
+def peers_available() -> dict[str, bool]:
+    """Which peer libraries of the ``bench`` extra are installed (without importing them)."""
+    return {name: importlib.util.find_spec(name) is not None for name in ("mpe2", "vmas")}
+
+
+def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
+               followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
+               torch_threads: int = 1, budget: Budget = Budget()) -> tuple[list[dict], list[str]]:
+    """The cells of one run, in run order, and the lines saying what was skipped.
+
+    Peers run right after the omniform_env cells they are compared with, so that
+    both see the same load on a shared machine.
+    """
+    for mode in obs_modes:
+        if mode not in OBS_MODES:
+            raise ValueError(f"unknown obs_mode {mode!r} (available: {', '.join(OBS_MODES)})")
+    for name, values in (("worlds", worlds), ("followers", followers), ("follower_worlds", [follower_worlds])):
+        if not values or any(int(v) < 1 for v in values):
+            raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
+    b = asdict(budget)
+    base = benchmark_scenario(scenario, budget)
+    have = peers_available() if peers else {"mpe2": False, "vmas": False}
+    skipped = [] if peers else ["peers: skipped (--no-peers)"]
+    if peers:
+        skipped += [f"{lib}: not installed, its cells are skipped ({BENCH_EXTRA})" for lib, ok in have.items()
+                    if not ok]
+    name = base["name"]
+    specs = [dict(group="single", kind="formation_env", name=name, obs_mode=m, num_worlds=1, scenario=base,
+                  budget=b) for m in obs_modes]
+    if have["mpe2"]:
+        specs.append(dict(group="peer", kind="mpe2", name=MPE2_ENV, obs_mode=None, num_worlds=1, budget=b,
+                          max_cycles=budget.episode_steps + 2))
+    for W in worlds:
+        specs += [dict(group="batch", kind="formation_batch", name=name, obs_mode=m, num_worlds=int(W),
+                       scenario=base, budget=b) for m in obs_modes]
+        if vec_env:
+            specs += [dict(group="vec_env", kind="sb3_vec_env", name=name, obs_mode=m, num_worlds=int(W),
+                           scenario=base, budget=b, torch_threads=torch_threads) for m in obs_modes]
+        if have["vmas"]:
+            specs += [dict(group="peer", kind="vmas", name=s, obs_mode=None, num_worlds=int(W), budget=b,
+                           torch_threads=torch_threads) for s in VMAS_SCENARIOS]
+    for F in followers:
+        column = benchmark_scenario(column_scenario(int(F)), budget)
+        specs += [dict(group="followers", kind="formation_batch", name=column["name"], obs_mode=m,
+                       num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b)
+                  for m in obs_modes]
+    return specs, skipped
+
+
+# ----------------------------------------------------------------------------- ratios and the table
+
+
+def _find(cells: list[dict], **match) -> dict | None:
+    for c in cells:
+        if "error" not in c and all(c.get(k) == v for k, v in match.items()):
+            return c
+    return None
+
+
+def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
+    """The comparisons issue 8 states its targets in; ``value`` is None where a cell is missing."""
+    out = {}
+
+    def entry(key, what, value, op, target):
+        met = None if value is None else {">=": value >= target, "<=": value <= target, "<": value < target}[op]
+        out[key] = {"what": what, "value": value, "op": op, "target": target, "met": met}
+
+    def ratio(key, what, num, den, field, target, op=">="):
+        entry(key, what, num[field] / den[field] if num and den else None, op, target)
+
+    mpe2 = _find(cells, kind="mpe2", name=MPE2_ENV)
+    for mode in ("segmented", "features"):
+        ratio(f"single_{mode}_vs_mpe2", f"single FormationEnv {mode} / mpe2 {MPE2_ENV}, env-steps/s",
+              _find(cells, group="single", obs_mode=mode, name=scenario_name), mpe2, "env_steps_per_s", 1.0)
+    nav = _find(cells, kind="vmas", name="navigation", num_worlds=big_world)
+    for mode in ("segmented", "features"):
+        ratio(f"batch{big_world}_{mode}_vs_vmas_navigation",
+              f"FormationBatch W={big_world} {mode} / VMAS navigation W={big_world}, env-steps/s",
+              _find(cells, group="batch", obs_mode=mode, num_worlds=big_world), nav, "env_steps_per_s", 1.0)
+    ratio(f"batch{big_world}_oracle_vs_vmas_simple_spread",
+          f"FormationBatch W={big_world} oracle / VMAS simple_spread W={big_world}, env-steps/s",
+          _find(cells, group="batch", obs_mode="oracle", num_worlds=big_world),
+          _find(cells, kind="vmas", name="simple_spread", num_worlds=big_world), "env_steps_per_s", 2.0)
+    seg = _find(cells, group="batch", obs_mode="segmented", num_worlds=big_world)
+    per_world = f"{seg['net_rss_per_world_mb']:.2f} MB" if seg else "n/a"
+    entry(f"batch{big_world}_segmented_peak_rss_gb",
+          f"peak RSS of FormationBatch W={big_world} segmented [GB] (net per world {per_world})",
+          seg["peak_rss_mb"] / 1024 if seg else None, "<=", 1.0)
+    fol = sorted((c for c in cells if c.get("group") == "followers" and c.get("obs_mode") == "segmented"
+                  and "error" not in c), key=lambda c: c["num_followers"])
+    few, many = (fol[0], fol[-1]) if len(fol) >= 2 else (None, None)
+    span = f"{few['num_followers']} / at {many['num_followers']}" if few else "the fewest / at the most"
+    ratio("segmented_follower_scaling", f"segmented follower-steps/s at {span} followers",
+          few, many, "agent_steps_per_s", 2.0, op="<")
+    return out
+
+
+_FRONTS = {"formation_env": "FormationEnv", "formation_batch": "FormationBatch", "sb3_vec_env": "SB3VecEnv",
+           "mpe2": "mpe2", "vmas": "vmas"}
+
+
+def _g(x, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def format_table(results: dict) -> str:
+    """The printed report: settings line, one row per cell, skipped lines, ratios."""
+    s = results["settings"]
+    b = s["budget"]
+    lines = [f"zero actions, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
+             f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
+             f"{b['max_steps']} steps or {b['max_seconds']} s; "
+             f"torch threads {s['torch_threads']}; {results['machine']['cpus']} CPUs",
+             f"{'group':<9} {'environment':<30} {'mode':<9} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
+             f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
+             f"{'in view':>7}"]
+    for c in results["cells"]:
+        head = (f"{c['group']:<9} {_FRONTS[c['kind']] + ' ' + c['name']:<30} {c.get('obs_mode') or '-':<9} "
+                f"{c['num_worlds']:>5} ")
+        if "error" in c:
+            lines.append(head + f"{c.get('num_followers', '-'):>6} error: {c['error']}")
+            continue
+        lines.append(head + f"{c['agents_per_world']:>6} {c['env_steps_per_s']:>12,.0f} "
+                     f"{c['agent_steps_per_s']:>14,.0f} {c['peak_rss_mb']:>8,.0f} {c['net_rss_mb']:>8,.1f} "
+                     f"{c['net_rss_per_world_mb']:>9.3g} {c['reset_s']:>8.3f} {c['steps']:>6} "
+                     f"{_g(c.get('in_view'), '.2f'):>7}")
+    lines += results["skipped"]
+    lines.append("ratios (target):")
+    for r in results["ratios"].values():
+        verdict = "n/a" if r["value"] is None else ("met" if r["met"] else "not met")
+        value = "n/a" if r["value"] is None else f"{r['value']:.4g}"
+        lines.append(f"  {r['what']}: {value} (target {r['op']} {r['target']:g}: {verdict})")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- machine, PPO, the run
+
+
+def machine_info() -> dict:
+    """Where the figures were measured: CPUs, platform, library versions, BLAS and thread settings."""
+    versions = {}
+    for dist in ("numpy", "torch", "gymnasium", "pettingzoo", "mpe2", "vmas", "stable-baselines3"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    try:
+        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        blas = {k: blas.get(k) for k in ("name", "version")}
+    except Exception:  # numpy < 1.26 has no dict mode
+        blas = None
+    threads = {k: v for k, v in os.environ.items()
+               if k.startswith(("OPENBLAS", "OMP_", "MKL_", "NUMEXPR", "VECLIB", "BLIS"))}
+    info = {"python": platform.python_version(), "platform": platform.platform(), "machine": platform.machine(),
+            "cpus": os.cpu_count(), "versions": versions, "blas": blas, "thread_env": threads,
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
+    if hasattr(os, "sched_getaffinity"):
+        info["cpus_usable"] = len(os.sched_getaffinity(0))
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        total = next(line for line in Path("/proc/meminfo").read_text().splitlines() if line.startswith("MemTotal"))
+        info["memory_gb"] = int(total.split()[1]) / 2**20
+    return info
+
+
+def time_ppo(scenario: str, threads: int, timesteps: int) -> float:
+    """End-to-end PPO follower-steps per second with ``threads`` torch threads."""
+    from ..rl.training import build_model, load_train_config, make_training_env
+
+    cfg = load_train_config(scenario, overrides={"torch_threads": threads})
+    venv = make_training_env(cfg)
+    model = build_model(cfg, venv)
+    start = time.perf_counter()
+    model.learn(timesteps)
+    return model.num_timesteps / (time.perf_counter() - start)
+
+
+def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
+                  followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
+                  torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
+                  cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
+                  progress=print) -> dict:
+    """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios."""
+    settings = dict(scenario=scenario, obs_modes=list(obs_modes), worlds=[int(w) for w in worlds],
+                    followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
+                    vec_env=vec_env, torch_threads=int(torch_threads), budget=asdict(budget),
+                    ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
+                    policy="zero actions", terminations="off")
+    specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
+                                follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
+                                torch_threads=torch_threads, budget=budget)
+    settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
+    machine = machine_info()
+    cells = []
+    for i, spec in enumerate(specs):
+        cell = run_cell(spec, timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb)
+        cells.append(cell)
+        if progress:
+            what = f"{spec['group']} {spec['kind']} {spec['name']} {spec.get('obs_mode') or ''} W={spec['num_worlds']}"
+            figure = cell.get("error") or f"{cell['env_steps_per_s']:,.0f} env-steps/s, {cell['peak_rss_mb']:.0f} MB"
+            progress(f"[{i + 1}/{len(specs)}] {what}: {figure}")
+    results = {"settings": settings, "machine": machine, "cells": cells, "skipped": skipped,
+               "ratios": ratios(cells, load_scenario(scenario).name, max(int(w) for w in worlds))}
+    if ppo_timesteps:
+        results["ppo"] = {f"threads_{t}": time_ppo(scenario, t, ppo_timesteps) for t in (1, 2)}
+    return results
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = command_parser("benchmark", __doc__)
+    parser.add_argument("--scenario", default="random_leader", help="scenario of the single and batch cells")
+    parser.add_argument("--obs-mode", "--obs-modes", dest="obs_modes", nargs="+", default=list(OBS_MODES),
+                        choices=OBS_MODES, help="observation modes to measure (default: all)")
+    parser.add_argument("--worlds", type=positive_int, nargs="+", default=[1, 32, 1024], help="batch sizes W")
+    parser.add_argument("--followers", type=positive_int, nargs="+", default=[2, 8, 32], help="column follower counts")
+    parser.add_argument("--follower-worlds", type=positive_int, default=1, help="W of the follower-count cells")
+    parser.add_argument("--quick", action="store_true", help=f"shorter time boxes ({asdict(QUICK)})")
+    parser.add_argument("--steps", type=positive_int, default=None, help="most timed steps per cell")
+    parser.add_argument("--seconds", type=positive_float, default=None, help="most timed seconds per cell")
+    parser.add_argument("--warmup-steps", type=nonnegative_int, default=None)
+    parser.add_argument("--warmup-seconds", type=nonnegative_float, default=None)
+    parser.add_argument("--episode-steps", type=positive_int, default=None, help="steps between (untimed) resets")
+    parser.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
+    parser.add_argument("--vec-env", action="store_true", help="also time the SB3 adapter")
+    parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads of VMAS and SB3 cells")
+    parser.add_argument("--cell-timeout", type=positive_float, default=900.0, help="seconds before a cell is abandoned")
+    parser.add_argument("--memory-limit-gb", type=nonnegative_float, default=16.0,
+                        help="address-space limit of each cell's process (0: none)")
+    parser.add_argument("--ppo", action="store_true", help="also time PPO end to end")
+    parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
+    parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
+    parser.add_argument("--cell", default=None, help=argparse.SUPPRESS)  # child side of run_cell
+    args = parser.parse_args(argv)
+    limit = args.memory_limit_gb or None
+    if args.cell is not None:
+        sys.exit(_cell_main(args.cell, limit))
+    base = QUICK if args.quick else Budget()
+    budget = Budget(max_steps=args.steps or base.max_steps, max_seconds=args.seconds or base.max_seconds,
+                    warmup_steps=args.warmup_steps or base.warmup_steps,
+                    warmup_seconds=args.warmup_seconds or base.warmup_seconds,
+                    episode_steps=args.episode_steps or base.episode_steps)
+    results = run_benchmark(scenario=args.scenario, obs_modes=args.obs_modes, worlds=args.worlds,
+                            followers=args.followers, follower_worlds=args.follower_worlds,
+                            peers=not args.no_peers, vec_env=args.vec_env, torch_threads=args.torch_threads,
+                            budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
+                            cell_timeout_s=args.cell_timeout, memory_limit_gb=limit)
+    results["settings"].update(quick=args.quick, command=" ".join(
+        ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)]))
+    table = format_table(results)
+    if "ppo" in results:
+        table += "\n" + "\n".join(f"PPO end to end, {k.split('_')[1]} torch thread(s): {v:,.0f} follower-steps/s"
+                                  for k, v in results["ppo"].items())
+    print(table)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "results.json").write_text(json.dumps(results, indent=2))
+        (args.out / "table.txt").write_text(table + "\n")
+        print(f"wrote {args.out / 'results.json'} and table.txt")
+    return results
+
+
+if __name__ == "__main__":
+    sys.exit(run(main))

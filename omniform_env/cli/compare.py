@@ -1,0 +1,83 @@
+"""Compare a trained checkpoint with the reference policy (eq. 13) on the same seeds.
+
+    python -m omniform_env compare --checkpoint baselines/pretrained/ppo_random_leader \
+        --seeds 10 --out results/compare_random_leader
+    python -m omniform_env compare --checkpoint baselines/pretrained/ppo_random_leader \
+        --scenario v_formation --set actuators.limits=true --set actuators.v_max=1.5 \
+        --set actuators.omega_max=1.5 --seeds 3 --out results/compare_v_formation
+
+(``python baselines/compare.py`` runs the same.) The checkpoint is a PPO folder
+(model.zip, config.yaml, written by ``train``) or an RLlib checkpoint written by
+``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
+training scenario (with its scenario overrides) is used; with --scenario only the
+--set overrides apply. Prints the side-by-side table and writes results.json,
+config.yaml and overlaid plots (trajectories.png, image_error.png, commands.png:
+reference solid, the checkpoint dashed) into --out.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from ..env.registration import make
+from ..evaluation import EvalSettings, compare, comparison_columns, format_table, make_policy, plot_traces, \
+    save_results
+from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint
+from ..sim.scenario import merge_overrides
+from . import add_override_argument, command_parser, nonnegative_float, nonnegative_int, parse_overrides, \
+    positive_int, run
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = command_parser("compare", __doc__)
+    parser.add_argument("--checkpoint", type=Path, required=True,
+                        help="checkpoint folder (PPO: model.zip, config.yaml; or RLlib) or a training run folder")
+    parser.add_argument("--scenario", default=None, help="scenario (default: the checkpoint's)")
+    parser.add_argument("--obs-mode", default=None, help="observation mode (default: the checkpoint's)")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="number of seeds")
+    parser.add_argument("--seed-start", type=nonnegative_int, default=0)
+    parser.add_argument("--transient", type=nonnegative_float, default=EvalSettings.transient)
+    parser.add_argument("--per-follower", action="store_true", help="also one column per follower")
+    parser.add_argument("--out", type=Path, default=Path("results/compare"))
+    parser.add_argument("--no-plots", action="store_true")
+    add_override_argument(parser)
+    args = parser.parse_args(argv)
+
+    ck = load_any_checkpoint(args.checkpoint)
+    if args.scenario is None:
+        scenario = ck.config["scenario"]
+        overrides = merge_overrides(ck.config.get("scenario_overrides") or {}, parse_overrides(args.overrides))
+    else:
+        scenario, overrides = args.scenario, parse_overrides(args.overrides)
+    obs_mode = args.obs_mode or ck.config.get("obs_mode")
+    env = make(scenario, obs_mode=obs_mode, **overrides)
+    label = ck.kind
+    policies = {"reference": make_policy("reference", env), label: checkpoint_policy(ck, env=env)}
+    settings = EvalSettings(transient=args.transient)
+    seeds = range(args.seed_start, args.seed_start + args.seeds)
+    results, traces = compare(env, policies, seeds, settings, progress=True)
+
+    ref = results["reference"]["summary"]["image_error_after_transient"]["mean"]
+    learned = results[label]["summary"]["image_error_after_transient"]["mean"]
+    ratio = learned / ref if ref and math.isfinite(ref) and math.isfinite(learned) else math.nan
+    print(f"\n{env.scenario.name} ({env.obs_mode} observations), checkpoint {ck.folder}, {args.seeds} seeds")
+    print(format_table(comparison_columns(results, per_follower=args.per_follower)))
+    print(f"{label} / reference, image error after transient: {ratio:.2f}")
+    config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
+              "checkpoint": str(ck.folder), "checkpoint_kind": ck.kind, "checkpoint_config": ck.config,
+              "seeds": list(seeds), "settings": results["reference"]["settings"]}
+    files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratio},
+                              config))
+    if not args.no_plots:
+        files += plot_traces(traces, env, args.out)
+    print("\nwrote " + ", ".join(str(f) for f in files))
+    env.close()
+    return results
+
+
+if __name__ == "__main__":
+    sys.exit(run(main))

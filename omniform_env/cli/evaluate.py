@@ -1,0 +1,61 @@
+"""Evaluate a policy (the reference policy by default) on a scenario over several seeds.
+
+    python -m omniform_env evaluate --scenario v_formation --seeds 3 --out results/v_formation
+    python baselines/evaluate.py --scenario v_formation --seeds 3 --out results/v_formation   # the same
+
+Prints the metrics table and writes results.json, config.yaml and Figure-4 style
+plots (trajectories.png, image_error.png, commands.png) into --out. ``--policy``
+is ``reference``, ``zero``, ``random``, a PPO checkpoint folder (``train``) or an
+RLlib checkpoint folder (``baselines/train_rllib.py``, needs ray).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..env.registration import make
+from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, save_results,
+                          summary_columns)
+from ..rl import make_policy
+from . import add_override_argument, command_parser, nonnegative_float, nonnegative_int, parse_overrides, \
+    positive_float, positive_int, run
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = command_parser("evaluate", __doc__)
+    parser.add_argument("--scenario", default="v_formation", help="scenario name, task id or YAML path")
+    parser.add_argument("--policy", default="reference",
+                        help=f"{', '.join(sorted(POLICIES))}, or a PPO or RLlib checkpoint folder")
+    parser.add_argument("--obs-mode", default=None, help="observation mode (default: the scenario's)")
+    parser.add_argument("--seeds", type=positive_int, default=3, help="number of seeds")
+    parser.add_argument("--seed-start", type=nonnegative_int, default=0)
+    parser.add_argument("--transient", type=nonnegative_float, default=EvalSettings.transient,
+                        help="[s] metrics 'after the transient' start here")
+    parser.add_argument("--settle-tol", type=positive_float, default=EvalSettings.settle_tol)
+    parser.add_argument("--out", type=Path, default=Path("results/evaluate"), help="output folder")
+    parser.add_argument("--no-plots", action="store_true")
+    add_override_argument(parser)
+    args = parser.parse_args(argv)
+
+    env = make(args.scenario, obs_mode=args.obs_mode, **parse_overrides(args.overrides))
+    policy = make_policy(args.policy, env)
+    settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
+    seeds = range(args.seed_start, args.seed_start + args.seeds)
+    results, traces = evaluate(env, policy, seeds, settings, progress=True, desc=f"{args.policy} on {env.scenario.name}")
+    config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
+              "policy": args.policy, "seeds": list(seeds), "settings": results["settings"]}
+    print(f"\n{env.scenario.name} ({env.obs_mode} observations), policy '{args.policy}', {args.seeds} seeds")
+    print(format_table(summary_columns(results)))
+    files = list(save_results(args.out, results, config))
+    if not args.no_plots:
+        files += plot_traces({args.policy: traces}, env, args.out)
+    print("\nwrote " + ", ".join(str(f) for f in files))
+    env.close()
+    return results
+
+
+if __name__ == "__main__":
+    sys.exit(run(main))

@@ -1,0 +1,259 @@
+"""The PPO training config: ``configs/ppo.yaml`` merged and checked key by key.
+
+Every key is checked on load and a bad one raises :class:`ConfigError` naming it
+(``ppo.clip_range_vf``, ``eval.seeds``). The ``ppo`` block takes every keyword of
+stable-baselines3's ``PPO`` and the ``policy`` block every keyword of its
+``MlpPolicy`` (``ActorCriticPolicy``), checked against their signatures, so a new
+SB3 argument needs no change here; values are checked against the annotations
+(``n_steps: int``, ``clip_range_vf: float | None``, ...). Keywords the config sets
+elsewhere (``seed``, ``device``, ``policy_kwargs``, ``tensorboard_log``, ...) are
+refused in the blocks, naming the key that sets them.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import inspect
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+from ..checks import shown
+from ..env.batch import TaskSpec
+from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
+
+__all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
+           "policy_keywords"]
+
+PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
+
+
+class ConfigError(ValueError):
+    """A training config or a checkpoint is invalid; the message names the key or the file."""
+
+
+_KEYS = {
+    "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
+    "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
+    "residual_scale",
+}
+_NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
+_EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
+ACTIVATIONS = ("tanh", "relu", "elu")
+
+# PPO / ActorCriticPolicy keywords the config sets from its own keys: the block may not set them too
+_PPO_SET_ELSEWHERE = {"policy": "the MlpPolicy, always", "env": "the SB3VecEnv of the scenario", "seed": "seed",
+                      "device": "device", "policy_kwargs": "the policy block", "tensorboard_log": "tensorboard",
+                      "_init_setup_model": "stable-baselines3"}
+_POLICY_SET_ELSEWHERE = {"observation_space": "the environment", "action_space": "the environment",
+                         "lr_schedule": "ppo.learning_rate and lr_final", "activation_fn": "policy.activation",
+                         "use_sde": "ppo.use_sde"}
+# value ranges SB3 would otherwise refuse with a bare assert, or not at all
+_RANGES = {"ppo.learning_rate": (0.0, None, True), "ppo.n_steps": (1, None, False),
+           "ppo.batch_size": (2, None, False), "ppo.n_epochs": (1, None, False), "ppo.gamma": (0.0, 1.0, False),
+           "ppo.gae_lambda": (0.0, 1.0, False), "ppo.clip_range": (0.0, None, True),
+           "ppo.clip_range_vf": (0.0, None, True), "ppo.ent_coef": (0.0, None, False),
+           "ppo.vf_coef": (0.0, None, False), "ppo.max_grad_norm": (0.0, None, True),
+           "ppo.target_kl": (0.0, None, True), "ppo.stats_window_size": (1, None, False)}
+
+
+def ppo_keywords() -> dict[str, inspect.Parameter]:
+    """The keyword parameters of stable-baselines3's ``PPO`` (extra ``train``)."""
+    from stable_baselines3 import PPO
+
+    return {n: p for n, p in inspect.signature(PPO.__init__).parameters.items() if n != "self"}
+
+
+def policy_keywords() -> dict[str, inspect.Parameter]:
+    """The keyword parameters of stable-baselines3's ``MlpPolicy`` (``ActorCriticPolicy``)."""
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    return {n: p for n, p in inspect.signature(ActorCriticPolicy.__init__).parameters.items() if n != "self"}
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _matches(value, annotation) -> bool:
+    """Whether a YAML ``value`` fits ``annotation`` (callables, classes and devices cannot come from YAML)."""
+    if annotation is Any:
+        return True
+    if annotation is None or annotation is type(None):
+        return value is None
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(value, a) for a in args)
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation is float:
+        return _is_real(value)
+    if annotation is str:
+        return isinstance(value, str)
+    if origin is list or annotation is list:
+        return isinstance(value, list) and (not args or all(_matches(v, args[0]) for v in value))
+    if origin is dict or annotation is dict:
+        return isinstance(value, dict) and (not args or all(_matches(k, args[0]) and _matches(v, args[1])
+                                                            for k, v in value.items()))
+    return False
+
+
+def _describe(annotation) -> str:
+    """What a YAML value of ``annotation`` may be, in words (only the kinds a YAML file can give)."""
+    if annotation is None or annotation is type(None):
+        return "null"
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        words = [w for w in (_describe(a) for a in args) if w]
+        return " or ".join(dict.fromkeys(words))
+    names = {bool: "true or false", int: "an integer", float: "a number", str: "a string", Any: "any value"}
+    if annotation in names:
+        return names[annotation]
+    if origin is list:
+        plural = {bool: "true/false values", int: "integers", float: "numbers", str: "strings"}
+        return f"a list of {plural.get(args[0], 'values') if args else 'values'}"
+    if origin is dict or annotation is dict:
+        return "a mapping"
+    return ""  # a callable, a class, a device: not from a config file
+
+
+def _check_block(block: str, value, parameters: dict[str, inspect.Parameter], elsewhere: dict[str, str],
+                 ours: set[str] = frozenset()) -> None:
+    """Check the ``block`` mapping of the config against a stable-baselines3 signature."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{block} must be a mapping, got {shown(value)}")
+    for key, v in value.items():
+        where = f"{block}.{key}"
+        if key in ours:
+            continue
+        if key in elsewhere:
+            raise ConfigError(f"{where} cannot be set in the {block} block: it is set by {elsewhere[key]}")
+        if key not in parameters:
+            allowed = sorted((set(parameters) - set(elsewhere)) | set(ours))
+            raise ConfigError(f"unknown key {where} in the PPO config (allowed: {', '.join(allowed)})")
+        annotation = parameters[key].annotation
+        if annotation is inspect.Parameter.empty:
+            continue
+        if not _matches(v, annotation):
+            words = _describe(annotation)
+            if not words:
+                raise ConfigError(f"{where} cannot be set from a config file (it takes a Python object)")
+            parts = typing.get_args(annotation) if typing.get_origin(annotation) in (typing.Union, types.UnionType) \
+                else (annotation,)
+            only_null = words == "null" and any(not _describe(a) for a in parts)
+            raise ConfigError(f"{where} must be {words}, got {shown(v)}"
+                              + (" (its other values are Python objects, which a config file cannot give)"
+                                 if only_null else ""))
+        if where in _RANGES and v is not None:
+            low, high, open_low = _RANGES[where]
+            if (v <= low if open_low else v < low) or (high is not None and v > high):
+                bound = f"{'>' if open_low else '>='} {low}" + (f" and <= {high}" if high is not None else "")
+                raise ConfigError(f"{where} must be {bound}, got {shown(v)}")
+
+
+def _integer(cfg: dict, key: str, low: int, *, optional: bool = False) -> None:
+    value = cfg.get(key)
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{key} must be an integer >= {low}{' or null' if optional else ''}, got {shown(value)}")
+
+
+def _positive(cfg: dict, key: str, *, optional: bool = True) -> None:
+    value = cfg.get(key)
+    if optional and value is None:
+        return
+    if not _is_real(value) or value <= 0:
+        raise ConfigError(f"{key} must be a positive number{' or null' if optional else ''}, got {shown(value)}")
+
+
+def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
+    """Check a resolved training config key by key; returns it. Raises :class:`ConfigError` naming the key.
+
+    ``checkpoint``: the config of a saved checkpoint (it also holds a ``checkpoint`` record).
+    """
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"a training config must be a mapping of keys, got {shown(cfg)}")
+    allowed = _KEYS | ({"checkpoint"} if checkpoint else set())
+    unknown = sorted(set(map(str, cfg)) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
+    if "scenario" not in cfg:
+        raise ConfigError("the PPO config has no 'scenario' key")
+    _integer(cfg, "num_worlds", 1)
+    _integer(cfg, "total_timesteps", 1)
+    _integer(cfg, "seed", 0)
+    if "torch_threads" in cfg:
+        _integer(cfg, "torch_threads", 1)
+    _integer(cfg, "checkpoint_freq", 0, optional=True)
+    for key in ("max_minutes", "lr_final", "residual_scale"):
+        _positive(cfg, key)
+    if not isinstance(cfg.get("device", "cpu"), str):
+        raise ConfigError(f"device must be a string (cpu, cuda, auto), got {shown(cfg['device'])}")
+    if not isinstance(cfg.get("tensorboard", False), bool):
+        raise ConfigError(f"tensorboard must be true or false, got {shown(cfg['tensorboard'])}")
+
+    norm = cfg.get("normalize", {}) or {}
+    if not isinstance(norm, dict):
+        raise ConfigError(f"normalize must be a mapping, got {shown(norm)}")
+    if set(norm) - _NORMALIZE_KEYS:
+        raise ConfigError(f"unknown key normalize.{sorted(set(norm) - _NORMALIZE_KEYS)[0]} in the PPO config "
+                          f"(allowed: {', '.join(sorted(_NORMALIZE_KEYS))})")
+    for key in ("obs", "reward"):
+        if not isinstance(norm.get(key, False), bool):
+            raise ConfigError(f"normalize.{key} must be true or false, got {shown(norm[key])}")
+    if "clip_obs" in norm and (not _is_real(norm["clip_obs"]) or norm["clip_obs"] <= 0):
+        raise ConfigError(f"normalize.clip_obs must be a positive number, got {shown(norm['clip_obs'])}")
+
+    ev = cfg.get("eval", {}) or {}
+    if not isinstance(ev, dict):
+        raise ConfigError(f"eval must be a mapping, got {shown(ev)}")
+    if set(ev) - _EVAL_KEYS:
+        raise ConfigError(f"unknown key eval.{sorted(set(ev) - _EVAL_KEYS)[0]} in the PPO config "
+                          f"(allowed: {', '.join(sorted(_EVAL_KEYS))})")
+    for key, low in (("freq", 0), ("seeds", 1), ("seed_start", 0)):
+        if key in ev and (isinstance(ev[key], bool) or not isinstance(ev[key], int) or ev[key] < low):
+            raise ConfigError(f"eval.{key} must be an integer >= {low}, got {shown(ev[key])}")
+    if "transient" in ev and (not _is_real(ev["transient"]) or ev["transient"] < 0):
+        raise ConfigError(f"eval.transient must be a number >= 0 [s], got {shown(ev['transient'])}")
+
+    policy = cfg.get("policy", {}) or {}
+    if not isinstance(policy, dict):
+        raise ConfigError(f"policy must be a mapping, got {shown(policy)}")
+    if policy.get("activation", "tanh") not in ACTIVATIONS:
+        raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, got {shown(policy['activation'])}")
+    _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(), _PPO_SET_ELSEWHERE)
+    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE, ours={"activation"})
+
+    # the scenario with its overrides and the observation mode must load (bad scenario keys are named there)
+    try:
+        TaskSpec.from_config(cfg)
+    except ValueError as exc:
+        raise ConfigError(f"scenario {cfg['scenario']!r} with scenario_overrides / obs_mode: {exc}") from None
+    return cfg
+
+
+def load_train_config(scenario: str = "random_leader", path: str | Path | None = None,
+                      overrides: dict | None = None) -> dict:
+    """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
+
+    ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
+    unknown keys and bad values raise :class:`ConfigError` naming them.
+    """
+    path = Path(path) if path is not None else PPO_CONFIG
+    data = read_yaml(path, ConfigError)
+    if not isinstance(data, dict) or not isinstance(data.get("default"), dict):
+        raise ConfigError(f"{path}: needs a 'default' block (a mapping of config keys)")
+    block = data.get(scenario) or {}
+    if not isinstance(block, dict):
+        raise ConfigError(f"{path}: the {scenario!r} block must be a mapping, got {shown(block)}")
+    if overrides is not None and not isinstance(overrides, collections.abc.Mapping):
+        raise ConfigError(f"overrides must be a mapping of config keys, got {shown(overrides)}")
+    cfg = merge_overrides(data["default"], block)
+    cfg = merge_overrides(cfg, dict(overrides or {}))
+    cfg["scenario"] = scenario
+    return check_train_config(cfg)

@@ -1,0 +1,411 @@
+"""Every bad input a clear error, the five bugs of issue 9 fixed, the CLIs' one-line errors.
+
+docs/reliability.md lists every case of :data:`CASES` and :data:`CLI_CASES` by label, and
+:func:`test_reliability_table_lists_every_case` keeps the two in step.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pettingzoo
+import pytest
+import yaml
+
+import omniform_env
+from omniform_env import FormationBatch, FormationEnv, FeedbackLinearizationPolicy, load_scenario
+from omniform_env.cli import parse_overrides
+from omniform_env.env.batch import ACTION_BOUND
+from omniform_env.evaluation import EvalSettings
+from omniform_env.rl.views import CentralisedFormationEnv, SingleFollowerEnv
+from omniform_env.sim.scenario import MAX_STEPS, ScenarioError, scenario_files
+
+ROOT = Path(__file__).resolve().parents[1]
+PRETRAINED = ROOT / "baselines" / "pretrained" / "ppo_random_leader"
+HAS = {name: importlib.util.find_spec(name) is not None for name in ("stable_baselines3", "supersuit")}
+
+
+def _base() -> dict:
+    return yaml.safe_load(scenario_files()["v_formation"].read_text())
+
+
+def _write(tmp: Path, text: str | bytes, name: str = "bad.yaml") -> Path:
+    path = tmp / name
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return path
+
+
+def _follower_r_d(r_d: float) -> dict:
+    d = _base()
+    d["followers"][0]["r_d"] = r_d
+    return d
+
+
+def _stepped_env(scenario="v_formation"):
+    env = FormationEnv(scenario)
+    env.reset(seed=0)
+    return env
+
+
+def _view_step(view, action, **kwargs):
+    env = view("random_leader", **kwargs)
+    env.reset(seed=0)
+    return env.step(action)
+
+
+def _sb3_step(actions):
+    from omniform_env.rl import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("random_leader", 2)
+    venv.reset(seed=0)
+    return venv.step(actions)
+
+
+def _sb3(**kwargs):
+    from omniform_env.rl import make_sb3_vec_env
+
+    return make_sb3_vec_env("random_leader", **kwargs)
+
+
+def _supersuit(n):
+    from omniform_env.rl import supersuit_vec_env
+
+    return supersuit_vec_env("random_leader", n)
+
+
+def _ppo_config(**overrides):
+    from omniform_env.rl.config import load_train_config
+
+    return load_train_config("random_leader", overrides=overrides)
+
+
+def _checkpoint_copy(tmp: Path, mutate) -> Path:
+    folder = tmp / "ck"
+    shutil.copytree(PRETRAINED, folder)
+    mutate(folder)
+    return folder
+
+
+def _load_checkpoint(folder: Path):
+    from omniform_env.rl.checkpoints import load_checkpoint
+
+    return load_checkpoint(folder)
+
+
+def _config_without_scenario(folder: Path) -> None:
+    cfg = yaml.safe_load((folder / "config.yaml").read_text())
+    del cfg["scenario"]
+    (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
+
+
+def _batch_reset_with_mask(mask):
+    batch = FormationBatch("random_leader", 3)
+    batch.reset(seed=0)
+    return batch.reset(mask=np.asarray(mask))
+
+
+# (label, needs, call(tmp_path), message pattern): each raises ValueError (ScenarioError, ConfigError) naming it
+CASES = [
+    # bugs 2-5 of the issue
+    ("reset mask of the wrong length", None, lambda t: _batch_reset_with_mask([True, False]), r"mask must have shape \(3,\)"),
+    ("integer reset mask", None, lambda t: _batch_reset_with_mask([0, 1, 1]), r"mask must be a boolean array .* int"),
+    ("r_d < r_min (inside the blind disk)", None, lambda t: load_scenario(_follower_r_d(0.05)),
+     r"followers\[0\]\.r_d must be > 0\.1, got 0\.05"),
+    ("r_d >= r_max", None, lambda t: load_scenario(_follower_r_d(0.95)), r"followers\[0\]\.r_d must be < 0\.9"),
+    # silently accepted before
+    ("duration=1e9", None, lambda t: load_scenario("v_formation", duration=1e9),
+     rf"duration must be at most {MAX_STEPS} steps of dt"),
+    ("substeps=10**9", None, lambda t: load_scenario("v_formation", substeps=10**9), r"substeps must be <= 1000"),
+    ("init.offset of 1e300", None, lambda t: load_scenario("random_leader", followers=[
+        {"follows": "leader_0", "r_d": 0.5, "alpha_d": 0.3, "init": {"offset": [1e300, 0.0, 0.0]}}]),
+     r"followers\[0\]\.init\.offset\[0\] must be at most 1e\+09 in magnitude"),
+    ("leader speed of 1e300", None, lambda t: load_scenario("v_formation", leaders=[
+        {"schedule": [{"t": 0.0, "v": 1e300, "omega": 0.0}]}]), r"leaders\[0\]\.schedule\[0\]\.v must be at most"),
+    ("reward.error_scale=1e-320", None, lambda t: load_scenario("v_formation", reward={"error_scale": 1e-320}),
+     r"reward\.error_scale must be >= 1e-12"),
+    ("duplicate YAML key", None, lambda t: load_scenario(_write(t, "dt: 0.05\n" + scenario_files()["v_formation"]
+                                                                .read_text())), r"duplicate key 'dt'"),
+    ("scenario= beside a registered PettingZoo id", None,
+     lambda t: pettingzoo.make("parallel", "omniform_env/VFormation-v0", scenario="wedge"),
+     r"runs scenario 'v_formation'; scenario='wedge' cannot replace it"),
+    ("scenario= beside a registered Gymnasium id", None,
+     lambda t: gymnasium.make("omniform_env/RandomLeader-v0", scenario="wedge"), r"cannot replace it"),
+    ("num_worlds=2.7", None, lambda t: FormationBatch("v_formation", 2.7), r"num_worlds must be an integer >= 1, got 2\.7"),
+    ("num_worlds=True", None, lambda t: FormationBatch("v_formation", True), r"num_worlds must be an integer >= 1, got True"),
+    ("learner=0.7", None, lambda t: SingleFollowerEnv("random_leader", learner=0.7), r"learner must be an integer"),
+    ("obs_mode=''", None, lambda t: FormationEnv("v_formation", obs_mode=""), r"unknown obs_mode ''"),
+    ("obs_mode=5", None, lambda t: FormationBatch("v_formation", obs_mode=5), r"unknown obs_mode 5"),
+    ("string action", None, lambda t: _stepped_env().step({"follower_0": "ab", "follower_1": [0, 0]}),
+     r"action of follower_0 must be real numbers of shape \(2,\), got 'ab'"),
+    ("string number action", None, lambda t: _stepped_env().step({"follower_0": ["1", "0"], "follower_1": [0, 0]}),
+     r"action of follower_0 must be real numbers"),
+    ("complex action", None, lambda t: _stepped_env().step({"follower_0": [1 + 1j, 0], "follower_1": [0, 0]}),
+     r"action of follower_0 must be real numbers .*complex"),
+    ("EvalSettings(transient=nan)", None, lambda t: EvalSettings(transient=float("nan")),
+     r"transient \[s\] must be a finite number >= 0"),
+    ("EvalSettings(settle_tol=-1)", None, lambda t: EvalSettings(settle_tol=-1), r"settle_tol must be a finite number > 0"),
+    # raw errors before
+    ("reset(seed=-1)", None, lambda t: FormationEnv("v_formation").reset(seed=-1), r"seed must be an integer >= 0, got -1"),
+    ("reset(seed='abc')", None, lambda t: FormationBatch("v_formation").reset(seed="abc"), r"seed must be an integer >= 0, got 'abc'"),
+    ("reset(seed=1.5)", None, lambda t: FormationEnv("v_formation").reset(seed=1.5), r"seed must be an integer >= 0, got 1\.5"),
+    ("Gymnasium view reset(seed=-1)", None, lambda t: gymnasium.make("omniform_env/RandomLeader-v0").reset(seed=-1),
+     r"seed must be an integer >= 0, got -1"),
+    ("None action", None, lambda t: _stepped_env().step({"follower_0": None, "follower_1": [0, 0]}),
+     r"action of follower_0 must be real numbers of shape \(2,\), got None"),
+    ("actions not a dict", None, lambda t: _stepped_env().step([[0, 0], [0, 0]]), r"actions must be a dict of agent name"),
+    ("batch actions None", None, lambda t: FormationBatch("v_formation").step(None), r"actions must be real numbers"),
+    ("batch actions list of the wrong shape", None, lambda t: FormationBatch("v_formation").step([0.0, 0.0]),
+     r"actions must have shape \(1, 2, 2\), got shape \(2,\)"),
+    ("centralised view: action of the wrong size", None, lambda t: _view_step(CentralisedFormationEnv, np.zeros(3)),
+     r"action must have shape \(4,\), got shape \(3,\)"),
+    ("centralised view: None action", None, lambda t: _view_step(CentralisedFormationEnv, None), r"action must be real numbers"),
+    ("single-follower view: action of the wrong size", None, lambda t: _view_step(SingleFollowerEnv, [1.0, 2.0, 3.0]),
+     r"action must have shape \(2,\), got shape \(3,\)"),
+    ("single-follower view: string action", None, lambda t: _view_step(SingleFollowerEnv, "ab"), r"action must be real numbers"),
+    ("learner='a'", None, lambda t: SingleFollowerEnv("random_leader", learner="a"), r"learner must be an integer in \[0, 1\], got 'a'"),
+    ("learner=2 (of 2 followers)", None, lambda t: SingleFollowerEnv("random_leader", learner=2), r"learner must be an integer in \[0, 1\], got 2"),
+    ("num_worlds=None", None, lambda t: FormationBatch("v_formation", None), r"num_worlds must be an integer >= 1, got None"),
+    ("non-UTF-8 YAML file", None, lambda t: load_scenario(_write(t, b"name: \xff\xfe\n")), r"not UTF-8 text"),
+    ("YAML file that is a list", None, lambda t: load_scenario(_write(t, "- 1\n- 2\n")), r"must be a mapping of keys, got list"),
+    ("--set 'dt=[1'", None, lambda t: parse_overrides(["dt=[1"]), r"override 'dt=\[1': the value '\[1' is not valid YAML"),
+    ("--set 'a..b=1'", None, lambda t: parse_overrides(["a..b=1"]), r"empty key part"),
+    ("evaluation seed -1", None, lambda t: __import__("omniform_env.evaluation", fromlist=["evaluate"]).evaluate(
+        FormationEnv("v_formation"), FeedbackLinearizationPolicy(FormationEnv("v_formation")), [-1]),
+     r"evaluation seed must be an integer >= 0, got -1"),
+    ("SB3VecEnv: actions of the wrong size", "stable_baselines3", lambda t: _sb3_step(np.zeros((3, 2))),
+     r"actions \(one row per slot\) must have shape \(4, 2\), got shape \(3, 2\)"),
+    ("SB3VecEnv: string actions", "stable_baselines3", lambda t: _sb3_step(np.array([["a", "b"]] * 4)),
+     r"must be real numbers"),
+    ("SB3VecEnv: residual_scale='a'", "stable_baselines3", lambda t: _sb3(residual_scale="a"),
+     r"residual_scale \(None or a number\) must be a finite number > 0.0, got 'a'"),
+    ("SB3VecEnv: num_worlds=None", "stable_baselines3", lambda t: _sb3(num_worlds=None), r"num_worlds must be an integer"),
+    ("SB3VecEnv: seed(-1)", "stable_baselines3", lambda t: _sb3(num_worlds=1).seed(-1), r"seed must be an integer >= 0"),
+    ("SuperSuit num_copies=0", "supersuit", lambda t: _supersuit(0), r"num_copies must be an integer >= 1, got 0"),
+    ("SuperSuit num_copies=-1", "supersuit", lambda t: _supersuit(-1), r"num_copies must be an integer >= 1, got -1"),
+    ("--set ppo.learning_rate=abc", "stable_baselines3", lambda t: _ppo_config(ppo={"learning_rate": "abc"}),
+     r"ppo\.learning_rate must be a number, got 'abc'"),
+    ("ppo.n_steps=1.5", "stable_baselines3", lambda t: _ppo_config(ppo={"n_steps": 1.5}), r"ppo\.n_steps must be an integer"),
+    ("ppo.gamma=2", "stable_baselines3", lambda t: _ppo_config(ppo={"gamma": 2.0}), r"ppo\.gamma must be >= 0\.0 and <= 1\.0"),
+    ("ppo.seed (set by the top-level key)", "stable_baselines3", lambda t: _ppo_config(ppo={"seed": 1}),
+     r"ppo\.seed cannot be set in the ppo block: it is set by seed"),
+    ("ppo.rollout_buffer_class (a Python object)", "stable_baselines3",
+     lambda t: _ppo_config(ppo={"rollout_buffer_class": "RolloutBuffer"}), r"ppo\.rollout_buffer_class must be null, got 'RolloutBuffer' \(its other values are Python objects"),
+    ("policy.net_arch=[64, 'x']", "stable_baselines3", lambda t: _ppo_config(policy={"net_arch": [64, "x"]}),
+     r"policy\.net_arch must be a list of integers or a mapping or null, got \[64, 'x'\]"),
+    ("eval.seeds=0", "stable_baselines3", lambda t: _ppo_config(eval={"seeds": 0}), r"eval\.seeds must be an integer >= 1"),
+    ("scenario_overrides with a bad scenario key", "stable_baselines3",
+     lambda t: _ppo_config(scenario_overrides={"rewrd": {}}), r"scenario_overrides / obs_mode: .*unknown key rewrd"),
+    ("checkpoint: normalize.obs without vecnormalize.pkl", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "vecnormalize.pkl").unlink())),
+     r"has no vecnormalize\.pkl, but its config\.yaml says normalize\.obs: true"),
+    ("checkpoint: corrupt config.yaml", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "config.yaml").write_text("ppo: [1\n"))),
+     r"config\.yaml: not valid YAML"),
+    ("checkpoint: config.yaml without scenario", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, _config_without_scenario)), r"config\.yaml: the PPO config has no 'scenario' key"),
+    ("checkpoint: corrupt vecnormalize.pkl", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "vecnormalize.pkl").write_bytes(b"not a pickle"))),
+     r"vecnormalize\.pkl is not a VecNormalize save"),
+    ("checkpoint: corrupt model.zip", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "model.zip").write_bytes(b"PK junk"))),
+     r"model\.zip is not a loadable stable-baselines3 PPO model"),
+    ("checkpoint on observations of another size", "stable_baselines3",
+     lambda t: __import__("omniform_env.rl", fromlist=["checkpoint_policy"]).checkpoint_policy(
+         PRETRAINED, env=FormationEnv("random_leader", obs_mode="features")),
+     r"trained on obs_mode 'oracle' observations of shape \(15,\), but the environment .* gives shape"),
+]
+
+
+@pytest.mark.parametrize("label, needs, call, pattern", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_gets_a_clear_error(tmp_path, label, needs, call, pattern):
+    if needs is not None and not HAS[needs]:
+        pytest.skip(f"needs {needs}")
+    with pytest.raises(ValueError, match=pattern):
+        call(tmp_path)
+
+
+# (label, command, argv, pattern of the one stderr line)
+CLI_CASES = [
+    ("evaluate --transient nan", "evaluate", ["--transient", "nan"], r"--transient: must be a finite number >= 0, got 'nan'"),
+    ("evaluate --transient -5", "evaluate", ["--transient", "-5"], r"--transient: must be a finite number >= 0, got '-5'"),
+    ("evaluate --settle-tol -1", "evaluate", ["--settle-tol", "-1"], r"--settle-tol: must be a finite number > 0"),
+    ("evaluate --seed-start -1", "evaluate", ["--seed-start", "-1"], r"--seed-start: must be an integer >= 0, got '-1'"),
+    ("evaluate --seeds 0", "evaluate", ["--seeds", "0"], r"--seeds: must be an integer >= 1, got '0'"),
+    ("evaluate --set 'dt=[1'", "evaluate", ["--set", "dt=[1"], r"override 'dt=\[1': the value '\[1' is not valid YAML"),
+    ("evaluate --set actuators.vmax=2", "evaluate", ["--set", "actuators.vmax=2"], r"unknown key actuators\.vmax"),
+    ("evaluate --scenario nowhere", "evaluate", ["--scenario", "nowhere"], r"unknown task 'nowhere'"),
+    ("evaluate --policy nowhere", "evaluate", ["--policy", "nowhere", "--seeds", "1"], r"unknown policy 'nowhere'"),
+    ("compare --checkpoint of a missing folder", "compare", ["--checkpoint", "/nonexistent/ck"],
+     r"checkpoint folder not found: /nonexistent/ck"),
+    ("train --set ppo.learning_rate=abc", "train", ["--set", "ppo.learning_rate=abc"],
+     r"ppo\.learning_rate must be a number, got 'abc'"),
+    ("train --num-worlds 0", "train", ["--num-worlds", "0"], r"--num-worlds: must be an integer >= 1"),
+    ("benchmark --worlds 0", "benchmark", ["--worlds", "0"], r"--worlds: must be an integer >= 1"),
+]
+
+
+@pytest.mark.parametrize("label, command, argv, pattern", CLI_CASES, ids=[c[0] for c in CLI_CASES])
+def test_cli_user_error_is_one_line_and_status_2(capsys, tmp_path, label, command, argv, pattern):
+    from omniform_env import cli
+
+    if command in ("compare", "train") and not HAS["stable_baselines3"]:
+        pytest.skip("needs stable_baselines3")
+    module = importlib.import_module(f"omniform_env.cli.{command}")
+    try:
+        status = cli.run(module.main, argv + (["--out", str(tmp_path)] if command != "benchmark" else []))
+    except SystemExit as exc:  # argparse: a bad flag value
+        status = exc.code
+    err = capsys.readouterr().err.strip()
+    assert status == 2
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert re.search(pattern, err), err
+
+
+def test_python_m_omniform_env_exits_2_with_one_line(tmp_path):
+    """The real command line: ``python -m omniform_env evaluate --transient nan`` (a fresh interpreter)."""
+    proc = subprocess.run([sys.executable, "-m", "omniform_env", "evaluate", "--transient", "nan", "--out",
+                           str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "python -m omniform_env evaluate: error: argument --transient: must be a finite number >= 0, got 'nan' "
+        "(--help lists the flags)"]
+    proc = subprocess.run([sys.executable, "-m", "omniform_env", "evaluate", "--set", "dt=0", "--out",
+                           str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip() == (
+        "omniform_env evaluate: error: v_formation.yaml: dt must be > 0.0, got 0")
+    proc = subprocess.run([sys.executable, "-m", "omniform_env", "nonsense"], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and "unknown command 'nonsense'" in proc.stderr
+
+
+def test_reliability_table_lists_every_case():
+    """docs/reliability.md: one row per case above, by label (and no row for a case that does not exist)."""
+    text = (ROOT / "docs" / "reliability.md").read_text()
+    rows = set(re.findall(r"^\| `([^`]+)` \|", text, flags=re.M))
+    labels = {c[0] for c in CASES} | {c[0] for c in CLI_CASES}
+    assert labels - rows == set(), f"cases missing from docs/reliability.md: {sorted(labels - rows)}"
+    assert rows - labels == set(), f"rows of docs/reliability.md with no case: {sorted(rows - labels)}"
+
+
+# ----------------------------------------------------------------------------- the five bugs
+
+
+def test_bug1_gymnasium_time_limit_comes_from_the_loaded_scenario():
+    """``gymnasium.make(id, duration=60.0)`` runs 600 steps (the shipped scenario's 400 would end it at 40 s)."""
+    env = gymnasium.make("omniform_env/RandomLeader-v0", duration=60.0)
+    assert env.spec.max_episode_steps is None
+    obs, _ = env.reset(seed=0)
+    batch = env.unwrapped.batch
+    policy = FeedbackLinearizationPolicy(batch)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs.reshape(2, -1)).reshape(-1))
+        steps += 1
+    assert (steps, terminated, truncated) == (600, False, True)
+    assert info["time"] == pytest.approx(60.0)
+    env = gymnasium.make("omniform_env/RandomLeader-v0", view="single_follower", dt=0.05, duration=2.0)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
+        steps, done = steps + 1, terminated or truncated
+    assert steps == 40 and truncated
+
+
+def test_bug2_bad_reset_mask_changes_nothing():
+    batch = FormationBatch("random_leader", 3)
+    batch.reset(seed=0)
+    batch.step(np.full((3, 2, 2), 0.4))
+    before = (batch.world.poses.copy(), batch.world.time.copy(), batch.last_action.copy(),
+              batch.obs_model.observe().copy(), batch.running.copy())
+    for mask in ([True, False], np.array([1, 0, 1]), [[True, True, True]]):
+        with pytest.raises(ValueError, match="mask"):
+            batch.reset(mask=mask)
+        after = (batch.world.poses, batch.world.time, batch.last_action, batch.obs_model.observe(), batch.running)
+        for a, b in zip(before, after):
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="seed"):
+        batch.reset(seed=-1, mask=np.array([True, False, False]))
+    np.testing.assert_array_equal(batch.world.poses, before[0])
+    batch.reset(mask=np.array([False, True, False]))  # a good mask resets world 1 only
+    assert batch.world.time.tolist() == [pytest.approx(0.1), 0.0, pytest.approx(0.1)]
+    assert batch.last_action[1].tolist() == [[0.0, 0.0], [0.0, 0.0]] and batch.last_action[0, 0, 0] == 0.4
+
+
+def test_bug3_checkpoint_without_its_normaliser_or_on_another_obs_size_is_refused(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
+    from omniform_env.rl.config import ConfigError
+
+    folder = _checkpoint_copy(tmp_path, lambda f: (f / "vecnormalize.pkl").unlink())
+    with pytest.raises(ConfigError, match=re.escape(f"{folder} has no vecnormalize.pkl")):
+        load_checkpoint(folder)
+    ck = load_checkpoint(PRETRAINED)
+    for mode in ("features",):
+        with pytest.raises(ConfigError, match=r"obs_mode 'oracle' .*shape \(15,\).*--obs-mode oracle"):
+            checkpoint_policy(ck, env=FormationEnv("random_leader", obs_mode=mode))
+    # the summary layout of "segmented" has the oracle's size: allowed (the policy reads the same fields)
+    policy = checkpoint_policy(ck, env=FormationEnv("random_leader", obs_mode="segmented"))
+    obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
+    assert np.isfinite(policy.act(obs)).all()
+
+
+def test_bug4_desired_pixel_in_the_blind_disk_is_refused_at_load():
+    with pytest.raises(ScenarioError, match=r"followers\[0\]\.r_d must be > 0\.1, got 0\.05"):
+        load_scenario(_follower_r_d(0.05))
+    with pytest.raises(ScenarioError, match=r"r_d must be > 0\.3"):
+        load_scenario("v_formation", camera={"r_min": 0.3, "r_max": 0.9}, followers=[
+            {"follows": "leader_0", "r_d": 0.25, "alpha_d": 0.3}])
+    # just outside the blind disk: the follower starts in its slot and is still running after a step
+    env = FormationEnv(_follower_r_d(0.11))
+    env.reset(seed=0)
+    _, _, term, _, _ = env.step({a: np.zeros(2) for a in env.agents})
+    assert not any(term.values())
+
+
+@pytest.mark.parametrize("scenario", sorted(scenario_files()))
+@pytest.mark.parametrize("magnitude", [1e5, 1e38, 1e300, np.finfo(np.float64).max])
+def test_bug5_huge_finite_actions_give_finite_steps(scenario, magnitude):
+    batch = FormationBatch(scenario, 2)
+    batch.reset(seed=0)
+    sign = np.where(np.arange(batch.num_followers) % 2 == 0, 1.0, -1.0)[None, :, None]
+    for _ in range(5):
+        obs, reward, _, _ = batch.step(np.broadcast_to(magnitude * sign, (2, batch.num_followers, 2)))
+        assert np.isfinite(obs).all() and np.isfinite(reward).all() and np.isfinite(batch.state()).all()
+    limit = 1.0 if batch.scenario.actuator_limits else ACTION_BOUND
+    assert np.abs(batch.last_action).max() <= limit
+    assert np.isfinite(batch.world.poses).all()
+
+
+def test_action_bound_is_what_the_unsaturated_reference_uses():
+    """Without limits the batch and the reference policy clip at the same bound."""
+    env = FormationEnv("v_formation")
+    assert FeedbackLinearizationPolicy(env).limit == ACTION_BOUND
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step({"follower_0": np.array([5e3, 0.0]), "follower_1": np.array([3.0, 0.0])})
+    np.testing.assert_allclose(infos["follower_0"]["command"], [ACTION_BOUND * 2.0, 0.0])
+    np.testing.assert_allclose(infos["follower_1"]["command"], [6.0, 0.0])
+
+
+def test_duplicate_keys_are_refused_in_every_yaml_the_package_reads(tmp_path):
+    from omniform_env.sim.scenario import read_yaml
+
+    path = _write(tmp_path, "a: 1\nb: {c: 1, c: 2}\n")
+    with pytest.raises(ScenarioError, match=r"duplicate key 'c'"):
+        read_yaml(path)
+    assert read_yaml(_write(tmp_path, "a: 1\nb: {c: 1, d: 2}\n", "good.yaml")) == {"a": 1, "b": {"c": 1, "d": 2}}
+
+
+def test_registered_ids_still_take_overrides():
+    env = pettingzoo.make("parallel", "omniform_env/VFormation-v0", dt=0.1)
+    assert env.scenario.name == "v_formation" and env.scenario.dt == 0.1
+    view = gymnasium.make("omniform_env/Wedge-v0", view="single_follower", learner=3)
+    assert view.unwrapped.learner == 3 and view.unwrapped.scenario.name == "wedge"
+    assert omniform_env.make("omniform_env/Wedge-v0").scenario.name == "wedge"
