@@ -1,28 +1,35 @@
 """Optional: parameter-shared PPO with Ray RLlib on the PettingZoo env (extra ``rllib``).
 
-    python -m venv /tmp/rayvenv --system-site-packages && /tmp/rayvenv/bin/pip install "ray[rllib]"
-    PYTHONPATH=. /tmp/rayvenv/bin/python baselines/train_rllib.py --iterations 20 --out runs/rllib
+    python -m venv /tmp/rayvenv --system-site-packages && /tmp/rayvenv/bin/pip install -e ".[rllib]"
+    /tmp/rayvenv/bin/python baselines/train_rllib.py --iterations 20 --out runs/rllib
+    /tmp/rayvenv/bin/python -m omniform_env evaluate --policy runs/rllib --scenario random_leader
+    /tmp/rayvenv/bin/python -m omniform_env compare --checkpoint runs/rllib --seeds 10
 
 Ray RLlib pins its own gymnasium (1.2.2 for Ray 2.60), so install it in a separate
-environment. The env is ``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
+environment (the README gives the same command). The env is ``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
 over :class:`~omniform_env.env.parallel.FormationEnv`, under the same rule as the SB3 route
 (:class:`~omniform_env.rl.EndWorldOnTermination`: a termination ends the
 episode, survivors truncated), and with ``__all__`` set when every follower has
 ended by termination *or* truncation (the stock wrapper only checks each kind
 separately, which never ends an episode that mixes them). Every follower maps
-to one shared policy. Writes an RLlib checkpoint into --out and the resolved
-config beside it (config.yaml).
+to one shared policy (id ``shared``). Writes an RLlib checkpoint into --out/checkpoint and the
+resolved config beside it (--out/config.yaml, with ``framework: rllib``): ``evaluate --policy``
+and ``compare --checkpoint`` take the --out folder and run the shared policy's RLModule
+deterministically (:class:`omniform_env.rl.checkpoints.RLlibPolicy`).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import yaml
 
-from omniform_env.cli import parse_overrides
+from omniform_env.cli import command_parser, nonnegative_int, parse_overrides, positive_int, run
+from omniform_env.extras import require
+from omniform_env.rl.checkpoints import RLLIB_MODULE_PATH
+
+POLICY_ID = "shared"
 
 
 def make_rllib_env(env_config: dict):
@@ -55,7 +62,7 @@ def build_config(scenario: str = "random_leader", scenario_overrides: dict | Non
     env_config = {"scenario": scenario, "scenario_overrides": scenario_overrides or {}}
     return (PPOConfig()
             .environment("omniform_env", env_config=env_config)
-            .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *args, **kwargs: "shared")
+            .multi_agent(policies={POLICY_ID}, policy_mapping_fn=lambda agent_id, *args, **kwargs: POLICY_ID)
             .env_runners(num_env_runners=num_env_runners)
             .training(train_batch_size_per_learner=train_batch_size, minibatch_size=minibatch_size,
                       num_epochs=num_epochs, lr=lr)
@@ -63,23 +70,22 @@ def build_config(scenario: str = "random_leader", scenario_overrides: dict | Non
 
 
 def main(argv: list[str] | None = None) -> Path:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = command_parser("train_rllib", __doc__)
     parser.add_argument("--scenario", default="random_leader")
-    parser.add_argument("--iterations", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--train-batch-size", type=int, default=4000)
-    parser.add_argument("--minibatch-size", type=int, default=500)
-    parser.add_argument("--num-epochs", type=int, default=10)
+    parser.add_argument("--iterations", type=positive_int, default=10)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--train-batch-size", type=positive_int, default=4000)
+    parser.add_argument("--minibatch-size", type=positive_int, default=500)
+    parser.add_argument("--num-epochs", type=positive_int, default=10)
     parser.add_argument("--out", type=Path, default=Path("runs/rllib"))
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario key, dotted, value in YAML; repeatable")
     args = parser.parse_args(argv)
-    try:
-        import ray
-    except ImportError as exc:
-        raise ImportError("ray is needed here: pip install 'omniform_env[rllib]' (in its own environment)") from exc
-
     overrides = parse_overrides(args.overrides)
+    from omniform_env.env import TaskSpec
+
+    TaskSpec.from_config({"scenario": args.scenario, "scenario_overrides": overrides})  # bad keys: before ray starts
+    ray = require("ray", "rllib")
     config = build_config(args.scenario, overrides, args.seed, args.train_batch_size, args.minibatch_size,
                           args.num_epochs)
     ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
@@ -90,7 +96,11 @@ def main(argv: list[str] | None = None) -> Path:
         print(f"iteration {i + 1}/{args.iterations}: episode return mean {ret:.2f}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = Path(str(algo.save_to_path(str(args.out.resolve() / "checkpoint"))))
-    resolved = {"scenario": args.scenario, "scenario_overrides": overrides, "seed": args.seed,
+    if not (path / Path(*RLLIB_MODULE_PATH) / POLICY_ID).is_dir():
+        raise RuntimeError(f"RLlib wrote {path} without {Path(*RLLIB_MODULE_PATH) / POLICY_ID}: evaluate.py and "
+                           f"compare.py could not load it")
+    resolved = {"framework": "rllib", "checkpoint": path.name, "policy_id": POLICY_ID, "obs_mode": None,
+                "scenario": args.scenario, "scenario_overrides": overrides, "seed": args.seed,
                 "iterations": args.iterations, "train_batch_size": args.train_batch_size,
                 "minibatch_size": args.minibatch_size, "num_epochs": args.num_epochs}
     (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
@@ -101,4 +111,4 @@ def main(argv: list[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    sys.exit(0 if main() else 1)
+    sys.exit(run(main))

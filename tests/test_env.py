@@ -19,9 +19,41 @@ def test_pettingzoo_parallel_api(task_id):
     parallel_api_test(pettingzoo.make("parallel", task_id), num_cycles=300)
 
 
+def _seeded_run(task_id, seed, steps=300):
+    """Every observation, reward, termination, truncation and info of ``steps`` seeded steps (random actions)."""
+    env = pettingzoo.make("parallel", task_id)
+    actions_rng = np.random.default_rng(1234)  # the same action stream for every run
+    obs, infos = env.reset(seed=seed)
+    record = [(obs, infos)]
+    for _ in range(steps):
+        if not env.agents:
+            obs, infos = env.reset()  # the next episode draws from the env's own generator
+            record.append((obs, infos))
+            continue
+        record.append(env.step({a: actions_rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}))
+    return record
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+
+
 @pytest.mark.parametrize("task_id", IDS)
 def test_pettingzoo_seed(task_id):
+    """PettingZoo's seed test, then a real one: 300 seeded steps (episodes ending and resetting) repeat exactly.
+
+    PettingZoo 1.27's ``parallel_seed_test`` compares one step only.
+    """
     parallel_seed_test(lambda: pettingzoo.make("parallel", task_id), num_cycles=300)
+    a, b = _seeded_run(task_id, 7), _seeded_run(task_id, 7)
+    assert len(a) == 301 and _same(a, b)
+    sc = pettingzoo.make("parallel", task_id).scenario
+    random_task = sc.init_noise_xy > 0 or any(l_.schedule is None for l_ in sc.leaders)
+    assert _same(a, _seeded_run(task_id, 8)) is not random_task  # another seed: another run where draws exist
 
 
 def test_random_scenario_depends_on_seed():
@@ -216,19 +248,58 @@ def test_truncation_at_duration():
         env.step({})
 
 
-def test_batch_matches_parallel_env():
-    """The ParallelEnv is a view of a batch of one: a batch of 3 reproduces it world by world."""
-    sc = "random_leader"
-    batch = FormationBatch(sc, num_worlds=3)
-    obs_b = batch.reset(seed=5)
-    assert obs_b.shape == (3, 2, 15)
-    env = omniform_env.make(sc)
-    pol = FeedbackLinearizationPolicy(env)
-    for _ in range(10):
-        obs_b, rew, ended, trunc = batch.step(pol.act(obs_b))
-    assert rew.shape == (3, 2) and ended.shape == (3, 2) and trunc.shape == (3,)
-    # worlds differ (random schedules and initial poses) but each is a valid, finite state
+@pytest.mark.parametrize("scenario", ["random_leader", "wedge"])
+def test_batch_matches_parallel_env(scenario):
+    """The ParallelEnv is a view of a batch of one: world i of a batch of 8 seeded s is the env seeded s + i.
+
+    Over two episodes (the second from each world's own generator after a masked reset), step by
+    step: observations, rewards, terminations and poses, with the reference policy.
+    """
+    W, s = 8, 5
+    batch = FormationBatch(scenario, num_worlds=W, duration=6.0)
+    policy = FeedbackLinearizationPolicy(batch)
+    envs = [omniform_env.make(scenario, duration=6.0) for _ in range(W)]
+    env_obs = [env.reset(seed=s + i)[0] for i, env in enumerate(envs)]
+    obs_b = batch.reset(seed=s)
+    for episode in range(2):
+        for t in range(batch.scenario.num_steps):
+            for i, env in enumerate(envs):  # followers that terminated drop out of the env's dicts
+                for a, o in env_obs[i].items():
+                    assert np.array_equal(obs_b[i, env._index[a]], o), (episode, t, i, a)
+                np.testing.assert_array_equal(batch.world.poses[i], env.world.poses[0])
+            actions = policy.act(obs_b)
+            obs_b, rew, ended, trunc = batch.step(actions)
+            for i, env in enumerate(envs):
+                live = list(env.agents)
+                if not live:  # every follower of this world has terminated; the batch world runs on, standing
+                    continue
+                env_obs[i], env_rew, env_term, _, _ = env.step({a: actions[i, env._index[a]] for a in live})
+                env_obs[i] = {a: o for a, o in env_obs[i].items() if a in env.agents}
+                for a in live:
+                    assert rew[i, env._index[a]] == env_rew[a] and ended[i, env._index[a]] == env_term[a]
+        assert trunc.all()
+
+        if episode == 0:  # the next episode: worlds 0, 3 and 5 first (masked), then the rest
+            first = np.isin(np.arange(W), [0, 3, 5])
+            batch.reset(mask=first)
+            obs_b = batch.reset(mask=~first)
+            env_obs = [env.reset()[0] for env in envs]
+    # the worlds differ (random schedules and initial poses) and stay finite
     assert np.isfinite(obs_b).all() and not np.allclose(obs_b[0], obs_b[1])
+
+
+def test_world_i_of_any_batch_size_is_the_same():
+    """Batches of 1, 3 and 8 seeded s + offsets agree world by world (the documented s + i rule)."""
+    runs = {}
+    for W in (1, 3, 8):
+        batch = FormationBatch("random_leader", W)
+        runs[W] = [batch.reset(seed=10)]
+        for _ in range(30):
+            runs[W].append(batch.step(np.full((W, 2, 2), 0.2))[0])
+        runs[W] = np.stack(runs[W])  # (T, W, F, D)
+    np.testing.assert_array_equal(runs[1][:, 0], runs[3][:, 0])
+    np.testing.assert_array_equal(runs[3], runs[8][:, :3])
+    assert [r.rng is r.world_rngs[0] for r in (FormationBatch("v_formation", 1),)] == [True]
 
 
 def test_rgb_render():
@@ -243,9 +314,40 @@ def test_rgb_render():
 
 
 def test_human_render_headless(monkeypatch):
-    pytest.importorskip("pygame")
+    """The human mode shows, in a (dummy) pygame window, the same frame rgb_array returns; close() closes it."""
+    pygame = pytest.importorskip("pygame")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     env = omniform_env.make("v_formation", render_mode="human", duration=0.1)
+    assert env.metadata["render_fps"] == 20  # 1 / dt
     env.reset(seed=0)
-    env.step({a: np.zeros(2) for a in env.agents})
+    assert env.render() is None  # human mode draws into the window, returns nothing
+    env.step({a: np.zeros(2) for a in env.agents})  # each step redraws the window
+    screen = pygame.display.get_surface()
+    shown = pygame.surfarray.array3d(screen).swapaxes(0, 1)
+    twin = omniform_env.make("v_formation", render_mode="rgb_array", duration=0.1)
+    twin.reset(seed=0)
+    twin.step({a: np.zeros(2) for a in twin.agents})
+    frame = twin.render()
+    assert shown.shape == frame.shape == (640, 960, 3)
+    np.testing.assert_array_equal(shown, frame)
+    assert frame.std() > 1.0
     env.close()
+    assert not pygame.display.get_init() and env._renderer is None
+
+
+@pytest.mark.xfail(strict=False, reason="the vision modes draw their sensor key (FeatureSensor.reset) and the pipeline's "
+                   "draws from one batch-level generator (FormationBatch.rng), not from each world's "
+                   "(FormationBatch.reset_rngs): vision/sensor.py and env/modes.py must take the per-world generators")
+@pytest.mark.parametrize("obs_mode", ["features", "segmented"])
+def test_batch_matches_parallel_env_in_vision_modes(obs_mode):
+    W, s = 3, 5
+    batch = FormationBatch("random_leader", W, obs_mode)
+    obs_b = [batch.reset(seed=s)]
+    for _ in range(3):
+        obs_b.append(batch.step(np.zeros((W, 2, 2)))[0])
+    for i in range(W):
+        env = FormationBatch("random_leader", 1, obs_mode)
+        obs = [env.reset(seed=s + i)]
+        for _ in range(3):
+            obs.append(env.step(np.zeros((1, 2, 2)))[0])
+        np.testing.assert_array_equal(np.stack(obs)[:, 0], np.stack(obs_b)[:, i])

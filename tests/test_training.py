@@ -15,7 +15,7 @@ import torch  # noqa: E402
 from omniform_env import FormationEnv  # noqa: E402
 from omniform_env.rl.config import ConfigError  # noqa: E402
 from omniform_env.rl.training import load_train_config
-from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint  # noqa: E402
+from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint, save_checkpoint  # noqa: E402
 
 from baseline_scripts import load_baseline  # noqa: E402
 
@@ -56,17 +56,26 @@ def test_train_ppo_writes_checkpoints_with_resolved_config(trained):
 
 
 def test_checkpoint_loads_back_bit_identically(trained, tmp_path):
+    """save_checkpoint then load_checkpoint of another folder: the same weights, normaliser and actions."""
     ck = load_checkpoint(trained)
-    ck.model.save(tmp_path / "model.zip")
-    again = load_checkpoint(trained / "final")
-    for (name, a), (_, b) in zip(ck.model.policy.state_dict().items(), again.model.policy.state_dict().items()):
-        assert torch.equal(a, b), name
+    copy = save_checkpoint(ck.model, ck.normalizer, ck.config, tmp_path / "copy")
+    assert {p.name for p in copy.iterdir()} == {"model.zip", "vecnormalize.pkl", "config.yaml"}
+    again = load_checkpoint(copy)
+    assert again.folder == copy and again.folder != ck.folder
+    a_state, b_state = ck.model.policy.state_dict(), again.model.policy.state_dict()
+    assert a_state.keys() == b_state.keys()
+    for name in a_state:
+        assert torch.equal(a_state[name], b_state[name]), name
     np.testing.assert_array_equal(ck.normalizer.obs_rms.mean, again.normalizer.obs_rms.mean)
     np.testing.assert_array_equal(ck.normalizer.obs_rms.var, again.normalizer.obs_rms.var)
+    assert again.config["seed"] == 3 and again.config["ppo"] == ck.config["ppo"]
     obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
     a, b = checkpoint_policy(ck).act(obs), checkpoint_policy(again).act(obs)
     assert a.shape == (2, 2)
     np.testing.assert_array_equal(a, b)
+    # and the round trip is not vacuous: another training run's policy acts differently
+    other = load_checkpoint(ROOT / "baselines" / "pretrained" / "ppo_random_leader")
+    assert not np.array_equal(checkpoint_policy(other).act(obs), a)
 
 
 def test_training_is_reproducible_from_its_seed(trained, tmp_path):

@@ -118,7 +118,15 @@ def test_gymnasium_views_pass_both_checkers(view):
     assert env.observation_space.shape == expected
     _, info0 = env.reset(seed=0)
     _, _, _, _, info1 = env.step(env.action_space.sample())
-    assert info0 is not info1
+    # fresh infos: each step's describe that step, and a caller's edits never reach the env's next ones
+    assert info0["time"] == 0.0 and info1["time"] == pytest.approx(0.1)
+    assert info0["image_error"].shape == info1["image_error"].shape == (2,)
+    assert not np.shares_memory(info0["image_error"], info1["image_error"])
+    info1["image_error"][:] = -1.0
+    info1["termination_reasons"].append("edited")
+    _, _, _, _, info2 = env.step(np.zeros(env.action_space.shape, np.float32))
+    assert (info2["image_error"] >= 0).all() and len(info2["termination_reasons"]) == 2
+    np.testing.assert_allclose(info2["image_error"], np.linalg.norm(env.unwrapped.batch.image_error()[0], axis=-1))
 
 
 def test_centralised_view_sums_rewards_and_matches_the_batch():

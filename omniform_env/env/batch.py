@@ -128,9 +128,12 @@ class FormationBatch:
     masked reset, an autoreset) draws from that generator alone. So world ``i`` of
     a batch seeded ``s`` runs the same episodes as a batch of one (a
     :class:`FormationEnv`) seeded ``s + i``, whatever the batch size; vectorised
-    and one-at-a-time evaluation agree. (The observation modes draw from
-    :attr:`rng`: world 0's generator in a batch of one, a separate generator seeded
-    from ``s`` in larger batches.)
+    and one-at-a-time evaluation agree, in the ``oracle`` mode. An observation mode
+    whose class sets ``per_world_rngs = True`` gets :attr:`world_rngs` in its
+    ``reset`` (and must draw world ``i``'s numbers from ``rngs[i]`` alone); the others
+    get :attr:`rng`: world 0's generator in a batch of one, a separate generator
+    seeded from ``s`` in larger batches (so the vision modes agree with the batch of
+    one only in a batch of one, for now).
 
     Episodes: :attr:`running` ``(W,)`` is True from a world's reset until it
     truncates or all its followers have terminated; a view whose episode ends
@@ -209,7 +212,8 @@ class FormationBatch:
         sel = slice(None) if m is None else m
         self.last_action[sel] = 0.0
         self.running[sel] = True
-        self.obs_model.reset(self.rng, m)
+        # a mode that declares per_world_rngs gets every world's generator, like the world; others the batch's
+        self.obs_model.reset(self.world_rngs if getattr(self.obs_model, "per_world_rngs", False) else self.rng, m)
         return self.obs_model.observe()
 
     def check_actions(self, actions) -> np.ndarray:

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from ..env.batch import ACTION_BOUND
 from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
 from ..geometry.camera import interaction_matrices
 from ..numerics import solve_2x2
@@ -49,7 +50,8 @@ class FeedbackLinearizationPolicy:
         env: a :class:`~omniform_env.env.parallel.FormationEnv` (or anything with
             ``scenario``) to take gains, Z_ground, action scale and limits from.
         k1, k2, z_ground, action_scale, saturate: override those values.
-        unbounded_limit: bound on |action| when ``saturate`` is False.
+        unbounded_limit: bound on |action| when ``saturate`` is False (default: the
+            batch's own :data:`~omniform_env.env.batch.ACTION_BOUND`).
         obs_mode: the observations it will get (default: ``env.obs_mode``).
 
     Call it on the dict of observations from ``env.reset``/``env.step`` to get
@@ -58,7 +60,7 @@ class FeedbackLinearizationPolicy:
 
     def __init__(self, env: Any = None, *, k1: float | None = None, k2: float | None = None,
                  z_ground: float | None = None, action_scale=None, saturate: bool | None = None,
-                 unbounded_limit: float = 1e3, det_eps: float = 1e-6, obs_mode: str | None = None):
+                 unbounded_limit: float = ACTION_BOUND, det_eps: float = 1e-6, obs_mode: str | None = None):
         sc = getattr(env, "scenario", None)
         if obs_mode == "features" and sc is None:
             raise ValueError("FeedbackLinearizationPolicy on features observations needs env= (its sensor settings)")
