@@ -275,8 +275,9 @@ def test_batch_matches_parallel_env(scenario):
                     continue
                 env_obs[i], env_rew, env_term, _, _ = env.step({a: actions[i, env._index[a]] for a in live})
                 env_obs[i] = {a: o for a, o in env_obs[i].items() if a in env.agents}
-                for a in live:
-                    assert rew[i, env._index[a]] == env_rew[a] and ended[i, env._index[a]] == env_term[a]
+                for a in live:  # rewards: the same formula on arrays of another shape (SIMD sums: ~1 ulp)
+                    assert rew[i, env._index[a]] == pytest.approx(env_rew[a], rel=1e-12, abs=1e-15)
+                    assert ended[i, env._index[a]] == env_term[a]
         assert trunc.all()
 
         if episode == 0:  # the next episode: worlds 0, 3 and 5 first (masked), then the rest
@@ -303,6 +304,7 @@ def test_world_i_of_any_batch_size_is_the_same():
 
 
 def test_rgb_render():
+    pytest.importorskip("matplotlib")
     env = omniform_env.make("wedge", render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
     env.step({a: np.zeros(2) for a in env.agents})
@@ -316,6 +318,7 @@ def test_rgb_render():
 def test_human_render_headless(monkeypatch):
     """The human mode shows, in a (dummy) pygame window, the same frame rgb_array returns; close() closes it."""
     pygame = pytest.importorskip("pygame")
+    pytest.importorskip("matplotlib")
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     env = omniform_env.make("v_formation", render_mode="human", duration=0.1)
     assert env.metadata["render_fps"] == 20  # 1 / dt

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -92,7 +93,8 @@ def test_compare_runs_side_by_side(trained, tmp_path):
     assert saved["policies"]["reference"]["summary"]["success_rate"] == 1.0
     assert [ep["seed"] for ep in saved["policies"]["ppo"]["episodes"]] == [0, 1]
     assert saved["config"]["checkpoint_config"]["seed"] == 3
-    assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
 
 
 @pytest.mark.parametrize("name, residual", [("ppo_random_leader", None), ("ppo_residual_random_leader", 0.05)])

@@ -29,7 +29,7 @@ import yaml
 from ..extras import MissingExtra
 
 __all__ = ["COMMANDS", "USER_ERRORS", "parse_overrides", "add_override_argument", "positive_int", "nonnegative_int",
-           "positive_float", "nonnegative_float", "CommandParser", "command_parser", "run", "main"]
+           "positive_float", "nonnegative_float", "CommandParser", "command_parser", "plots_or_note", "run", "main"]
 
 COMMANDS = {
     "evaluate": "evaluate a policy on a scenario over seeds",
@@ -107,6 +107,15 @@ def command_parser(command: str, doc: str) -> argparse.ArgumentParser:
     return CommandParser(prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
+def plots_or_note(draw: Callable[[], list]) -> list:
+    """The files ``draw()`` writes, or none and a printed note when matplotlib (extra ``plots``) is missing."""
+    try:
+        return list(draw())
+    except MissingExtra as exc:
+        print(f"plots skipped: {exc}")
+        return []
+
+
 def run(main: Callable[[list[str] | None], object], argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run a command's ``main(argv)``; a user error (:data:`USER_ERRORS`) prints one line and returns 2.
 
@@ -126,10 +135,11 @@ def run(main: Callable[[list[str] | None], object], argv: list[str] | None = Non
 def main(argv: list[str] | None = None) -> int:
     """``python -m omniform_env <command> [flags]``: dispatch to the command's ``main`` (``<command> --help``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    usage = "usage: python -m omniform_env {" + ",".join(COMMANDS) + "} [--help] [flags]"
+    me = "omniform-env" if os.path.basename(sys.argv[0] or "").startswith("omniform-env") else "python -m omniform_env"
+    usage = f"usage: {me} {{" + ",".join(COMMANDS) + "} [--help] [flags]"
     if not argv or argv[0] in ("-h", "--help"):
         lines = [usage, "", "commands:"] + [f"  {name:<14}{what}" for name, what in COMMANDS.items()]
-        print("\n".join(lines + ["", "python -m omniform_env <command> --help: the command's flags"]))
+        print("\n".join(lines + ["", f"{me} <command> --help: the command's flags"]))
         return 0 if argv else 2
     if argv[0] not in COMMANDS:
         print(f"{usage}\nomniform_env: error: unknown command {argv[0]!r} (commands: {', '.join(COMMANDS)})",

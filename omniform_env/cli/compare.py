@@ -26,7 +26,7 @@ from ..evaluation import EvalSettings, compare, comparison_columns, format_table
     save_results
 from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint
 from ..sim.scenario import merge_overrides
-from . import add_override_argument, command_parser, nonnegative_float, nonnegative_int, parse_overrides, \
+from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
     positive_int, run
 
 __all__ = ["main"]
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> dict:
     files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratio},
                               config))
     if not args.no_plots:
-        files += plot_traces(traces, env, args.out)
+        files += plots_or_note(lambda: plot_traces(traces, env, args.out))
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

@@ -18,7 +18,7 @@ from ..env.registration import make
 from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, save_results,
                           summary_columns)
 from ..rl import make_policy
-from . import add_override_argument, command_parser, nonnegative_float, nonnegative_int, parse_overrides, \
+from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
     positive_float, positive_int, run
 
 __all__ = ["main"]
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(format_table(summary_columns(results)))
     files = list(save_results(args.out, results, config))
     if not args.no_plots:
-        files += plot_traces({args.policy: traces}, env, args.out)
+        files += plots_or_note(lambda: plot_traces({args.policy: traces}, env, args.out))
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

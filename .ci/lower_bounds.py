@@ -1,0 +1,33 @@
+"""Print the lower bounds of the core dependencies of pyproject.toml as pip pins (``numpy>=1.24`` -> ``numpy==1.24.*``).
+
+numpy's bound is raised to the first release with wheels for the running Python where 1.24
+has none (3.12: 1.26, 3.13: 2.1), since pip would otherwise build it from source.
+"""
+
+import re
+import sys
+import tomllib
+from pathlib import Path
+
+FIRST_NUMPY = {(3, 12): "1.26", (3, 13): "2.1", (3, 14): "2.3"}
+
+
+def pins() -> list[str]:
+    deps = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["dependencies"]
+    out = []
+    for dep in deps:
+        m = re.fullmatch(r"\s*([A-Za-z0-9_.-]+)\s*>=\s*([0-9.]+)\s*(,.*)?", dep)
+        if not m:
+            raise SystemExit(f"no lower bound in dependency {dep!r}")
+        name, low = m.group(1), m.group(2)
+        if name == "numpy":
+            floor = max((v for k, v in FIRST_NUMPY.items() if sys.version_info[:2] >= k), default=None,
+                        key=lambda v: tuple(map(int, v.split("."))))
+            if floor and tuple(map(int, floor.split("."))) > tuple(map(int, low.split("."))):
+                low = floor
+        out.append(f"{name}=={low}.*")
+    return out
+
+
+if __name__ == "__main__":
+    print(" ".join(pins()))
