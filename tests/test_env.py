@@ -6,7 +6,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import omniform_env
-from omniform_env import FormationBatch, FeedbackLinearizationPolicy
+from omniform_env import FeedbackLinearizationPolicy, FormationBatch, FormationEnv
 from omniform_env.env import TaskSpec
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.env.layouts import SUMMARY_FIELDS
@@ -354,3 +354,46 @@ def test_batch_matches_parallel_env_in_vision_modes(obs_mode):
         for _ in range(3):
             obs.append(env.step(np.zeros((1, 2, 2)))[0])
         np.testing.assert_array_equal(np.stack(obs)[:, 0], np.stack(obs_b)[:, i])
+
+
+def test_state_is_the_global_ground_truth_by_index():
+    """state(): robot j at [7 j, 7 j + 7) = X, Y, cos, sin, v, omega, alive; progress t / duration last."""
+    from omniform_env.env.batch import STATE_ROBOT_LAYOUT, state_size
+
+    env = omniform_env.make("wedge", duration=1.0)
+    N = env.world.num_robots
+    assert env.state_space.shape == (7 * N + 1,) == (state_size(N),) and env.state_space.dtype == np.float32
+    assert sum(size for _, size, _, _ in STATE_ROBOT_LAYOUT) == 7
+    env.reset(seed=3)
+    s0 = env.state()
+    assert env.state_space.contains(s0) and s0[-1] == 0.0
+    env.step({a: np.array([0.2, -0.1]) if a == "follower_0" else np.zeros(2) for a in env.agents})
+    s = env.state().reshape(-1)
+    robots, progress = s[:-1].reshape(N, 7), s[-1]
+    poses, inputs = env.world.poses[0], env.world.inputs[0]
+    np.testing.assert_allclose(robots[:, :2], poses[:, :2], rtol=1e-6)
+    np.testing.assert_allclose(robots[:, 2], np.cos(poses[:, 2]), atol=1e-6)
+    np.testing.assert_allclose(robots[:, 3], np.sin(poses[:, 2]), atol=1e-6)
+    np.testing.assert_allclose(robots[:, 4:6], inputs, atol=1e-6)
+    L = env.world.num_leaders
+    np.testing.assert_allclose(robots[L, 4:6], [0.2 * 1.5, -0.1 * 1.5], atol=1e-6)  # follower_0's command
+    assert robots[:, 6].tolist() == [1.0] * N and progress == pytest.approx(1 / env.scenario.num_steps)
+    # a terminated follower's alive entry drops to 0
+    env.batch.world.alive[0, 1] = False
+    assert env.state()[7 * (L + 1) + 6] == 0.0
+    # the batch gives every world's state
+    batch = FormationBatch("wedge", 3)
+    batch.reset(seed=3)
+    assert batch.state().shape == (3, 7 * N + 1)
+    np.testing.assert_array_equal(batch.state()[0], s0)
+
+
+def test_render_fps_comes_from_dt():
+    from omniform_env.rl.views import CentralisedFormationEnv
+
+    assert omniform_env.make("random_leader").metadata["render_fps"] == 10  # dt = 0.1
+    assert omniform_env.make("v_formation").metadata["render_fps"] == 20  # dt = 0.05
+    assert omniform_env.make("v_formation", dt=0.04, duration=1.0).metadata["render_fps"] == 25
+    assert omniform_env.make("v_formation", dt=0.03, duration=0.99).metadata["render_fps"] == pytest.approx(1 / 0.03)
+    assert CentralisedFormationEnv("random_leader", dt=0.2).metadata["render_fps"] == 5
+    assert FormationEnv.metadata["render_fps"] == 20  # the class default, before a scenario is loaded

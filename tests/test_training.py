@@ -125,3 +125,53 @@ def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-6)
     with pytest.raises(ConfigError, match="residual_scale"):
         load_train_config("random_leader", overrides={"residual_scale": 0})
+
+
+def test_periodic_evaluation_is_logged_beside_the_reference():
+    """PeriodicEvaluation.record writes eval/* to the model's logger (TensorBoard when configured)."""
+    from omniform_env.rl.training import PeriodicEvaluation
+
+    class Logger:
+        def __init__(self):
+            self.records, self.dumps = {}, []
+
+        def record(self, key, value):
+            self.records[key] = value
+
+        def dump(self, step):
+            self.dumps.append(step)
+
+    class Model:
+        num_timesteps = 1234
+        _logger = Logger()
+
+    evaluation = PeriodicEvaluation.__new__(PeriodicEvaluation)  # no reference run: only the logging is under test
+    evaluation.model = Model()
+    evaluation.reference = {"image_error_after_transient": 2e-4, "success_rate": 1.0}
+    evaluation.record({"image_error_after_transient": 1e-4, "world_error_after_transient": 0.5, "success_rate": 0.5,
+                       "terminations": 1, "ratio_to_reference": 0.5, "timesteps": 1234}, dump=True)
+    assert Model._logger.records == {
+        "eval/image_error_after_transient": 1e-4, "eval/world_error_after_transient": 0.5, "eval/success_rate": 0.5,
+        "eval/terminations": 1.0, "eval/ratio_to_reference": 0.5,
+        "eval/reference_image_error_after_transient": 2e-4, "eval/reference_success_rate": 1.0}
+    assert Model._logger.dumps == [1234]
+
+
+def test_tensorboard_logs_training_and_the_periodic_evaluation(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "tb"
+    args = [a if a != "0" else "256" for a in TINY]  # --eval-freq 256: at 256 and 512 steps (the end)
+    load_baseline("train_ppo").main(args + ["--out", str(out), "--tensorboard", "--set", "eval.transient=1.0"])
+    (run,) = [p for p in (out / "tensorboard").iterdir() if p.is_dir()]
+    events = EventAccumulator(str(run))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"eval/image_error_after_transient", "eval/success_rate", "eval/ratio_to_reference",
+            "eval/reference_image_error_after_transient", "train/loss"} <= tags
+    history = json.loads((out / "evaluations.json").read_text())
+    logged = [e.value for e in events.Scalars("eval/image_error_after_transient")]
+    assert [e["timesteps"] for e in history["evaluations"]] == [256, 512]  # the end is not evaluated twice
+    assert [e.step for e in events.Scalars("eval/success_rate")][-1] == 512 and len(logged) == 2
+    assert logged == pytest.approx([e["image_error_after_transient"] for e in history["evaluations"]], rel=1e-6)

@@ -30,19 +30,36 @@ class FormationRenderer:
         self.fig = Figure(figsize=(size[0] / 80, size[1] / 80), dpi=80)
         self.canvas = FigureCanvasAgg(self.fig)
         F = len(scenario.followers)
-        self.ax = self.fig.add_axes([0.05, 0.06, 0.6, 0.88])
+        self.ax = self.fig.add_axes([0.07, 0.08, 0.57, 0.86])
         cols = 1 if F <= 3 else 2
         rows = int(np.ceil(F / cols))
+        top, bottom = 0.95, 0.30  # the insets above, their legend below
         self.insets = []
         for i in range(F):
             r, c = divmod(i, cols)
             w = 0.3 / cols
-            h = min(0.88 / rows, 0.45)
-            self.insets.append(self.fig.add_axes([0.68 + c * (w + 0.01), 0.94 - (r + 1) * h, w, h * 0.9]))
+            h = min((top - bottom) / rows, 0.45)
+            self.insets.append(self.fig.add_axes([0.68 + c * (w + 0.01), top - (r + 1) * h, w, h * 0.85]))
+        self._inset_legend()
         self.human = human
         self.fps = fps
         self._screen = None
         self._clock = None
+
+    def _inset_legend(self) -> None:
+        """One legend for the markers and circles of every image inset (drawn once)."""
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        sc = self.scenario
+        handles = [Line2D([], [], marker="x", color="k", ls="none", ms=8, label="desired pixel (r_d, alpha_d)"),
+                   Line2D([], [], marker="o", color="tab:red", ls="none", ms=6, label="followed robot, true pixel"),
+                   Line2D([], [], marker="+", color="0.2", ls="none", ms=10, label="followed robot, observed pixel"),
+                   Patch(color="0.8", label=f"blind disk r < r_min = {sc.r_min:g}"),
+                   Line2D([], [], color="0.3", lw=0.8, label=f"sensor edge r = r_max = {sc.r_max:g}"),
+                   Line2D([], [], color="0.6", lw=0.8, label="horizon r = 1")]
+        self.fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.67, 0.02), fontsize=8, frameon=False,
+                        title="image insets (image coordinates)", title_fontsize=8)
 
     def _robot(self, ax, pose, colour, scale):
         x, y, th = pose
@@ -68,7 +85,9 @@ class FormationRenderer:
         ax.set_xlim(centre[0] - span, centre[0] + span)
         ax.set_ylim(centre[1] - span, centre[1] + span)
         ax.set_aspect("equal")
-        ax.set_title(f"{sc.name}  t = {float(world.time[0]):.2f} s")
+        ax.set_title(f"{sc.name}  t = {float(world.time[0]):.2f} s  (leaders red; trails: past positions)")
+        ax.set_xlabel("X [mirror heights]")
+        ax.set_ylabel("Y [mirror heights]")
         ax.grid(alpha=0.3)
         circle = np.linspace(0, 2 * np.pi, 100)
         for i, inset in enumerate(self.insets):

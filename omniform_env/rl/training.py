@@ -91,9 +91,11 @@ class PeriodicEvaluation:
 
     Built once per run (it evaluates the reference on the ``eval`` block's seeds
     then); each call evaluates the model's deterministic policy, appends its
-    score to :attr:`history` (written to ``out/evaluations.json``) and saves
-    ``out/best/`` when the score is the best so far: success rate first, then mean
-    image error after the transient.
+    score to :attr:`history` (written to ``out/evaluations.json``), logs it to the
+    model's logger (TensorBoard: ``eval/image_error_after_transient``,
+    ``eval/success_rate``, ``eval/ratio_to_reference``, ... beside the reference's)
+    and saves ``out/best/`` when the score is the best so far: success rate first,
+    then mean image error after the transient.
     """
 
     def __init__(self, cfg: dict, model, venv, out: Path, log: Callable[[str], None] = print):
@@ -126,6 +128,7 @@ class PeriodicEvaluation:
         score["ratio_to_reference"] = ratio
         self.history["evaluations"].append(score)
         self.write()
+        self.record(score)
         self.log(f"[{score['timesteps']:>9d} steps] image error after transient {err:.3e} "
                  f"({ratio:.2f} x reference), success {score['success_rate']:.2f}, "
                  f"terminations {score['terminations']}")
@@ -134,6 +137,31 @@ class PeriodicEvaluation:
             self._best = key
             save_checkpoint(self.model, self.venv, self.cfg, self.out / "best", extra={"evaluation": score})
         return score
+
+    def record(self, score: dict, dump: bool = False) -> None:
+        """Log ``score`` to the model's logger (TensorBoard with ``tensorboard: true``) under ``eval/``.
+
+        SB3 writes the records at its next dump (after each rollout); ``dump`` (or
+        :meth:`flush`) writes them now, as after training.
+        """
+        logger = getattr(self.model, "_logger", None)
+        if logger is None:
+            return
+        for key in ("image_error_after_transient", "world_error_after_transient", "success_rate", "terminations",
+                    "ratio_to_reference"):
+            value = score.get(key)
+            if value is not None and math.isfinite(value):
+                logger.record(f"eval/{key}", float(value))
+        for key in ("image_error_after_transient", "success_rate"):
+            logger.record(f"eval/reference_{key}", float(self.reference[key]))
+        if dump:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the logger's pending records (the last evaluation's included) at the current step."""
+        logger = getattr(self.model, "_logger", None)
+        if logger is not None:
+            logger.dump(int(self.model.num_timesteps))
 
     def write(self) -> None:
         (self.out / "evaluations.json").write_text(json.dumps(jsonable(self.history), indent=2))
@@ -206,7 +234,10 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     start = time.monotonic()
     model.learn(total_timesteps=int(cfg["total_timesteps"]),
                 callback=_training_callback(cfg, evaluation, start, progress, log), progress_bar=False)
-    final_score = evaluation()
+    last = evaluation.history["evaluations"][-1:]
+    # the final evaluation, unless the periodic one just ran at this very step
+    final_score = last[0] if last and last[0]["timesteps"] == int(model.num_timesteps) else evaluation()
+    evaluation.flush()
     evaluation.history["wall_seconds"] = time.monotonic() - start
     evaluation.write()
     final = save_checkpoint(model, venv, cfg, out / "final",
