@@ -144,7 +144,7 @@ def test_policy_dict_interface_and_errors():
         pol.act(np.zeros(SUMMARY_SIZE + 1))
     with pytest.raises(ValueError, match="needs env="):
         FeedbackLinearizationPolicy()
-    with pytest.raises(ValueError, match="gains must be positive"):
+    with pytest.raises(ValueError, match=r"k1 \(gain\) must be a finite number > 0\.0, got -1\.0"):
         FeedbackLinearizationPolicy(env, k1=-1.0)
     custom = FeedbackLinearizationPolicy(k1=1.0, k2=1.0, z_ground=-1.0, action_scale=(1.0, 1.0), saturate=True)
     assert custom.act(obs["follower_0"]).shape == (2,)

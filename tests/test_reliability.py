@@ -174,6 +174,18 @@ CASES = [
     ("num_worlds=None", None, lambda t: FormationBatch("v_formation", None), r"num_worlds must be an integer >= 1, got None"),
     ("non-UTF-8 YAML file", None, lambda t: load_scenario(_write(t, b"name: \xff\xfe\n")), r"not UTF-8 text"),
     ("YAML file that is a list", None, lambda t: load_scenario(_write(t, "- 1\n- 2\n")), r"must be a mapping of keys, got list"),
+    ("YAML key that is a number", None, lambda t: load_scenario(_write(t, scenario_files()["v_formation"].read_text()
+                                                                       + "7: seven\n")), r"unknown key 7"),
+    ("scenario_overrides with a non-string key", None, lambda t: __import__("omniform_env.env", fromlist=["TaskSpec"])
+     .TaskSpec.from_config({"scenario": "v_formation", "scenario_overrides": {1: 2}}),
+     r"scenario_overrides must be a mapping of scenario keys"),
+    ("reference policy gain k1='a'", None, lambda t: FeedbackLinearizationPolicy(FormationEnv("v_formation"), k1="a"),
+     r"k1 \(gain\) must be a finite number > 0\.0, got 'a'"),
+    ("reference policy action_scale='ab'", None,
+     lambda t: FeedbackLinearizationPolicy(FormationEnv("v_formation"), action_scale="ab"), r"action_scale must be two positive"),
+    ("evaluate(seeds=5)", None, lambda t: __import__("omniform_env.evaluation", fromlist=["evaluate"]).evaluate(
+        FormationEnv("v_formation"), FeedbackLinearizationPolicy(FormationEnv("v_formation")), 5),
+     r"seeds must be an iterable of seeds \(e\.g\. range\(5\)\), got 5"),
     ("--set 'dt=[1'", None, lambda t: parse_overrides(["dt=[1"]), r"override 'dt=\[1': the value '\[1' is not valid YAML"),
     ("--set 'a..b=1'", None, lambda t: parse_overrides(["a..b=1"]), r"empty key part"),
     ("evaluation seed -1", None, lambda t: __import__("omniform_env.evaluation", fromlist=["evaluate"]).evaluate(
@@ -288,6 +300,7 @@ def test_python_m_omniform_env_exits_2_with_one_line(tmp_path):
 def test_reliability_table_lists_every_case():
     """docs/reliability.md: one row per case above, by label (and no row for a case that does not exist)."""
     text = (ROOT / "docs" / "reliability.md").read_text()
+    text = text[:text.index("## Tests that could not fail")]  # the tables of inputs come first
     rows = set(re.findall(r"^\| `([^`]+)` \|", text, flags=re.M))
     labels = {c[0] for c in CASES} | {c[0] for c in CLI_CASES}
     assert labels - rows == set(), f"cases missing from docs/reliability.md: {sorted(labels - rows)}"

@@ -71,7 +71,7 @@ class TaskSpec:
         if not isinstance(cfg, Mapping) or "scenario" not in cfg:
             raise ValueError(f"a task config needs a 'scenario' key, got {shown(cfg)}")
         overrides = cfg.get("scenario_overrides") or {}
-        if not isinstance(overrides, Mapping):
+        if not isinstance(overrides, Mapping) or not all(isinstance(k, str) for k in overrides):
             raise ValueError(f"scenario_overrides must be a mapping of scenario keys, got {shown(overrides)}")
         return cls.of(cfg["scenario"], cfg.get("obs_mode"), **overrides)
 

@@ -198,6 +198,8 @@ def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings
     ``results`` holds the per-episode metrics, their summary and the settings.
     """
     settings = settings or EvalSettings()
+    if isinstance(seeds, (int, str)) or not hasattr(seeds, "__iter__"):
+        raise ValueError(f"seeds must be an iterable of seeds (e.g. range(5)), got {seeds!r}")
     seeds = [check_seed(s, "evaluation seed") for s in seeds]
     if not seeds or None in seeds:
         raise ValueError(f"evaluate needs at least one seed, each an integer >= 0, got {seeds!r}")

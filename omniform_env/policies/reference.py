@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from ..checks import check_real
 from ..env.batch import ACTION_BOUND
 from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
 from ..geometry.camera import interaction_matrices
@@ -67,20 +68,18 @@ class FeedbackLinearizationPolicy:
         if sc is None and None in (k1, k2, z_ground, action_scale, saturate):
             raise ValueError("FeedbackLinearizationPolicy needs env= or all of "
                              "k1, k2, z_ground, action_scale, saturate")
-        self.k1 = float(sc.k1 if k1 is None else k1)
-        self.k2 = float(sc.k2 if k2 is None else k2)
-        if self.k1 <= 0 or self.k2 <= 0:
-            raise ValueError(f"gains must be positive, got k1={self.k1}, k2={self.k2}")
-        self.z_ground = float(sc.z_ground if z_ground is None else z_ground)
-        if self.z_ground >= 0:
-            raise ValueError(f"z_ground must be negative, got {self.z_ground}")
+        self.k1 = check_real(sc.k1 if k1 is None else k1, "k1 (gain)", low=0.0, low_open=True)
+        self.k2 = check_real(sc.k2 if k2 is None else k2, "k2 (gain)", low=0.0, low_open=True)
+        self.z_ground = check_real(sc.z_ground if z_ground is None else z_ground, "z_ground", high=0.0,
+                                   high_open=True)
         scale = (sc.v_max, sc.omega_max) if action_scale is None else action_scale
-        self.action_scale = np.asarray(scale, dtype=np.float64)
-        if self.action_scale.shape != (2,) or np.any(self.action_scale <= 0):
+        arr = np.asarray(scale) if not isinstance(scale, str) else np.asarray([])
+        if arr.shape != (2,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ValueError(f"action_scale must be two positive numbers, got {scale!r}")
+        self.action_scale = arr.astype(np.float64)
         self.saturate = bool(sc.actuator_limits if saturate is None else saturate)
-        self.limit = 1.0 if self.saturate else float(unbounded_limit)
-        self.det_eps = float(det_eps)
+        self.limit = 1.0 if self.saturate else check_real(unbounded_limit, "unbounded_limit", low=0.0, low_open=True)
+        self.det_eps = check_real(det_eps, "det_eps", low=0.0, low_open=True)
         mode = getattr(env, "obs_mode", None) if obs_mode is None else obs_mode
         # the features path, explicit: only a policy built for features observations runs a pipeline
         self.features = FeaturesAdapter(sc) if mode == "features" else None

@@ -156,7 +156,7 @@ def _interval(value, where: str, *, low=None) -> tuple[float, float]:
 def _mapping(value, where: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
     if not isinstance(value, dict):
         raise ScenarioError(f"{where or 'scenario'} must be a mapping, got {value!r}")
-    unknown = sorted(set(value) - set(allowed))
+    unknown = sorted(str(k) for k in set(value) - set(allowed))  # str: YAML keys may be numbers
     if unknown:
         prefix = f"{where}." if where else ""
         raise ScenarioError(
