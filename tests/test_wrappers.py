@@ -91,6 +91,8 @@ def test_supersuit_route_has_seed_and_matches_the_pettingzoo_env():
     env = FormationEnv("random_leader")
     first, _ = env.reset(seed=7)
     np.testing.assert_array_equal(obs[:2], np.stack([first["follower_0"], first["follower_1"]]))
+    # copy i is seeded 7 + i, as world i of a batch: the two routes start from the same states
+    np.testing.assert_array_equal(obs, make_sb3_vec_env("random_leader", 2).reset(seed=7))
 
 
 def test_supersuit_route_ends_survivors_as_truncated():
