@@ -150,19 +150,18 @@ class FormationWorld:
         follower's (x, y) and theta noise in placement order. The loop runs over
         the reset worlds (at reset only), a few generator calls each.
         """
-        sc, S = self.scenario, self.seg_start.shape[-1]
-        rs = sc.random_schedule
+        sc, S, F = self.scenario, self.seg_start.shape[-1], self.num_followers
         R = sum(l_.schedule is None for l_ in sc.leaders)
-        schedules = np.zeros((len(gens), R, 3, S))
-        noise = np.zeros((len(gens), self.num_followers, 3))
-        for k, g in enumerate(gens):
-            for r in range(R):
-                for q, key in enumerate(("segment_duration", "v", "omega")):
-                    schedules[k, r, q] = g.uniform(*rs[key], size=S)
-            for i in self._order:
-                noise[k, i, :2] = g.normal(0.0, sc.init_noise_xy, 2)
-                noise[k, i, 2] = g.normal(0.0, sc.init_noise_theta)
-        return schedules, noise
+        # two calls per world; the same numbers, in the same order, as one uniform(low, high, S) per
+        # schedule quantity and one normal(0, sigma, 2) + normal(0, sigma) per follower would give
+        u = np.stack([g.random((R, 3, S)) for g in gens]) if R else np.zeros((len(gens), 0, 3, S))
+        z = np.stack([g.standard_normal((F, 3)) for g in gens])
+        if R:
+            low, high = np.array([sc.random_schedule[k] for k in ("segment_duration", "v", "omega")]).T
+            u = low[:, None] + (high - low)[:, None] * u
+        noise = np.zeros_like(z)
+        noise[:, self._order] = z * np.array([sc.init_noise_xy, sc.init_noise_xy, sc.init_noise_theta])
+        return u, noise
 
     # ------------------------------------------------------------------ dynamics
 
