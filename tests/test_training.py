@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -13,9 +14,9 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 
 from omniform_env import FormationEnv  # noqa: E402
-from omniform_env.sim.scenario import ScenarioError  # noqa: E402
+from omniform_env.rl.config import ConfigError  # noqa: E402
 from omniform_env.rl.training import load_train_config
-from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint  # noqa: E402
+from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint, save_checkpoint  # noqa: E402
 
 from baseline_scripts import load_baseline  # noqa: E402
 
@@ -36,9 +37,9 @@ def test_config_merges_default_scenario_and_overrides():
     cfg = load_train_config("random_leader", overrides={"ppo": {"learning_rate": 1e-4}, "seed": 9})
     assert cfg["ppo"]["learning_rate"] == 1e-4 and cfg["seed"] == 9
     assert cfg["ppo"]["n_epochs"] == 10  # from the default block
-    with pytest.raises(ScenarioError, match="ppo.lerning_rate"):
+    with pytest.raises(ConfigError, match="ppo.lerning_rate"):
         load_train_config("random_leader", overrides={"ppo": {"lerning_rate": 1e-4}})
-    with pytest.raises(ScenarioError, match="unknown key rewrd"):
+    with pytest.raises(ConfigError, match="unknown key rewrd"):
         load_train_config("random_leader", overrides={"scenario_overrides": {"rewrd": {}}})
 
 
@@ -56,17 +57,26 @@ def test_train_ppo_writes_checkpoints_with_resolved_config(trained):
 
 
 def test_checkpoint_loads_back_bit_identically(trained, tmp_path):
+    """save_checkpoint then load_checkpoint of another folder: the same weights, normaliser and actions."""
     ck = load_checkpoint(trained)
-    ck.model.save(tmp_path / "model.zip")
-    again = load_checkpoint(trained / "final")
-    for (name, a), (_, b) in zip(ck.model.policy.state_dict().items(), again.model.policy.state_dict().items()):
-        assert torch.equal(a, b), name
+    copy = save_checkpoint(ck.model, ck.normalizer, ck.config, tmp_path / "copy")
+    assert {p.name for p in copy.iterdir()} == {"model.zip", "vecnormalize.pkl", "config.yaml"}
+    again = load_checkpoint(copy)
+    assert again.folder == copy and again.folder != ck.folder
+    a_state, b_state = ck.model.policy.state_dict(), again.model.policy.state_dict()
+    assert a_state.keys() == b_state.keys()
+    for name in a_state:
+        assert torch.equal(a_state[name], b_state[name]), name
     np.testing.assert_array_equal(ck.normalizer.obs_rms.mean, again.normalizer.obs_rms.mean)
     np.testing.assert_array_equal(ck.normalizer.obs_rms.var, again.normalizer.obs_rms.var)
+    assert again.config["seed"] == 3 and again.config["ppo"] == ck.config["ppo"]
     obs = FormationEnv("random_leader").batch.reset(seed=0)[0]
     a, b = checkpoint_policy(ck).act(obs), checkpoint_policy(again).act(obs)
     assert a.shape == (2, 2)
     np.testing.assert_array_equal(a, b)
+    # and the round trip is not vacuous: another training run's policy acts differently
+    other = load_checkpoint(ROOT / "baselines" / "pretrained" / "ppo_random_leader")
+    assert not np.array_equal(checkpoint_policy(other).act(obs), a)
 
 
 def test_training_is_reproducible_from_its_seed(trained, tmp_path):
@@ -83,7 +93,8 @@ def test_compare_runs_side_by_side(trained, tmp_path):
     assert saved["policies"]["reference"]["summary"]["success_rate"] == 1.0
     assert [ep["seed"] for ep in saved["policies"]["ppo"]["episodes"]] == [0, 1]
     assert saved["config"]["checkpoint_config"]["seed"] == 3
-    assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
 
 
 @pytest.mark.parametrize("name, residual", [("ppo_random_leader", None), ("ppo_residual_random_leader", 0.05)])
@@ -112,5 +123,55 @@ def test_residual_checkpoint_policy_adds_the_reference(tmp_path):
 
     expected = FeedbackLinearizationPolicy(env).act(obs) + 0.05 * plain.act(obs)
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-6)
-    with pytest.raises(ScenarioError, match="residual_scale"):
+    with pytest.raises(ConfigError, match="residual_scale"):
         load_train_config("random_leader", overrides={"residual_scale": 0})
+
+
+def test_periodic_evaluation_is_logged_beside_the_reference():
+    """PeriodicEvaluation.record writes eval/* to the model's logger (TensorBoard when configured)."""
+    from omniform_env.rl.training import PeriodicEvaluation
+
+    class Logger:
+        def __init__(self):
+            self.records, self.dumps = {}, []
+
+        def record(self, key, value):
+            self.records[key] = value
+
+        def dump(self, step):
+            self.dumps.append(step)
+
+    class Model:
+        num_timesteps = 1234
+        _logger = Logger()
+
+    evaluation = PeriodicEvaluation.__new__(PeriodicEvaluation)  # no reference run: only the logging is under test
+    evaluation.model = Model()
+    evaluation.reference = {"image_error_after_transient": 2e-4, "success_rate": 1.0}
+    evaluation.record({"image_error_after_transient": 1e-4, "world_error_after_transient": 0.5, "success_rate": 0.5,
+                       "terminations": 1, "ratio_to_reference": 0.5, "timesteps": 1234}, dump=True)
+    assert Model._logger.records == {
+        "eval/image_error_after_transient": 1e-4, "eval/world_error_after_transient": 0.5, "eval/success_rate": 0.5,
+        "eval/terminations": 1.0, "eval/ratio_to_reference": 0.5,
+        "eval/reference_image_error_after_transient": 2e-4, "eval/reference_success_rate": 1.0}
+    assert Model._logger.dumps == [1234]
+
+
+def test_tensorboard_logs_training_and_the_periodic_evaluation(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "tb"
+    args = [a if a != "0" else "256" for a in TINY]  # --eval-freq 256: at 256 and 512 steps (the end)
+    load_baseline("train_ppo").main(args + ["--out", str(out), "--tensorboard", "--set", "eval.transient=1.0"])
+    (run,) = [p for p in (out / "tensorboard").iterdir() if p.is_dir()]
+    events = EventAccumulator(str(run))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"eval/image_error_after_transient", "eval/success_rate", "eval/ratio_to_reference",
+            "eval/reference_image_error_after_transient", "train/loss"} <= tags
+    history = json.loads((out / "evaluations.json").read_text())
+    logged = [e.value for e in events.Scalars("eval/image_error_after_transient")]
+    assert [e["timesteps"] for e in history["evaluations"]] == [256, 512]  # the end is not evaluated twice
+    assert [e.step for e in events.Scalars("eval/success_rate")][-1] == 512 and len(logged) == 2
+    assert logged == pytest.approx([e["image_error_after_transient"] for e in history["evaluations"]], rel=1e-6)

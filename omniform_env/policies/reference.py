@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from ..checks import check_real
+from ..env.batch import ACTION_BOUND
 from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
 from ..geometry.camera import interaction_matrices
 from ..numerics import solve_2x2
@@ -49,7 +51,8 @@ class FeedbackLinearizationPolicy:
         env: a :class:`~omniform_env.env.parallel.FormationEnv` (or anything with
             ``scenario``) to take gains, Z_ground, action scale and limits from.
         k1, k2, z_ground, action_scale, saturate: override those values.
-        unbounded_limit: bound on |action| when ``saturate`` is False.
+        unbounded_limit: bound on |action| when ``saturate`` is False (default: the
+            batch's own :data:`~omniform_env.env.batch.ACTION_BOUND`).
         obs_mode: the observations it will get (default: ``env.obs_mode``).
 
     Call it on the dict of observations from ``env.reset``/``env.step`` to get
@@ -58,27 +61,25 @@ class FeedbackLinearizationPolicy:
 
     def __init__(self, env: Any = None, *, k1: float | None = None, k2: float | None = None,
                  z_ground: float | None = None, action_scale=None, saturate: bool | None = None,
-                 unbounded_limit: float = 1e3, det_eps: float = 1e-6, obs_mode: str | None = None):
+                 unbounded_limit: float = ACTION_BOUND, det_eps: float = 1e-6, obs_mode: str | None = None):
         sc = getattr(env, "scenario", None)
         if obs_mode == "features" and sc is None:
             raise ValueError("FeedbackLinearizationPolicy on features observations needs env= (its sensor settings)")
         if sc is None and None in (k1, k2, z_ground, action_scale, saturate):
             raise ValueError("FeedbackLinearizationPolicy needs env= or all of "
                              "k1, k2, z_ground, action_scale, saturate")
-        self.k1 = float(sc.k1 if k1 is None else k1)
-        self.k2 = float(sc.k2 if k2 is None else k2)
-        if self.k1 <= 0 or self.k2 <= 0:
-            raise ValueError(f"gains must be positive, got k1={self.k1}, k2={self.k2}")
-        self.z_ground = float(sc.z_ground if z_ground is None else z_ground)
-        if self.z_ground >= 0:
-            raise ValueError(f"z_ground must be negative, got {self.z_ground}")
+        self.k1 = check_real(sc.k1 if k1 is None else k1, "k1 (gain)", low=0.0, low_open=True)
+        self.k2 = check_real(sc.k2 if k2 is None else k2, "k2 (gain)", low=0.0, low_open=True)
+        self.z_ground = check_real(sc.z_ground if z_ground is None else z_ground, "z_ground", high=0.0,
+                                   high_open=True)
         scale = (sc.v_max, sc.omega_max) if action_scale is None else action_scale
-        self.action_scale = np.asarray(scale, dtype=np.float64)
-        if self.action_scale.shape != (2,) or np.any(self.action_scale <= 0):
+        arr = np.asarray(scale) if not isinstance(scale, str) else np.asarray([])
+        if arr.shape != (2,) or arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ValueError(f"action_scale must be two positive numbers, got {scale!r}")
+        self.action_scale = arr.astype(np.float64)
         self.saturate = bool(sc.actuator_limits if saturate is None else saturate)
-        self.limit = 1.0 if self.saturate else float(unbounded_limit)
-        self.det_eps = float(det_eps)
+        self.limit = 1.0 if self.saturate else check_real(unbounded_limit, "unbounded_limit", low=0.0, low_open=True)
+        self.det_eps = check_real(det_eps, "det_eps", low=0.0, low_open=True)
         mode = getattr(env, "obs_mode", None) if obs_mode is None else obs_mode
         # the features path, explicit: only a policy built for features observations runs a pipeline
         self.features = FeaturesAdapter(sc) if mode == "features" else None
