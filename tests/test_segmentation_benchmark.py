@@ -21,9 +21,16 @@ def test_segmentation_benchmark_smoke(tmp_path):
     assert saved["config"]["scene"]["num_frames"] == 4 and saved["config"]["seeds"] == 1
     for name in ("config.yaml", "misclassification.png", "figure2.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
+    # the file holds what the library computes for the resolved config, the same numbers
+    again = segmentation_benchmark(saved["config"])
+    assert len(saved["sweeps"]["n_robots"]) == 2
+    base = saved["base"]
     for m in saved["config"]["methods"]:
-        assert 0.0 <= result["base"][m]["error"] <= 1.0
-        assert len(saved["sweeps"]["n_robots"]) == 2
+        assert base[m]["error"] == result["base"][m]["error"] == again["base"][m]["error"]
+        # one scene (seeds = 1): the mean is that scene's error, a whole number of its points
+        assert base[m]["error"] == base[m]["error_max"]
+        assert abs(base[m]["error"] * base["points"] - round(base[m]["error"] * base["points"])) < 1e-9
+    assert base["ego_consensus"]["error"] < 0.02 and base["paper"]["error"] > base["ego_consensus"]["error"]
 
 
 def test_benchmark_config_rejects_unknown_keys():

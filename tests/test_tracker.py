@@ -189,7 +189,8 @@ def test_warm_started_consensus_matches_the_64_hypothesis_cold_one(sensor_stream
             disagree.append(((warm[0] != cold[0]) & ok).sum(1) / ok.sum(1))
             one = (warm[0] == cold[0]).all(1)
             same += one.sum()
-            np.testing.assert_allclose(warm[1][one], cold[1][one], rtol=0, atol=1e-12)   # same inliers: same u
+            # same inliers: the same u up to where the refits stopped (a fixed point, or N_REFITS reached)
+            np.testing.assert_allclose(warm[1][one], cold[1][one], rtol=0, atol=0.1 * FLOW_NOISE)
             np.testing.assert_allclose(warm[1], cold[1], rtol=0, atol=0.5 * FLOW_NOISE)
         last = cold[1]
     disagree = np.concatenate(disagree)
