@@ -7,6 +7,7 @@ like ``1e-12`` means the same thing.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -84,7 +85,9 @@ def solve_2x2(A: np.ndarray, b: np.ndarray, det_floor=None) -> tuple[np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         x0 = (d * b[..., 0] - bb * b[..., 1]) / det
         x1 = (a * b[..., 1] - c * b[..., 0]) / det
-    return np.stack([x0, x1], axis=-1), det
+    x = np.empty(x0.shape + (2,), np.result_type(x0, x1))         # not np.stack: its overhead, on small batches
+    x[..., 0], x[..., 1] = x0, x1
+    return x, det
 
 
 def masked_quantile(values: np.ndarray, mask: np.ndarray, q: float, empty: float = np.inf) -> np.ndarray:
@@ -98,8 +101,10 @@ def masked_quantile(values: np.ndarray, mask: np.ndarray, q: float, empty: float
     keep = np.asarray(mask, bool) & np.isfinite(values)
     v = np.sort(np.where(keep, values, np.inf), axis=-1)
     count = keep.sum(-1)
-    k = np.clip(np.floor(q * (count - 1)).astype(np.int64), 0, max(values.shape[-1] - 1, 0))
-    out = np.take_along_axis(v, k[..., None], axis=-1)[..., 0]
+    n = values.shape[-1]
+    k = np.minimum(np.maximum(np.floor(q * (count - 1)).astype(np.int64), 0), max(n - 1, 0))
+    flat = v.reshape(-1, n) if n else v.reshape(-1, 1)            # one gather by flat index (no take_along_axis)
+    out = flat[np.arange(flat.shape[0]), k.reshape(-1)].reshape(k.shape) if n else np.full(k.shape, np.inf)
     return np.where(count > 0, out, empty)
 
 
@@ -117,14 +122,17 @@ def connected_components(adj: np.ndarray) -> np.ndarray:
     n = adj.shape[-1]
     lead = adj.shape[:-2]
     adj = (adj | np.eye(n, dtype=bool)).reshape((-1, n, n))
-    labels = np.broadcast_to(np.arange(n), (adj.shape[0], n)).copy()
+    # labels in the smallest integer type that holds n: the sweeps move less memory
+    small = np.int8 if n < 127 else np.int16 if n < 32767 else np.int64
+    labels = np.broadcast_to(np.arange(n, dtype=small), (adj.shape[0], n)).copy()
+    rows = (np.arange(adj.shape[0]) * n)[:, None]
     for _ in range(max(n, 1)):
-        new = np.where(adj, labels[:, None, :], n).min(-1)
-        new = np.take_along_axis(new, new, 1)                     # pointer jumping
+        new = np.where(adj, labels[:, None, :], small(n)).min(-1)
+        new = np.take(new, rows + new)                            # pointer jumping
         if np.array_equal(new, labels):
             break
         labels = new
-    return labels.reshape(lead + (n,))
+    return labels.astype(np.int64).reshape(lead + (n,))
 
 
 def normal_quantile(p: float) -> float:
@@ -143,6 +151,9 @@ def normal_quantile(p: float) -> float:
     return 0.5 * (lo + hi)
 
 
+_normal_quantile_cached = functools.lru_cache(maxsize=64)(normal_quantile)   # the consensus asks for two p
+
+
 def chi2_quantiles(p: float, dof) -> np.ndarray:
     """Wilson-Hilferty approximation of the chi-square ``p``-quantile over an array of ``dof`` (>= 1).
 
@@ -157,4 +168,4 @@ def chi2_quantiles(p: float, dof) -> np.ndarray:
     """
     d = np.maximum(np.asarray(dof, dtype=np.float64), 1.0)
     a = 2.0 / (9.0 * d)
-    return d * np.maximum(1.0 - a + normal_quantile(p) * np.sqrt(a), 0.0) ** 3
+    return d * np.maximum(1.0 - a + _normal_quantile_cached(float(p)) * np.sqrt(a), 0.0) ** 3

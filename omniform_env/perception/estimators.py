@@ -302,13 +302,21 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
 def _residual_coefficients(u) -> np.ndarray:
     """``(..., 6)`` coefficients of the moments in ``|f - H u|^2``: 1, -2 u_0, -2 u_1, u_0^2, 2 u_0 u_1, u_1^2."""
     u0, u1 = u[..., 0], u[..., 1]
-    return np.stack([np.ones_like(u0), -2.0 * u0, -2.0 * u1, u0 * u0, 2.0 * u0 * u1, u1 * u1], -1)
+    coef = np.empty(u.shape[:-1] + (MOMENTS,), np.result_type(u, np.float64))
+    coef[..., 0] = 1.0
+    coef[..., 1], coef[..., 2] = -2.0 * u0, -2.0 * u1
+    coef[..., 3], coef[..., 4], coef[..., 5] = u0 * u0, 2.0 * u0 * u1, u1 * u1
+    return coef
 
 
 def _solve_moment_sums(S, ridge):
     """``u`` from summed moments ``S (..., 6)``: (H^T H + ridge I) u = H^T f; also ``ok``: not singular (eq. 14)."""
-    A = np.stack([np.stack([S[..., 3] + ridge, S[..., 4]], -1), np.stack([S[..., 4], S[..., 5] + ridge], -1)], -2)
-    u, det = solve_2x2(A, S[..., 1:3])
+    a, b, d = S[..., 3] + ridge, S[..., 4], S[..., 5] + ridge     # solve_2x2 written out on the symmetric matrix
+    det = a * d - b * b
+    u = np.empty(S.shape[:-1] + (2,))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        np.divide(d * S[..., 1] - b * S[..., 2], det, out=u[..., 0])
+        np.divide(a * S[..., 2] - b * S[..., 1], det, out=u[..., 1])
     scale = (S[..., 3] + S[..., 5] + 2 * ridge) ** 2
     return u, np.abs(det) > SINGULAR * np.maximum(scale, TINY)
 
@@ -328,12 +336,12 @@ def _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws=None) -> np.ndarray:
     c = np.maximum(count, 2)[:, None]
     k1 = np.floor(r1 * c).astype(np.int64)
     k2 = (k1 + 1 + np.floor(r2 * (c - 1)).astype(np.int64)) % c
-    picks = np.minimum(np.stack([k1, k2], -1).reshape(B, 2 * T), n - 1)   # n = 1: a degenerate pair
-    pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
     bi = np.arange(B)[:, None]
-    S = M[bi, pairs[..., 0]] + M[bi, pairs[..., 1]]             # (B, T, m, 6)
+    first = order[bi, np.minimum(k1, n - 1)]                     # n = 1: a degenerate pair
+    second = order[bi, np.minimum(k2, n - 1)]
+    S = M[bi, first] + M[bi, second]                             # (B, T, m, 6)
     u, _ = _solve_moment_sums(S, PAIR_RIDGE)
-    return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)     # a singular pair: a hypothesis that loses
+    return np.where(np.isfinite(u), u, 0.0)                      # a singular pair: a hypothesis that loses
 
 
 def _complete_warm_start(M, pm, warm, quantile) -> np.ndarray:

@@ -148,12 +148,13 @@ class VisionPipeline:
         # the group lies in the first R candidates (nearest first): the rigid check and estimates look there
         R = min(int(np.flatnonzero(group.any(0)).max(initial=0)) + 1, group.shape[1]) if group.any() else 1
         cand, group = cand[:, :R], group[:, :R]
-        midc = np.take_along_axis(mid, cand[..., None, None], 1).astype(np.float64)   # (b, R, m, 2)
-        flc = np.take_along_axis(fl, cand[..., None, None], 1).astype(np.float64)
+        rows = np.arange(cand.shape[0])[:, None]                              # fancy indexing, not take_along_axis
+        midc = mid[rows, cand].astype(np.float64)                              # (b, R, m, 2)
+        flc = fl[rows, cand].astype(np.float64)
         group = np.where(fresh[:, None], group, self._rigid_check(group, midc, flc, fmask, tau2))
         group_all = np.zeros_like(ok)                                          # the group over all K points
-        np.put_along_axis(group_all, cand, group, 1)
-        pc = np.take_along_axis(p, cand[..., None], 1).astype(np.float64)
+        group_all[rows, cand] = group
+        pc = p[rows, cand].astype(np.float64)
         return self._estimates(c, group, group_all, inlier & ok, pc, flc, moments, pred, fresh, cue_valid)
 
     def _take_cue(self, cue, cue_valid) -> np.ndarray:
@@ -234,13 +235,13 @@ class VisionPipeline:
         eligible = np.where(fresh[:, None], ok, moving)
         d_anchor = np.where(eligible, _distance(p, anchor[:, None]), np.inf)
         cand = np.argpartition(d_anchor, C - 1, axis=1)[:, :C] if C < K else np.broadcast_to(np.arange(K), (b, K))
-        dc = np.take_along_axis(d_anchor, cand, 1)                             # (b, C)
+        dc = d_anchor[rows[:, None], cand]                                     # (b, C)
         order = np.argsort(dc, axis=1, kind="stable")                          # nearest first
-        cand, dc = np.take_along_axis(cand, order, 1), np.take_along_axis(dc, order, 1)
+        cand, dc = cand[rows[:, None], order], dc[rows[:, None], order]
         radius = np.where(fresh, gate, self.config.gate)
         inside = (dc < radius[:, None]) & (fresh | near)[:, None]
         # proximity components among the candidates
-        pc = np.take_along_axis(p, cand[..., None], 1)
+        pc = p[rows[:, None], cand]
         d = _distance(pc[:, :, None], pc[:, None])                            # (b, C, C)
         real = np.isfinite(dc)
         both = real[:, :, None] & real[:, None, :]
@@ -329,4 +330,4 @@ def _noise_variance(tau2, fmask) -> np.ndarray:
 
 
 def _finite(a: np.ndarray) -> np.ndarray:
-    return np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.where(np.isfinite(a), a, 0.0)                      # nan_to_num(nan=0, posinf=0, neginf=0), cheaper
