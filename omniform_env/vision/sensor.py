@@ -97,6 +97,8 @@ class FeatureSensor:
         self._owner = np.concatenate([np.full(Pf, -1), self.robot_of_point])  # robot a point is on, (P,)
         self._own = self._owner[None, :] == follower_index[:, None]           # (F, P): the camera's own body
         self._follower_index = follower_index
+        self._body_x, self._body_y = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)   # (N R,) each
+        self._not_self = np.arange(N)[None, :] != follower_index[:, None]  # (F, N): robots other than the camera's
 
         # per-world state
         self.key = np.zeros(W, dtype=np.uint64)
@@ -248,8 +250,7 @@ class FeatureSensor:
         """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
         pose = poses[:, self.robot_of_point]                                 # (n, N R, 3)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        N = self.world.num_robots
-        bx, by = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)
+        bx, by = self._body_x, self._body_y
         n, F, Pf = len(ws), cams.shape[1], self.num_floor
         X = np.empty((n, F, Pf + len(bx)))
         Y = np.empty_like(X)
@@ -299,18 +300,22 @@ class FeatureSensor:
         d2 = (centres ** 2).sum(-1)
         limit = (self.visible_range + R) ** 2 + R * R
         cand = (d2 >= (2.0 * R) ** 2) & (d2 < limit * (1.0 + 1e-9))
-        cand &= np.arange(N)[None, None, :] != self._follower_index[None, :, None]
+        cand &= self._not_self[None]
         nc = int(cand.sum(-1).max(initial=0))
         if nc == 0:
             return
         order = np.argsort(~cand, axis=-1, kind="stable")[..., :nc]           # candidates first, (n, F, nc)
-        valid = np.take_along_axis(cand, order, -1)
+        flat = (order + (np.arange(n * F) * N).reshape(n, F, 1)).reshape(-1)  # into the (n F N) robots
+        valid = np.take(cand, flat)
         where = np.flatnonzero(seen)                                          # the points still seen, (M,)
         camera = where // P
 
-        # each candidate's centre, squared distance and robot index, NaN where padding: (4, nc, n F) -> (4, nc, M)
-        per_camera = np.stack([centres[..., 0], centres[..., 1], d2, np.broadcast_to(np.arange(N), d2.shape)])
-        per_camera = np.take_along_axis(per_camera, order[None], -1)
+        # each candidate's centre, squared distance and robot index, NaN where padding: (4, n F nc) -> (4, nc, M)
+        per_camera = np.empty((4, n * F * nc))
+        per_camera[0] = np.take(centres[..., 0], flat)
+        per_camera[1] = np.take(centres[..., 1], flat)
+        per_camera[2] = np.take(d2, flat)
+        per_camera[3] = order.reshape(-1)
         per_camera[:, ~valid] = np.nan
         per_camera = np.ascontiguousarray(np.moveaxis(per_camera.reshape(4, n * F, nc), -1, 1))
         cx, cy, c2, robot = np.take(per_camera, camera, axis=2)
