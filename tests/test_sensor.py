@@ -272,3 +272,18 @@ def test_floor_features_beyond_max_range_are_not_detected():
     assert floor.sum() > 20 and dist[floor].max() < 3.0
     full = _batch(**EXACT).obs_model.tracker
     assert floor.sum() < 0.2 * full.last_tracked[0, :, :full.num_floor].sum()   # pi 3^2 of about pi 9.5^2
+
+
+@pytest.mark.parametrize("flow_noise", [0.0, 0.01])
+def test_measure_into_a_float32_buffer_is_the_float64_output_rounded_once(flow_noise):
+    a, b = _measure_after(4, flow_noise=flow_noise, pixel_noise_px=0.3), _measure_after(4, flow_noise=flow_noise,
+                                                                                         pixel_noise_px=0.3)
+    ref, frames = a.measure()
+    buffer = np.full(ref.shape, np.nan, np.float32)
+    out, frames32 = b.measure(out=buffer)
+    assert out is buffer and np.array_equal(frames, frames32)
+    assert np.array_equal(out, ref.astype(np.float32))              # bit for bit, padding included
+    with pytest.raises(ValueError, match="out must be"):
+        b.measure(out=np.zeros(ref.shape[:-1] + (ref.shape[-1] + 1,)))
+    with pytest.raises(ValueError, match="out must be"):
+        b.measure(out=np.zeros(ref.shape, np.int32))

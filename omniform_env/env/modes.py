@@ -159,8 +159,11 @@ class FeaturesObservation(_VisionObservation):
 
     def observe(self) -> np.ndarray:
         w = self.world
-        pts, frames = self.tracker.measure()
         n_worlds, n_followers = w.num_worlds, w.num_followers
+        obs = np.empty((n_worlds, n_followers, self.observation_size), np.float32)
+        # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
+        points = np.reshape(obs[..., HEADER_SIZE:], (n_worlds, n_followers, self.config.max_features, -1), copy=False)
+        _, frames = self.tracker.measure(out=points)
         header = np.zeros((n_worlds, n_followers, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired
         header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
@@ -169,7 +172,8 @@ class FeaturesObservation(_VisionObservation):
         header[..., HEADER_FIELDS["cue_valid"]] = self._cue[..., None]
         header[..., HEADER_FIELDS["frames"]] = frames[:, None, None]
         self._cue[:] = False
-        return np.concatenate([header, pts.reshape(n_worlds, n_followers, -1)], -1).astype(np.float32)
+        obs[..., :HEADER_SIZE] = header
+        return obs
 
 
 class SegmentedObservation(_VisionObservation):
@@ -190,6 +194,8 @@ class SegmentedObservation(_VisionObservation):
         sc = world.scenario
         self.pipeline = VisionPipeline(sc.z_ground, sc.dt, self.config,
                                        batch=world.num_worlds * world.num_followers)
+        m = self.config.window
+        self._points_shape = (world.num_worlds, world.num_followers, self.config.max_features, 2 + 2 * m + 1)
 
     @property
     def observation_size(self) -> int:
@@ -202,7 +208,9 @@ class SegmentedObservation(_VisionObservation):
     def observe(self) -> np.ndarray:
         w = self.world
         n_worlds, n_followers = w.num_worlds, w.num_followers
-        pts, frames = self.tracker.measure()
+        # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
+        points = np.empty(self._points_shape, self.pipeline.dtype)
+        pts, frames = self.tracker.measure(out=points)
         # the association is given at reset only (never read from the world state afterwards)
         cue = (np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any()
                else np.zeros((n_worlds, n_followers, 2)))

@@ -129,7 +129,7 @@ class VisionPipeline:
                "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
         for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time
             c = slice(lo, min(lo + self.chunk, B))
-            chunk = self._update_chunk(c, pts[c].astype(self.dtype), frames[c], cue_valid[c], draws[c])
+            chunk = self._update_chunk(c, pts[c].astype(self.dtype, copy=False), frames[c], cue_valid[c], draws[c])
             for key, value in chunk.items():
                 out[key][c] = value
         return out

@@ -135,11 +135,14 @@ class FeatureSensor:
         self._started[idx] = True
         self._record(idx, fresh=True)
 
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Measure a new frame in the worlds that stepped; return ``(points (W, F, K, 2 + 2m + 1), frames (W,))``.
 
         See the class docstring for the layout. Calling it twice without a step
-        returns the same values.
+        returns the same values. ``out``: an array of that shape (float64 or
+        float32, e.g. a view into an observation) to write the points into
+        instead of a new float64 one; float32 holds the float64 values rounded
+        once (flows are computed in float64 first).
         """
         if not self._started.all():
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
@@ -150,7 +153,7 @@ class FeatureSensor:
             self._record(idx, fresh=False)
             self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
             self.last_step = w.step_count.copy()
-        return self._assemble(), self.frames.copy()
+        return self._assemble(out), self.frames.copy()
 
     # ------------------------------------------------------------------ one new frame
 
@@ -366,11 +369,16 @@ class FeatureSensor:
 
     # ------------------------------------------------------------------ the output
 
-    def _assemble(self) -> np.ndarray:
+    def _assemble(self, out: np.ndarray | None = None) -> np.ndarray:
         """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
         w, cfg = self.world, self.config
         W, F, m, K = w.num_worlds, w.num_followers, self.m, cfg.max_features
-        out = np.empty((W, F, K, 2 + 2 * m + 1))                             # every row is written below
+        shape = (W, F, K, 2 + 2 * m + 1)
+        if out is None:
+            out = np.empty(shape)                                             # every row is written below
+        elif out.shape != shape or out.dtype not in (np.float32, np.float64):
+            raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
+                             f"got {out.dtype} {out.shape}")
         tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
         Kc = min(K, tracked.shape[-1])
@@ -415,7 +423,9 @@ class FeatureSensor:
         meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
         out[..., :2] = meas[:, :, :, -1]
-        flows = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
+        flows_out = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
+        # float64 flows, written in place when out is float64, else rounded once into out below
+        flows = flows_out if out.dtype == np.float64 else np.empty(flows_out.shape)
         # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
         np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1], out=flows)
         flows /= self.world.scenario.dt
@@ -428,6 +438,8 @@ class FeatureSensor:
             h = mix(ph ^ step.astype(np.uint64))                              # the later frame's hash
             noise = np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
             flows += cfg.flow_noise * noise * (np.arange(m) >= first)[:, None, None, :, None]
+        if flows is not flows_out:
+            flows_out[...] = flows
         out[..., -1] = ok
         if not ok.all():
             out[~ok] = 0.0                                                    # padding rows
