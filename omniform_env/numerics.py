@@ -122,17 +122,16 @@ def connected_components(adj: np.ndarray) -> np.ndarray:
     n = adj.shape[-1]
     lead = adj.shape[:-2]
     adj = (adj | np.eye(n, dtype=bool)).reshape((-1, n, n))
-    # labels in the smallest integer type that holds n: the sweeps move less memory
-    small = np.int8 if n < 127 else np.int16 if n < 32767 else np.int64
-    labels = np.broadcast_to(np.arange(n, dtype=small), (adj.shape[0], n)).copy()
+    labels = np.broadcast_to(np.arange(n), (adj.shape[0], n)).copy()
     rows = (np.arange(adj.shape[0]) * n)[:, None]
     for _ in range(max(n, 1)):
-        new = np.where(adj, labels[:, None, :], small(n)).min(-1)
+        # the smallest neighbour label: a masked reduction, no (..., n, n) temporary of labels
+        new = np.min(np.broadcast_to(labels[:, None, :], adj.shape), axis=-1, where=adj, initial=n)
         new = np.take(new, rows + new)                            # pointer jumping
         if np.array_equal(new, labels):
             break
         labels = new
-    return labels.astype(np.int64).reshape(lead + (n,))
+    return labels.reshape(lead + (n,))
 
 
 def normal_quantile(p: float) -> float:

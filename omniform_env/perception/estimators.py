@@ -288,14 +288,17 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     def prod(a, b):
         return np.multiply(a, b, dtype=np.float64)
 
+    # built moment-major (contiguous writes, the mask applied there), then laid out point-major once
+    G = np.empty((MOMENTS,) + x.shape)
+    np.add(prod(fx, fx), prod(fy, fy), out=G[0])                  # |f|^2
+    np.add(prod(h00, fx), prod(h10, fy), out=G[1])                # H^T f
+    np.subtract(prod(y, fx), prod(x, fy), out=G[2])
+    np.add(prod(h00, h00), prod(h10, h10), out=G[3])              # H^T H
+    np.subtract(prod(h00, y), prod(h10, x), out=G[4])             # all six from the same (rounded) H
+    np.add(prod(y, y), prod(x, x), out=G[5])
+    G *= keep
     M = np.empty(x.shape + (MOMENTS,))
-    M[..., 0] = prod(fx, fx) + prod(fy, fy)                       # |f|^2
-    M[..., 1] = prod(h00, fx) + prod(h10, fy)                     # H^T f
-    M[..., 2] = prod(y, fx) - prod(x, fy)
-    M[..., 3] = prod(h00, h00) + prod(h10, h10)                   # H^T H
-    M[..., 4] = prod(h00, y) - prod(h10, x)                       # all six from the same (rounded) H
-    M[..., 5] = prod(y, y) + prod(x, x)
-    M *= keep[..., None]
+    M[...] = np.moveaxis(G, 0, -1)
     return M
 
 
