@@ -181,22 +181,24 @@ class VisionPipeline:
         last = self.frames_last[c]
         warm = (self.warm_hypotheses is not None) & (last >= 1) & (frames == np.minimum(last + 1, m)) & ~cue_valid
         cold = ~warm & (frames > 0)
-        iw = np.flatnonzero(warm)
-        if iw.size:
-            start = np.concatenate([self.u_last[c][iw, 1:], np.full((iw.size, 1, 2), np.nan)], 1)
+        iw = _rows(np.flatnonzero(warm), b)                         # all cameras: a view, not a copy of the moments
+        if np.any(warm):
+            start = self.u_last[c][iw]
+            start = np.concatenate([start[:, 1:], np.full((start.shape[0], 1, 2), np.nan)], 1)
             res = consensus_from_moments(moments[iw], ok[iw], fmask[iw], warm_start=start,
                                          draws=draws[iw, :self.warm_hypotheses])
             share, var = _inlier_share(res[0], ok[iw]), _noise_variance(res[2], fmask[iw])
             keep = (share >= WARM_KEEP * self.inlier_share[c][iw]) & (var <= WARM_SCALE_GROWTH * self.noise_var[c][iw])
             inlier[iw], u[iw], tau2[iw] = res
-            cold[iw[~keep]] = True
+            cold[np.flatnonzero(warm)[~keep]] = True
             self.counts["warm"] += int(keep.sum())
             self.counts["refit_cold"] += int((~keep).sum())
-        ic = np.flatnonzero(cold)
-        if ic.size:
+        n_cold = int(cold.sum())
+        ic = _rows(np.flatnonzero(cold), b)
+        if n_cold:
             inlier[ic], u[ic], tau2[ic] = consensus_from_moments(moments[ic], ok[ic], fmask[ic],
                                                                  draws=draws[ic, self.warm_hypotheses or 0:])
-            self.counts["cold"] += int(ic.size - (warm[ic]).sum())
+            self.counts["cold"] += n_cold - int((warm & cold).sum())
         self.u_last[c] = u
         self.frames_last[c] = frames
         self.inlier_share[c] = _inlier_share(inlier, ok)
@@ -318,6 +320,11 @@ def _distance(a, b) -> np.ndarray:
     """Image distance between pixels ``(..., 2)`` (written out: a sum over an axis of 2 is slow)."""
     dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
     return np.sqrt(dx * dx + dy * dy)
+
+
+def _rows(index: np.ndarray, n: int):
+    """``index`` into ``n`` rows, as ``slice(None)`` when it takes them all (a view instead of a copy)."""
+    return slice(None) if index.size == n else index
 
 
 def _inlier_share(inlier, ok) -> np.ndarray:
