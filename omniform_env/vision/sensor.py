@@ -43,6 +43,11 @@ __all__ = ["FeatureSensor"]
 _CHUNK_POINTS = 65536
 
 
+def _span(ws: np.ndarray):
+    """World indices ``ws`` (sorted) as a slice when they are contiguous, so that state reads are views."""
+    return slice(int(ws[0]), int(ws[-1]) + 1) if ws.size and ws[-1] - ws[0] + 1 == ws.size else ws
+
+
 class FeatureSensor:
     """Tracked points of every follower's camera in a batched :class:`~omniform_env.sim.world.FormationWorld`.
 
@@ -170,7 +175,8 @@ class FeatureSensor:
         """
         S = self.m + 1
         for ws in self._chunks(idx):
-            poses = self.world.poses[ws]                                     # (n, N, 3)
+            sel = _span(ws)                                                  # a slice when contiguous: views
+            poses = self.world.poses[sel]                                     # (n, N, 3)
             cams = poses[:, self._follower_index]                            # (n, F, 3)
             base = np.floor(cams[..., :2] / self.cell).astype(np.int64)      # (n, F, 2)
             if fresh:
@@ -178,31 +184,31 @@ class FeatureSensor:
                 self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
                 prev_run = None
             else:
-                head = (self._head[ws] + 1) % S
-                shift = base - self._base[ws]
+                head = (self._head[sel] + 1) % S
+                shift = base - self._base[sel]
                 moved_cell = np.any(shift != 0, -1)
                 if moved_cell.any():
                     self._refresh_floor(ws, base, moved_cell, fresh=False)
                     self._shift_tracks(ws, shift, moved_cell)
-                prev_run = self._run[ws]
+                prev_run = self._run[sel]
 
-            qx, qy = self._scene_points(ws, cams, poses)                    # (n, F, P) each
+            qx, qy = self._scene_points(sel, cams, poses)                    # (n, F, P) each
             px, py, rho, seen = self._visible(qx, qy)
             self._hide_occluded(cams, poses, qx, qy, rho, seen)
-            step = self.world.step_count[ws]
-            frame, seen = self._measurements(ws, px, py, seen, step)
+            step = self.world.step_count[sel]
+            frame, seen = self._measurements(sel, px, py, seen, step)
 
             if prev_run is None:
-                self._run[ws] = seen
+                self._run[sel] = seen
             else:
                 np.minimum(prev_run, self.m, out=prev_run)
                 prev_run += 1
                 prev_run *= seen
-                self._run[ws] = prev_run
+                self._run[sel] = prev_run
             self._hist[ws, head] = frame
-            self._base[ws] = base
+            self._base[sel] = base
             self._slot_step[ws, head] = step
-            self._head[ws] = head
+            self._head[sel] = head
 
     def _refresh_floor(self, ws: np.ndarray, base: np.ndarray, which: np.ndarray, fresh: bool) -> None:
         """Floor features around the new cell ``base (n, F, 2)`` of the cameras ``which (n, F)``.
@@ -254,7 +260,7 @@ class FeatureSensor:
         pose = poses[:, self.robot_of_point]                                 # (n, N R, 3)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
         bx, by = self._body_x, self._body_y
-        n, F, Pf = len(ws), cams.shape[1], self.num_floor
+        n, F, Pf = cams.shape[0], cams.shape[1], self.num_floor
         X = np.empty((n, F, Pf + len(bx)))
         Y = np.empty_like(X)
         floor = self._floor_xy[ws]                                           # (n, F, 2, Pf)
