@@ -236,8 +236,9 @@ def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=Non
         u = np.concatenate([_complete_warm_start(M, pm, np.asarray(warm_start, np.float64), quantile)[:, None], u], 1)
     e = moment_residuals(M, u)                                   # (B, T, n)
     floor = _residual_floor(M, pm, count, D)
-    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, floor, noise_std, quantile)
-    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std)
+    chi_inlier = chi2_quantiles(INLIER_PROBABILITY, D)          # once per call, not per refit
+    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile)
+    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std)
     degenerate = (count < 2) | (D == 0)
     inlier = np.where(degenerate[:, None], pm, inlier)
     u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
@@ -373,12 +374,12 @@ def _residual_floor(M, pm, count, D) -> np.ndarray:
     return RIDGE * flow_scale2 * D + TINY
 
 
-def _inlier_threshold(sigma2, D, floor) -> np.ndarray:
-    """tau^2: the :data:`INLIER_PROBABILITY` chi-square quantile (D dof) of noise variance ``sigma2``."""
-    return np.maximum(sigma2 * chi2_quantiles(INLIER_PROBABILITY, D), floor)
+def _inlier_threshold(sigma2, chi_inlier, floor) -> np.ndarray:
+    """tau^2: the :data:`INLIER_PROBABILITY` chi-square quantile ``chi_inlier`` (D dof) of noise variance ``sigma2``."""
+    return np.maximum(sigma2 * chi_inlier, floor)
 
 
-def _msac(e, u, pm, D, floor, noise_std, quantile):
+def _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile):
     """Noise scale by least quantile of squares, then the MSAC-best hypothesis and its inliers."""
     B = e.shape[0]
     valid = np.broadcast_to(pm[:, None], e.shape)
@@ -387,7 +388,7 @@ def _msac(e, u, pm, D, floor, noise_std, quantile):
         sigma2 = qe.min(1) / chi2_quantiles(quantile, D)
     else:
         sigma2 = np.full(B, float(noise_std) ** 2)
-    tau2 = _inlier_threshold(sigma2, D, floor)
+    tau2 = _inlier_threshold(sigma2, chi_inlier, floor)
     score = np.where(valid, np.minimum(e, tau2[:, None, None]), 0.0).sum(-1)   # MSAC
     best = np.argmin(score, axis=1)
     eb = e[np.arange(B), best]
@@ -395,17 +396,18 @@ def _msac(e, u, pm, D, floor, noise_std, quantile):
     return inlier, u[np.arange(B), best], sigma2, tau2
 
 
-def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std):
+def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std):
     """Up to :data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
+    chi_median = chi2_quantiles(0.5, D)
     for _ in range(N_REFITS):
         u_new, _ = _solve_moment_sums(_weighted_sum(M, inlier), REFIT_RIDGE)
-        enough = (inlier.sum(1) >= 2)[:, None, None]
-        u_ref = np.where(enough, u_new, u_ref)
+        size = inlier.sum(1)
+        u_ref = np.where((size >= 2)[:, None, None], u_new, u_ref)
         eb = moment_residuals(M, u_ref[:, None])[:, 0]
         if noise_std is None:
             med = masked_quantile(eb, inlier, 0.5)
-            sigma2 = np.where(inlier.sum(1) > 2, med / chi2_quantiles(0.5, D), sigma2)
-            tau2 = _inlier_threshold(sigma2, D, floor)
+            sigma2 = np.where(size > 2, med / chi_median, sigma2)
+            tau2 = _inlier_threshold(sigma2, chi_inlier, floor)
         new = pm & (eb < tau2[:, None])
         new = np.where((new.sum(1) >= 2)[:, None], new, inlier)
         if np.array_equal(new, inlier):                          # a fixed point: further refits repeat it
