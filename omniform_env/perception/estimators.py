@@ -286,17 +286,20 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     s = q / (1.0 + z)
     h00, h10 = s * x * x - q, s * x * y                          # h01 = y, h11 = -x
 
-    def prod(a, b):
-        return np.multiply(a, b, dtype=np.float64)
-
-    # built moment-major (contiguous writes, the mask applied there), then laid out point-major once
-    G = np.empty((MOMENTS,) + x.shape)
-    np.add(prod(fx, fx), prod(fy, fy), out=G[0])                  # |f|^2
-    np.add(prod(h00, fx), prod(h10, fy), out=G[1])                # H^T f
-    np.subtract(prod(y, fx), prod(x, fy), out=G[2])
-    np.add(prod(h00, h00), prod(h10, h10), out=G[3])              # H^T H
-    np.subtract(prod(h00, y), prod(h10, x), out=G[4])             # all six from the same (rounded) H
-    np.add(prod(y, y), prod(x, x), out=G[5])
+    # the six factors cast to float64 once (their products are exact there), the moments built
+    # moment-major (contiguous writes, the mask applied there), then laid out point-major once
+    X = np.empty((6,) + np.broadcast_shapes(x.shape, fx.shape))
+    for i, factor in enumerate((fx, fy, h00, h10, y, x)):
+        X[i] = factor
+    fx, fy, h00, h10, y, x = X
+    G = np.empty((MOMENTS,) + X.shape[1:])
+    term = np.empty(X.shape[1:])
+    for k, (a, b, c, d, sign) in enumerate(((fx, fx, fy, fy, 1), (h00, fx, h10, fy, 1),   # |f|^2, H^T f
+                                            (y, fx, x, fy, -1), (h00, h00, h10, h10, 1),   # H^T H: all six
+                                            (h00, y, h10, x, -1), (y, y, x, x, 1))):       # from one rounded H
+        np.multiply(a, b, out=G[k])
+        np.multiply(c, d, out=term)
+        (np.add if sign > 0 else np.subtract)(G[k], term, out=G[k])
     G *= keep
     M = np.empty(x.shape + (MOMENTS,))
     M[...] = np.moveaxis(G, 0, -1)
