@@ -274,10 +274,10 @@ def test_floor_features_beyond_max_range_are_not_detected():
     assert floor.sum() < 0.2 * full.last_tracked[0, :, :full.num_floor].sum()   # pi 3^2 of about pi 9.5^2
 
 
-@pytest.mark.parametrize("flow_noise", [0.0, 0.01])
-def test_measure_into_a_float32_buffer_is_the_float64_output_rounded_once(flow_noise):
-    a, b = _measure_after(4, flow_noise=flow_noise, pixel_noise_px=0.3), _measure_after(4, flow_noise=flow_noise,
-                                                                                         pixel_noise_px=0.3)
+@pytest.mark.parametrize("steps, flow_noise", [(4, 0.0), (7, 0.0), (7, 0.01)])   # window part full / full
+def test_measure_into_a_float32_buffer_is_the_float64_output_rounded_once(steps, flow_noise):
+    # no quantisation (the EXACT settings): float32 flows are not exact, so a second rounding would show
+    a, b = (_measure_after(steps, flow_noise=flow_noise, pixel_noise_px=0.3) for _ in range(2))
     ref, frames = a.measure()
     buffer = np.full(ref.shape, np.nan, np.float32)
     out, frames32 = b.measure(out=buffer)

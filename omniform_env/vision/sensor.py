@@ -430,13 +430,16 @@ class FeatureSensor:
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
         out[..., :2] = meas[:, :, :, -1]
         flows_out = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
-        # float64 flows, written in place when out is float64, else rounded once into out below
-        flows = flows_out if out.dtype == np.float64 else np.empty(flows_out.shape)
-        # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
-        np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1], out=flows)
-        flows /= self.world.scenario.dt
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
-        if np.any(first > 0):                                                 # a window not yet full
+        partial = bool(np.any(first > 0))
+        # float64 flows, written in place when out is float64, else rounded once into out: by the
+        # division itself when nothing follows it, else after the mask and the noise
+        direct = out.dtype == np.float64 or not (partial or cfg.flow_noise > 0)
+        flows = flows_out if direct else np.empty(flows_out.shape)
+        # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
+        diff = np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1])                      # float32
+        np.divide(diff, self.world.scenario.dt, out=flows, dtype=np.float64)
+        if partial:                                                           # a window not yet full
             flows *= (np.arange(m) >= first)[:, None, None, :, None]          # both frames in the track
         if cfg.flow_noise > 0:
             ph = np.take_along_axis(self._point_hash[ws], chosen, -1)[..., None]      # (n, F, K', 1)
@@ -448,4 +451,4 @@ class FeatureSensor:
             flows_out[...] = flows
         out[..., -1] = ok
         if not ok.all():
-            out[~ok] = 0.0                                                    # padding rows
+            np.copyto(out, 0.0, where=~ok[..., None])                         # padding rows
