@@ -236,8 +236,9 @@ def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=Non
         u = np.concatenate([_complete_warm_start(M, pm, np.asarray(warm_start, np.float64), quantile)[:, None], u], 1)
     e = moment_residuals(M, u)                                   # (B, T, n)
     floor = _residual_floor(M, pm, count, D)
-    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, floor, noise_std, quantile)
-    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std)
+    chi_inlier = chi2_quantiles(INLIER_PROBABILITY, D)          # once per call, not per refit
+    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile)
+    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std)
     degenerate = (count < 2) | (D == 0)
     inlier = np.where(degenerate[:, None], pm, inlier)
     u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
@@ -285,30 +286,44 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     s = q / (1.0 + z)
     h00, h10 = s * x * x - q, s * x * y                          # h01 = y, h11 = -x
 
-    def prod(a, b):
-        return np.multiply(a, b, dtype=np.float64)
-
+    # the six factors cast to float64 once (their products are exact there), the moments built
+    # moment-major (contiguous writes, the mask applied there), then laid out point-major once
+    X = np.empty((6,) + np.broadcast_shapes(x.shape, fx.shape))
+    for i, factor in enumerate((fx, fy, h00, h10, y, x)):
+        X[i] = factor
+    fx, fy, h00, h10, y, x = X
+    G = np.empty((MOMENTS,) + X.shape[1:])
+    term = np.empty(X.shape[1:])
+    for k, (a, b, c, d, sign) in enumerate(((fx, fx, fy, fy, 1), (h00, fx, h10, fy, 1),   # |f|^2, H^T f
+                                            (y, fx, x, fy, -1), (h00, h00, h10, h10, 1),   # H^T H: all six
+                                            (h00, y, h10, x, -1), (y, y, x, x, 1))):       # from one rounded H
+        np.multiply(a, b, out=G[k])
+        np.multiply(c, d, out=term)
+        (np.add if sign > 0 else np.subtract)(G[k], term, out=G[k])
+    G *= keep
     M = np.empty(x.shape + (MOMENTS,))
-    M[..., 0] = prod(fx, fx) + prod(fy, fy)                       # |f|^2
-    M[..., 1] = prod(h00, fx) + prod(h10, fy)                     # H^T f
-    M[..., 2] = prod(y, fx) - prod(x, fy)
-    M[..., 3] = prod(h00, h00) + prod(h10, h10)                   # H^T H
-    M[..., 4] = prod(h00, y) - prod(h10, x)                       # all six from the same (rounded) H
-    M[..., 5] = prod(y, y) + prod(x, x)
-    M *= keep[..., None]
+    M[...] = np.moveaxis(G, 0, -1)
     return M
 
 
 def _residual_coefficients(u) -> np.ndarray:
     """``(..., 6)`` coefficients of the moments in ``|f - H u|^2``: 1, -2 u_0, -2 u_1, u_0^2, 2 u_0 u_1, u_1^2."""
     u0, u1 = u[..., 0], u[..., 1]
-    return np.stack([np.ones_like(u0), -2.0 * u0, -2.0 * u1, u0 * u0, 2.0 * u0 * u1, u1 * u1], -1)
+    coef = np.empty(u.shape[:-1] + (MOMENTS,), np.result_type(u, np.float64))
+    coef[..., 0] = 1.0
+    coef[..., 1], coef[..., 2] = -2.0 * u0, -2.0 * u1
+    coef[..., 3], coef[..., 4], coef[..., 5] = u0 * u0, 2.0 * u0 * u1, u1 * u1
+    return coef
 
 
 def _solve_moment_sums(S, ridge):
     """``u`` from summed moments ``S (..., 6)``: (H^T H + ridge I) u = H^T f; also ``ok``: not singular (eq. 14)."""
-    A = np.stack([np.stack([S[..., 3] + ridge, S[..., 4]], -1), np.stack([S[..., 4], S[..., 5] + ridge], -1)], -2)
-    u, det = solve_2x2(A, S[..., 1:3])
+    a, b, d = S[..., 3] + ridge, S[..., 4], S[..., 5] + ridge     # solve_2x2 written out on the symmetric matrix
+    det = a * d - b * b
+    u = np.empty(S.shape[:-1] + (2,))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        np.divide(d * S[..., 1] - b * S[..., 2], det, out=u[..., 0])
+        np.divide(a * S[..., 2] - b * S[..., 1], det, out=u[..., 1])
     scale = (S[..., 3] + S[..., 5] + 2 * ridge) ** 2
     return u, np.abs(det) > SINGULAR * np.maximum(scale, TINY)
 
@@ -328,12 +343,12 @@ def _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws=None) -> np.ndarray:
     c = np.maximum(count, 2)[:, None]
     k1 = np.floor(r1 * c).astype(np.int64)
     k2 = (k1 + 1 + np.floor(r2 * (c - 1)).astype(np.int64)) % c
-    picks = np.minimum(np.stack([k1, k2], -1).reshape(B, 2 * T), n - 1)   # n = 1: a degenerate pair
-    pairs = np.take_along_axis(order, picks, 1).reshape(B, T, 2)
     bi = np.arange(B)[:, None]
-    S = M[bi, pairs[..., 0]] + M[bi, pairs[..., 1]]             # (B, T, m, 6)
+    first = order[bi, np.minimum(k1, n - 1)]                     # n = 1: a degenerate pair
+    second = order[bi, np.minimum(k2, n - 1)]
+    S = M[bi, first] + M[bi, second]                             # (B, T, m, 6)
     u, _ = _solve_moment_sums(S, PAIR_RIDGE)
-    return np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)     # a singular pair: a hypothesis that loses
+    return np.where(np.isfinite(u), u, 0.0)                      # a singular pair: a hypothesis that loses
 
 
 def _complete_warm_start(M, pm, warm, quantile) -> np.ndarray:
@@ -362,12 +377,12 @@ def _residual_floor(M, pm, count, D) -> np.ndarray:
     return RIDGE * flow_scale2 * D + TINY
 
 
-def _inlier_threshold(sigma2, D, floor) -> np.ndarray:
-    """tau^2: the :data:`INLIER_PROBABILITY` chi-square quantile (D dof) of noise variance ``sigma2``."""
-    return np.maximum(sigma2 * chi2_quantiles(INLIER_PROBABILITY, D), floor)
+def _inlier_threshold(sigma2, chi_inlier, floor) -> np.ndarray:
+    """tau^2: the :data:`INLIER_PROBABILITY` chi-square quantile ``chi_inlier`` (D dof) of noise variance ``sigma2``."""
+    return np.maximum(sigma2 * chi_inlier, floor)
 
 
-def _msac(e, u, pm, D, floor, noise_std, quantile):
+def _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile):
     """Noise scale by least quantile of squares, then the MSAC-best hypothesis and its inliers."""
     B = e.shape[0]
     valid = np.broadcast_to(pm[:, None], e.shape)
@@ -376,7 +391,7 @@ def _msac(e, u, pm, D, floor, noise_std, quantile):
         sigma2 = qe.min(1) / chi2_quantiles(quantile, D)
     else:
         sigma2 = np.full(B, float(noise_std) ** 2)
-    tau2 = _inlier_threshold(sigma2, D, floor)
+    tau2 = _inlier_threshold(sigma2, chi_inlier, floor)
     score = np.where(valid, np.minimum(e, tau2[:, None, None]), 0.0).sum(-1)   # MSAC
     best = np.argmin(score, axis=1)
     eb = e[np.arange(B), best]
@@ -384,17 +399,18 @@ def _msac(e, u, pm, D, floor, noise_std, quantile):
     return inlier, u[np.arange(B), best], sigma2, tau2
 
 
-def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, floor, noise_std):
+def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std):
     """Up to :data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
+    chi_median = chi2_quantiles(0.5, D)
     for _ in range(N_REFITS):
         u_new, _ = _solve_moment_sums(_weighted_sum(M, inlier), REFIT_RIDGE)
-        enough = (inlier.sum(1) >= 2)[:, None, None]
-        u_ref = np.where(enough, u_new, u_ref)
+        size = inlier.sum(1)
+        u_ref = np.where((size >= 2)[:, None, None], u_new, u_ref)
         eb = moment_residuals(M, u_ref[:, None])[:, 0]
         if noise_std is None:
             med = masked_quantile(eb, inlier, 0.5)
-            sigma2 = np.where(inlier.sum(1) > 2, med / chi2_quantiles(0.5, D), sigma2)
-            tau2 = _inlier_threshold(sigma2, D, floor)
+            sigma2 = np.where(size > 2, med / chi_median, sigma2)
+            tau2 = _inlier_threshold(sigma2, chi_inlier, floor)
         new = pm & (eb < tau2[:, None])
         new = np.where((new.sum(1) >= 2)[:, None], new, inlier)
         if np.array_equal(new, inlier):                          # a fixed point: further refits repeat it

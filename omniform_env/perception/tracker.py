@@ -129,7 +129,7 @@ class VisionPipeline:
                "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
         for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time
             c = slice(lo, min(lo + self.chunk, B))
-            chunk = self._update_chunk(c, pts[c].astype(self.dtype), frames[c], cue_valid[c], draws[c])
+            chunk = self._update_chunk(c, pts[c].astype(self.dtype, copy=False), frames[c], cue_valid[c], draws[c])
             for key, value in chunk.items():
                 out[key][c] = value
         return out
@@ -148,12 +148,13 @@ class VisionPipeline:
         # the group lies in the first R candidates (nearest first): the rigid check and estimates look there
         R = min(int(np.flatnonzero(group.any(0)).max(initial=0)) + 1, group.shape[1]) if group.any() else 1
         cand, group = cand[:, :R], group[:, :R]
-        midc = np.take_along_axis(mid, cand[..., None, None], 1).astype(np.float64)   # (b, R, m, 2)
-        flc = np.take_along_axis(fl, cand[..., None, None], 1).astype(np.float64)
+        rows = np.arange(cand.shape[0])[:, None]                              # fancy indexing, not take_along_axis
+        midc = mid[rows, cand].astype(np.float64)                              # (b, R, m, 2)
+        flc = fl[rows, cand].astype(np.float64)
         group = np.where(fresh[:, None], group, self._rigid_check(group, midc, flc, fmask, tau2))
         group_all = np.zeros_like(ok)                                          # the group over all K points
-        np.put_along_axis(group_all, cand, group, 1)
-        pc = np.take_along_axis(p, cand[..., None], 1).astype(np.float64)
+        group_all[rows, cand] = group
+        pc = p[rows, cand].astype(np.float64)
         return self._estimates(c, group, group_all, inlier & ok, pc, flc, moments, pred, fresh, cue_valid)
 
     def _take_cue(self, cue, cue_valid) -> np.ndarray:
@@ -180,22 +181,24 @@ class VisionPipeline:
         last = self.frames_last[c]
         warm = (self.warm_hypotheses is not None) & (last >= 1) & (frames == np.minimum(last + 1, m)) & ~cue_valid
         cold = ~warm & (frames > 0)
-        iw = np.flatnonzero(warm)
-        if iw.size:
-            start = np.concatenate([self.u_last[c][iw, 1:], np.full((iw.size, 1, 2), np.nan)], 1)
+        iw = _rows(np.flatnonzero(warm), b)                         # all cameras: a view, not a copy of the moments
+        if np.any(warm):
+            start = self.u_last[c][iw]
+            start = np.concatenate([start[:, 1:], np.full((start.shape[0], 1, 2), np.nan)], 1)
             res = consensus_from_moments(moments[iw], ok[iw], fmask[iw], warm_start=start,
                                          draws=draws[iw, :self.warm_hypotheses])
             share, var = _inlier_share(res[0], ok[iw]), _noise_variance(res[2], fmask[iw])
             keep = (share >= WARM_KEEP * self.inlier_share[c][iw]) & (var <= WARM_SCALE_GROWTH * self.noise_var[c][iw])
             inlier[iw], u[iw], tau2[iw] = res
-            cold[iw[~keep]] = True
+            cold[np.flatnonzero(warm)[~keep]] = True
             self.counts["warm"] += int(keep.sum())
             self.counts["refit_cold"] += int((~keep).sum())
-        ic = np.flatnonzero(cold)
-        if ic.size:
+        n_cold = int(cold.sum())
+        ic = _rows(np.flatnonzero(cold), b)
+        if n_cold:
             inlier[ic], u[ic], tau2[ic] = consensus_from_moments(moments[ic], ok[ic], fmask[ic],
                                                                  draws=draws[ic, self.warm_hypotheses or 0:])
-            self.counts["cold"] += int(ic.size - (warm[ic]).sum())
+            self.counts["cold"] += n_cold - int((warm & cold).sum())
         self.u_last[c] = u
         self.frames_last[c] = frames
         self.inlier_share[c] = _inlier_share(inlier, ok)
@@ -234,13 +237,13 @@ class VisionPipeline:
         eligible = np.where(fresh[:, None], ok, moving)
         d_anchor = np.where(eligible, _distance(p, anchor[:, None]), np.inf)
         cand = np.argpartition(d_anchor, C - 1, axis=1)[:, :C] if C < K else np.broadcast_to(np.arange(K), (b, K))
-        dc = np.take_along_axis(d_anchor, cand, 1)                             # (b, C)
+        dc = d_anchor[rows[:, None], cand]                                     # (b, C)
         order = np.argsort(dc, axis=1, kind="stable")                          # nearest first
-        cand, dc = np.take_along_axis(cand, order, 1), np.take_along_axis(dc, order, 1)
+        cand, dc = cand[rows[:, None], order], dc[rows[:, None], order]
         radius = np.where(fresh, gate, self.config.gate)
         inside = (dc < radius[:, None]) & (fresh | near)[:, None]
         # proximity components among the candidates
-        pc = np.take_along_axis(p, cand[..., None], 1)
+        pc = p[rows[:, None], cand]
         d = _distance(pc[:, :, None], pc[:, None])                            # (b, C, C)
         real = np.isfinite(dc)
         both = real[:, :, None] & real[:, None, :]
@@ -319,6 +322,11 @@ def _distance(a, b) -> np.ndarray:
     return np.sqrt(dx * dx + dy * dy)
 
 
+def _rows(index: np.ndarray, n: int):
+    """``index`` into ``n`` rows, as ``slice(None)`` when it takes them all (a view instead of a copy)."""
+    return slice(None) if index.size == n else index
+
+
 def _inlier_share(inlier, ok) -> np.ndarray:
     return inlier.sum(1) / np.maximum(ok.sum(1), 1)
 
@@ -329,4 +337,4 @@ def _noise_variance(tau2, fmask) -> np.ndarray:
 
 
 def _finite(a: np.ndarray) -> np.ndarray:
-    return np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.where(np.isfinite(a), a, 0.0)                      # nan_to_num(nan=0, posinf=0, neginf=0), cheaper

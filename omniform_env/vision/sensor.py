@@ -43,6 +43,11 @@ __all__ = ["FeatureSensor"]
 _CHUNK_POINTS = 65536
 
 
+def _span(ws: np.ndarray):
+    """World indices ``ws`` (sorted) as a slice when they are contiguous, so that state reads are views."""
+    return slice(int(ws[0]), int(ws[-1]) + 1) if ws.size and ws[-1] - ws[0] + 1 == ws.size else ws
+
+
 class FeatureSensor:
     """Tracked points of every follower's camera in a batched :class:`~omniform_env.sim.world.FormationWorld`.
 
@@ -97,6 +102,8 @@ class FeatureSensor:
         self._owner = np.concatenate([np.full(Pf, -1), self.robot_of_point])  # robot a point is on, (P,)
         self._own = self._owner[None, :] == follower_index[:, None]           # (F, P): the camera's own body
         self._follower_index = follower_index
+        self._body_x, self._body_y = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)   # (N R,) each
+        self._not_self = np.arange(N)[None, :] != follower_index[:, None]  # (F, N): robots other than the camera's
 
         # per-world state
         self.key = np.zeros(W, dtype=np.uint64)
@@ -133,11 +140,14 @@ class FeatureSensor:
         self._started[idx] = True
         self._record(idx, fresh=True)
 
-    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Measure a new frame in the worlds that stepped; return ``(points (W, F, K, 2 + 2m + 1), frames (W,))``.
 
         See the class docstring for the layout. Calling it twice without a step
-        returns the same values.
+        returns the same values. ``out``: an array of that shape (float64 or
+        float32, e.g. a view into an observation) to write the points into
+        instead of a new float64 one; float32 holds the float64 values rounded
+        once (flows are computed in float64 first).
         """
         if not self._started.all():
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
@@ -148,7 +158,7 @@ class FeatureSensor:
             self._record(idx, fresh=False)
             self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
             self.last_step = w.step_count.copy()
-        return self._assemble(), self.frames.copy()
+        return self._assemble(out), self.frames.copy()
 
     # ------------------------------------------------------------------ one new frame
 
@@ -165,7 +175,8 @@ class FeatureSensor:
         """
         S = self.m + 1
         for ws in self._chunks(idx):
-            poses = self.world.poses[ws]                                     # (n, N, 3)
+            sel = _span(ws)                                                  # a slice when contiguous: views
+            poses = self.world.poses[sel]                                     # (n, N, 3)
             cams = poses[:, self._follower_index]                            # (n, F, 3)
             base = np.floor(cams[..., :2] / self.cell).astype(np.int64)      # (n, F, 2)
             if fresh:
@@ -173,31 +184,31 @@ class FeatureSensor:
                 self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
                 prev_run = None
             else:
-                head = (self._head[ws] + 1) % S
-                shift = base - self._base[ws]
+                head = (self._head[sel] + 1) % S
+                shift = base - self._base[sel]
                 moved_cell = np.any(shift != 0, -1)
                 if moved_cell.any():
                     self._refresh_floor(ws, base, moved_cell, fresh=False)
                     self._shift_tracks(ws, shift, moved_cell)
-                prev_run = self._run[ws]
+                prev_run = self._run[sel]
 
-            qx, qy = self._scene_points(ws, cams, poses)                    # (n, F, P) each
+            qx, qy = self._scene_points(sel, cams, poses)                    # (n, F, P) each
             px, py, rho, seen = self._visible(qx, qy)
             self._hide_occluded(cams, poses, qx, qy, rho, seen)
-            step = self.world.step_count[ws]
-            frame, seen = self._measurements(ws, px, py, seen, step)
+            step = self.world.step_count[sel]
+            frame, seen = self._measurements(sel, px, py, seen, step)
 
             if prev_run is None:
-                self._run[ws] = seen
+                self._run[sel] = seen
             else:
                 np.minimum(prev_run, self.m, out=prev_run)
                 prev_run += 1
                 prev_run *= seen
-                self._run[ws] = prev_run
+                self._run[sel] = prev_run
             self._hist[ws, head] = frame
-            self._base[ws] = base
+            self._base[sel] = base
             self._slot_step[ws, head] = step
-            self._head[ws] = head
+            self._head[sel] = head
 
     def _refresh_floor(self, ws: np.ndarray, base: np.ndarray, which: np.ndarray, fresh: bool) -> None:
         """Floor features around the new cell ``base (n, F, 2)`` of the cameras ``which (n, F)``.
@@ -248,9 +259,8 @@ class FeatureSensor:
         """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
         pose = poses[:, self.robot_of_point]                                 # (n, N R, 3)
         c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        N = self.world.num_robots
-        bx, by = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)
-        n, F, Pf = len(ws), cams.shape[1], self.num_floor
+        bx, by = self._body_x, self._body_y
+        n, F, Pf = cams.shape[0], cams.shape[1], self.num_floor
         X = np.empty((n, F, Pf + len(bx)))
         Y = np.empty_like(X)
         floor = self._floor_xy[ws]                                           # (n, F, 2, Pf)
@@ -299,18 +309,22 @@ class FeatureSensor:
         d2 = (centres ** 2).sum(-1)
         limit = (self.visible_range + R) ** 2 + R * R
         cand = (d2 >= (2.0 * R) ** 2) & (d2 < limit * (1.0 + 1e-9))
-        cand &= np.arange(N)[None, None, :] != self._follower_index[None, :, None]
+        cand &= self._not_self[None]
         nc = int(cand.sum(-1).max(initial=0))
         if nc == 0:
             return
         order = np.argsort(~cand, axis=-1, kind="stable")[..., :nc]           # candidates first, (n, F, nc)
-        valid = np.take_along_axis(cand, order, -1)
+        flat = (order + (np.arange(n * F) * N).reshape(n, F, 1)).reshape(-1)  # into the (n F N) robots
+        valid = np.take(cand, flat)
         where = np.flatnonzero(seen)                                          # the points still seen, (M,)
         camera = where // P
 
-        # each candidate's centre, squared distance and robot index, NaN where padding: (4, nc, n F) -> (4, nc, M)
-        per_camera = np.stack([centres[..., 0], centres[..., 1], d2, np.broadcast_to(np.arange(N), d2.shape)])
-        per_camera = np.take_along_axis(per_camera, order[None], -1)
+        # each candidate's centre, squared distance and robot index, NaN where padding: (4, n F nc) -> (4, nc, M)
+        per_camera = np.empty((4, n * F * nc))
+        per_camera[0] = np.take(centres[..., 0], flat)
+        per_camera[1] = np.take(centres[..., 1], flat)
+        per_camera[2] = np.take(d2, flat)
+        per_camera[3] = order.reshape(-1)
         per_camera[:, ~valid] = np.nan
         per_camera = np.ascontiguousarray(np.moveaxis(per_camera.reshape(4, n * F, nc), -1, 1))
         cx, cy, c2, robot = np.take(per_camera, camera, axis=2)
@@ -361,11 +375,16 @@ class FeatureSensor:
 
     # ------------------------------------------------------------------ the output
 
-    def _assemble(self) -> np.ndarray:
+    def _assemble(self, out: np.ndarray | None = None) -> np.ndarray:
         """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
         w, cfg = self.world, self.config
         W, F, m, K = w.num_worlds, w.num_followers, self.m, cfg.max_features
-        out = np.empty((W, F, K, 2 + 2 * m + 1))                             # every row is written below
+        shape = (W, F, K, 2 + 2 * m + 1)
+        if out is None:
+            out = np.empty(shape)                                             # every row is written below
+        elif out.shape != shape or out.dtype not in (np.float32, np.float64):
+            raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
+                             f"got {out.dtype} {out.shape}")
         tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
         Kc = min(K, tracked.shape[-1])
@@ -410,12 +429,17 @@ class FeatureSensor:
         meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
         out[..., :2] = meas[:, :, :, -1]
-        flows = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
-        # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
-        np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1], out=flows)
-        flows /= self.world.scenario.dt
+        flows_out = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
-        if np.any(first > 0):                                                 # a window not yet full
+        partial = bool(np.any(first > 0))
+        # float64 flows, written in place when out is float64, else rounded once into out: by the
+        # division itself when nothing follows it, else after the mask and the noise
+        direct = out.dtype == np.float64 or not (partial or cfg.flow_noise > 0)
+        flows = flows_out if direct else np.empty(flows_out.shape)
+        # differences of float32 measurements: exact on the default 2^-11 grid, else < 1.2e-7 image units
+        diff = np.subtract(meas[:, :, :, 1:], meas[:, :, :, :-1])                      # float32
+        np.divide(diff, self.world.scenario.dt, out=flows, dtype=np.float64)
+        if partial:                                                           # a window not yet full
             flows *= (np.arange(m) >= first)[:, None, None, :, None]          # both frames in the track
         if cfg.flow_noise > 0:
             ph = np.take_along_axis(self._point_hash[ws], chosen, -1)[..., None]      # (n, F, K', 1)
@@ -423,6 +447,8 @@ class FeatureSensor:
             h = mix(ph ^ step.astype(np.uint64))                              # the later frame's hash
             noise = np.stack(normal_pair(SENSOR_STREAMS.word(h, "flow_noise")), -1)
             flows += cfg.flow_noise * noise * (np.arange(m) >= first)[:, None, None, :, None]
+        if flows is not flows_out:
+            flows_out[...] = flows
         out[..., -1] = ok
         if not ok.all():
-            out[~ok] = 0.0                                                    # padding rows
+            np.copyto(out, 0.0, where=~ok[..., None])                         # padding rows
