@@ -338,20 +338,18 @@ def test_human_render_headless(monkeypatch):
     assert not pygame.display.get_init() and env._renderer is None
 
 
-@pytest.mark.xfail(strict=False, reason="the vision modes draw their sensor key (FeatureSensor.reset) and the pipeline's "
-                   "draws from one batch-level generator (FormationBatch.rng), not from each world's "
-                   "(FormationBatch.reset_rngs): vision/sensor.py and env/modes.py must take the per-world generators")
 @pytest.mark.parametrize("obs_mode", ["features", "segmented"])
 def test_batch_matches_parallel_env_in_vision_modes(obs_mode):
-    W, s = 3, 5
+    # world i of a batch seeded s = a batch of one seeded s + i, over 12 steps (warm-started consensus included)
+    W, s, T = 3, 5, 12
     batch = FormationBatch("random_leader", W, obs_mode)
     obs_b = [batch.reset(seed=s)]
-    for _ in range(3):
+    for _ in range(T):
         obs_b.append(batch.step(np.zeros((W, 2, 2)))[0])
     for i in range(W):
         env = FormationBatch("random_leader", 1, obs_mode)
         obs = [env.reset(seed=s + i)]
-        for _ in range(3):
+        for _ in range(T):
             obs.append(env.step(np.zeros((1, 2, 2)))[0])
         np.testing.assert_array_equal(np.stack(obs)[:, 0], np.stack(obs_b)[:, i])
 

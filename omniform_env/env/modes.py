@@ -21,6 +21,7 @@ from ..geometry.camera import image_velocity_terms
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
+from ..vision.noise import hash_keys
 from ..vision.sensor import FeatureSensor
 from .layouts import (HEADER_FIELDS, HEADER_LAYOUT, HEADER_SIZE, POINT_LAYOUT, SUMMARY_LAYOUT, SUMMARY_SIZE,
                       features_size, layout_table, summary_vector)
@@ -122,8 +123,9 @@ class _VisionObservation(ObservationModel):
         self.config = SensorConfig.from_dict(self.sensor)
         self.tracker = FeatureSensor(world, self.config)
 
-    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
-        self.rng = rng
+    per_world_rngs = True          # FormationBatch passes one generator per world: see FeatureSensor.reset
+
+    def reset(self, rng, mask: np.ndarray | None = None) -> None:
         self.tracker.reset(rng, mask)
         n_worlds = self.world.num_worlds
         self._cue = np.zeros((n_worlds, self.world.num_followers), dtype=bool)
@@ -199,9 +201,14 @@ class SegmentedObservation(_VisionObservation):
     def observation_size(self) -> int:
         return SUMMARY_SIZE
 
-    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+    def reset(self, rng, mask: np.ndarray | None = None) -> None:
         super().reset(rng, mask)
-        self.pipeline.rng = rng
+        # each camera's hypotheses keyed by its world's sensor key and its follower index: a world's
+        # estimates do not depend on the batch it is in
+        w = self.world
+        idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
+        rows = (idx[:, None] * w.num_followers + np.arange(w.num_followers)[None]).ravel()
+        self.pipeline.seed_rows(rows, hash_keys(self.tracker.key[idx][:, None], np.arange(w.num_followers)[None]).ravel())
 
     def observe(self) -> np.ndarray:
         w = self.world

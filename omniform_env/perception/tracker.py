@@ -22,6 +22,7 @@ import numpy as np
 from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
+from ..vision.noise import hash_keys, uniform_pair
 from .estimators import (INLIER_PROBABILITY, consensus_from_moments, ego_motion_from_moments, flow_moments,
                          rigid_motion_frames)
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
@@ -112,6 +113,31 @@ class VisionPipeline:
         self.frames_last = np.full(batch, -1, dtype=np.int64)      # -1: nothing to start from
         self.inlier_share = np.zeros(batch)
         self.noise_var = np.zeros(batch)
+        self.keys = None                                           # counter-based draws: see seed_rows
+        self.draw_count = np.zeros(batch, dtype=np.uint64)
+
+    def seed_rows(self, rows, keys) -> None:
+        """Draw the hypotheses of cameras ``rows`` from counter-based streams keyed by ``keys`` (uint64).
+
+        After this a camera's random pairs are a function of its key and of the
+        number of updates since, not of a shared generator: the same camera gives
+        the same estimates whatever else is in the batch (the environment keys
+        each camera by its world's sensor key, so world i of a batch reproduces a
+        batch of one seeded like world i). Rows not seeded draw from key 0.
+        """
+        if self.keys is None:
+            self.keys = np.zeros(self.batch, dtype=np.uint64)
+        self.keys[rows] = keys
+        self.draw_count[rows] = 0
+
+    def _draws(self, B: int) -> np.ndarray:
+        """Every camera's uniforms for its random pairs, ``(B, T, 2)``, warm then cold."""
+        T = (self.warm_hypotheses or 0) + self.config.n_hypotheses
+        if self.keys is None:
+            return self.rng.random((B, T, 2))
+        first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
+        self.draw_count += np.uint64(1)
+        return np.stack([first, second], -1)
 
     def update(self, points, frames, cue, cue_valid) -> dict[str, np.ndarray]:
         pts = np.asarray(points)
@@ -124,7 +150,7 @@ class VisionPipeline:
         cue_valid = self._take_cue(cue, cue_valid)
         # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
         # on the chunks the batch is cut into, nor on which other cameras needed a cold start
-        draws = self.rng.random((B, (self.warm_hypotheses or 0) + self.config.n_hypotheses, 2))
+        draws = self._draws(B)
         out = {"pixel": np.zeros((B, 2)), "flow": np.zeros((B, 2)), "own_motion": np.zeros((B, 2)),
                "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
         for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time

@@ -127,14 +127,20 @@ class FeatureSensor:
 
     # ------------------------------------------------------------------ public
 
-    def reset(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> None:
+    def reset(self, rng, mask: np.ndarray | None = None) -> None:
         """Start new tracks in the worlds of ``mask`` (``(W,)`` bool, all when None), after the world's reset.
 
-        Draws one key per world from ``rng`` and measures the first frame.
+        ``rng``: one generator for the batch, or a sequence of one generator per
+        world (``FormationBatch.world_rngs``): then each reset world draws its key
+        from its own, so its measurements do not depend on the batch it is in.
+        Draws one key per reset world and measures the first frame.
         """
         w = self.world
         idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
-        self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
+        if isinstance(rng, np.random.Generator):
+            self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
+        else:
+            self.key[idx] = [rng[i].integers(0, 2 ** 63, size=1, dtype=np.uint64)[0] for i in idx]
         self.frames[idx] = 0
         self.last_step[idx] = w.step_count[idx]
         self._started[idx] = True
