@@ -240,7 +240,8 @@ class FormationBatch:
         ended = self.world.update_terminations()
         obs = self.obs_model.observe()
         sc = self.scenario
-        err = np.linalg.norm(self.image_error(), axis=-1)
+        e = self.image_error()
+        err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])        # |e|, as linalg.norm, without its overhead
         cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
         reward = -cost - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
         if sc.precision_bonus > 0.0:

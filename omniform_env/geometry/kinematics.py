@@ -77,11 +77,12 @@ def relative_pose(observer, target) -> np.ndarray:
     return np.concatenate([xy, wrap_angle(t[..., 2] - o[..., 2])[..., None]], axis=-1)
 
 
-def leader_input(follower, leader, leader_inputs) -> np.ndarray:
+def leader_input(follower, leader, leader_inputs, relative=None) -> np.ndarray:
     """External input d_lf = (F_lf, omega_l) of eq. (12), F_lf as defined below eq. (11).
 
-    ``follower``, ``leader``: poses ``(..., 3)``; ``leader_inputs``: ``(..., 2)``.
-    Returns ``(..., 3)``.
+    ``follower``, ``leader``: poses ``(..., 3)``; ``leader_inputs``: ``(..., 2)``;
+    ``relative``: the leader's :func:`relative_position` to the follower if the
+    caller has it already (it is not recomputed). Returns ``(..., 3)``.
     """
     f = as_batch(follower, 3, "follower")
     l_ = as_batch(leader, 3, "leader")
@@ -89,7 +90,7 @@ def leader_input(follower, leader, leader_inputs) -> np.ndarray:
     v_l, w_l = ul[..., 0], ul[..., 1]
     dth = l_[..., 2] - f[..., 2]
     # R_f^T (-(Y_l - Y_f), X_l - X_f) = e3 x (R_f^T (T_l - T_f))
-    rel = relative_position(f, l_)
+    rel = relative_position(f, l_) if relative is None else relative
     F = np.stack([np.cos(dth) * v_l + rel[..., 1] * w_l,
                   np.sin(dth) * v_l - rel[..., 0] * w_l], axis=-1)
     return np.concatenate([F, w_l[..., None]], axis=-1)

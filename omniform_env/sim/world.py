@@ -219,12 +219,13 @@ class FormationWorld:
     def external_input(self) -> np.ndarray:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
         return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
-                            self.inputs[:, self.parent])
+                            self.inputs[:, self.parent], relative=self._followed_xy)
 
     def update_terminations(self) -> np.ndarray:
         """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""
         sc = self.scenario
-        r = np.linalg.norm(self.followed_pixel(), axis=-1)
+        p = self.followed_pixel()
+        r = np.sqrt(p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1])         # |p|, as linalg.norm, without its overhead
         code = np.zeros(self.alive.shape, dtype=np.int64)
         if sc.terminate_lost:
             code = np.where(r >= sc.r_max, LOST_HORIZON, code)
