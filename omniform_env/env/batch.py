@@ -243,7 +243,7 @@ class FormationBatch:
         e = self.image_error()
         err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])        # |e|, as linalg.norm, without its overhead
         cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
-        reward = -cost - sc.effort_weight * np.sum(a * a, axis=-1) - sc.termination_penalty * ended
+        reward = -cost - sc.effort_weight * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]) - sc.termination_penalty * ended
         if sc.precision_bonus > 0.0:
             reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
         reward = np.where(was_alive, reward, 0.0)

@@ -164,8 +164,12 @@ def image_velocity_terms(pixels, z_ground, u_f, d_lf) -> tuple[np.ndarray, np.nd
     d = as_batch(d_lf, 3, "d_lf")
     x, y = p[..., 0], p[..., 1]
     a, b, c = _interaction_coefficients(p, z_ground)
-    Hu = np.stack([-a * u[..., 0] + y * u[..., 1], -b * u[..., 0] - x * u[..., 1]], -1)
-    Gd = np.stack([a * d[..., 0] + b * d[..., 1] - y * d[..., 2], b * d[..., 0] + c * d[..., 1] + x * d[..., 2]], -1)
+    shape = np.broadcast_shapes(x.shape, u.shape[:-1], d.shape[:-1]) + (2,)
+    Hu, Gd = np.empty(shape), np.empty(shape)
+    np.add(-a * u[..., 0], y * u[..., 1], out=Hu[..., 0])
+    np.subtract(-b * u[..., 0], x * u[..., 1], out=Hu[..., 1])
+    np.subtract(a * d[..., 0] + b * d[..., 1], y * d[..., 2], out=Gd[..., 0])
+    np.add(b * d[..., 0] + c * d[..., 1], x * d[..., 2], out=Gd[..., 1])
     return Hu, Gd
 
 

@@ -91,9 +91,11 @@ def leader_input(follower, leader, leader_inputs, relative=None) -> np.ndarray:
     dth = l_[..., 2] - f[..., 2]
     # R_f^T (-(Y_l - Y_f), X_l - X_f) = e3 x (R_f^T (T_l - T_f))
     rel = relative_position(f, l_) if relative is None else relative
-    F = np.stack([np.cos(dth) * v_l + rel[..., 1] * w_l,
-                  np.sin(dth) * v_l - rel[..., 0] * w_l], axis=-1)
-    return np.concatenate([F, w_l[..., None]], axis=-1)
+    out = np.empty(np.broadcast_shapes(dth.shape, rel.shape[:-1], w_l.shape) + (3,))
+    np.add(np.cos(dth) * v_l, rel[..., 1] * w_l, out=out[..., 0])
+    np.subtract(np.sin(dth) * v_l, rel[..., 0] * w_l, out=out[..., 1])
+    out[..., 2] = w_l
+    return out
 
 
 def relative_velocity(follower, leader, follower_inputs, leader_inputs) -> tuple[np.ndarray, np.ndarray]:

@@ -166,11 +166,29 @@ class FormationWorld:
     # ------------------------------------------------------------------ dynamics
 
     def leader_inputs(self, time: np.ndarray | None = None) -> np.ndarray:
-        """Leaders' scheduled (v, omega) at ``time`` (default: now): ``(W, L, 2)``."""
-        t = self.time if time is None else time
-        seg = np.sum(self.seg_start <= t[:, None, None] + 1e-9, axis=-1) - 1  # (W, L)
-        seg = np.clip(seg, 0, None)
-        return np.take_along_axis(self.seg_input, seg[..., None, None], axis=2)[:, :, 0]
+        """Leaders' scheduled (v, omega) at ``time`` (default: now): ``(W, L, 2)``.
+
+        The segment in force is the last one started by ``time`` (starts are
+        sorted). It is found from the one of the previous call, moving forward a
+        segment at a time (time only grows within an episode), and searched from
+        the start where that one began later (after a reset, or an earlier ``time``):
+        the same index as a full search, without comparing every segment on every step.
+        """
+        t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
+        starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
+        wi, li = np.arange(W)[:, None], np.arange(L)[None, :]
+        seg = getattr(self, "_segment", None)
+        if seg is None or seg.shape != (W, L) or (starts[wi, li, seg] > t).any():
+            seg = np.maximum(np.sum(starts <= t[..., None], axis=-1) - 1, 0)    # full search
+        else:
+            while True:
+                nxt = np.minimum(seg + 1, S - 1)
+                advance = (nxt > seg) & (starts[wi, li, nxt] <= t)
+                if not advance.any():
+                    break
+                seg = seg + advance
+        self._segment = seg
+        return self.seg_input[wi, li, seg]
 
     def step(self, commands: np.ndarray) -> None:
         """Advance every world by ``dt`` with follower ``commands`` ``(W, F, 2)`` held constant.
