@@ -395,3 +395,19 @@ def test_render_fps_comes_from_dt():
     assert omniform_env.make("v_formation", dt=0.03, duration=0.99).metadata["render_fps"] == pytest.approx(1 / 0.03)
     assert CentralisedFormationEnv("random_leader", dt=0.2).metadata["render_fps"] == 5
     assert FormationEnv.metadata["render_fps"] == 20  # the class default, before a scenario is loaded
+
+
+@pytest.mark.parametrize("scenario", ["random_leader", "v_formation"])
+def test_leader_inputs_incremental_segment_equals_a_full_search(scenario):
+    # the schedule's segment is found from the previous call's; it must equal the full search, across resets
+    b = FormationBatch(scenario, 16, "oracle", termination={"lost": False, "collision": False})
+    b.reset(seed=4)
+    w = b.world
+    actions = np.zeros((16, w.num_followers, 2))
+    for k in range(2400):
+        seg = np.maximum(np.sum(w.seg_start <= w.time[:, None, None] + 1e-9, axis=-1) - 1, 0)
+        full = np.take_along_axis(w.seg_input, seg[..., None, None], axis=2)[:, :, 0]
+        np.testing.assert_array_equal(w.leader_inputs(), full)
+        b.step(actions)
+        if k % 500 == 499:
+            b.reset(mask=np.arange(16) % 3 == 0)
