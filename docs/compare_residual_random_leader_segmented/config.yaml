@@ -58,6 +58,7 @@ scenario:
 scenario_source: /work/main/configs/scenarios/random_leader.yaml
 obs_mode: segmented
 checkpoint: baselines/pretrained/ppo_residual_random_leader
+checkpoint_kind: ppo
 checkpoint_config:
   scenario_overrides:
     reward:
