@@ -1,7 +1,7 @@
-"""Print the lower bounds of the core dependencies of pyproject.toml as pip pins (``numpy>=1.24`` -> ``numpy==1.24.*``).
+"""Print the lower bounds of the core dependencies of pyproject.toml as pip pins (``numpy>=2.0`` -> ``numpy==2.0.*``).
 
-numpy's bound is raised to the first release with wheels for the running Python where 1.24
-has none (3.12: 1.26, 3.13: 2.1), since pip would otherwise build it from source.
+numpy's bound is raised to the first release with wheels for the running Python where the
+declared one has none (3.12: 1.26, 3.13: 2.1), since pip would otherwise build it from source.
 """
 
 import re

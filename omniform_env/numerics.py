@@ -16,6 +16,7 @@ __all__ = [
     "RIDGE",
     "TINY",
     "as_batch",
+    "reshape_view",
     "as_float_batch",
     "solve_2x2",
     "masked_quantile",
@@ -64,6 +65,20 @@ def as_float_batch(array, last_dim: int | tuple[int, ...], name: str) -> np.ndar
     if arr.ndim == 0 or arr.shape[-1] not in allowed:
         as_batch(arr, last_dim, name)                             # raises the one error message
     return arr
+
+
+def reshape_view(array: np.ndarray, shape) -> np.ndarray:
+    """``array`` reshaped to ``shape`` as a view (writes go to ``array``); ``ValueError`` if that needs a copy.
+
+    ``np.reshape(..., copy=False)`` says the same from NumPy 2.1 on; this works on every supported NumPy.
+
+    >>> a = np.zeros((2, 6)); reshape_view(a[:, 2:], (2, 2, 2))[0, 0, 0] = 1.0; float(a[0, 2])
+    1.0
+    """
+    view = np.reshape(array, shape)
+    if view.size and not np.may_share_memory(view, array):
+        raise ValueError(f"cannot reshape an array of shape {np.shape(array)} to {shape} without a copy")
+    return view
 
 
 def solve_2x2(A: np.ndarray, b: np.ndarray, det_floor=None) -> tuple[np.ndarray, np.ndarray]:

@@ -18,13 +18,23 @@ import numpy as np
 from gymnasium import spaces
 
 from ..geometry.camera import image_velocity_terms
+from ..numerics import reshape_view
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys
 from ..vision.sensor import FeatureSensor
-from .layouts import (HEADER_FIELDS, HEADER_LAYOUT, HEADER_SIZE, POINT_LAYOUT, SUMMARY_LAYOUT, SUMMARY_SIZE,
-                      features_size, layout_table, summary_vector)
+from .layouts import (
+    HEADER_FIELDS,
+    HEADER_LAYOUT,
+    HEADER_SIZE,
+    POINT_LAYOUT,
+    SUMMARY_LAYOUT,
+    SUMMARY_SIZE,
+    features_size,
+    layout_table,
+    summary_vector,
+)
 
 __doc__ = __doc__.replace("{summary_table}", layout_table(SUMMARY_LAYOUT, indent=""))
 
@@ -162,7 +172,7 @@ class FeaturesObservation(_VisionObservation):
         n_worlds, n_followers = w.num_worlds, w.num_followers
         obs = np.empty((n_worlds, n_followers, self.observation_size), np.float32)
         # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
-        points = np.reshape(obs[..., HEADER_SIZE:], (n_worlds, n_followers, self.config.max_features, -1), copy=False)
+        points = reshape_view(obs[..., HEADER_SIZE:], (n_worlds, n_followers, self.config.max_features, -1))
         _, frames = self.tracker.measure(out=points)
         header = np.zeros((n_worlds, n_followers, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired

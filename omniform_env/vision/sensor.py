@@ -33,6 +33,7 @@ import numpy as np
 
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
+from ..numerics import reshape_view
 from .config import SensorConfig
 from .noise import SENSOR_STREAMS, hash_keys, mix, normal_pair, uniform
 from .scene import floor_features, sunflower
@@ -435,7 +436,7 @@ class FeatureSensor:
         meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
         out[..., :2] = meas[:, :, :, -1]
-        flows_out = np.reshape(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2), copy=False)     # a view into out
+        flows_out = reshape_view(out[..., 2:2 + 2 * m], (n, F, Kc, m, 2))     # a view into out
         first = (m - self.frames[ws])[:, None]                                # first valid slot, (n, 1)
         partial = bool(np.any(first > 0))
         # float64 flows, written in place when out is float64, else rounded once into out: by the
