@@ -2,27 +2,13 @@
 
 import numpy as np
 import pytest
+from vision_fixtures import EXACT, features_layout, vision_batch
 
 from omniform_env import make
 from omniform_env.env import FormationBatch
 from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
 from omniform_env.geometry.camera import interaction_matrices
-from omniform_env.vision import SENSOR_DEFAULTS, FeatureSensor, SensorConfig, point_size
-
-
-def features_layout(cfg):
-    """(K, numbers per point) of a features observation."""
-    return cfg.max_features, point_size(cfg)
-
-EXACT = {"pixel_noise_px": 0.0, "quantization_px": 0.0, "outlier_fraction": 0.0, "dropout": 0.0}
-
-
-
-
-def _batch(mode="features", num_worlds=1, **sensor):
-    b = FormationBatch("v_formation", num_worlds, mode, sensor=sensor)
-    b.reset(seed=0)
-    return b
+from omniform_env.vision import SENSOR_DEFAULTS, FeatureSensor, SensorConfig
 
 
 def test_sensor_config_defaults_and_validation():
@@ -41,7 +27,7 @@ def test_sensor_config_defaults_and_validation():
 
 
 def test_features_layout_shapes_and_padding():
-    b = _batch()
+    b = vision_batch()
     obs = b.obs_model.observe()
     K, per = features_layout(b.obs_model.config)
     assert obs.shape == (1, 2, HEADER_SIZE + K * per) and obs.dtype == np.float32
@@ -61,7 +47,7 @@ def test_features_layout_shapes_and_padding():
 
 
 def test_features_cue_is_given_only_after_reset():
-    b = _batch()
+    b = vision_batch()
     obs0 = b.reset(seed=1)
     np.testing.assert_allclose(obs0[0, :, HEADER_FIELDS["cue"]], b.world.followed_pixel()[0], atol=1e-6)
     assert np.all(obs0[0, :, HEADER_FIELDS["cue_valid"]] == 1)
@@ -70,7 +56,7 @@ def test_features_cue_is_given_only_after_reset():
 
 
 def test_exact_sensor_flows_match_eq_12_on_the_floor():
-    b = _batch(**EXACT)
+    b = vision_batch(**EXACT)
     u = np.array([0.4, 0.3])
     for _ in range(6):
         obs, *_ = b.step(np.broadcast_to(u / b.action_scale, (1, 2, 2)))
@@ -87,7 +73,7 @@ def test_exact_sensor_flows_match_eq_12_on_the_floor():
 
 
 def test_point_order_carries_no_label():
-    b = _batch(**EXACT)
+    b = vision_batch(**EXACT)
     seen_positions = []
     K, per = features_layout(b.obs_model.config)
     for _ in range(8):
@@ -100,7 +86,7 @@ def test_point_order_carries_no_label():
 def test_body_hides_floor_behind_it():
     counts = []
     for height in (0.0, 1.0):
-        b = _batch(body_height=height, **EXACT)
+        b = vision_batch(body_height=height, **EXACT)
         # put follower_1 one mirror height in front of follower_0
         b.world.poses[0, 2] = b.world.poses[0, 1] + [np.cos(b.world.poses[0, 1, 2]), np.sin(b.world.poses[0, 1, 2]), 0]
         b.obs_model.reset(np.random.default_rng(0))
@@ -114,9 +100,10 @@ def test_body_hides_floor_behind_it():
 
 def _sensor_pair(scenario, num_worlds, **sensor):
     """The production sensor and the slow reference on one world, reset alike."""
+    from reference_sensor import ReferenceSensor
+
     from omniform_env.sim.scenario import load_scenario
     from omniform_env.sim.world import FormationWorld
-    from reference_sensor import ReferenceSensor
 
     sc = load_scenario(scenario)
     cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
@@ -260,7 +247,7 @@ def test_memory_per_world_and_temporaries_are_bounded():
 
 
 def test_floor_features_beyond_max_range_are_not_detected():
-    b = _batch(max_range=3.0, **EXACT)
+    b = vision_batch(max_range=3.0, **EXACT)
     for _ in range(3):
         b.step(np.zeros((1, 2, 2)))
     sensor = b.obs_model.tracker
@@ -270,7 +257,7 @@ def test_floor_features_beyond_max_range_are_not_detected():
     xy = np.moveaxis(sensor._floor_xy[0], 1, 2)                          # (F, Pf, 2) in the world
     dist = np.linalg.norm(xy - cams[:, None], axis=-1)
     assert floor.sum() > 20 and dist[floor].max() < 3.0
-    full = _batch(**EXACT).obs_model.tracker
+    full = vision_batch(**EXACT).obs_model.tracker
     assert floor.sum() < 0.2 * full.last_tracked[0, :, :full.num_floor].sum()   # pi 3^2 of about pi 9.5^2
 
 

@@ -2,26 +2,9 @@
 
 import numpy as np
 import pytest
+from vision_fixtures import vision_batch
 
 from omniform_env import FeedbackLinearizationPolicy, make
-from omniform_env.env import FormationBatch
-from omniform_env.vision import point_size
-
-
-def features_layout(cfg):
-    """(K, numbers per point) of a features observation."""
-    return cfg.max_features, point_size(cfg)
-
-EXACT = {"pixel_noise_px": 0.0, "quantization_px": 0.0, "outlier_fraction": 0.0, "dropout": 0.0}
-
-
-
-
-
-def _batch(mode="features", num_worlds=1, **sensor):
-    b = FormationBatch("v_formation", num_worlds, mode, sensor=sensor)
-    b.reset(seed=0)
-    return b
 
 
 def _run(mode, steps, seed=0, **sensor):
@@ -88,8 +71,8 @@ def test_validity_drops_when_followed_robot_is_occluded():
     assert all(np.all(np.isfinite(o)) for o in obs.values())
 
 
-def test_segmented_mode_partial_reset_in_a_batch():
-    b = _batch("segmented", num_worlds=2)
+def test_segmented_mode_partial_reset_in_avision_batch():
+    b = vision_batch("segmented", num_worlds=2)
     for _ in range(8):
         obs, *_ = b.step(np.zeros((2, 2, 2)))
     obs = b.reset(mask=np.array([False, True]))

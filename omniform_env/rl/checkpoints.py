@@ -25,7 +25,7 @@ from ..sim.scenario import read_yaml
 from .config import ConfigError, check_train_config
 from .vec_env import make_sb3_vec_env, residual_action
 
-__all__ = ["LinearSchedule", "SB3Policy", "RLlibPolicy", "Checkpoint", "save_checkpoint", "load_checkpoint",
+__all__ = ["LinearSchedule", "ArrayPolicy", "SB3Policy", "RLlibPolicy", "Checkpoint", "save_checkpoint", "load_checkpoint",
            "load_rllib_checkpoint", "load_any_checkpoint", "is_rllib_checkpoint", "checkpoint_policy",
            "check_observation_size", "checkpoint_env", "make_policy", "RLLIB_MODULE_PATH"]
 
@@ -40,7 +40,21 @@ class LinearSchedule:
         return self.lr1 + (self.lr0 - self.lr1) * progress_remaining
 
 
-class SB3Policy:
+class ArrayPolicy:
+    """A harness policy from :meth:`act` (observations ``(n, D)`` -> actions ``(n, 2)``), shared by every follower."""
+
+    def act(self, obs) -> np.ndarray:
+        raise NotImplementedError
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        agents = list(observations)
+        actions = self.act(np.stack([observations[a] for a in agents]))
+        return {a: actions[i] for i, a in enumerate(agents)}
+
+
+class SB3Policy(ArrayPolicy):
     """A stable-baselines3 model as a harness policy, with parameter sharing over the followers.
 
     Args:
@@ -75,12 +89,6 @@ class SB3Policy:
             actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)
         return actions
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        if not observations:
-            return {}
-        agents = list(observations)
-        actions = self.act(np.stack([observations[a] for a in agents]))
-        return {a: actions[i] for i, a in enumerate(agents)}
 
 
 def save_checkpoint(model, venv, cfg: dict, folder: Path, extra: dict | None = None) -> Path:
@@ -112,7 +120,7 @@ class Checkpoint:
     kind: str = "ppo"
 
 
-class RLlibPolicy:
+class RLlibPolicy(ArrayPolicy):
     """An RLlib ``RLModule`` (the shared policy of ``baselines/train_rllib.py``) as a harness policy.
 
     :meth:`act` runs ``forward_inference`` on observations ``(..., D)`` and takes the
@@ -138,12 +146,6 @@ class RLlibPolicy:
         actions = np.asarray(dist.sample().detach().cpu().numpy(), dtype=np.float32)
         return np.clip(actions, -1.0, 1.0).reshape(o.shape[:-1] + (-1,))
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        if not observations:
-            return {}
-        agents = list(observations)
-        actions = self.act(np.stack([observations[a] for a in agents]))
-        return {a: actions[i] for i, a in enumerate(agents)}
 
 
 RLLIB_MODULE_PATH = ("learner_group", "learner", "rl_module")
