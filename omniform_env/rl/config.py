@@ -121,6 +121,17 @@ def _describe(annotation) -> str:
     return ""  # a callable, a class, a device: not from a config file
 
 
+def _own_block(cfg: dict, block: str, allowed: set[str]) -> dict:
+    """The ``block`` mapping of a config whose keys are this project's own (not an SB3 signature's)."""
+    value = cfg.get(block, {}) or {}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{block} must be a mapping, got {shown(value)}")
+    if set(value) - allowed:
+        raise ConfigError(f"unknown key {block}.{sorted(set(value) - allowed)[0]} in the PPO config "
+                          f"(allowed: {', '.join(sorted(allowed))})")
+    return value
+
+
 def _check_block(block: str, value, parameters: dict[str, inspect.Parameter], elsewhere: dict[str, str],
                  ours: set[str] = frozenset()) -> None:
     """Check the ``block`` mapping of the config against a stable-baselines3 signature."""
@@ -197,24 +208,14 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if not isinstance(cfg.get("tensorboard", False), bool):
         raise ConfigError(f"tensorboard must be true or false, got {shown(cfg['tensorboard'])}")
 
-    norm = cfg.get("normalize", {}) or {}
-    if not isinstance(norm, dict):
-        raise ConfigError(f"normalize must be a mapping, got {shown(norm)}")
-    if set(norm) - _NORMALIZE_KEYS:
-        raise ConfigError(f"unknown key normalize.{sorted(set(norm) - _NORMALIZE_KEYS)[0]} in the PPO config "
-                          f"(allowed: {', '.join(sorted(_NORMALIZE_KEYS))})")
+    norm = _own_block(cfg, "normalize", _NORMALIZE_KEYS)
     for key in ("obs", "reward"):
         if not isinstance(norm.get(key, False), bool):
             raise ConfigError(f"normalize.{key} must be true or false, got {shown(norm[key])}")
     if "clip_obs" in norm and (not _is_real(norm["clip_obs"]) or norm["clip_obs"] <= 0):
         raise ConfigError(f"normalize.clip_obs must be a positive number, got {shown(norm['clip_obs'])}")
 
-    ev = cfg.get("eval", {}) or {}
-    if not isinstance(ev, dict):
-        raise ConfigError(f"eval must be a mapping, got {shown(ev)}")
-    if set(ev) - _EVAL_KEYS:
-        raise ConfigError(f"unknown key eval.{sorted(set(ev) - _EVAL_KEYS)[0]} in the PPO config "
-                          f"(allowed: {', '.join(sorted(_EVAL_KEYS))})")
+    ev = _own_block(cfg, "eval", _EVAL_KEYS)
     for key, low in (("freq", 0), ("seeds", 1), ("seed_start", 0)):
         if key in ev and (isinstance(ev[key], bool) or not isinstance(ev[key], int) or ev[key] < low):
             raise ConfigError(f"eval.{key} must be an integer >= {low}, got {shown(ev[key])}")
