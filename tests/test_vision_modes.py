@@ -35,12 +35,18 @@ def test_reference_policy_holds_v_formation_on_vision_observations(mode):
         assert valid.mean() > 0.9
 
 
-def test_validity_drops_when_followed_robot_leaves_view_and_nothing_is_nan():
+def _segmented_v_formation_after(steps):
+    """The V-formation on segmented observations, no terminations, after ``steps`` reference-policy steps."""
     env = make("v_formation", obs_mode="segmented", termination={"lost": False, "collision": False})
     obs, _ = env.reset(seed=0)
     policy = FeedbackLinearizationPolicy(env)
-    for _ in range(30):
+    for _ in range(steps):
         obs, *_ = env.step(policy(obs))
+    return env, policy, obs
+
+
+def test_validity_drops_when_followed_robot_leaves_view_and_nothing_is_nan():
+    env, policy, obs = _segmented_v_formation_after(30)
     assert obs["follower_0"][12] == 1.0
     w = env.world
     saved = w.poses.copy()
@@ -57,11 +63,7 @@ def test_validity_drops_when_followed_robot_leaves_view_and_nothing_is_nan():
 
 
 def test_validity_drops_when_followed_robot_is_occluded():
-    env = make("v_formation", obs_mode="segmented", termination={"lost": False, "collision": False})
-    obs, _ = env.reset(seed=0)
-    policy = FeedbackLinearizationPolicy(env)
-    for _ in range(30):
-        obs, *_ = env.step(policy(obs))
+    env, policy, obs = _segmented_v_formation_after(30)
     w = env.world
     # put follower_1 halfway between follower_0 and the leader, moving with the leader
     for _ in range(6):

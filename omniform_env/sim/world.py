@@ -64,6 +64,7 @@ class FormationWorld:
         self._order = self._topological_order()
         self._followed_xy = np.zeros((W, F, 2))
         self._followed_pixel = np.zeros((W, F, 2))
+        self._segment = None                      # each leader's schedule segment at the last leader_inputs call
         # leader schedules: segment start times (W, L, S) and inputs (W, L, S, 2)
         S = max([len(l_.schedule) for l_ in sc.leaders if l_.schedule is not None]
                 + [_MAX_RANDOM_SEGMENTS if any(l_.schedule is None for l_ in sc.leaders) else 1])
@@ -177,8 +178,8 @@ class FormationWorld:
         t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
         starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
         wi, li = np.arange(W)[:, None], np.arange(L)[None, :]
-        seg = getattr(self, "_segment", None)
-        if seg is None or seg.shape != (W, L) or (starts[wi, li, seg] > t).any():
+        seg = self._segment
+        if seg is None or (starts[wi, li, seg] > t).any():
             seg = np.maximum(np.sum(starts <= t[..., None], axis=-1) - 1, 0)    # full search
         else:
             while True:
