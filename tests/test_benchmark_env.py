@@ -13,6 +13,7 @@ import pytest
 
 from omniform_env import FormationBatch
 from omniform_env.cli import benchmark as bench
+from omniform_env.vision.sensor import BACKEND_VARIABLE
 
 from baseline_scripts import load_baseline
 
@@ -29,7 +30,8 @@ def _positive(x) -> bool:
 
 def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
     returned = bench.main(["--worlds", "1", "2", "--followers", "3", "--steps", "3", "--seconds", "5",
-                           "--warmup-steps", "1", "--warmup-seconds", "1", "--episode-steps", "2", "--no-peers", "--out", str(tmp_path)])
+                           "--warmup-steps", "1", "--warmup-seconds", "1", "--episode-steps", "2", "--no-peers",
+                           "--backends", "numpy", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved == json.loads(json.dumps(returned))
     assert saved["settings"]["worlds"] == [1, 2] and saved["settings"]["followers"] == [3]
@@ -140,6 +142,38 @@ def test_ratios_divide_the_cells_the_issue_compares():
     assert r["single_features_vs_mpe2"]["value"] is None
     assert (r["batch64_segmented_peak_rss_gb"]["value"], r["batch64_segmented_peak_rss_gb"]["met"]) == (0.5, True)
     assert (r["segmented_follower_scaling"]["value"], r["segmented_follower_scaling"]["met"]) == (2.5, False)
+
+
+def test_vision_cells_run_once_per_backend_and_ratios_take_the_fastest():
+    specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"))
+    keys = [(s["group"], s["obs_mode"], s.get("backend")) for s in specs]
+    assert keys == [("single", "oracle", None), ("single", "features", "numba"), ("single", "features", "numpy"),
+                    ("single", "segmented", "numba"), ("single", "segmented", "numpy"),
+                    ("batch", "oracle", None), ("batch", "features", "numba"), ("batch", "features", "numpy"),
+                    ("batch", "segmented", "numba"), ("batch", "segmented", "numpy"),
+                    ("followers", "oracle", None), ("followers", "features", "numba"),
+                    ("followers", "segmented", "numba")]
+    cells = [{"group": "single", "kind": "formation_env", "name": "rl", "obs_mode": "features", "num_worlds": 1,
+              "backend": k, "env_steps_per_s": v} for k, v in (("numpy", 10.0), ("numba", 30.0))]
+    cells.append({"group": "peer", "kind": "mpe2", "name": bench.MPE2_ENV, "num_worlds": 1, "env_steps_per_s": 20.0})
+    assert bench.ratios(cells, "rl")["single_features_vs_mpe2"]["value"] == 1.5
+    with pytest.raises(ValueError, match="'cuda'"):
+        bench.cell_specs(peers=False, budget=TINY, backends=("cuda",))
+
+
+def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
+    monkeypatch.setenv(BACKEND_VARIABLE, "auto")                       # restored after the test
+    built = []
+
+    class Spy(FormationBatch):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.obs_model.tracker.backend)
+
+    monkeypatch.setattr(bench, "FormationBatch", Spy)
+    spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "features", "num_worlds": 1,
+            "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numpy"}
+    assert bench.measure(spec)["env_steps_per_s"] > 0 and built == ["numpy"]
 
 
 def test_bad_settings_raise_naming_the_value():

@@ -99,7 +99,8 @@ def test_body_hides_floor_behind_it():
 
 
 def _sensor_pair(scenario, num_worlds, **sensor):
-    """The production sensor and the slow reference on one world, reset alike."""
+    """The production sensor (its NumPy path; test_kernels.py checks the compiled one against it) and the slow
+    reference on one world, reset alike."""
     from reference_sensor import ReferenceSensor
 
     from omniform_env.sim.scenario import load_scenario
@@ -108,7 +109,7 @@ def _sensor_pair(scenario, num_worlds, **sensor):
     sc = load_scenario(scenario)
     cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
     world = FormationWorld(sc, num_worlds)
-    return world, FeatureSensor(world, cfg), ReferenceSensor(world, cfg)
+    return world, FeatureSensor(world, cfg, backend="numpy"), ReferenceSensor(world, cfg)
 
 
 def _drive_pair(scenario, num_worlds=4, steps=30, seed=0, compare=None, **sensor):

@@ -66,9 +66,12 @@ import yaml
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
 from ..sim.scenario import CONFIG_DIR, load_scenario
+from ..vision.sensor import BACKEND_VARIABLE
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")
+VISION_MODES = ("features", "segmented")
+BACKENDS = ("numba", "numpy")   # the sensor's kernels (omniform_env.vision.sensor.resolve_backend)
 VMAS_SCENARIOS = ("navigation", "simple_spread")
 MPE2_ENV = "simple_spread_v3"
 BENCH_EXTRA = "pip install 'omniform_env[bench]'"
@@ -228,6 +231,8 @@ def measure(spec: dict) -> dict:
     :func:`run_cell` calls this in a fresh interpreter.
     """
     budget = Budget(**spec["budget"])
+    if spec.get("backend"):
+        os.environ[BACKEND_VARIABLE] = spec["backend"]
     _import(spec["kind"])
     import_rss = _peak_rss_mb()
     t0 = time.perf_counter()
@@ -251,6 +256,11 @@ def measure(spec: dict) -> dict:
     if world is not None:
         out["in_view"] = _in_view(world)
     return out
+
+
+def available_backends() -> tuple[str, ...]:
+    """The sensor backends this machine can run, fastest first (numba needs the ``fast`` extra)."""
+    return BACKENDS if importlib.util.find_spec("numba") is not None else ("numpy",)
 
 
 # ----------------------------------------------------------------------------- one cell, in a fresh process
@@ -299,15 +309,29 @@ def peers_available() -> dict[str, bool]:
 
 def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
                followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
-               torch_threads: int = 1, budget: Budget = Budget()) -> tuple[list[dict], list[str]]:
+               torch_threads: int = 1, budget: Budget = Budget(),
+               backends=None) -> tuple[list[dict], list[str]]:
     """The cells of one run, in run order, and the lines saying what was skipped.
 
     Peers run right after the omniform_env cells they are compared with, so that
-    both see the same load on a shared machine.
+    both see the same load on a shared machine. Vision-mode cells of the single
+    env and the batch run once per sensor backend in ``backends`` (default: every
+    available one, fastest first); the follower-count cells with the first.
     """
     for mode in obs_modes:
         if mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {mode!r} (available: {', '.join(OBS_MODES)})")
+    backends = tuple(backends) if backends is not None else available_backends()
+    for backend in backends:
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r} (available: {', '.join(BACKENDS)})")
+    if not backends:
+        raise ValueError("backends must name at least one of numba, numpy")
+
+    def per_backend(mode, all_backends=True):
+        if mode not in VISION_MODES:
+            return [{}]
+        return [{"backend": k} for k in (backends if all_backends else backends[:1])]
     for name, values in (("worlds", worlds), ("followers", followers), ("follower_worlds", [follower_worlds])):
         if not values or any(int(v) < 1 for v in values):
             raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
@@ -320,24 +344,25 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
                     if not ok]
     name = base["name"]
     specs = [dict(group="single", kind="formation_env", name=name, obs_mode=m, num_worlds=1, scenario=base,
-                  budget=b) for m in obs_modes]
+                  budget=b, **k) for m in obs_modes for k in per_backend(m)]
     if have["mpe2"]:
         specs.append(dict(group="peer", kind="mpe2", name=MPE2_ENV, obs_mode=None, num_worlds=1, budget=b,
                           max_cycles=budget.episode_steps + 2))
     for W in worlds:
         specs += [dict(group="batch", kind="formation_batch", name=name, obs_mode=m, num_worlds=int(W),
-                       scenario=base, budget=b) for m in obs_modes]
+                       scenario=base, budget=b, **k) for m in obs_modes for k in per_backend(m)]
         if vec_env:
             specs += [dict(group="vec_env", kind="sb3_vec_env", name=name, obs_mode=m, num_worlds=int(W),
-                           scenario=base, budget=b, torch_threads=torch_threads) for m in obs_modes]
+                           scenario=base, budget=b, torch_threads=torch_threads, **k)
+                      for m in obs_modes for k in per_backend(m, all_backends=False)]
         if have["vmas"]:
             specs += [dict(group="peer", kind="vmas", name=s, obs_mode=None, num_worlds=int(W), budget=b,
                            torch_threads=torch_threads) for s in VMAS_SCENARIOS]
     for F in followers:
         column = benchmark_scenario(column_scenario(int(F)), budget)
         specs += [dict(group="followers", kind="formation_batch", name=column["name"], obs_mode=m,
-                       num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b)
-                  for m in obs_modes]
+                       num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b, **k)
+                  for m in obs_modes for k in per_backend(m, all_backends=False)]
     return specs, skipped
 
 
@@ -354,6 +379,8 @@ def _find(cells: list[dict], **match) -> dict | None:
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
     """The comparisons issue 8 states its targets in; ``value`` is None where a cell is missing."""
     out = {}
+    present = {c.get("backend") for c in cells if c.get("backend")}
+    best = next((k for k in BACKENDS if k in present), None)     # vision cells: the fastest backend run
 
     def entry(key, what, value, op, target):
         met = None if value is None else {">=": value >= target, "<=": value <= target, "<": value < target}[op]
@@ -365,23 +392,25 @@ def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict
     mpe2 = _find(cells, kind="mpe2", name=MPE2_ENV)
     for mode in ("segmented", "features"):
         ratio(f"single_{mode}_vs_mpe2", f"single FormationEnv {mode} / mpe2 {MPE2_ENV}, env-steps/s",
-              _find(cells, group="single", obs_mode=mode, name=scenario_name), mpe2, "env_steps_per_s", 1.0)
+              _find(cells, group="single", obs_mode=mode, name=scenario_name, backend=best), mpe2,
+              "env_steps_per_s", 1.0)
     nav = _find(cells, kind="vmas", name="navigation", num_worlds=big_world)
     for mode in ("segmented", "features"):
         ratio(f"batch{big_world}_{mode}_vs_vmas_navigation",
               f"FormationBatch W={big_world} {mode} / VMAS navigation W={big_world}, env-steps/s",
-              _find(cells, group="batch", obs_mode=mode, num_worlds=big_world), nav, "env_steps_per_s", 1.0)
+              _find(cells, group="batch", obs_mode=mode, num_worlds=big_world, backend=best), nav,
+              "env_steps_per_s", 1.0)
     ratio(f"batch{big_world}_oracle_vs_vmas_simple_spread",
           f"FormationBatch W={big_world} oracle / VMAS simple_spread W={big_world}, env-steps/s",
           _find(cells, group="batch", obs_mode="oracle", num_worlds=big_world),
           _find(cells, kind="vmas", name="simple_spread", num_worlds=big_world), "env_steps_per_s", 2.0)
-    seg = _find(cells, group="batch", obs_mode="segmented", num_worlds=big_world)
+    seg = _find(cells, group="batch", obs_mode="segmented", num_worlds=big_world, backend=best)
     per_world = f"{seg['net_rss_per_world_mb']:.2f} MB" if seg else "n/a"
     entry(f"batch{big_world}_segmented_peak_rss_gb",
           f"peak RSS of FormationBatch W={big_world} segmented [GB] (net per world {per_world})",
           seg["peak_rss_mb"] / 1024 if seg else None, "<=", 1.0)
     fol = sorted((c for c in cells if c.get("group") == "followers" and c.get("obs_mode") == "segmented"
-                  and "error" not in c), key=lambda c: c["num_followers"])
+                  and c.get("backend") == best and "error" not in c), key=lambda c: c["num_followers"])
     few, many = (fol[0], fol[-1]) if len(fol) >= 2 else (None, None)
     span = f"{few['num_followers']} / at {many['num_followers']}" if few else "the fewest / at the most"
     ratio("segmented_follower_scaling", f"segmented follower-steps/s at {span} followers",
@@ -405,12 +434,12 @@ def format_table(results: dict) -> str:
              f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"torch threads {s['torch_threads']}; {results['machine']['cpus']} CPUs",
-             f"{'group':<9} {'environment':<30} {'mode':<9} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
+             f"{'group':<9} {'environment':<30} {'mode':<9} {'sensor':<6} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
              f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
              f"{'in view':>7}"]
     for c in results["cells"]:
         head = (f"{c['group']:<9} {_FRONTS[c['kind']] + ' ' + c['name']:<30} {c.get('obs_mode') or '-':<9} "
-                f"{c['num_worlds']:>5} ")
+                f"{c.get('backend') or '-':<6} {c['num_worlds']:>5} ")
         if "error" in c:
             lines.append(head + f"{c.get('num_followers', '-'):>6} error: {c['error']}")
             continue
@@ -472,16 +501,17 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                   torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
-                  progress=print) -> dict:
+                  backends=None, progress=print) -> dict:
     """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios."""
     settings = dict(scenario=scenario, obs_modes=list(obs_modes), worlds=[int(w) for w in worlds],
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
                     vec_env=vec_env, torch_threads=int(torch_threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
-                    policy="zero actions", terminations="off")
+                    policy="zero actions", terminations="off",
+                    backends=list(backends) if backends is not None else list(available_backends()))
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
-                                torch_threads=torch_threads, budget=budget)
+                                torch_threads=torch_threads, budget=budget, backends=settings["backends"])
     settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
     machine = machine_info()
     cells = []
@@ -489,7 +519,8 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
         cell = run_cell(spec, timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb)
         cells.append(cell)
         if progress:
-            what = f"{spec['group']} {spec['kind']} {spec['name']} {spec.get('obs_mode') or ''} W={spec['num_worlds']}"
+            what = (f"{spec['group']} {spec['kind']} {spec['name']} {spec.get('obs_mode') or ''} "
+                    f"{spec.get('backend') or ''} W={spec['num_worlds']}")
             figure = cell.get("error") or f"{cell['env_steps_per_s']:,.0f} env-steps/s, {cell['peak_rss_mb']:.0f} MB"
             progress(f"[{i + 1}/{len(specs)}] {what}: {figure}")
     results = {"settings": settings, "machine": machine, "cells": cells, "skipped": skipped,
@@ -519,6 +550,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cell-timeout", type=positive_float, default=900.0, help="seconds before a cell is abandoned")
     parser.add_argument("--memory-limit-gb", type=nonnegative_float, default=16.0,
                         help="address-space limit of each cell's process (0: none)")
+    parser.add_argument("--backends", nargs="+", default=None, choices=BACKENDS,
+                        help="sensor backends of the vision cells (default: every installed one)")
     parser.add_argument("--ppo", action="store_true", help="also time PPO end to end")
     parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
     parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
@@ -536,7 +569,7 @@ def main(argv: list[str] | None = None) -> dict:
                             followers=args.followers, follower_worlds=args.follower_worlds,
                             peers=not args.no_peers, vec_env=args.vec_env, torch_threads=args.torch_threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
-                            cell_timeout_s=args.cell_timeout, memory_limit_gb=limit)
+                            cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends)
     results["settings"].update(quick=args.quick, command=" ".join(
         ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)]))
     table = format_table(results)

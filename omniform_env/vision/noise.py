@@ -77,13 +77,16 @@ class Streams:
             raise KeyError(f"unknown random stream {name!r} (streams: {', '.join(self._range)})")
         return self._range[name]
 
-    def word(self, h: np.ndarray, name: str, index: int = 0) -> np.ndarray:
-        """Word ``index`` of stream ``name`` for hashes ``h`` (uint64, any shape)."""
+    def offset(self, name: str, index: int = 0) -> np.uint64:
+        """What word ``index`` of stream ``name`` adds to a hash before :func:`mix` (uint64)."""
         words = self.words(name)
         if not 0 <= index < len(words):
             raise IndexError(f"stream {name!r} has {len(words)} word(s), asked for word {index}")
-        offset = np.uint64((words[index] * _GOLDEN) % 2 ** 64)
-        return mix(np.asarray(h, dtype=np.uint64) + offset)
+        return np.uint64((words[index] * _GOLDEN) % 2 ** 64)
+
+    def word(self, h: np.ndarray, name: str, index: int = 0) -> np.ndarray:
+        """Word ``index`` of stream ``name`` for hashes ``h`` (uint64, any shape): ``mix(h + offset)``."""
+        return mix(np.asarray(h, dtype=np.uint64) + self.offset(name, index))
 
 
 SENSOR_STREAMS = Streams(

@@ -27,7 +27,9 @@ circle), flows are image units per second.
 
 from __future__ import annotations
 
+import importlib
 import math
+import os
 
 import numpy as np
 
@@ -38,7 +40,33 @@ from .config import SensorConfig
 from .noise import SENSOR_STREAMS, hash_keys, mix, normal_pair, uniform
 from .scene import floor_features, sunflower
 
-__all__ = ["FeatureSensor"]
+__all__ = ["FeatureSensor", "BACKENDS", "resolve_backend"]
+
+BACKENDS = ("auto", "numpy", "numba")
+BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
+
+
+def resolve_backend(backend: str | None = None) -> str:
+    """``"numpy"`` or ``"numba"``: the sensor's kernels for ``backend`` (None: ``$OMNIFORM_ENV_BACKEND``, else auto).
+
+    ``"auto"`` takes numba when it is installed (the ``fast`` extra), else NumPy;
+    the two give the same measurements bit for bit (:mod:`.kernels`). ``"numba"``
+    without numba raises :class:`~omniform_env.extras.MissingExtra`.
+    """
+    source = "backend"
+    if backend is None:
+        backend, source = os.environ.get(BACKEND_VARIABLE, "auto"), BACKEND_VARIABLE
+    if backend not in BACKENDS:
+        raise ValueError(f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "numpy":
+        return "numpy"
+    try:
+        importlib.import_module(f"{__package__}.kernels")                 # imports numba
+    except ImportError:
+        if backend == "numba":
+            raise
+        return "numpy"
+    return "numba"
 
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 65536
@@ -69,8 +97,9 @@ class FeatureSensor:
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W.
     """
 
-    def __init__(self, world, config: SensorConfig):
+    def __init__(self, world, config: SensorConfig, backend: str | None = None):
         self.world = world
+        self.backend = resolve_backend(backend)
         self.config = cfg = config
         sc = world.scenario
         self.m = m = cfg.window
@@ -199,11 +228,17 @@ class FeatureSensor:
                     self._shift_tracks(ws, shift, moved_cell)
                 prev_run = self._run[sel]
 
-            qx, qy = self._scene_points(sel, cams, poses)                    # (n, F, P) each
-            px, py, rho, seen = self._visible(qx, qy)
-            self._hide_occluded(cams, poses, qx, qy, rho, seen)
+            if self.backend == "numba":
+                px, py, seen = self._project_compiled(sel, poses)
+            else:
+                qx, qy = self._scene_points(sel, cams, poses)                # (n, F, P) each
+                px, py, rho, seen = self._visible(qx, qy)
+                self._hide_occluded(cams, poses, qx, qy, rho, seen)
             step = self.world.step_count[sel]
-            frame, seen = self._measurements(sel, px, py, seen, step)
+            if self.backend == "numba":
+                frame, seen = self._measurements_compiled(sel, px, py, seen, step)
+            else:
+                frame, seen = self._measurements(sel, px, py, seen, step)
 
             if prev_run is None:
                 self._run[sel] = seen
@@ -347,6 +382,26 @@ class FeatureSensor:
         hides &= np.take(self._owner, where % P) != robot                   # a robot hides none of its points
         seen.reshape(-1)[where[np.logical_or.reduce(hides, axis=0)]] = False
 
+    def _project_compiled(self, ws, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_scene_points`, :meth:`_visible` and :meth:`_hide_occluded` in one compiled pass: ``px, py, seen``."""
+        from .kernels import project_and_occlude
+
+        sc, cfg = self.world.scenario, self.config
+        R = float(sc.robot_radius)
+        floor = self._floor_xy[ws]
+        n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
+        px, py = np.empty((n, F, P)), np.empty((n, F, P))
+        seen = np.empty((n, F, P), dtype=bool)
+        poses = np.ascontiguousarray(poses)
+        limit = (self.visible_range + R) ** 2 + R * R
+        range_limit2 = math.inf if self._range_limit is None else self._range_limit ** 2
+        low = max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
+        project_and_occlude(floor, poses, np.cos(poses[..., 2]), np.sin(poses[..., 2]), self._follower_index,
+                            self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
+                            self._not_self, float(sc.z_ground), float(sc.r_min), float(sc.r_max), range_limit2,
+                            R, low, (2.0 * R) ** 2, limit * (1.0 + 1e-9), px, py, seen)
+        return px, py, seen
+
     def _measurements(self, ws: np.ndarray, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
                       step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drop-outs, pixel noise, outliers and quantisation of this frame: ``(frame (n, F, P, 2) float32, seen)``.
@@ -380,6 +435,24 @@ class FeatureSensor:
         seen[where] = True
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
+    def _measurements_compiled(self, ws, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
+                               step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_measurements` in two compiled passes around NumPy's log, cosine and sine (the same values)."""
+        from .kernels import draw_measurements, store_measurements
+
+        cfg, pixel, st = self.config, self.config.pixel, SENSOR_STREAMS
+        n, F, P = seen.shape
+        where, u, angle, bad, error_u, error_angle = draw_measurements(
+            self._point_hash[ws], seen, step, float(cfg.dropout), float(cfg.outlier_fraction),
+            st.offset("dropout"), st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error"))
+        frame = np.empty((n * F * P, 2), dtype=np.float32)
+        seen = np.empty(n * F * P, dtype=bool)
+        qstep = cfg.quantization_px * pixel if cfg.quantization_px > 0 else 0.0
+        store_measurements(px.reshape(-1), py.reshape(-1), where, np.log(u), np.cos(angle), np.sin(angle), bad,
+                           np.log(error_u), np.cos(error_angle), np.sin(error_angle), cfg.pixel_noise_px * pixel,
+                           cfg.outlier_px * pixel, float(qstep), frame, seen)
+        return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
+
     # ------------------------------------------------------------------ the output
 
     def _assemble(self, out: np.ndarray | None = None) -> np.ndarray:
@@ -392,6 +465,15 @@ class FeatureSensor:
         elif out.shape != shape or out.dtype not in (np.float32, np.float64):
             raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
                              f"got {out.dtype} {out.shape}")
+        if self.backend == "numba" and cfg.flow_noise == 0:
+            from .kernels import assemble_rows
+
+            tracked = np.empty(self._run.shape, dtype=bool)
+            offset = SENSOR_STREAMS.offset("order")
+            assemble_rows(self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist,
+                          self._head, offset, float(w.scenario.dt), K, out, tracked)
+            self.last_tracked = tracked
+            return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
         Kc = min(K, tracked.shape[-1])

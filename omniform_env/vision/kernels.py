@@ -1,0 +1,295 @@
+"""Compiled kernels of the sensor's per-frame work (the optional ``fast`` extra: numba).
+
+Each kernel does, for one camera at a time, what :class:`~.sensor.FeatureSensor`'s
+NumPy code does for a block of cameras at once, in the same floating-point
+operations in the same order, so its results are the same bit for bit (tested in
+``tests/test_kernels.py`` against the NumPy path, which stays the reference).
+Transcendental functions (the poses' cosines and sines, the noise's Box-Muller)
+stay in NumPy: NumPy's SIMD versions and the C library's round differently in the
+last bit. The kernels exist because at one world a frame is about a hundred small
+NumPy calls (call overhead), and at a thousand worlds several passes over
+arrays of millions of points (memory traffic); a kernel makes one pass.
+
+Loops run over cameras with ``numba.prange``; each camera writes only its own
+rows, so the result does not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..extras import require
+
+numba = require("numba", "fast")
+
+__all__ = ["project_and_occlude", "draw_measurements", "store_measurements", "assemble_rows"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11), np.uint64(32)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_TURN32 = np.float32(2.0 * np.pi * 2.0 ** -32)
+
+
+@numba.njit(cache=True, inline="always")
+def _mix(x):
+    z = x + _GOLDEN
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+    return z
+
+
+@numba.njit(cache=True)
+def _argsort_uniform(key):  # pragma: no cover - compiled
+    """``np.argsort(key)`` for distinct keys in [0, 1), in linear expected time (a bucket sort)."""
+    n = key.shape[0]
+    start = np.zeros(n + 1, np.int64)
+    bucket = np.empty(n, np.int64)
+    for i in range(n):
+        b = min(int(key[i] * n), n - 1)
+        bucket[i] = b
+        start[b + 1] += 1
+    for b in range(n):
+        start[b + 1] += start[b]
+    fill = start[:n].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[bucket[i]]] = i
+        fill[bucket[i]] += 1
+    for b in range(n):                                 # insertion sort inside each (short) bucket
+        for i in range(start[b] + 1, start[b + 1]):
+            j, v = i, order[i]
+            while j > start[b] and key[order[j - 1]] > key[v]:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = v
+    return order
+
+
+@numba.njit(cache=True)
+def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
+                        own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
+                        px, py, seen):  # pragma: no cover - compiled; tested against the NumPy path
+    """Eq. (1) images of every point of every camera, and which are seen (in the annulus, not hidden).
+
+    ``floor_xy (n, F, 2, Pf)``; ``poses (n, N, 3)`` with ``cos_t, sin_t (n, N)`` their headings'
+    cosines and sines; ``body_x, body_y, robot_of_point (N R,)``; ``owner (P,)`` the robot a point
+    is on (-1: floor); ``own (F, P)``, ``not_self (F, N)``. ``range_limit2``: squared detection
+    range of floor points (inf: none). ``cand_low, cand_high``: squared centre distances between
+    which a robot can hide a visible point; ``low``: the visible share of a point's distance
+    behind a short body (0: a tall one). Writes ``px, py (n, F, P)`` float64 and ``seen`` bool.
+    """
+    n, F = floor_xy.shape[0], floor_xy.shape[1]
+    Pf = floor_xy.shape[3]
+    NR = body_x.shape[0]
+    N = poses.shape[1]
+    P = Pf + NR
+    zz = z * z
+    RR = radius * radius
+    for cam in range(n * F):
+        w = cam // F
+        f = cam % F
+        j = follower_index[f]
+        cx, cy = poses[w, j, 0], poses[w, j, 1]
+        c, s = cos_t[w, j], sin_t[w, j]
+        # the robots that can hide a visible point from this camera, in its frame
+        ccx = np.empty(N)
+        ccy = np.empty(N)
+        cc2 = np.empty(N)
+        crobot = np.empty(N, np.int64)
+        nc = 0
+        for k in range(N):
+            if not not_self[f, k]:
+                continue
+            dx = poses[w, k, 0] - cx
+            dy = poses[w, k, 1] - cy
+            ex = c * dx + s * dy
+            ey = -s * dx + c * dy
+            d2 = ex * ex + ey * ey
+            if d2 >= cand_low and d2 < cand_high:
+                ccx[nc], ccy[nc], cc2[nc], crobot[nc] = ex, ey, d2, k
+                nc += 1
+        for p in range(P):
+            if p < Pf:
+                X, Y = floor_xy[w, f, 0, p], floor_xy[w, f, 1, p]
+            else:
+                q = p - Pf
+                k = robot_of_point[q]
+                ck, sk = cos_t[w, k], sin_t[w, k]
+                X = poses[w, k, 0] + ck * body_x[q] - sk * body_y[q]
+                Y = poses[w, k, 1] + sk * body_x[q] + ck * body_y[q]
+            dx = X - cx
+            dy = Y - cy
+            qx = c * dx + s * dy
+            qy = -s * dx + c * dy
+            rho2 = qx * qx + qy * qy
+            lam = -z + np.sqrt(rho2 + zz)
+            x = qx / lam
+            y = qy / lam
+            px[w, f, p] = x
+            py[w, f, p] = y
+            r = np.sqrt(x * x + y * y)
+            ok = r >= r_min and r < r_max and not own[f, p]
+            if ok and p < Pf and not rho2 < range_limit2:
+                ok = False
+            if ok and nc > 0:
+                rho = np.sqrt(rho2)
+                scale = max(rho, 1e-12)
+                ux, uy = qx / scale, qy / scale
+                for i in range(nc):
+                    along = ux * ccx[i] + uy * ccy[i]
+                    if (cc2[i] - along * along < RR and along - radius < rho and along > -radius
+                            and (low <= 0.0 or along + radius > rho * low) and owner[p] != crobot[i]):
+                        ok = False
+                        break
+            seen[w, f, p] = ok
+
+
+@numba.njit(cache=True, inline="always")
+def _box_muller_inputs(word):
+    """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
+    return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
+
+
+@numba.njit(cache=True)
+def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
+                      off_error):  # pragma: no cover - compiled; tested against the NumPy path
+    """The random draws of one frame (``FeatureSensor._measurements`` up to the transcendental functions).
+
+    ``point_hash, seen (n, F, P)``; ``step (n,)``; ``off_*``: the streams' word offsets. Returns,
+    for the measured points (seen and not dropped; flat indices ``where (M,)``), the pixel
+    noise's Box-Muller inputs ``(1 - u (M,), angle (M,) float32)``, the mismatches ``bad (B,)``
+    (indices into ``where``) and their position error's inputs ``(1 - u (B,), angle (B,))``.
+    """
+    n, F, P = seen.shape
+    where = np.empty(n * F * P, np.int64)
+    one_minus_u = np.empty(n * F * P)
+    angle = np.empty(n * F * P, np.float32)
+    bad = np.empty(n * F * P, np.int64)
+    error_u = np.empty(n * F * P)
+    error_angle = np.empty(n * F * P, np.float32)
+    M = 0
+    B = 0
+    for w in range(n):
+        s = np.uint64(step[w])
+        for f in range(F):
+            for p in range(P):
+                if not seen[w, f, p]:
+                    continue
+                h = _mix(point_hash[w, f, p] ^ s)
+                if np.float64(_mix(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
+                    continue
+                where[M] = (w * F + f) * P + p
+                one_minus_u[M], angle[M] = _box_muller_inputs(_mix(h + off_noise))
+                if np.float64(_mix(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
+                    bad[B] = M
+                    error_u[B], error_angle[B] = _box_muller_inputs(_mix(h + off_error))
+                    B += 1
+                M += 1
+    return where[:M], one_minus_u[:M], angle[:M], bad[:B], error_u[:B], error_angle[:B]
+
+
+@numba.njit(cache=True)
+def store_measurements(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos, error_sin, noise_scale,
+                       error_scale, qstep, frame, seen):  # pragma: no cover - compiled; tested against NumPy
+    """Noisy, quantised measurements of the points ``where`` into ``frame (n F P, 2)`` float32 and ``seen (n F P,)``.
+
+    ``log_u, cos_a, sin_a``: the logs, cosines and sines of :func:`draw_measurements`' outputs
+    (taken by NumPy); ``noise_scale, error_scale``: standard deviations in image units;
+    ``qstep``: the quantisation step (0: none). Every other row of ``frame`` is zero.
+    """
+    frame[:] = 0.0
+    seen[:] = False
+    M = where.shape[0]
+    x = np.empty(M)
+    y = np.empty(M)
+    for i in range(M):
+        r = np.sqrt(-2.0 * log_u[i])
+        x[i] = px[where[i]] + r * np.float64(cos_a[i]) * noise_scale
+        y[i] = py[where[i]] + r * np.float64(sin_a[i]) * noise_scale
+    for k in range(bad.shape[0]):
+        i = bad[k]
+        r = np.sqrt(-2.0 * error_log_u[k])
+        x[i] += r * np.float64(error_cos[k]) * error_scale
+        y[i] += r * np.float64(error_sin[k]) * error_scale
+    for i in range(M):
+        if qstep > 0:
+            x[i] = np.rint(x[i] / qstep) * qstep
+            y[i] = np.rint(y[i] / qstep) * qstep
+        frame[where[i], 0] = x[i]
+        frame[where[i], 1] = y[i]
+        seen[where[i]] = True
+
+
+@numba.njit(cache=True)
+def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, order_offset, dt, K,
+                  out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
+    """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
+
+    ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
+    frames; ``priority (W, F, P)``; ``point_hash (W, F, P)`` uint64; ``last_step (W,)``;
+    ``hist (W, S, F, P, 2)`` float32 ring of measurements, ``head (W,)`` its newest slot;
+    ``order_offset``: the ``order`` stream's word offset. Writes ``out (W, F, K, 2 + 2m + 1)``
+    (the K points of lowest priority among the tracked ones, in the order of this step's
+    order key, then zero padding) and ``tracked (W, F, P)``.
+    """
+    W, F, P = run.shape
+    S = hist.shape[1]
+    m = S - 1
+    D = out.shape[3]
+    Kc = min(K, P)
+    for cam in range(W * F):
+        w = cam // F
+        f = cam % F
+        need = frames[w] + 1
+        idx = np.empty(P, np.int64)
+        nt = 0
+        for p in range(P):
+            t = run[w, f, p] >= need
+            tracked[w, f, p] = t
+            if t:
+                idx[nt] = p
+                nt += 1
+        if nt > Kc:                                   # the Kc tracked points of lowest priority
+            pri = np.empty(nt)
+            for i in range(nt):
+                pri[i] = priority[w, f, idx[i]]
+            threshold = np.partition(pri, Kc - 1)[Kc - 1]
+            kept = 0
+            for i in range(nt):
+                if pri[i] <= threshold and kept < Kc:
+                    idx[kept] = idx[i]
+                    kept += 1
+            nt = kept
+        idx = idx[:nt]
+        key = np.empty(nt)
+        step = np.uint64(last_step[w])
+        for i in range(nt):
+            h = _mix(point_hash[w, f, idx[i]] ^ step)
+            key[i] = np.float64(_mix(h + order_offset) >> _S11) * 2.0 ** -53
+        idx = idx[_argsort_uniform(key)]
+        first = m - frames[w]                         # first flow slot whose two frames are in the window
+        slot = np.empty(S, np.int64)                  # ring slot of frame k, oldest first
+        for k in range(S):
+            slot[k] = (head[w] - m + k + S) % S
+        for i in range(nt):
+            p = idx[i]
+            row = out[w, f, i]
+            meas = hist[w, :, f, p]                   # (S, 2) float32
+            row[0] = meas[slot[m], 0]
+            row[1] = meas[slot[m], 1]
+            for j in range(m):                        # flow j: frames j and j + 1
+                a, b = slot[j], slot[j + 1]
+                for d in range(2):
+                    v = np.float64(meas[b, d] - meas[a, d]) / dt     # a float32 difference, as the NumPy path
+                    if j < first:
+                        v = v * 0.0
+                    row[2 + 2 * j + d] = v
+            row[D - 1] = 1.0
+        for i in range(nt, K):
+            for d in range(D):
+                out[w, f, i, d] = 0.0

@@ -1,0 +1,113 @@
+"""The compiled sensor kernels (omniform_env.vision.kernels, extra ``fast``) against the NumPy path, bit for bit."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from omniform_env.extras import MissingExtra
+from omniform_env.sim.scenario import load_scenario
+from omniform_env.sim.world import FormationWorld
+from omniform_env.vision import FeatureSensor, SensorConfig
+from omniform_env.vision.sensor import BACKEND_VARIABLE, resolve_backend
+
+pytest.importorskip("numba")
+
+NOISY = {"dropout": 0.05, "outlier_fraction": 0.05}
+
+
+def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
+    """Step the NumPy and the compiled sensor on one world through random commands, jumps and partial resets.
+
+    Compares both outputs (float64, and float32 into a buffer), the frame counts and the tracked
+    masks after every measure; returns counts of the events that make the comparison meaningful.
+    """
+    sc = load_scenario(scenario)
+    cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
+    world = FormationWorld(sc, num_worlds)
+    ref, fast = FeatureSensor(world, cfg, backend="numpy"), FeatureSensor(world, cfg, backend="numba")
+    assert (ref.backend, fast.backend) == ("numpy", "numba")
+    rng_world, rng_ref, rng_fast = (np.random.default_rng(seed + k) for k in (0, 1, 1))
+    events = {"occluded": 0, "cell_changes": 0, "resets": 0, "tracked": 0, "partial": 0, "full": 0}
+    occluded = ref._hide_occluded
+
+    def count_occluded(*args):
+        seen = args[-1]
+        before = int(seen.sum())
+        occluded(*args)
+        events["occluded"] += before - int(seen.sum())
+
+    ref._hide_occluded = count_occluded
+
+    def check():
+        (a, fa), (b, fb) = ref.measure(), fast.measure()
+        np.testing.assert_array_equal(a, b)
+        assert np.array_equal(np.signbit(a), np.signbit(b))                 # the zeros too
+        np.testing.assert_array_equal(fa, fb)
+        np.testing.assert_array_equal(ref.last_tracked, fast.last_tracked)
+        buffer = np.full(a.shape, np.nan, np.float32)
+        fast.measure(out=buffer)
+        np.testing.assert_array_equal(buffer, a.astype(np.float32))
+        events["tracked"] += int(ref.last_tracked.sum())
+        events["partial"] += int(np.sum((fa > 0) & (fa < ref.m)))
+        events["full"] += int(np.sum(fa == ref.m))
+
+    world.reset(rng_world)
+    ref.reset(rng_ref)
+    fast.reset(rng_fast)
+    scale = np.array([world.scenario.v_max, world.scenario.omega_max])
+    for t in range(steps):
+        check()
+        base = ref._base.copy()
+        u = rng_world.uniform(-1.0, 1.0, (num_worlds, world.num_followers, 2)) * scale
+        if t % 7 == 3:
+            u[0] *= 10.0                                 # a jump of several floor cells in one step
+        world.step(u)
+        if t % 9 == 4:
+            mask = rng_world.random(num_worlds) < 0.4
+            mask[t % num_worlds] = True
+            world.reset(rng_world, mask)
+            ref.reset(rng_ref, mask)
+            fast.reset(rng_fast, mask)
+            events["resets"] += int(mask.sum())
+        check()
+        events["cell_changes"] += int(np.any(ref._base != base, -1).sum())
+    return events
+
+
+@pytest.mark.parametrize("scenario", ["v_formation", "random_leader", "wedge"])
+def test_compiled_sensor_matches_numpy_bit_for_bit(scenario):
+    events = _drive(scenario, **NOISY)
+    assert events["occluded"] > 500 and events["cell_changes"] >= 4 and events["resets"] >= 3
+    assert events["tracked"] > 1000 and events["partial"] > 0 and events["full"] > 0
+
+
+@pytest.mark.parametrize("sensor", [{"max_features": 1000},                    # K > P: padding rows
+                                    {"max_features": 32, "window": 2},
+                                    {"window": 1, "body_height": 0.5, "texture_density": 2.0},   # short bodies
+                                    {"max_range": 3.0},                          # the range limit binds
+                                    {"flow_noise": 0.01}])                       # the NumPy rows, compiled frames
+def test_compiled_sensor_matches_numpy_with_other_settings(sensor):
+    _drive("wedge", num_worlds=3, steps=12, **sensor)
+
+
+def test_backend_is_chosen_by_argument_or_environment(monkeypatch):
+    monkeypatch.delenv(BACKEND_VARIABLE, raising=False)
+    assert resolve_backend() == "numba" == resolve_backend("auto")
+    assert resolve_backend("numpy") == "numpy"
+    monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
+    assert resolve_backend() == "numpy" and resolve_backend("numba") == "numba"
+    monkeypatch.setenv(BACKEND_VARIABLE, "cuda")
+    with pytest.raises(ValueError, match=f"{BACKEND_VARIABLE} must be one of auto, numpy, numba, got 'cuda'"):
+        resolve_backend()
+    with pytest.raises(ValueError, match="backend must be one of"):
+        resolve_backend("fortran")
+
+
+def test_without_numba_auto_falls_back_and_numba_names_the_extra(monkeypatch):
+    monkeypatch.delenv(BACKEND_VARIABLE, raising=False)
+    monkeypatch.setitem(sys.modules, "numba", None)                      # import numba fails
+    monkeypatch.delitem(sys.modules, "omniform_env.vision.kernels", raising=False)
+    assert resolve_backend("auto") == "numpy"
+    with pytest.raises(MissingExtra, match=r"omniform_env\[fast\]"):
+        resolve_backend("numba")
