@@ -13,7 +13,7 @@ import pytest
 
 from omniform_env import FormationBatch
 from omniform_env.cli import benchmark as bench
-from omniform_env.vision.sensor import BACKEND_VARIABLE
+from omniform_env.extras import BACKEND_VARIABLE
 
 from baseline_scripts import load_baseline
 

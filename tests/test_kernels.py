@@ -9,7 +9,7 @@ from omniform_env.extras import MissingExtra
 from omniform_env.sim.scenario import load_scenario
 from omniform_env.sim.world import FormationWorld
 from omniform_env.vision import FeatureSensor, SensorConfig
-from omniform_env.vision.sensor import BACKEND_VARIABLE, resolve_backend
+from omniform_env.extras import BACKEND_VARIABLE, resolve_backend
 
 pytest.importorskip("numba")
 
@@ -107,7 +107,46 @@ def test_backend_is_chosen_by_argument_or_environment(monkeypatch):
 def test_without_numba_auto_falls_back_and_numba_names_the_extra(monkeypatch):
     monkeypatch.delenv(BACKEND_VARIABLE, raising=False)
     monkeypatch.setitem(sys.modules, "numba", None)                      # import numba fails
-    monkeypatch.delitem(sys.modules, "omniform_env.vision.kernels", raising=False)
     assert resolve_backend("auto") == "numpy"
     with pytest.raises(MissingExtra, match=r"omniform_env\[fast\]"):
         resolve_backend("numba")
+
+
+def _segmented_run(monkeypatch, backend, scenario, steps=15, num_worlds=3):
+    from omniform_env.env import FormationBatch
+
+    monkeypatch.setenv(BACKEND_VARIABLE, backend)
+    b = FormationBatch(scenario, num_worlds, "segmented")
+    assert b.obs_model.tracker.backend == backend
+    obs = [b.reset(seed=3).copy()]
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        obs.append(b.step(rng.uniform(-1.0, 1.0, (num_worlds, b.num_followers, 2)))[0].copy())
+    return np.stack(obs)
+
+
+@pytest.mark.parametrize("scenario", ["v_formation", "wedge"])
+def test_segmented_observations_are_the_same_with_either_backend(monkeypatch, scenario):
+    # the whole pipeline on the compiled sensor and moments, against NumPy everywhere
+    a, b = (_segmented_run(monkeypatch, k, scenario) for k in ("numpy", "numba"))
+    np.testing.assert_array_equal(a, b)
+    valid = a[..., 12]
+    assert valid.mean() > 0.5                                   # the pipeline found the robots: not a vacuous check
+
+
+def test_compiled_moments_match_numpy_in_both_precisions(monkeypatch):
+    from omniform_env.perception import estimators
+
+    rng = np.random.default_rng(1)
+    for dtype in (np.float32, np.float64):
+        x, y, fx, fy = (rng.normal(0.0, 0.5, (3, 40, 5)).astype(dtype) for _ in range(4))
+        x, fx = x[:, ::2], fx[:, ::2]                           # non-contiguous, as the pipeline passes them
+        y, fy = y[:, :20], fy[:, :20]
+        keep = rng.random((3, 20, 5)) < 0.8
+        monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
+        ref = estimators._moments(x, y, fx, fy, -1.0, keep)
+        monkeypatch.setenv(BACKEND_VARIABLE, "numba")
+        assert estimators._compiled(x, y, fx, fy, keep)
+        out = estimators._moments(x, y, fx, fy, -1.0, keep)
+        np.testing.assert_array_equal(out, ref)
+        assert np.array_equal(np.signbit(out), np.signbit(ref))

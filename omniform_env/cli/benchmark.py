@@ -66,12 +66,12 @@ import yaml
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
 from ..sim.scenario import CONFIG_DIR, load_scenario
-from ..vision.sensor import BACKEND_VARIABLE
+from ..extras import BACKEND_VARIABLE
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")
 VISION_MODES = ("features", "segmented")
-BACKENDS = ("numba", "numpy")   # the sensor's kernels (omniform_env.vision.sensor.resolve_backend)
+BACKENDS = ("numba", "numpy")   # the kernels of omniform_env.extras.resolve_backend, fastest first
 VMAS_SCENARIOS = ("navigation", "simple_spread")
 MPE2_ENV = "simple_spread_v3"
 BENCH_EXTRA = "pip install 'omniform_env[bench]'"

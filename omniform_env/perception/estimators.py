@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..extras import resolve_backend
 from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, as_batch, as_float_batch, chi2_quantiles, masked_quantile, solve_2x2
 
@@ -272,6 +273,13 @@ def _moments_flat(pixels, flows, z_ground, mask, frame_mask):
     return batch, (n, m), _moments(p[..., 0], p[..., 1], f[..., 0], f[..., 1], z_ground, keep), pm, fm
 
 
+def _compiled(x, y, fx, fy, keep) -> bool:
+    """Whether :func:`_moments` runs its compiled kernel: numba chosen, and inputs it computes exactly alike."""
+    return (x.ndim == 3 and x.dtype in (np.float32, np.float64)
+            and all(a.dtype == x.dtype and a.shape == x.shape for a in (y, fx, fy))
+            and keep.shape == x.shape and keep.dtype == bool and resolve_backend() == "numba")
+
+
 def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     """:func:`flow_moments` ``(..., 6)`` from pixel and flow components ``(...)``, zero where not ``keep``.
 
@@ -281,6 +289,13 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     z = (x^2 + y^2 - 1) / 2, q = z / Z_ground, s = q / (1 + z). The products are
     taken in float64, so the six are the exact moments of one H (no mixed rounding).
     """
+    if _compiled(x, y, fx, fy, keep):
+        from .kernels import flow_moments_into
+
+        t = x.dtype.type
+        M = np.empty(x.shape + (MOMENTS,))
+        flow_moments_into(x, y, fx, fy, t(0.5), t(1.0), t(1.0 / float(z_ground)), keep, M)
+        return M
     z = 0.5 * (x * x + y * y - 1.0)
     q = z * (1.0 / float(z_ground))
     s = q / (1.0 + z)

@@ -27,12 +27,11 @@ circle), flows are image units per second.
 
 from __future__ import annotations
 
-import importlib
 import math
-import os
 
 import numpy as np
 
+from ..extras import resolve_backend
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -40,33 +39,7 @@ from .config import SensorConfig
 from .noise import SENSOR_STREAMS, hash_keys, mix, normal_pair, uniform
 from .scene import floor_features, sunflower
 
-__all__ = ["FeatureSensor", "BACKENDS", "resolve_backend"]
-
-BACKENDS = ("auto", "numpy", "numba")
-BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
-
-
-def resolve_backend(backend: str | None = None) -> str:
-    """``"numpy"`` or ``"numba"``: the sensor's kernels for ``backend`` (None: ``$OMNIFORM_ENV_BACKEND``, else auto).
-
-    ``"auto"`` takes numba when it is installed (the ``fast`` extra), else NumPy;
-    the two give the same measurements bit for bit (:mod:`.kernels`). ``"numba"``
-    without numba raises :class:`~omniform_env.extras.MissingExtra`.
-    """
-    source = "backend"
-    if backend is None:
-        backend, source = os.environ.get(BACKEND_VARIABLE, "auto"), BACKEND_VARIABLE
-    if backend not in BACKENDS:
-        raise ValueError(f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if backend == "numpy":
-        return "numpy"
-    try:
-        importlib.import_module(f"{__package__}.kernels")                 # imports numba
-    except ImportError:
-        if backend == "numba":
-            raise
-        return "numpy"
-    return "numba"
+__all__ = ["FeatureSensor"]
 
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 65536
