@@ -60,6 +60,28 @@ def _view_step(view, action, **kwargs):
     return env.step(action)
 
 
+def _features_batch_with_backend_variable(value):
+    import os
+
+    from omniform_env.extras import BACKEND_VARIABLE
+
+    before = os.environ.get(BACKEND_VARIABLE)
+    os.environ[BACKEND_VARIABLE] = value
+    try:
+        return FormationBatch("v_formation", 1, "features")
+    finally:
+        if before is None:
+            del os.environ[BACKEND_VARIABLE]
+        else:
+            os.environ[BACKEND_VARIABLE] = before
+
+
+def _sensor_with_backend(backend):
+    from omniform_env.vision import FeatureSensor, SensorConfig
+
+    return FeatureSensor(FormationBatch("v_formation", 1).world, SensorConfig(), backend=backend)
+
+
 def _sb3_step(actions):
     from omniform_env.rl import make_sb3_vec_env
 
@@ -232,6 +254,10 @@ CASES = [
      lambda t: __import__("omniform_env.rl", fromlist=["checkpoint_policy"]).checkpoint_policy(
          PRETRAINED, env=FormationEnv("random_leader", obs_mode="features")),
      r"trained on obs_mode 'oracle' observations of shape \(15,\), but the environment .* gives shape"),
+    ("OMNIFORM_ENV_BACKEND=cuda", None, lambda t: _features_batch_with_backend_variable("cuda"),
+     r"OMNIFORM_ENV_BACKEND must be one of auto, numpy, numba, got 'cuda'"),
+    ("FeatureSensor backend='gpu'", None, lambda t: _sensor_with_backend("gpu"),
+     r"backend must be one of auto, numpy, numba, got 'gpu'"),
 ]
 
 
