@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 __all__ = [
+    "norm2",
     "RIDGE",
     "TINY",
     "as_batch",
@@ -183,3 +184,16 @@ def chi2_quantiles(p: float, dof) -> np.ndarray:
     d = np.maximum(np.asarray(dof, dtype=np.float64), 1.0)
     a = 2.0 / (9.0 * d)
     return d * np.maximum(1.0 - a + _normal_quantile_cached(float(p)) * np.sqrt(a), 0.0) ** 3
+
+
+def norm2(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm over a last axis of length 2: ``np.linalg.norm(v, axis=-1)``'s values, bit for bit.
+
+    Written out (``sqrt(x*x + y*y)``, the sum NumPy's reduction forms for two terms), without
+    ``linalg.norm``'s per-call overhead; it matters on the per-step paths.
+
+    >>> float(norm2(np.array([3.0, 4.0])))
+    5.0
+    """
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)

@@ -67,3 +67,13 @@ def test_connected_components_chain_and_batch():
 def test_as_batch_names_the_argument():
     with pytest.raises(ValueError, match="pixels must have shape"):
         as_batch(np.zeros((3, 4)), 2, "pixels")
+
+
+def test_norm2_is_linalg_norm_bit_for_bit():
+    from omniform_env.numerics import norm2
+
+    rng = np.random.default_rng(0)
+    for shape in [(2,), (7, 2), (3, 4, 2)]:
+        v = rng.normal(0.0, 10.0, shape) * rng.choice([1e-200, 1.0, 1e150], shape)
+        np.testing.assert_array_equal(norm2(v), np.linalg.norm(v, axis=-1))
+    assert norm2(np.array([3.0, 4.0])) == 5.0

@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..checks import check_integer, check_mask, check_real_array, check_seed, shown
+from ..numerics import norm2
 from ..sim.scenario import Scenario, load_scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .layouts import layout_table
@@ -293,7 +294,7 @@ class FormationBatch:
             raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")
         w, F = self.world, self.num_followers
         column = {  # each a list of W * F values, built only when asked for
-            "image_error": lambda: np.linalg.norm(self.image_error(), axis=-1).ravel().tolist(),
+            "image_error": lambda: norm2(self.image_error()).ravel().tolist(),
             "world_error": lambda: w.world_error().ravel().tolist(),
             "pose": lambda: list(w.poses[:, w.follower_index].reshape(-1, 3)),
             "command": lambda: list(w.follower_inputs().reshape(-1, 2)),

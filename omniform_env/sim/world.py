@@ -15,6 +15,7 @@ import numpy as np
 from ..checks import check_integer
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
+from ..numerics import norm2
 from .scenario import Scenario
 
 __all__ = ["FormationWorld", "LOST_HORIZON", "LOST_BLIND", "COLLISION", "TERMINATION_REASONS"]
@@ -259,11 +260,11 @@ class FormationWorld:
     def collisions(self) -> np.ndarray:
         """Followers whose body overlaps any other robot's: ``(W, F)`` bool."""
         xy = self.poses[..., :2]
-        dist = np.linalg.norm(xy[:, self.follower_index, None, :] - xy[:, None, :, :], axis=-1)  # (W, F, N)
+        dist = norm2(xy[:, self.follower_index, None, :] - xy[:, None, :, :])                 # (W, F, N)
         dist[:, np.arange(self.num_followers), self.follower_index] = np.inf
         return np.any(dist < 2.0 * self.scenario.robot_radius, axis=-1)
 
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
-        return np.linalg.norm(self.poses[:, self.follower_index, :2] - slots[..., :2], axis=-1)
+        return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])

@@ -22,7 +22,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["project_and_occlude", "draw_measurements", "store_measurements", "assemble_rows"]
+__all__ = ["project_and_occlude", "draw_measurements", "store_frame", "assemble_rows"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -194,35 +194,55 @@ def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dro
 
 
 @numba.njit(cache=True)
-def store_measurements(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos, error_sin, noise_scale,
-                       error_scale, qstep, frame, seen):  # pragma: no cover - compiled; tested against NumPy
-    """Noisy, quantised measurements of the points ``where`` into ``frame (n F P, 2)`` float32 and ``seen (n F P,)``.
+def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos, error_sin, noise_scale,
+                error_scale, qstep, worlds, head, fresh, hist, run):  # pragma: no cover - compiled; tested
+    """Noisy, quantised measurements of the points ``where`` into the track window, and the run counts.
 
-    ``log_u, cos_a, sin_a``: the logs, cosines and sines of :func:`draw_measurements`' outputs
-    (taken by NumPy); ``noise_scale, error_scale``: standard deviations in image units;
-    ``qstep``: the quantisation step (0: none). Every other row of ``frame`` is zero.
+    ``px, py (n, F, P)`` the frame's images; ``where`` flat indices into them (from
+    :func:`draw_measurements`); ``log_u, cos_a, sin_a`` (and ``error_*`` for the mismatches
+    ``bad``): the logs, cosines and sines of its outputs, taken by NumPy; ``noise_scale,
+    error_scale``: standard deviations in image units; ``qstep``: the quantisation step (0:
+    none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, S, F, P, 2)``
+    (zero where not measured) and ``run (W, F, P)``: 1 / 0 when ``fresh``, else the run so far
+    (capped at m = S - 1) plus one where measured, 0 where not.
     """
-    frame[:] = 0.0
-    seen[:] = False
+    n, F, P = px.shape
+    S = hist.shape[1]
     M = where.shape[0]
     x = np.empty(M)
     y = np.empty(M)
     for i in range(M):
         r = np.sqrt(-2.0 * log_u[i])
-        x[i] = px[where[i]] + r * np.float64(cos_a[i]) * noise_scale
-        y[i] = py[where[i]] + r * np.float64(sin_a[i]) * noise_scale
+        x[i] = px.flat[where[i]] + r * np.float64(cos_a[i]) * noise_scale
+        y[i] = py.flat[where[i]] + r * np.float64(sin_a[i]) * noise_scale
     for k in range(bad.shape[0]):
         i = bad[k]
         r = np.sqrt(-2.0 * error_log_u[k])
         x[i] += r * np.float64(error_cos[k]) * error_scale
         y[i] += r * np.float64(error_sin[k]) * error_scale
+    seen = np.zeros(n * F * P, np.bool_)
+    for i in range(n):
+        hist[worlds[i], head[i]] = 0.0
     for i in range(M):
         if qstep > 0:
             x[i] = np.rint(x[i] / qstep) * qstep
             y[i] = np.rint(y[i] / qstep) * qstep
-        frame[where[i], 0] = x[i]
-        frame[where[i], 1] = y[i]
+        c = where[i] // P                                 # camera (world of the block, follower)
+        p = where[i] - c * P
+        w, f = c // F, c % F
+        hist[worlds[w], head[w], f, p, 0] = x[i]
+        hist[worlds[w], head[w], f, p, 1] = y[i]
         seen[where[i]] = True
+    cap = S - 1
+    for i in range(n):
+        w = worlds[i]
+        for f in range(F):
+            for p in range(P):
+                ok = seen[(i * F + f) * P + p]
+                if fresh:
+                    run[w, f, p] = 1 if ok else 0
+                else:
+                    run[w, f, p] = min(run[w, f, p], cap) + 1 if ok else 0
 
 
 @numba.njit(cache=True)

@@ -108,6 +108,21 @@ class FeatureSensor:
         self._body_x, self._body_y = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)   # (N R,) each
         self._not_self = np.arange(N)[None, :] != follower_index[:, None]  # (F, N): robots other than the camera's
 
+        # the compiled kernels' scalar arguments (vision/kernels.py), in their order
+        R, z = float(sc.robot_radius), float(sc.z_ground)
+        st = SENSOR_STREAMS
+        self._kernel_constants = {
+            "projection": (z, float(sc.r_min), float(sc.r_max),
+                           math.inf if self._range_limit is None else self._range_limit ** 2, R,
+                           max(1.0 - cfg.body_height / abs(z), 0.0), (2.0 * R) ** 2,
+                           ((self.visible_range + R) ** 2 + R * R) * (1.0 + 1e-9)),
+            "draws": (float(cfg.dropout), float(cfg.outlier_fraction), st.offset("dropout"),
+                      st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
+            "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
+                      float(cfg.quantization_px * cfg.pixel) if cfg.quantization_px > 0 else 0.0),
+            "order": st.offset("order"),
+        }
+
         # per-world state
         self.key = np.zeros(W, dtype=np.uint64)
         self.frames = np.zeros(W, dtype=np.int64)         # valid frames - 1 = valid flow frames
@@ -201,26 +216,22 @@ class FeatureSensor:
                     self._shift_tracks(ws, shift, moved_cell)
                 prev_run = self._run[sel]
 
+            step = self.world.step_count[sel]
             if self.backend == "numba":
-                px, py, seen = self._project_compiled(sel, poses)
+                self._frame_compiled(ws, sel, poses, step, head, fresh)
             else:
                 qx, qy = self._scene_points(sel, cams, poses)                # (n, F, P) each
                 px, py, rho, seen = self._visible(qx, qy)
                 self._hide_occluded(cams, poses, qx, qy, rho, seen)
-            step = self.world.step_count[sel]
-            if self.backend == "numba":
-                frame, seen = self._measurements_compiled(sel, px, py, seen, step)
-            else:
                 frame, seen = self._measurements(sel, px, py, seen, step)
-
-            if prev_run is None:
-                self._run[sel] = seen
-            else:
-                np.minimum(prev_run, self.m, out=prev_run)
-                prev_run += 1
-                prev_run *= seen
-                self._run[sel] = prev_run
-            self._hist[ws, head] = frame
+                if prev_run is None:
+                    self._run[sel] = seen
+                else:
+                    np.minimum(prev_run, self.m, out=prev_run)
+                    prev_run += 1
+                    prev_run *= seen
+                    self._run[sel] = prev_run
+                self._hist[ws, head] = frame
             self._base[sel] = base
             self._slot_step[ws, head] = step
             self._head[sel] = head
@@ -355,26 +366,6 @@ class FeatureSensor:
         hides &= np.take(self._owner, where % P) != robot                   # a robot hides none of its points
         seen.reshape(-1)[where[np.logical_or.reduce(hides, axis=0)]] = False
 
-    def _project_compiled(self, ws, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`_scene_points`, :meth:`_visible` and :meth:`_hide_occluded` in one compiled pass: ``px, py, seen``."""
-        from .kernels import project_and_occlude
-
-        sc, cfg = self.world.scenario, self.config
-        R = float(sc.robot_radius)
-        floor = self._floor_xy[ws]
-        n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
-        px, py = np.empty((n, F, P)), np.empty((n, F, P))
-        seen = np.empty((n, F, P), dtype=bool)
-        poses = np.ascontiguousarray(poses)
-        limit = (self.visible_range + R) ** 2 + R * R
-        range_limit2 = math.inf if self._range_limit is None else self._range_limit ** 2
-        low = max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
-        project_and_occlude(floor, poses, np.cos(poses[..., 2]), np.sin(poses[..., 2]), self._follower_index,
-                            self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
-                            self._not_self, float(sc.z_ground), float(sc.r_min), float(sc.r_max), range_limit2,
-                            R, low, (2.0 * R) ** 2, limit * (1.0 + 1e-9), px, py, seen)
-        return px, py, seen
-
     def _measurements(self, ws: np.ndarray, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
                       step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drop-outs, pixel noise, outliers and quantisation of this frame: ``(frame (n, F, P, 2) float32, seen)``.
@@ -408,23 +399,28 @@ class FeatureSensor:
         seen[where] = True
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
-    def _measurements_compiled(self, ws, px: np.ndarray, py: np.ndarray, seen: np.ndarray,
-                               step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_measurements` in two compiled passes around NumPy's log, cosine and sine (the same values)."""
-        from .kernels import draw_measurements, store_measurements
+    def _frame_compiled(self, ws: np.ndarray, sel, poses: np.ndarray, step: np.ndarray, head: np.ndarray,
+                        fresh: bool) -> None:
+        """The NumPy path's frame (:meth:`_scene_points` ... the window and run updates) in three compiled passes.
 
-        cfg, pixel, st = self.config, self.config.pixel, SENSOR_STREAMS
-        n, F, P = seen.shape
-        where, u, angle, bad, error_u, error_angle = draw_measurements(
-            self._point_hash[ws], seen, step, float(cfg.dropout), float(cfg.outlier_fraction),
-            st.offset("dropout"), st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error"))
-        frame = np.empty((n * F * P, 2), dtype=np.float32)
-        seen = np.empty(n * F * P, dtype=bool)
-        qstep = cfg.quantization_px * pixel if cfg.quantization_px > 0 else 0.0
-        store_measurements(px.reshape(-1), py.reshape(-1), where, np.log(u), np.cos(angle), np.sin(angle), bad,
-                           np.log(error_u), np.cos(error_angle), np.sin(error_angle), cfg.pixel_noise_px * pixel,
-                           cfg.outlier_px * pixel, float(qstep), frame, seen)
-        return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
+        Between them NumPy takes the poses' cosines and sines and the noise's logs,
+        cosines and sines (as :func:`.noise.normal_pair`), so the values are the same.
+        """
+        from .kernels import draw_measurements, project_and_occlude, store_frame
+
+        k = self._kernel_constants
+        floor = self._floor_xy[sel]
+        n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
+        px, py = np.empty((n, F, P)), np.empty((n, F, P))
+        seen = np.empty((n, F, P), dtype=bool)
+        poses = np.ascontiguousarray(poses)
+        project_and_occlude(floor, poses, np.cos(poses[..., 2]), np.sin(poses[..., 2]), self._follower_index,
+                            self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
+                            self._not_self, *k["projection"], px, py, seen)
+        where, u, angle, bad, error_u, error_angle = draw_measurements(self._point_hash[sel], seen, step,
+                                                                       *k["draws"])
+        store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, np.log(error_u),
+                    np.cos(error_angle), np.sin(error_angle), *k["noise"], ws, head, fresh, self._hist, self._run)
 
     # ------------------------------------------------------------------ the output
 
@@ -442,9 +438,8 @@ class FeatureSensor:
             from .kernels import assemble_rows
 
             tracked = np.empty(self._run.shape, dtype=bool)
-            offset = SENSOR_STREAMS.offset("order")
             assemble_rows(self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist,
-                          self._head, offset, float(w.scenario.dt), K, out, tracked)
+                          self._head, self._kernel_constants["order"], float(w.scenario.dt), K, out, tracked)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
