@@ -448,3 +448,11 @@ def test_registered_ids_still_take_overrides():
     view = gymnasium.make("omniform_env/Wedge-v0", view="single_follower", learner=3)
     assert view.unwrapped.learner == 3 and view.unwrapped.scenario.name == "wedge"
     assert omniform_env.make("omniform_env/Wedge-v0").scenario.name == "wedge"
+
+
+def test_a_shipped_scenario_records_its_place_in_the_package_not_a_machine_path(tmp_path):
+    # results' config.yaml carry scenario_source: it must read the same on every machine
+    assert load_scenario("v_formation").source == "configs/scenarios/v_formation.yaml"
+    assert load_scenario("v_formation", dt=0.1).source == "configs/scenarios/v_formation.yaml"
+    own = _write(tmp_path, scenario_files()["v_formation"].read_text(), "mine.yaml")
+    assert load_scenario(str(own)).source == str(own)

@@ -55,7 +55,7 @@ scenario:
   termination:
     lost: true
     collision: true
-scenario_source: /work/main/configs/scenarios/random_leader.yaml
+scenario_source: configs/scenarios/random_leader.yaml
 obs_mode: oracle
 checkpoint: baselines/pretrained/ppo_random_leader
 checkpoint_config:

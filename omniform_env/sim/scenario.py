@@ -479,7 +479,9 @@ def load_scenario(scenario: str | Path | dict | Scenario, **overrides: Any) -> S
     data = read_yaml(path)
     if data is not None and not isinstance(data, dict):
         raise ScenarioError(f"{path.name}: a scenario file must be a mapping of keys, got {type(data).__name__}")
+    # a shipped file by its place in the package, the same on every machine; any other by its path
+    source = f"configs/scenarios/{path.name}" if text in files else str(path)
     try:
-        return parse_scenario(merge_overrides(data or {}, overrides), str(path))
+        return parse_scenario(merge_overrides(data or {}, overrides), source)
     except ScenarioError as exc:
         raise ScenarioError(f"{path.name}: {exc}") from None
