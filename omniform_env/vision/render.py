@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from ..geometry.camera import back_project_to_ground
+from ..extras import require
 from ..numerics import as_batch
 
 __all__ = ["CameraRays", "ImageRenderer", "floor_texture", "pixel_grid", "image_to_pixel", "pixel_to_image",
@@ -117,6 +118,20 @@ def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_P
     return out
 
 
+def _remap_flat(cv2, tex: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``cv2.remap`` (bilinear, wrapping) of any number of lookups: OpenCV's maps are at most 32767 wide, so fold them."""
+    shape, n = cols.shape, cols.size
+    width = 1024
+    pad = -n % width
+    mx = np.concatenate([cols.reshape(-1), np.zeros(pad, np.float32)]).reshape(-1, width)
+    my = np.concatenate([rows.reshape(-1), np.zeros(pad, np.float32)]).reshape(-1, width)
+    out = np.empty((0, width), np.uint8)
+    for lo in range(0, mx.shape[0], 32000):                                  # rows too
+        out = np.concatenate([out, cv2.remap(tex, mx[lo:lo + 32000], my[lo:lo + 32000], cv2.INTER_LINEAR,
+                                             borderMode=cv2.BORDER_WRAP)])
+    return out.reshape(-1)[:n].reshape(shape)
+
+
 class CameraRays:
     """The fixed pixel-to-ground map of one camera: eq. (1) back-projected to the floor, per pixel.
 
@@ -173,7 +188,12 @@ class ImageRenderer:
     robot's drawing works on those).
     """
 
-    def __init__(self, scenario, follower_index, size: int = 128, body_height: float = 1.0, texture_seed: int = 0):
+    def __init__(self, scenario, follower_index, size: int = 128, body_height: float = 1.0, texture_seed: int = 0,
+                 interpolation: str = "nearest"):
+        if interpolation not in ("nearest", "bilinear"):
+            raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+        self.interpolation = interpolation
+        self.cv2 = require("cv2", "vision") if interpolation == "bilinear" else None
         self.scenario = scenario
         self.follower_index = np.asarray(follower_index, dtype=np.int64)
         self.rays = rays = CameraRays(size, scenario.z_ground, scenario.r_min)
@@ -201,6 +221,14 @@ class ImageRenderer:
         # texel coordinates stay positive: the camera's own position enters modulo the torus, plus this offset
         self._texel_offset = float(TEXELS * (int(math.ceil(MAX_GROUND_RANGE * s / TEXELS)) + 1))
         self._low = max(1.0 - self.body_height / abs(float(scenario.z_ground)), 0.0)
+        if interpolation == "bilinear":
+            # the floor pixels grouped by texture level: each level is one cv2.remap of a contiguous block
+            floor_px = np.flatnonzero(rays.floor)
+            order = floor_px[np.argsort(rays.level[floor_px], kind="stable")]
+            self._level_order = order
+            self._level_bounds = np.searchsorted(rays.level[order], np.arange(tex.shape[0] + 1))
+            self._levels = [np.ascontiguousarray(level) for level in tex]
+            self._ordered_texels = (self._ground_texels[0][order], self._ground_texels[1][order])
 
     def render(self, poses, out: np.ndarray | None = None) -> np.ndarray:
         """Images ``(W, F, size, size)`` uint8 of the cameras on ``poses (W, N, 3)`` (world X, Y, theta)."""
@@ -219,7 +247,10 @@ class ImageRenderer:
         step = max(1, _CHUNK_PIXELS // P)
         for lo in range(0, W * F, step):
             c = slice(lo, min(lo + step, W * F))
-            self._floor(cams[c], flat[c])
+            if self.interpolation == "bilinear":
+                self._floor_bilinear(cams[c], flat[c])
+            else:
+                self._floor(cams[c], flat[c])
             self._robots(cams[c], poses, np.arange(c.start, c.stop), flat[c])
         return out
 
@@ -244,6 +275,30 @@ class ImageRenderer:
         idx |= iuv[:, 1]
         idx += self._level_offset
         np.take(self.texture, idx, out=out)
+
+    def _floor_bilinear(self, cams: np.ndarray, out: np.ndarray) -> None:
+        """As :meth:`_floor`, interpolated bilinearly by ``cv2.remap`` (wrapping border: the torus)."""
+        cv2 = self.cv2
+        n = cams.shape[0]
+        s = TEXELS / TEXTURE_PERIOD
+        c, sn = np.cos(cams[:, 2]), np.sin(cams[:, 2])
+        offset = np.mod(cams[:, :2] * s, TEXELS)
+        gx, gy = self._ordered_texels
+        f32 = np.float32
+        # texture rows follow world X, columns world Y (as in _floor)
+        rows = np.multiply(c.astype(f32)[:, None], gx)
+        rows -= sn.astype(f32)[:, None] * gy
+        rows += offset[:, 0].astype(f32)[:, None]
+        cols = np.multiply(sn.astype(f32)[:, None], gx)
+        cols += c.astype(f32)[:, None] * gy
+        cols += offset[:, 1].astype(f32)[:, None]
+        values = np.empty(rows.shape, np.uint8)
+        for level, tex in enumerate(self._levels):                            # a few fixed blocks of pixels
+            a, b = self._level_bounds[level], self._level_bounds[level + 1]
+            if b > a:
+                values[:, a:b] = _remap_flat(cv2, tex, cols[:, a:b], rows[:, a:b])
+        out[:] = 0
+        out[:, self._level_order] = values
 
     def _robots(self, cams: np.ndarray, poses: np.ndarray, cam_ids: np.ndarray, out: np.ndarray) -> None:
         """Draw every other robot's footprint and body over ``out (n, P)`` for cameras ``cam_ids`` (nearest surface wins).

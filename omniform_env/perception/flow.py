@@ -1,0 +1,220 @@
+"""Optical flow from the rendered images: pyramidal Lucas-Kanade tracks in the feature sensor's layout.
+
+:class:`ImageFlowTracker` turns each camera's stream of images
+(:mod:`omniform_env.vision.render`) into what
+:class:`~omniform_env.vision.sensor.FeatureSensor` gives: ``K`` tracked points per
+camera with their current pixel and the flows over the last ``m`` frames, in the
+paper's normalised image coordinates (image units and image units per second), so
+the same :class:`~omniform_env.perception.tracker.VisionPipeline` (eq. 14, the
+segmentation, eq. 15) runs on either.
+
+Per step: every live track is followed from the last image to the new one by
+OpenCV's pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``), checked by
+tracking back (forward-backward error below :data:`FB_MAX_PX` pixels) and kept
+while it stays in the sensor annulus ``r_min <= r < r_max``; the free track slots
+are refilled with Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) away from the
+live tracks. A track is usable, as in the feature sensor, when it has been
+followed through every frame of the window. OpenCV works on one image at a
+time: the batch's images are stacked into one tall mosaic (dark bands between
+them), so a step is one corner search and two Lucas-Kanade calls whatever the
+number of cameras. Needs the ``vision`` extra (``opencv-python-headless``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..extras import require
+from ..vision.config import SensorConfig
+from ..vision.render import image_to_pixel, pixel_to_image
+
+__all__ = ["ImageFlowTracker", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
+           "BAND_PX"]
+
+FB_MAX_PX = 0.5
+"""A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
+LK_WINDOW = 15
+"""Lucas-Kanade window side [pixels of the image]."""
+LK_LEVELS = 3
+"""Pyramid levels above the image (motions up to about 2^3 windows)."""
+CORNER_QUALITY = 0.01
+"""Shi-Tomasi threshold relative to the best corner of the mosaic."""
+CORNER_DISTANCE_PX = 3.0
+"""Fewest pixels between two corners (and between a new corner and a live track)."""
+BAND_PX = 32
+"""Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
+
+
+class ImageFlowTracker:
+    """Lucas-Kanade tracks on ``B`` cameras' images -> ``points (B, K, 2 + 2m + 1)``, ``frames (B,)`` (module docstring).
+
+    ``config``: the sensor settings (``window`` m, ``max_features`` K);
+    ``size``: image side [pixels]; ``dt``: seconds between frames; ``r_min``,
+    ``r_max``: the sensor annulus in image units. Call :meth:`reset` with the
+    first images of the cameras to (re)start, then :meth:`update` with each new
+    frame. The layout of ``points`` is the feature sensor's: current pixel, the
+    m flows oldest first (zero where the window is not yet full), valid flag;
+    rows of unusable tracks are all zero.
+    """
+
+    def __init__(self, config: SensorConfig, size: int, dt: float, r_min: float, r_max: float, batch: int = 1):
+        self.cv2 = require("cv2", "vision")
+        self.config = config
+        self.m, self.K = config.window, config.max_features
+        self.size, self.dt = int(size), float(dt)
+        self.r_min, self.r_max = float(r_min), float(r_max)
+        self.pixel = 2.0 / self.size                                      # one pixel in image units
+        self.batch = int(batch)
+        S, B, K = self.m + 1, self.batch, self.K
+        self.hist = np.zeros((S, B, K, 2))                                 # ring of positions, image units
+        self.head = np.zeros(B, dtype=np.int64)                            # each camera's newest slot
+        self.run = np.zeros((B, K), dtype=np.int64)                        # frames in a row the track was followed
+        self.frames = np.zeros(B, dtype=np.int64)
+        self.prev = None
+        r = np.sqrt((pixel_to_image(np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1)
+                                    .reshape(-1, 2), self.size) ** 2).sum(-1)).reshape(self.size, self.size)
+        # corners are sought a window inside the annulus (a window on the dark disk or rim tracks badly)
+        margin = 0.5 * LK_WINDOW * self.pixel
+        self._annulus = ((r >= self.r_min + margin) & (r < self.r_max)).astype(np.uint8) * 255
+
+    # ------------------------------------------------------------------ public
+
+    def reset(self, images, rows=None) -> None:
+        """Start afresh on the cameras ``rows`` (``(B,)`` bool, all when None) with their first ``images (B, size, size)``.
+
+        ``images`` holds every camera's current image; only the rows restart.
+        """
+        imgs = self._check(images)
+        sel = np.ones(self.batch, bool) if rows is None else np.asarray(rows, dtype=bool).reshape(self.batch)
+        self.run[sel] = 0
+        self.frames[sel] = 0
+        self.hist[:, sel] = 0.0
+        if self.prev is None:
+            self.prev = imgs.copy()
+        self.prev[sel] = imgs[sel]
+        self._detect(np.flatnonzero(sel), imgs[sel])
+
+    def update(self, images, rows=None) -> tuple[np.ndarray, np.ndarray]:
+        """Follow the tracks of cameras ``rows`` (all when None) into ``images (B, size, size)``; return :meth:`points`.
+
+        Cameras not in ``rows`` keep their tracks as they are (no new frame).
+        """
+        cv2 = self.cv2
+        imgs = self._check(images)
+        if self.prev is None:
+            raise RuntimeError("ImageFlowTracker.update() called before reset()")
+        S = self.m + 1
+        cams = np.arange(self.batch) if rows is None else np.flatnonzero(np.asarray(rows, dtype=bool))
+        if cams.size == 0:
+            return self.points(), self.frames.copy()
+        n = cams.size
+        prev_m, cur_m = self._mosaic(self.prev[cams]), self._mosaic(imgs[cams])
+        head = self.head[cams]
+        run = self.run[cams]
+        i, k = np.nonzero(run > 0)                                         # i: index into cams
+        new_pos = np.zeros((n, self.K, 2))
+        ok = np.zeros((n, self.K), dtype=bool)
+        if i.size:
+            p0 = self._to_mosaic(self.hist[head[i], cams[i], k], i)
+            params = dict(winSize=(LK_WINDOW, LK_WINDOW), maxLevel=LK_LEVELS,
+                          criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_m, cur_m, p0, None, **params)
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, prev_m, p1, None, **params)
+            fb = np.sqrt(((back - p0) ** 2).sum(-1)).reshape(-1)
+            good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < FB_MAX_PX)
+            pos = self._from_mosaic(p1, i)
+            r = np.sqrt((pos ** 2).sum(-1))
+            good &= (r >= self.r_min) & (r < self.r_max)
+            new_pos[i, k] = pos
+            ok[i, k] = good
+        head = (head + 1) % S
+        self.head[cams] = head
+        self.hist[head, cams] = np.where(ok[..., None], new_pos, 0.0)
+        self.run[cams] = np.where(ok, np.minimum(run, self.m) + 1, 0)
+        self.frames[cams] = np.minimum(self.frames[cams] + 1, self.m)
+        self._detect(cams, imgs[cams], cur_m)
+        self.prev[cams] = imgs[cams]
+        return self.points(), self.frames.copy()
+
+    def points(self) -> np.ndarray:
+        """The current tracks in the feature sensor's layout, ``(B, K, 2 + 2m + 1)`` (class docstring)."""
+        m, S = self.m, self.m + 1
+        B, K = self.batch, self.K
+        order = (self.head[None, :] - np.arange(m, -1, -1)[:, None]) % S     # (S, B), oldest first
+        window = self.hist[order, np.arange(B)[None, :]]                     # (S, B, K, 2)
+        flows = (window[1:] - window[:-1]) / self.dt                        # (m, B, K, 2)
+        usable = self.run >= (self.frames + 1)[:, None]
+        full = np.arange(m)[:, None] >= (m - self.frames)[None, :]         # (m, B): both frames in the window
+        flows = flows * full[:, :, None, None]
+        out = np.zeros((B, K, 2 + 2 * m + 1))
+        out[..., :2] = window[-1]
+        out[..., 2:2 + 2 * m] = np.moveaxis(flows, 0, 2).reshape(B, K, 2 * m)
+        out[..., -1] = usable
+        out[~usable] = 0.0
+        return out
+
+    # ------------------------------------------------------------------ internals
+
+    def _check(self, images) -> np.ndarray:
+        imgs = np.asarray(images)
+        shape = (self.batch, self.size, self.size)
+        if imgs.shape != shape or imgs.dtype != np.uint8:
+            raise ValueError(f"images must be uint8 of shape {shape}, got {imgs.dtype} {imgs.shape}")
+        return imgs
+
+    def _mosaic(self, imgs: np.ndarray) -> np.ndarray:
+        """Images ``(n, size, size)`` stacked into one tall image, :data:`BAND_PX` dark rows between them."""
+        n = imgs.shape[0]
+        mosaic = np.zeros((n * (self.size + BAND_PX), self.size), np.uint8)
+        mosaic.reshape(n, self.size + BAND_PX, self.size)[:, :self.size] = imgs
+        return mosaic
+
+    def _to_mosaic(self, points: np.ndarray, cam: np.ndarray) -> np.ndarray:
+        uv = image_to_pixel(points, self.size)
+        uv[:, 1] += cam * (self.size + BAND_PX)
+        return uv.astype(np.float32).reshape(-1, 1, 2)
+
+    def _from_mosaic(self, uv: np.ndarray, cam: np.ndarray) -> np.ndarray:
+        q = uv.reshape(-1, 2).astype(np.float64)
+        q[:, 1] -= cam * (self.size + BAND_PX)
+        return pixel_to_image(q, self.size)
+
+    def _detect(self, cams: np.ndarray, imgs: np.ndarray, mosaic: np.ndarray | None = None) -> None:
+        """Fill the free track slots of cameras ``cams`` with new corners of their ``imgs`` (``run`` 1: a new track)."""
+        cv2 = self.cv2
+        free = self.run[cams] == 0
+        need = free.sum(1)
+        if not need.any():
+            return
+        n = cams.size
+        band = self.size + BAND_PX
+        mosaic = self._mosaic(imgs) if mosaic is None else mosaic
+        mask = np.zeros(mosaic.shape, np.uint8)
+        mask.reshape(n, band, self.size)[:, :self.size] = self._annulus
+        i, k = np.nonzero(~free)
+        if i.size:                                                         # not on top of a live track
+            head = self.head[cams[i]]
+            uv = np.rint(self._to_mosaic(self.hist[head, cams[i], k], i).reshape(-1, 2)).astype(np.int64)
+            d = int(np.ceil(CORNER_DISTANCE_PX))
+            off = np.arange(-d, d + 1)
+            cols = np.clip(uv[:, 0, None, None] + off[None, None, :], 0, self.size - 1)
+            rows = np.clip(uv[:, 1, None, None] + off[None, :, None], 0, mosaic.shape[0] - 1)
+            mask[rows, cols] = 0
+        corners = cv2.goodFeaturesToTrack(mosaic, maxCorners=int(need.sum()) * 4, qualityLevel=CORNER_QUALITY,
+                                          minDistance=CORNER_DISTANCE_PX, mask=mask, blockSize=3)
+        if corners is None:
+            return
+        c = corners.reshape(-1, 2).astype(np.float64)                      # strongest first
+        cam = np.clip((c[:, 1] // band).astype(np.int64), 0, n - 1)
+        # each camera takes its strongest corners, as many as it has free slots
+        order = np.argsort(cam, kind="stable")
+        cam, c = cam[order], c[order]
+        rank = np.arange(cam.size) - np.searchsorted(cam, cam)
+        take = rank < need[cam]
+        cam, c, rank = cam[take], c[take], rank[take]
+        slot_order = np.argsort(~free, axis=1, kind="stable")              # free slots first, per camera
+        slots = slot_order[cam, rank]
+        c[:, 1] -= cam * band
+        g = cams[cam]
+        self.hist[self.head[g], g, slots] = pixel_to_image(c, self.size)
+        self.run[g, slots] = 1
