@@ -19,10 +19,12 @@ from gymnasium import spaces
 
 from ..geometry.camera import image_velocity_terms
 from ..numerics import reshape_view
+from ..perception.flow import ImageFlowTracker
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys
+from ..vision.render import ImageRenderer
 from ..vision.sensor import FeatureSensor
 from .layouts import (
     HEADER_FIELDS,
@@ -43,6 +45,9 @@ __all__ = [
     "OracleObservation",
     "FeaturesObservation",
     "SegmentedObservation",
+    "ImageObservation",
+    "ImageSegmentedObservation",
+    "ObservationDict",
     "OBSERVATION_MODES",
     "make_observation_model",
 ]
@@ -241,3 +246,206 @@ class SegmentedObservation(_VisionObservation):
 
 OBSERVATION_MODES["features"] = FeaturesObservation
 OBSERVATION_MODES["segmented"] = SegmentedObservation
+
+
+# ----------------------------------------------------------------------------- image modes
+
+
+class ObservationDict(dict):
+    """A dict of batched observation arrays that indexes like one array: ``obs[i]`` is ``{key: value[i]}``.
+
+    The image mode's observations are a gymnasium ``Dict`` (an image and a float
+    header cannot share one Box); this container lets the batch's front ends
+    take a world's or a follower's observation with ``obs[i]`` as they do for
+    array observations. String keys are the dict's own.
+    """
+
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            return dict.__getitem__(self, key)
+        return ObservationDict({k: v[key] for k, v in self.items()})
+
+    def copy(self) -> "ObservationDict":
+        return ObservationDict({k: np.array(v, copy=True) for k, v in self.items()})
+
+
+class _ImageSource:
+    """The renderer of every follower's camera and its reset bookkeeping, shared by the image modes."""
+
+    def __init__(self, world: FormationWorld, config: SensorConfig, size: int, interpolation: str):
+        self.world = world
+        self.renderer = ImageRenderer(world.scenario, world.follower_index, size, body_height=config.body_height,
+                                      interpolation=interpolation)
+        self.size = size
+
+    def render(self) -> np.ndarray:
+        """``(W, F, size, size)`` uint8 of the current poses."""
+        return self.renderer.render(self.world.poses)
+
+
+class ImageObservation(ObservationModel):
+    """The follower's camera image: a ``uint8`` image of ``sensor.image_size`` pixels per side, plus the header.
+
+    ``image``: ``(C, S, S)`` uint8, channel-first (SB3's image convention), C =
+    ``sensor.image_frames``: channel 0 the current frame and, with 2, channel 1
+    the previous one (the current one again right after reset). Pixels as
+    :mod:`omniform_env.vision.render` says: column ~ image x (forward to the right),
+    row ~ -y, the horizon circle inscribed, dark blind disk and corners.
+    ``header``: the features mode's 8 numbers (desired pixel, last command, the
+    association cue at reset, cue valid, frames: 0 right after reset, then
+    ``image_frames - 1``).
+
+    With ``sensor.image_header = 1`` (default) the space is a gymnasium ``Dict``
+    of ``image`` and ``header`` (SB3's ``MultiInputPolicy``); a ``Box`` holds one
+    dtype, and the header's floats (image units, m/s) would not survive uint8.
+    With 0 it is the image ``Box`` alone (SB3's ``CnnPolicy``). Rendering is
+    NumPy only (nearest-texel floor, no extra needed).
+    """
+
+    name = "image"
+
+    def __init__(self, world: FormationWorld, sensor: dict | None = None):
+        super().__init__(world, sensor)
+        self.config = cfg = SensorConfig.from_dict(self.sensor)
+        self.source = _ImageSource(world, cfg, cfg.image_size, "nearest")
+        self.channels = cfg.image_frames
+        self._cur = self._prev = None
+        self._reset_rows = None
+        self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
+        self._since_reset = np.zeros(world.num_worlds, dtype=np.int64)
+        self._last_step = np.full(world.num_worlds, -1, dtype=np.int64)
+
+    @property
+    def observation_size(self) -> int:
+        return self.channels * self.config.image_size ** 2 + (HEADER_SIZE if self.config.image_header else 0)
+
+    def image_space(self) -> spaces.Box:
+        S = self.config.image_size
+        return spaces.Box(0, 255, (self.channels, S, S), np.uint8)
+
+    def space(self) -> spaces.Space:
+        if not self.config.image_header:
+            return self.image_space()
+        return spaces.Dict({"image": self.image_space(),
+                            "header": spaces.Box(-np.inf, np.inf, (HEADER_SIZE,), np.float32)})
+
+    def reset(self, rng, mask: np.ndarray | None = None) -> None:
+        idx = np.arange(self.world.num_worlds) if mask is None else np.flatnonzero(mask)
+        self._cue[idx] = True
+        self._since_reset[idx] = 0
+        self._last_step[idx] = self.world.step_count[idx]
+        self._reset_rows = idx
+
+    def observe(self):
+        w = self.world
+        frame = self.source.render()
+        if self._cur is None:
+            self._cur, self._prev = frame.copy(), frame.copy()
+        stepped = w.step_count != self._last_step
+        self._since_reset[stepped] += 1
+        self._last_step = w.step_count.copy()
+        self._prev[stepped] = self._cur[stepped]        # the worlds that moved: a new frame, the last one previous
+        self._cur[stepped] = frame[stepped]
+        if self._reset_rows is not None:                # no previous frame yet: the current one again
+            self._cur[self._reset_rows] = frame[self._reset_rows]
+            self._prev[self._reset_rows] = frame[self._reset_rows]
+            self._reset_rows = None
+        image = np.empty((w.num_worlds, w.num_followers, self.channels) + frame.shape[2:], np.uint8)
+        image[:, :, 0] = self._cur
+        if self.channels == 2:
+            image[:, :, 1] = self._prev
+        if not self.config.image_header:
+            self._cue[:] = False
+            return image
+        header = np.zeros((w.num_worlds, w.num_followers, HEADER_SIZE), np.float32)
+        header[..., HEADER_FIELDS["desired"]] = w.desired
+        header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
+        if self._cue.any():
+            header[..., HEADER_FIELDS["cue"]] = np.where(self._cue[..., None], w.followed_pixel(), 0.0)
+        header[..., HEADER_FIELDS["cue_valid"]] = self._cue[..., None]
+        header[..., HEADER_FIELDS["frames"]] = np.minimum(self._since_reset, self.channels - 1)[:, None, None]
+        self._cue[:] = False
+        return ObservationDict({"image": image, "header": header})
+
+
+class ImageSegmentedObservation(ObservationModel):
+    """The perception pipeline on optical flow measured in rendered images, in the summary layout.
+
+    Each follower's camera renders ``sensor.flow_image_size`` pixels per side
+    (bilinear floor, :mod:`omniform_env.vision.render`); an
+    :class:`~omniform_env.perception.flow.ImageFlowTracker` follows Shi-Tomasi corners
+    with pyramidal Lucas-Kanade (OpenCV) and hands ``sensor.max_features`` tracks
+    with their flows over ``sensor.window`` frames, in image units, to the same
+    :class:`~omniform_env.perception.tracker.VisionPipeline` as ``segmented``
+    (static-ground consensus, eq. 14; the followed robot's group, kept by
+    tracking from the association given at reset; eq. 15). Fields as the
+    summary layout; never NaN. Needs the ``vision`` extra.
+    """
+
+    name = "image_segmented"
+    summary_layout = True
+    per_world_rngs = True
+
+    def __init__(self, world: FormationWorld, sensor: dict | None = None):
+        super().__init__(world, sensor)
+        self.config = cfg = SensorConfig.from_dict(self.sensor)
+        sc = world.scenario
+        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear")
+        cameras = world.num_worlds * world.num_followers
+        self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras)
+        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras)
+        self.key = np.zeros(world.num_worlds, dtype=np.uint64)
+        self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
+        self._last_step = np.full(world.num_worlds, -1, dtype=np.int64)
+        self.last_images = None
+        self.last_points = None
+
+    @property
+    def observation_size(self) -> int:
+        return SUMMARY_SIZE
+
+    def reset(self, rng, mask: np.ndarray | None = None) -> None:
+        w = self.world
+        idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
+        if isinstance(rng, np.random.Generator):
+            self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
+        else:
+            self.key[idx] = [rng[i].integers(0, 2 ** 63, size=1, dtype=np.uint64)[0] for i in idx]
+        F = w.num_followers
+        rows = (idx[:, None] * F + np.arange(F)[None]).ravel()
+        self.pipeline.seed_rows(rows, hash_keys(self.key[idx][:, None], np.arange(F)[None]).ravel())
+        self._cue[idx] = True
+        images = self.source.render()
+        self.last_images = images
+        restart = np.zeros(w.num_worlds * F, bool)
+        restart[rows] = True
+        self.flow.reset(images.reshape(-1, *images.shape[2:]), restart)
+        self._last_step[idx] = w.step_count[idx]
+
+    def observe(self) -> np.ndarray:
+        w = self.world
+        n_worlds, n_followers = w.num_worlds, w.num_followers
+        moved = w.step_count != self._last_step
+        if moved.any():
+            images = self.source.render()
+            self.last_images = images
+            pts, frames = self.flow.update(images.reshape(-1, *images.shape[2:]), np.repeat(moved, n_followers))
+            self._last_step = w.step_count.copy()
+        else:
+            pts, frames = self.flow.points(), self.flow.frames.copy()
+        self.last_points = pts
+        cue = (np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any()
+               else np.zeros((n_worlds, n_followers, 2)))
+        cameras = n_worlds * n_followers
+        est = self.pipeline.update(pts.astype(self.pipeline.dtype), frames, cue.reshape(cameras, 2),
+                                   self._cue.reshape(cameras))
+        self._cue[:] = False
+        self.last_estimates = est
+        shape = (n_worlds, n_followers, 2)
+        return summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape),
+                              est["own_motion"].reshape(shape), w.desired, est["leader_term"].reshape(shape),
+                              est["valid"].reshape(n_worlds, n_followers), w.follower_inputs())
+
+
+OBSERVATION_MODES["image"] = ImageObservation
+OBSERVATION_MODES["image_segmented"] = ImageSegmentedObservation

@@ -44,6 +44,14 @@ class SensorConfig:
     min_group_size: int = field(default=3, metadata={"doc": "fewest points that make a robot"})
     n_hypotheses: int = field(default=64, metadata={"doc":
         "random pairs tried by the static-ground consensus"})
+    image_size: int = field(default=128, metadata={"doc":
+        "pixels per side of the rendered image of the image mode and the render insets"})
+    image_frames: int = field(default=2, metadata={"doc":
+        "frames in an image observation: 1 (the current) or 2 (the current and the previous, as channels)"})
+    image_header: int = field(default=1, metadata={"doc":
+        "1: the image observation is a Dict of image and the 8-number header; 0: the image Box alone"})
+    flow_image_size: int = field(default=512, metadata={"doc":
+        "pixels per side of the images the image_segmented mode computes optical flow on"})
 
     @classmethod
     def from_dict(cls, sensor: dict | None) -> "SensorConfig":
@@ -65,13 +73,20 @@ class SensorConfig:
                 value = float(value)
             out[key] = value
         positive = ("resolution", "window", "texture_density", "max_range", "robot_points",
-                    "max_features", "gate", "min_group_size", "n_hypotheses")
+                    "max_features", "gate", "min_group_size", "n_hypotheses", "image_size", "flow_image_size")
         for key in positive:
             if out[key] <= 0:
                 raise ValueError(f"sensor.{key} must be > 0, got {out[key]!r}")
         for key in ("quantization_px", "pixel_noise_px", "flow_noise", "outlier_px", "body_height"):
             if out[key] < 0:
                 raise ValueError(f"sensor.{key} must be >= 0, got {out[key]!r}")
+        for key in ("image_size", "flow_image_size"):
+            if out[key] < 16:
+                raise ValueError(f"sensor.{key} must be >= 16 pixels, got {out[key]!r}")
+        if out["image_frames"] not in (1, 2):
+            raise ValueError(f"sensor.image_frames must be 1 or 2, got {out['image_frames']!r}")
+        if out["image_header"] not in (0, 1):
+            raise ValueError(f"sensor.image_header must be 0 or 1, got {out['image_header']!r}")
         for key in ("outlier_fraction", "dropout"):
             if not 0.0 <= out[key] < 1.0:
                 raise ValueError(f"sensor.{key} must be in [0, 1), got {out[key]!r}")

@@ -1,0 +1,102 @@
+"""Optical flow from the rendered images (omniform_env/perception/flow.py) against eq. (2)."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from omniform_env.extras import MissingExtra
+from omniform_env.geometry.camera import ground_depth, planar_flow
+from omniform_env.perception.flow import ImageFlowTracker
+from omniform_env.sim.scenario import load_scenario
+from omniform_env.vision.config import SensorConfig
+from omniform_env.vision.render import ImageRenderer
+
+SC = load_scenario("v_formation")
+DT = 0.05
+CFG = SensorConfig.from_dict({})
+FAR = 1e4
+
+
+def camera_path(v, omega, start=(1.0, 2.0, 0.3)):
+    """The camera's pose at time t driving at (v, omega) from ``start`` (an exact unicycle arc)."""
+    x0, y0, th0 = start
+
+    def pose(t):
+        if omega == 0.0:
+            return (x0 + v * t * np.cos(th0), y0 + v * t * np.sin(th0), th0)
+        th = th0 + omega * t
+        return (x0 + v / omega * (np.sin(th) - np.sin(th0)), y0 - v / omega * (np.cos(th) - np.cos(th0)), th)
+    return pose
+
+
+def tracked_flows(size, interpolation, v, omega, steps=6):
+    rend = ImageRenderer(SC, [1, 2], size, interpolation=interpolation)
+    pose = camera_path(v, omega)
+
+    def image(t):
+        p = np.array([[FAR, FAR, 0.0], pose(t), [-FAR, FAR, 0.0]])[None]
+        return rend.render(p)[:, 0]
+
+    trk = ImageFlowTracker(CFG, size, DT, SC.r_min, SC.r_max, batch=1)
+    trk.reset(image(0.0))
+    for s in range(1, steps + 1):
+        pts, frames = trk.update(image(s * DT))
+    return pts[0], frames[0]
+
+
+def analytic_error(pts, v, omega):
+    """|measured - eq. (2)| of the newest flow of every usable track, and the analytic flows' median size."""
+    ok = pts[:, -1] > 0.5
+    p, fl = pts[ok, :2], pts[ok, 2:2 + 2 * CFG.window].reshape(-1, CFG.window, 2)
+    mid = p - 0.5 * DT * fl[:, -1]                                            # the step's midpoint
+    lam = ground_depth(mid, SC.z_ground)
+    # a static point relative to a camera driving at (v, omega): V = (-v, 0, 0), Omega = (0, 0, -omega)
+    true = planar_flow(mid, lam, -omega, np.stack([np.full(len(mid), -v), np.zeros(len(mid))], -1))
+    return np.linalg.norm(fl[:, -1] - true, axis=-1), np.median(np.linalg.norm(true, axis=-1))
+
+
+@pytest.mark.parametrize("v, omega", [(0.5, 0.0), (0.0, 0.3), (1.0, 0.5)])
+def test_image_flow_matches_eq2_for_ego_motion(v, omega):
+    pts, frames = tracked_flows(512, "bilinear", v, omega)
+    assert frames == CFG.window
+    err, typical = analytic_error(pts, v, omega)
+    assert len(err) >= 0.9 * CFG.max_features                                # the slots stay filled
+    # measured on this renderer: median 0.003 (pure motions), 0.006 (both); about 0.05 px per frame at 512 px
+    assert np.median(err) < 0.008
+    assert np.median(err) < 0.1 * typical
+    assert np.percentile(err, 90) < 0.02
+
+
+def test_image_flow_at_128_pixels_numpy_floor():
+    pts, _ = tracked_flows(128, "nearest", 0.5, 0.0)
+    err, typical = analytic_error(pts, 0.5, 0.0)
+    assert np.median(err) < 0.02 and np.median(err) < 0.15 * typical          # measured 0.012
+
+
+def test_tracker_layout_rows_and_errors():
+    rend = ImageRenderer(SC, [1, 2], 64)
+    poses = np.array([[[FAR, FAR, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 0.0]]] * 2)
+    trk = ImageFlowTracker(CFG, 64, DT, SC.r_min, SC.r_max, batch=4)
+    imgs = rend.render(poses).reshape(4, 64, 64)
+    trk.reset(imgs)
+    pts, frames = trk.points(), trk.frames
+    assert pts.shape == (4, CFG.max_features, 2 + 2 * CFG.window + 1)
+    assert np.all(frames == 0) and np.all(pts[..., 2:-1] == 0.0)
+    assert np.all(pts[..., -1].sum(1) > 20)                                    # corners found in every image
+    poses[:, 1, 0] += 0.02
+    imgs2 = rend.render(poses).reshape(4, 64, 64)
+    pts2, frames2 = trk.update(imgs2, rows=np.array([True, False, True, False]))
+    assert frames2.tolist() == [1, 0, 1, 0]
+    np.testing.assert_array_equal(pts2[1], pts[1])                            # not stepped: unchanged
+    with pytest.raises(ValueError, match="images must be uint8"):
+        trk.update(imgs2[:2])
+
+
+def test_missing_opencv_names_the_vision_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):
+        ImageFlowTracker(CFG, 64, DT, SC.r_min, SC.r_max)
+    with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):
+        ImageRenderer(SC, [1, 2], 64, interpolation="bilinear")
+    ImageRenderer(SC, [1, 2], 64)                                              # NumPy alone: no extra needed
