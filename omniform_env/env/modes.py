@@ -392,7 +392,8 @@ class ImageSegmentedObservation(ObservationModel):
         sc = world.scenario
         self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear")
         cameras = world.num_worlds * world.num_followers
-        self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras)
+        self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
+                                     z_ground=sc.z_ground)
         self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras)
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)
         self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
@@ -429,7 +430,9 @@ class ImageSegmentedObservation(ObservationModel):
         if moved.any():
             images = self.source.render()
             self.last_images = images
-            pts, frames = self.flow.update(images.reshape(-1, *images.shape[2:]), np.repeat(moved, n_followers))
+            # the last command seeds the tracker's search (the follower knows what it sent); flows come from the images
+            pts, frames = self.flow.update(images.reshape(-1, *images.shape[2:]), np.repeat(moved, n_followers),
+                                           motion=w.follower_inputs().reshape(-1, 2))
             self._last_step = w.step_count.copy()
         else:
             pts, frames = self.flow.points(), self.flow.frames.copy()

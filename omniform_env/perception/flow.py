@@ -25,11 +25,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..extras import require
+from ..geometry.camera import interaction_matrices
 from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
 __all__ = ["ImageFlowTracker", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
-           "BAND_PX"]
+           "BAND_PX", "DETECTION_RINGS"]
 
 FB_MAX_PX = 0.5
 """A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
@@ -39,10 +40,12 @@ LK_LEVELS = 3
 """Pyramid levels above the image (motions up to about 2^3 windows)."""
 CORNER_QUALITY = 0.01
 """Shi-Tomasi threshold relative to the best corner of the mosaic."""
-CORNER_DISTANCE_PX = 3.0
+CORNER_DISTANCE_PX = 2.0
 """Fewest pixels between two corners (and between a new corner and a live track)."""
 BAND_PX = 32
 """Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
+DETECTION_RINGS = 4
+"""New corners are sought in this many rings of the annulus, each with its share of the track slots."""
 
 
 class ImageFlowTracker:
@@ -50,19 +53,23 @@ class ImageFlowTracker:
 
     ``config``: the sensor settings (``window`` m, ``max_features`` K);
     ``size``: image side [pixels]; ``dt``: seconds between frames; ``r_min``,
-    ``r_max``: the sensor annulus in image units. Call :meth:`reset` with the
+    ``r_max``: the sensor annulus in image units; ``z_ground``: the floor (for the
+    search's starting guess, :meth:`update`). Call :meth:`reset` with the
     first images of the cameras to (re)start, then :meth:`update` with each new
     frame. The layout of ``points`` is the feature sensor's: current pixel, the
     m flows oldest first (zero where the window is not yet full), valid flag;
     rows of unusable tracks are all zero.
     """
 
-    def __init__(self, config: SensorConfig, size: int, dt: float, r_min: float, r_max: float, batch: int = 1):
+    def __init__(self, config: SensorConfig, size: int, dt: float, r_min: float, r_max: float, batch: int = 1,
+                 z_ground: float = -1.0):
         self.cv2 = require("cv2", "vision")
         self.config = config
         self.m, self.K = config.window, config.max_features
         self.size, self.dt = int(size), float(dt)
         self.r_min, self.r_max = float(r_min), float(r_max)
+        self.z_ground = float(z_ground)
+        self._h_fields = None
         self.pixel = 2.0 / self.size                                      # one pixel in image units
         self.batch = int(batch)
         S, B, K = self.m + 1, self.batch, self.K
@@ -75,7 +82,9 @@ class ImageFlowTracker:
                                     .reshape(-1, 2), self.size) ** 2).sum(-1)).reshape(self.size, self.size)
         # corners are sought a window inside the annulus (a window on the dark disk or rim tracks badly)
         margin = 0.5 * LK_WINDOW * self.pixel
-        self._annulus = ((r >= self.r_min + margin) & (r < self.r_max)).astype(np.uint8) * 255
+        inner, outer = self.r_min + margin, self.r_max
+        edges = np.sqrt(np.linspace(inner ** 2, outer ** 2, DETECTION_RINGS + 1))     # equal areas
+        self._rings = [((r >= lo) & (r < hi)).astype(np.uint8) * 255 for lo, hi in zip(edges[:-1], edges[1:])]
 
     # ------------------------------------------------------------------ public
 
@@ -94,10 +103,15 @@ class ImageFlowTracker:
         self.prev[sel] = imgs[sel]
         self._detect(np.flatnonzero(sel), imgs[sel])
 
-    def update(self, images, rows=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, images, rows=None, motion=None) -> tuple[np.ndarray, np.ndarray]:
         """Follow the tracks of cameras ``rows`` (all when None) into ``images (B, size, size)``; return :meth:`points`.
 
         Cameras not in ``rows`` keep their tracks as they are (no new frame).
+        ``motion``: optional ``(B, 2)`` (v_f, omega_f) the cameras were commanded over
+        the step: the search for each track then starts where a static floor point
+        would have moved (eq. 12's H u_f over dt), so that fast turns and dashes stay
+        within the Lucas-Kanade basin. It only seeds the search: the flows are
+        what the images say.
         """
         cv2 = self.cv2
         imgs = self._check(images)
@@ -115,11 +129,23 @@ class ImageFlowTracker:
         new_pos = np.zeros((n, self.K, 2))
         ok = np.zeros((n, self.K), dtype=bool)
         if i.size:
-            p0 = self._to_mosaic(self.hist[head[i], cams[i], k], i)
-            params = dict(winSize=(LK_WINDOW, LK_WINDOW), maxLevel=LK_LEVELS,
+            start = self.hist[head[i], cams[i], k]
+            p0 = self._to_mosaic(start, i)
+            params = dict(winSize=(LK_WINDOW, LK_WINDOW), maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                           criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_m, cur_m, p0, None, **params)
-            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, prev_m, p1, None, **params)
+            if motion is None:
+                ref, q0 = prev_m, p0
+            else:
+                # the last image warped by the static floor's predicted motion (q <- prev(q - d(q))): what is
+                # left for Lucas-Kanade is the small residual, on patches the camera's turn no longer deforms
+                u = np.asarray(motion, dtype=np.float64).reshape(self.batch, 2)[cams]
+                ref = self._warp(prev_m, u)
+                q0 = self._to_mosaic(self._warped_position(start, u[i]), i)
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, q0.copy(), **params)
+            # the check starts at the answer it should find: one pyramid level above the image is enough, and
+            # coarser ones let the floor around a small robot pull the window away
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, ref, p1, q0.copy(), **dict(params, maxLevel=1))
+            p0 = q0
             fb = np.sqrt(((back - p0) ** 2).sum(-1)).reshape(-1)
             good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < FB_MAX_PX)
             pos = self._from_mosaic(p1, i)
@@ -155,6 +181,46 @@ class ImageFlowTracker:
 
     # ------------------------------------------------------------------ internals
 
+    def _static_displacement(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Eq. (12)'s motion of a static floor point at ``p (..., 2)`` over one step of the camera's ``u (..., 2)``: dt H(p) u."""
+        H, _ = interaction_matrices(p, self.z_ground)
+        return self.dt * np.einsum("...ij,...j->...i", H, u)
+
+    def _warped_position(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Where the point ``p (M, 2)`` of the last image lies in the warped one: q with q - d(q) = p (two Newton steps)."""
+        q = p + self._static_displacement(p, u)
+        for _ in range(2):
+            q = q + (p - (q - self._static_displacement(q, u)))
+        return q
+
+    def _warp(self, mosaic: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The mosaic's images, camera c's warped by the static floor's motion under ``u[c]``: ``prev(q - d(q))``."""
+        cv2 = self.cv2
+        n = u.shape[0]
+        band = self.size + BAND_PX
+        if self._h_fields is None:
+            grid = pixel_to_image(np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1)
+                                  .reshape(-1, 2).astype(np.float64), self.size)
+            inside = (grid ** 2).sum(-1) < 1.0
+            H, _ = interaction_matrices(np.where(inside[:, None], grid, 0.0), self.z_ground)
+            H = np.where(inside[:, None, None], H, 0.0) * (self.size / 2.0)
+            # pixel-unit fields: (u, v) = (x, -y) scaled; columns v_f and omega_f of H
+            self._h_fields = np.stack([H[:, 0, :], -H[:, 1, :]], 1).reshape(self.size, self.size, 2, 2).astype(np.float32)
+            base = np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1).astype(np.float32)
+            self._base = base
+        d = self.dt * np.einsum("hwij,nj->nhwi", self._h_fields, u.astype(np.float32))   # (n, S, S, 2) pixels
+        maps = np.zeros((n, band, self.size, 2), np.float32)
+        maps[:, :self.size] = self._base[None] - d
+        maps[:, :self.size, :, 1] += (np.arange(n) * band)[:, None, None]
+        maps[:, self.size:] = -1.0                                              # the dark bands stay dark
+        maps = maps.reshape(n * band, self.size, 2)
+        out = np.zeros_like(mosaic)
+        rows = max(1, 32000 // band) * band
+        for lo in range(0, n * band, rows):                                     # OpenCV's maps: < 32767 rows
+            out[lo:lo + rows] = cv2.remap(mosaic, maps[lo:lo + rows], None, cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return out
+
     def _check(self, images) -> np.ndarray:
         imgs = np.asarray(images)
         shape = (self.batch, self.size, self.size)
@@ -180,18 +246,22 @@ class ImageFlowTracker:
         return pixel_to_image(q, self.size)
 
     def _detect(self, cams: np.ndarray, imgs: np.ndarray, mosaic: np.ndarray | None = None) -> None:
-        """Fill the free track slots of cameras ``cams`` with new corners of their ``imgs`` (``run`` 1: a new track)."""
+        """Fill the free track slots of cameras ``cams`` with new corners of their ``imgs`` (``run`` 1: a new track).
+
+        Slot k seeds in ring ``k % DETECTION_RINGS`` of the annulus (rings of equal image
+        area): the strongest corners of an image cluster where the texture is finest,
+        and an even spread over the radii is what eq. (14) needs (near points carry
+        the translation, far ones the rotation).
+        """
         cv2 = self.cv2
-        free = self.run[cams] == 0
-        need = free.sum(1)
-        if not need.any():
+        free_all = self.run[cams] == 0
+        if not free_all.any():
             return
         n = cams.size
         band = self.size + BAND_PX
         mosaic = self._mosaic(imgs) if mosaic is None else mosaic
-        mask = np.zeros(mosaic.shape, np.uint8)
-        mask.reshape(n, band, self.size)[:, :self.size] = self._annulus
-        i, k = np.nonzero(~free)
+        blocked = np.zeros(mosaic.shape, bool)
+        i, k = np.nonzero(~free_all)
         if i.size:                                                         # not on top of a live track
             head = self.head[cams[i]]
             uv = np.rint(self._to_mosaic(self.hist[head, cams[i], k], i).reshape(-1, 2)).astype(np.int64)
@@ -199,22 +269,33 @@ class ImageFlowTracker:
             off = np.arange(-d, d + 1)
             cols = np.clip(uv[:, 0, None, None] + off[None, None, :], 0, self.size - 1)
             rows = np.clip(uv[:, 1, None, None] + off[None, :, None], 0, mosaic.shape[0] - 1)
-            mask[rows, cols] = 0
-        corners = cv2.goodFeaturesToTrack(mosaic, maxCorners=int(need.sum()) * 4, qualityLevel=CORNER_QUALITY,
-                                          minDistance=CORNER_DISTANCE_PX, mask=mask, blockSize=3)
-        if corners is None:
-            return
-        c = corners.reshape(-1, 2).astype(np.float64)                      # strongest first
-        cam = np.clip((c[:, 1] // band).astype(np.int64), 0, n - 1)
-        # each camera takes its strongest corners, as many as it has free slots
-        order = np.argsort(cam, kind="stable")
-        cam, c = cam[order], c[order]
-        rank = np.arange(cam.size) - np.searchsorted(cam, cam)
-        take = rank < need[cam]
-        cam, c, rank = cam[take], c[take], rank[take]
-        slot_order = np.argsort(~free, axis=1, kind="stable")              # free slots first, per camera
-        slots = slot_order[cam, rank]
-        c[:, 1] -= cam * band
-        g = cams[cam]
-        self.hist[self.head[g], g, slots] = pixel_to_image(c, self.size)
-        self.run[g, slots] = 1
+            blocked[rows, cols] = True
+        slot_ring = np.arange(self.K) % DETECTION_RINGS
+        for ring in range(DETECTION_RINGS):
+            free = free_all & (slot_ring == ring)[None, :]
+            need = free.sum(1)
+            if not need.any():
+                continue
+            mask = np.zeros(mosaic.shape, np.uint8)
+            mask.reshape(n, band, self.size)[:, :self.size] = self._rings[ring]
+            mask[blocked] = 0
+            corners = cv2.goodFeaturesToTrack(mosaic, maxCorners=int(need.sum()) * 2, qualityLevel=CORNER_QUALITY,
+                                              minDistance=CORNER_DISTANCE_PX, mask=mask, blockSize=3)
+            if corners is None:
+                continue
+            c = corners.reshape(-1, 2).astype(np.float64)                  # strongest first
+            cam = np.clip((c[:, 1] // band).astype(np.int64), 0, n - 1)
+            # each camera takes its strongest corners, as many as it has free slots in this ring
+            order = np.argsort(cam, kind="stable")
+            cam, c = cam[order], c[order]
+            rank = np.arange(cam.size) - np.searchsorted(cam, cam)
+            take = rank < need[cam]
+            cam, c, rank = cam[take], c[take], rank[take]
+            slot_order = np.argsort(~free, axis=1, kind="stable")          # this ring's free slots first
+            slots = slot_order[cam, rank]
+            c[:, 1] -= cam * band
+            g = cams[cam]
+            self.hist[self.head[g], g, slots] = pixel_to_image(c, self.size)
+            self.run[g, slots] = 1
+            uv = np.rint(c).astype(np.int64)
+            blocked[np.clip(uv[:, 1] + cam * band, 0, mosaic.shape[0] - 1), np.clip(uv[:, 0], 0, self.size - 1)] = True

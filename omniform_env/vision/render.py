@@ -12,8 +12,8 @@ periodic floor texture, plus the other robots drawn over it:
   heights (lookups wrap), with copies pre-blurred for the pixels that see a large
   patch of floor (far away), so that the far floor is not aliased noise;
 * every other robot: its footprint, a disk of the scenario's robot radius at ground
-  height painted with a four-quadrant target in its body frame (a corner at its
-  centre, moving rigidly with it), and its body, a cylinder of ``body_height``
+  height painted with an eight-sector target in its body frame (corners at its
+  centre and rim, moving rigidly with it), and its body, a cylinder of ``body_height``
   (the sensor's) in a plain grey, hiding the floor behind it; the nearest
   surface along the ray wins;
 * dark (0): the blind disk r < r_min (the camera's own body) and everything
@@ -92,9 +92,9 @@ def pixel_to_image(uv, size: int) -> np.ndarray:
 def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_PERIOD) -> np.ndarray:
     """The floor: ``(levels, texels, texels)`` uint8, band-limited noise on a torus, each level blurred more.
 
-    Level 0 is a sum of three octaves of random-phase noise with wavelengths about
-    1, 0.5 and 0.25 mirror heights (structure for the flow at every distance of
-    the sensor annulus), mapped to grey levels 40 ... 215; level k is level 0
+    Level 0 is a sum of five octaves of random-phase noise with wavelengths of
+    1 down to 1/16 mirror heights (structure for the flow at every distance of
+    the sensor annulus, near pixels seeing the fine octaves, far ones the coarse), mapped to grey levels 40 ... 215; level k is level 0
     blurred by ``_BLUR_TEXELS[k]`` texels. Periodic by construction (built in the
     Fourier domain), so a lookup modulo ``texels`` is seamless. Cached (read only).
     """
@@ -102,7 +102,7 @@ def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_P
     f = np.fft.fftfreq(texels, d=period / texels)                           # cycles per mirror height
     k = np.sqrt(f[:, None] ** 2 + f[None, :] ** 2)
     spectrum = np.zeros_like(k)
-    for wavelength, weight in ((1.0, 1.0), (0.5, 0.8), (0.25, 0.6)):
+    for wavelength, weight in ((1.0, 1.0), (0.5, 0.8), (0.25, 0.6), (0.125, 0.5), (0.0625, 0.4)):
         k0 = 1.0 / wavelength
         spectrum += weight * np.exp(-0.5 * ((k - k0) / (0.35 * k0)) ** 2)
     noise = np.fft.fft2(rng.standard_normal((texels, texels)))
@@ -111,8 +111,8 @@ def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_P
         g = np.exp(-2.0 * (np.pi * blur * f * (period / texels)) ** 2)      # Gaussian of std `blur` texels
         img = np.fft.ifft2(noise * spectrum * g[:, None] * g[None, :]).real
         levels.append(img)
-    scale = 87.5 / (3.0 * levels[0].std())                                  # +-3 std of level 0 -> 40 ... 215
-    out = np.stack([np.clip(128.0 + scale * img, 0, 255) for img in levels])
+    # every copy keeps level 0's contrast (+-3 std -> 40 ... 215): far floor is as trackable as near floor
+    out = np.stack([np.clip(128.0 + 87.5 / (3.0 * img.std()) * img, 0, 255) for img in levels])
     out = np.round(out).astype(np.uint8)
     out.flags.writeable = False
     return out
@@ -140,8 +140,9 @@ class CameraRays:
     ``ground (2, P)`` float32, the ray's ground point (X, Y) in the camera frame
     (clamped to :data:`MAX_GROUND_RANGE`, zero where dark); ``rho (P,)`` its ground
     distance; ``direction (2, P)`` the unit bearing; ``floor (P,)`` True where the
-    pixel sees the floor (r_min <= r < 1); ``level (P,)`` the texture level whose
-    blur matches the pixel's floor footprint (:func:`floor_texture`).
+    pixel sees the floor (r_min <= r < 1); ``level_continuous (P,)`` the texture
+    level (fractional) whose blur matches the pixel's floor footprint
+    (:func:`floor_texture`), ``level (P,)`` the copy a nearest lookup uses.
     """
 
     def __init__(self, size: int, z_ground: float, r_min: float):
@@ -167,10 +168,12 @@ class CameraRays:
         rr = np.minimum(r, 0.999)
         radial = h * 2.0 * (1.0 + rr * rr) / (1.0 - rr * rr) ** 2 * (2.0 / size)
         tangential = h * 2.0 / (1.0 - rr * rr) * (2.0 / size)
-        footprint_texels = np.sqrt(radial * tangential) * (TEXELS / TEXTURE_PERIOD)
+        footprint_texels = np.maximum(radial, tangential) * (TEXELS / TEXTURE_PERIOD)
         blur = np.asarray(_BLUR_TEXELS)
-        # the sharpest copy whose blur is at least half the footprint (a pixel averages its footprint)
-        self.level = np.clip(np.searchsorted(blur, footprint_texels / 2.0), 0, len(blur) - 1).astype(np.int32)
+        # a pixel averages its floor footprint (the radial side, the longer: no aliasing along it): the blur
+        # it needs is half that, as a continuous level between the texture's copies (blended when bilinear)
+        self.level_continuous = np.interp(footprint_texels / 2.0, blur, np.arange(len(blur)))
+        self.level = np.clip(np.ceil(self.level_continuous - 0.25), 0, len(blur) - 1).astype(np.int32)
 
 
 class ImageRenderer:
@@ -222,13 +225,16 @@ class ImageRenderer:
         self._texel_offset = float(TEXELS * (int(math.ceil(MAX_GROUND_RANGE * s / TEXELS)) + 1))
         self._low = max(1.0 - self.body_height / abs(float(scenario.z_ground)), 0.0)
         if interpolation == "bilinear":
-            # the floor pixels grouped by texture level: each level is one cv2.remap of a contiguous block
+            # the floor pixels grouped by the lower of their two texture levels: each level is one cv2.remap of a
+            # contiguous block, blended with the next level by fixed per-pixel weights (no seams where levels change)
             floor_px = np.flatnonzero(rays.floor)
-            order = floor_px[np.argsort(rays.level[floor_px], kind="stable")]
-            self._level_order = order
-            self._level_bounds = np.searchsorted(rays.level[order], np.arange(tex.shape[0] + 1))
+            low = np.minimum(np.floor(rays.level_continuous[floor_px]), tex.shape[0] - 2).astype(np.int64)
+            order = np.argsort(low, kind="stable")
+            self._level_order = floor_px[order]
+            self._level_bounds = np.searchsorted(low[order], np.arange(tex.shape[0]))
+            self._level_weight = (rays.level_continuous[floor_px][order] - low[order]).astype(np.float32)
             self._levels = [np.ascontiguousarray(level) for level in tex]
-            self._ordered_texels = (self._ground_texels[0][order], self._ground_texels[1][order])
+            self._ordered_texels = (self._ground_texels[0][self._level_order], self._ground_texels[1][self._level_order])
 
     def render(self, poses, out: np.ndarray | None = None) -> np.ndarray:
         """Images ``(W, F, size, size)`` uint8 of the cameras on ``poses (W, N, 3)`` (world X, Y, theta)."""
@@ -293,10 +299,16 @@ class ImageRenderer:
         cols += c.astype(f32)[:, None] * gy
         cols += offset[:, 1].astype(f32)[:, None]
         values = np.empty(rows.shape, np.uint8)
-        for level, tex in enumerate(self._levels):                            # a few fixed blocks of pixels
+        for level in range(len(self._levels) - 1):                             # a few fixed blocks of pixels
             a, b = self._level_bounds[level], self._level_bounds[level + 1]
             if b > a:
-                values[:, a:b] = _remap_flat(cv2, tex, cols[:, a:b], rows[:, a:b])
+                lo = _remap_flat(cv2, self._levels[level], cols[:, a:b], rows[:, a:b]).astype(np.float32)
+                hi = _remap_flat(cv2, self._levels[level + 1], cols[:, a:b], rows[:, a:b]).astype(np.float32)
+                hi -= lo
+                hi *= self._level_weight[a:b]
+                hi += lo
+                np.rint(hi, out=hi)
+                values[:, a:b] = hi
         out[:] = 0
         out[:, self._level_order] = values
 
@@ -352,7 +364,8 @@ class ImageRenderer:
         h = heading[cam, robot]
         ch, sh = np.cos(h), np.sin(h)
         bx, by = ch * gx + sh * gy, -sh * gx + ch * gy                         # body frame of the robot
-        value = np.where(on_footprint, np.where(bx * by >= 0.0, FOOTPRINT_LIGHT, FOOTPRINT_DARK), BODY_GREY)
+        light = (bx * by >= 0.0) ^ (np.abs(bx) >= np.abs(by))                   # eight 45-degree sectors
+        value = np.where(on_footprint, np.where(light, FOOTPRINT_LIGHT, FOOTPRINT_DARK), BODY_GREY)
         depth = np.where(on_footprint, rho, np.maximum(np.maximum(s_in, rho * self._low), 0.0))
         flat_pix = cam[hit] * out.shape[1] + pix[hit]
         depth, value = depth[hit], value[hit]
