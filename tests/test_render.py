@@ -109,10 +109,10 @@ def test_an_occluding_robot_covers_the_expected_pixels(body_height):
 def test_the_footprint_pattern_moves_with_the_robot():
     rend = renderer(128)
     a = rend.render(poses(others=((2.0, 0.0, 0.0), (FAR, FAR, 0.0))))[0, 0]
-    b = rend.render(poses(others=((2.0, 0.0, np.pi / 2), (FAR, FAR, 0.0))))[0, 0]
+    b = rend.render(poses(others=((2.0, 0.0, np.pi / 4), (FAR, FAR, 0.0))))[0, 0]
     fp = np.isin(a, [FOOTPRINT_LIGHT, FOOTPRINT_DARK])
     assert fp.sum() > 10
-    # a quarter turn swaps the light and dark quadrants of the target
+    # an eighth of a turn swaps the light and dark sectors of the target
     assert np.mean((a[fp] == FOOTPRINT_LIGHT) != (b[fp] == FOOTPRINT_LIGHT)) > 0.8
 
 

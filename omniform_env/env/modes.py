@@ -272,10 +272,11 @@ class ObservationDict(dict):
 class _ImageSource:
     """The renderer of every follower's camera and its reset bookkeeping, shared by the image modes."""
 
-    def __init__(self, world: FormationWorld, config: SensorConfig, size: int, interpolation: str):
+    def __init__(self, world: FormationWorld, config: SensorConfig, size: int, interpolation: str,
+                 supersample: int = 1):
         self.world = world
         self.renderer = ImageRenderer(world.scenario, world.follower_index, size, body_height=config.body_height,
-                                      interpolation=interpolation)
+                                      interpolation=interpolation, supersample=supersample)
         self.size = size
 
     def render(self) -> np.ndarray:
@@ -390,7 +391,7 @@ class ImageSegmentedObservation(ObservationModel):
         super().__init__(world, sensor)
         self.config = cfg = SensorConfig.from_dict(self.sensor)
         sc = world.scenario
-        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear")
+        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear", supersample=4)
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)

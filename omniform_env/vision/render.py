@@ -50,6 +50,8 @@ FOOTPRINT_LIGHT, FOOTPRINT_DARK, BODY_GREY = 235, 20, 128
 """Grey levels of a robot's footprint target (two light, two dark quadrants) and of its body."""
 _BLUR_TEXELS = (0.0, 1.5, 4.0, 10.0, 25.0)
 """Gaussian blur (texels, std) of the texture copies; a pixel uses the copy matching its floor footprint."""
+_SUPERSAMPLE_REACH = 1.6
+"""Pixels whose ground point lies within this many robot radii of a robot's centre are supersampled."""
 _CHUNK_PIXELS = 1 << 20
 """Pixels per block of work: temporaries stay a few MB whatever the batch."""
 
@@ -182,7 +184,10 @@ class ImageRenderer:
     ``scenario``: the :class:`~omniform_env.sim.scenario.Scenario` (z_ground,
     r_min, robot radius); ``follower_index (F,)``: the robots that carry the
     cameras; ``size``: pixels per side; ``body_height``: the robots' body height
-    [mirror heights] (the sensor's ``body_height``); ``texture_seed``: the floor.
+    [mirror heights] (the sensor's ``body_height``); ``texture_seed``: the floor;
+    ``interpolation``: ``"nearest"`` texel (NumPy) or ``"bilinear"`` (``cv2.remap``,
+    the ``vision`` extra); ``supersample``: k x k samples per pixel for the robots
+    (their edges antialiased; the floor is band-limited already).
 
     :meth:`render` takes the world poses ``(W, N, 3)`` and returns the images.
     Per frame the cost is one ``(2 cameras, 3) x (3, pixels)`` matrix product
@@ -192,10 +197,13 @@ class ImageRenderer:
     """
 
     def __init__(self, scenario, follower_index, size: int = 128, body_height: float = 1.0, texture_seed: int = 0,
-                 interpolation: str = "nearest"):
+                 interpolation: str = "nearest", supersample: int = 1):
         if interpolation not in ("nearest", "bilinear"):
             raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
         self.interpolation = interpolation
+        self.supersample = int(supersample)
+        if self.supersample < 1:
+            raise ValueError(f"supersample must be >= 1, got {supersample!r}")
         self.cv2 = require("cv2", "vision") if interpolation == "bilinear" else None
         self.scenario = scenario
         self.follower_index = np.asarray(follower_index, dtype=np.int64)
@@ -224,6 +232,10 @@ class ImageRenderer:
         # texel coordinates stay positive: the camera's own position enters modulo the torus, plus this offset
         self._texel_offset = float(TEXELS * (int(math.ceil(MAX_GROUND_RANGE * s / TEXELS)) + 1))
         self._low = max(1.0 - self.body_height / abs(float(scenario.z_ground)), 0.0)
+        k = self.supersample
+        self._pixel_xy = pixel_grid(self.size).reshape(-1, 2)
+        a = ((np.arange(k) + 0.5) / k - 0.5) * (2.0 / self.size)
+        self._sub_offsets = np.stack(np.meshgrid(a, a, indexing="ij"), -1).reshape(-1, 2)
         if interpolation == "bilinear":
             # the floor pixels grouped by the lower of their two texture levels: each level is one cv2.remap of a
             # contiguous block, blended with the next level by fixed per-pixel weights (no seams where levels change)
@@ -348,29 +360,69 @@ class ImageRenderer:
         pos = np.arange(total) - np.repeat(np.cumsum(count) - count, count) + np.repeat(lo.ravel(), count)
         pix = self._by_azimuth[pos]
         cam, robot = pair // N, pair % N
-        ux, uy = self.rays.direction[0, pix], self.rays.direction[1, pix]
-        rho = self.rays.rho[pix]
+        ux, uy = self.rays.direction[0, pix].astype(np.float64), self.rays.direction[1, pix].astype(np.float64)
+        rho = self.rays.rho[pix].astype(np.float64)
+        flat = out.reshape(-1)
+        P = out.shape[1]
+        S2 = self.supersample ** 2
+        if S2 > 1:
+            # the pixels around a footprint get k x k samples (antialiased edges and sectors); keep their floor
+            ccx, ccy = cx[cam, robot], cy[cam, robot]
+            near = (rho * ux - ccx) ** 2 + (rho * uy - ccy) ** 2 < (_SUPERSAMPLE_REACH * R) ** 2
+            near_pix, near_pair = pix[near], pair[near]
+            floor_values = flat[cam[near] * P + near_pix].astype(np.float64)
+        key, value = self._nearest_surface(ux, uy, rho, cam, robot, cx, cy, heading, pix, P)
+        flat[key] = value
+        if S2 == 1 or not near.any():
+            return
+        E = near_pix.size
+        pix_s, pair_s = np.repeat(near_pix, S2), np.repeat(near_pair, S2)
+        sub = np.tile(np.arange(S2), E)
+        xy = self._pixel_xy[pix_s] + self._sub_offsets[sub]
+        r = np.sqrt((xy ** 2).sum(-1))
+        inside = r < 0.999
+        r = np.where(inside, r, 0.5)
+        h = abs(float(self.scenario.z_ground))
+        rho_s = np.where(inside, np.minimum(h * 2.0 * r / (1.0 - r * r), MAX_GROUND_RANGE), 0.0)
+        cam_s, robot_s = pair_s // N, pair_s % N
+        key, value = self._nearest_surface(xy[:, 0] / r, xy[:, 1] / r, rho_s, cam_s, robot_s, cx, cy, heading,
+                                           pix_s * S2 + sub, P * S2)
+        # a pixel is the mean of its samples: the robot's where a sample hits it, the floor's elsewhere
+        near_keys, first = np.unique(cam[near] * P + near_pix, return_index=True)
+        floor_of = floor_values[first]
+        flat[near_keys] = floor_of.astype(np.uint8)
+        pixels, inverse = np.unique(key // S2, return_inverse=True)
+        drawn = np.bincount(inverse, weights=value)
+        count = np.bincount(inverse)
+        floor = floor_of[np.searchsorted(near_keys, pixels)]
+        flat[pixels] = np.rint((drawn + (S2 - count) * floor) / S2).astype(np.uint8)
+
+    def _nearest_surface(self, ux, uy, rho, cam, robot, cx, cy, heading, sample, samples_per_camera):
+        """For rays ``(ux, uy)`` with ground distance ``rho`` of cameras ``cam`` against ``robot``: the nearest robot surface.
+
+        Returns ``(key, value)``: the flat sample index ``cam * samples_per_camera + sample``
+        of every ray that hits a footprint or a body, and its grey level (nearest hit per sample).
+        """
+        R = self.radius
         ccx, ccy = cx[cam, robot], cy[cam, robot]
         along = ux * ccx + uy * ccy
         perp2 = (uy * ccx - ux * ccy) ** 2
         chord = np.sqrt(np.maximum(R * R - perp2, 0.0))
         s_in, s_out = along - chord, along + chord
         gx, gy = rho * ux - ccx, rho * uy - ccy                                 # ground point from the centre
-        on_footprint = gx * gx + gy * gy < R * R
+        on_footprint = (gx * gx + gy * gy < R * R) & (rho > 0.0)
         body = ~on_footprint & (perp2 < R * R) & (s_in < rho) & (s_out > rho * self._low) & (s_out > 0.0)
         hit = on_footprint | body
-        if not hit.any():
-            return
         h = heading[cam, robot]
         ch, sh = np.cos(h), np.sin(h)
         bx, by = ch * gx + sh * gy, -sh * gx + ch * gy                         # body frame of the robot
         light = (bx * by >= 0.0) ^ (np.abs(bx) >= np.abs(by))                   # eight 45-degree sectors
         value = np.where(on_footprint, np.where(light, FOOTPRINT_LIGHT, FOOTPRINT_DARK), BODY_GREY)
         depth = np.where(on_footprint, rho, np.maximum(np.maximum(s_in, rho * self._low), 0.0))
-        flat_pix = cam[hit] * out.shape[1] + pix[hit]
+        key = cam[hit] * samples_per_camera + sample[hit]
         depth, value = depth[hit], value[hit]
-        order = np.lexsort((depth, flat_pix))                                  # per pixel, nearest first
-        flat_pix, value = flat_pix[order], value[order]
-        first = np.ones(flat_pix.size, bool)
-        first[1:] = flat_pix[1:] != flat_pix[:-1]
-        out.reshape(-1)[flat_pix[first]] = value[first]
+        order = np.lexsort((depth, key))                                       # per sample, nearest first
+        key, value = key[order], value[order]
+        first = np.ones(key.size, bool)
+        first[1:] = key[1:] != key[:-1]
+        return key[first], value[first]
