@@ -44,6 +44,10 @@ CORNER_DISTANCE_PX = 2.0
 """Fewest pixels between two corners (and between a new corner and a live track)."""
 BAND_PX = 32
 """Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
+REFINE_WINDOW = 7
+"""Window [pixels] of the second Lucas-Kanade pass on tracks that move against the warped floor (0: none)."""
+REFINE_MOTION_PX = 0.3
+"""... those whose residual motion after the warp exceeds this [pixels]."""
 DETECTION_RINGS = 4
 """New corners are sought in this many rings of the annulus, each with its share of the track slots."""
 
@@ -142,6 +146,15 @@ class ImageFlowTracker:
                 ref = self._warp(prev_m, u)
                 q0 = self._to_mosaic(self._warped_position(start, u[i]), i)
             p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, q0.copy(), **params)
+            if motion is not None and REFINE_WINDOW:
+                # what moves against the warped floor (a robot) is refined in a small window: less floor in it
+                moving = np.flatnonzero(np.sqrt(((p1 - q0) ** 2).sum(-1)).reshape(-1) > REFINE_MOTION_PX)
+                if moving.size:
+                    p1m, stm, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0[moving], p1[moving].copy(),
+                                                           **dict(params, winSize=(REFINE_WINDOW, REFINE_WINDOW),
+                                                                  maxLevel=0))
+                    okm = stm.reshape(-1) == 1
+                    p1[moving[okm]] = p1m[okm]
             # the check starts at the answer it should find: one pyramid level above the image is enough, and
             # coarser ones let the floor around a small robot pull the window away
             back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, ref, p1, q0.copy(), **dict(params, maxLevel=1))
