@@ -184,7 +184,7 @@ class FormationEnv(ParallelEnv):
         obs = getattr(self, "_last_obs", None)
         measured = obs[:, SUMMARY_FIELDS["pixel"]] if obs is not None and self.batch.obs_model.summary_layout else None
         frame = self._renderer.draw(self.world, np.asarray(self._trail or [self.world.poses[0]]),
-                                    self.world.followed_pixel()[0], measured)
+                                    self.world.followed_pixel()[0], measured, obs_model=self.batch.obs_model)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self):

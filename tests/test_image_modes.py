@@ -1,0 +1,122 @@
+"""The image observation modes: ``image`` (pixels + header) and ``image_segmented`` (the pipeline on image flow)."""
+
+import sys
+
+import gymnasium
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from omniform_env import FeedbackLinearizationPolicy, FormationBatch, make
+from omniform_env.env.layouts import HEADER_FIELDS, SUMMARY_FIELDS
+from omniform_env.extras import MissingExtra
+
+SMALL = {"image_size": 32}
+LIMITS = {"actuators": {"limits": True, "v_max": 1.5, "omega_max": 1.5}}
+
+
+@pytest.mark.parametrize("sensor", [SMALL, dict(SMALL, image_header=0, image_frames=1)])
+def test_image_mode_passes_the_parallel_api_test(sensor):
+    parallel_api_test(make("v_formation", obs_mode="image", sensor=sensor), num_cycles=40)
+
+
+def test_image_segmented_passes_the_parallel_api_test():
+    parallel_api_test(make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 128}, **LIMITS),
+                      num_cycles=12)
+
+
+def test_image_observation_layout_and_frames():
+    env = make("v_formation", obs_mode="image", sensor=SMALL)
+    space = env.observation_space("follower_0")
+    assert isinstance(space, gymnasium.spaces.Dict)
+    assert space["image"].shape == (2, 32, 32) and space["image"].dtype == np.uint8
+    obs, _ = env.reset(seed=0)
+    first = obs["follower_0"]
+    assert first in space
+    np.testing.assert_array_equal(first["image"][0], first["image"][1])      # no previous frame yet
+    assert first["header"][HEADER_FIELDS["cue_valid"]][0] == 1.0 and first["header"][HEADER_FIELDS["frames"]][0] == 0
+    policy = {a: np.array([1.0, 0.5], np.float32) for a in env.agents}
+    obs, *_ = env.step(policy)
+    second = obs["follower_0"]
+    np.testing.assert_array_equal(second["image"][1], first["image"][0])     # channel 1: the previous frame
+    assert np.mean(second["image"][0] != first["image"][0]) > 0.1
+    assert second["header"][HEADER_FIELDS["cue_valid"]][0] == 0.0 and second["header"][HEADER_FIELDS["frames"]][0] == 1
+    np.testing.assert_allclose(second["header"][HEADER_FIELDS["last_command"]], [2.0, 1.0])
+    r = np.sqrt((np.stack(np.meshgrid(np.arange(32), np.arange(32)), -1) - 15.5) ** 2).sum(-1) ** 0.5
+    assert np.all(second["image"][0][r > 16.5] == 0)                          # dark beyond the horizon
+
+
+def test_image_mode_masked_reset_keeps_the_other_worlds_previous_frame():
+    b = FormationBatch("v_formation", 2, "image", sensor=SMALL)
+    b.reset(seed=0)
+    o1 = b.step(np.ones((2, 2, 2)))[0]
+    o2 = b.reset(mask=np.array([True, False]))
+    np.testing.assert_array_equal(o2["image"][1], o1["image"][1])            # world 1 did not move
+    np.testing.assert_array_equal(o2["image"][0, :, 0], o2["image"][0, :, 1])
+    o3 = b.step(np.ones((2, 2, 2)))[0]
+    np.testing.assert_array_equal(o3["image"][1, :, 1], o1["image"][1, :, 0])
+
+
+def test_image_modes_in_the_gymnasium_views():
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    for sensor, kind in ((SMALL, gymnasium.spaces.Dict), (dict(SMALL, image_header=0), gymnasium.spaces.Box)):
+        env = gymnasium.make("omniform_env/VFormation-v0", view="centralised", obs_mode="image", sensor=sensor,
+                             render_mode="rgb_array")
+        assert isinstance(env.observation_space, kind)
+        gym_check_env(env.unwrapped)
+        sb3_check_env(env.unwrapped)
+        env.reset(seed=0)
+        frame = env.render()
+        assert frame.ndim == 3 and frame.shape[-1] == 3 and frame.dtype == np.uint8
+    image = env.observation_space
+    assert image.shape == (4, 32, 32)                                       # two followers x two frames
+    with pytest.raises(ValueError, match="single-follower view"):
+        gymnasium.make("omniform_env/VFormation-v0", view="single_follower", obs_mode="image")
+
+
+def test_views_record_video(tmp_path):
+    pytest.importorskip("moviepy", reason="RecordVideo writes through moviepy")
+    env = gymnasium.make("omniform_env/VFormation-v0", view="centralised", render_mode="rgb_array", duration=0.5)
+    env = gymnasium.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        done = term or trunc
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))
+
+
+def test_image_segmented_estimates_follow_the_truth():
+    env = make("v_formation", obs_mode="image_segmented", **LIMITS)
+    obs, _ = env.reset(seed=0)
+    policy = FeedbackLinearizationPolicy(env)
+    errors, valid, own = [], [], []
+    for _ in range(40):
+        obs, _, term, _, infos = env.step(policy(obs))
+        assert not any(term.values())
+        o = np.stack(list(obs.values()))
+        assert np.all(np.isfinite(o))
+        errors.append(np.linalg.norm(o[:, SUMMARY_FIELDS["pixel"]] - env.world.followed_pixel()[0], axis=-1))
+        valid.append(o[:, SUMMARY_FIELDS["valid"]][:, 0])
+        own.append(np.abs(o[:, SUMMARY_FIELDS["own_motion"]] - env.world.follower_inputs()[0]).max())
+    # measured: pixel within about 0.005, valid 90 %, own motion within 0.02 of the command
+    assert np.median(errors) < 0.02
+    assert np.mean(valid) > 0.6
+    assert np.median(own) < 0.05
+
+
+def test_image_segmented_needs_the_vision_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):
+        make("v_formation", obs_mode="image_segmented")
+    make("v_formation", obs_mode="image", sensor=SMALL)                      # NumPy only
+
+
+def test_image_sensor_keys_are_validated():
+    for bad, match in (({"image_size": 8}, "image_size"), ({"image_frames": 3}, "image_frames"),
+                       ({"image_header": 2}, "image_header"), ({"flow_image_size": 0}, "flow_image_size")):
+        with pytest.raises(ValueError, match=match):
+            make("v_formation", obs_mode="image", sensor=bad)
