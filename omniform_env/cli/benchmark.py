@@ -499,6 +499,65 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
     return results
 
 
+def image_cells(scenario: str = "random_leader", seconds: float = 3.0, render_worlds: int = 512,
+                image_worlds: int = 32) -> list[dict]:
+    """The camera-image figures (``--images``): batched render speed at 128 x 128, image-mode env-steps/s.
+
+    ``render``: :class:`~omniform_env.vision.render.ImageRenderer` on ``render_worlds``
+    worlds' reset poses, camera frames/s, NumPy (nearest texel) and, with OpenCV,
+    ``cv2.remap`` (bilinear); ``env``: FormationBatch in the ``image`` mode at
+    ``image_worlds`` worlds and ``image_segmented`` at one world, zero actions,
+    terminations off, reset every 100 steps outside the clock. Each figure is timed
+    for about ``seconds`` in this process.
+    """
+    from ..sim.world import FormationWorld
+    from ..vision.render import ImageRenderer
+
+    sc = load_scenario(scenario)
+    out = []
+    world = FormationWorld(sc, render_worlds)
+    world.reset([np.random.default_rng(i) for i in range(render_worlds)])
+    for interpolation in ("nearest", "bilinear"):
+        if interpolation == "bilinear" and importlib.util.find_spec("cv2") is None:
+            continue
+        renderer = ImageRenderer(sc, world.follower_index, 128, interpolation=interpolation)
+        images = renderer.render(world.poses)
+        n, start = 0, time.perf_counter()
+        while n == 0 or time.perf_counter() - start < seconds:
+            renderer.render(world.poses, out=images)
+            n += 1
+        elapsed = time.perf_counter() - start
+        out.append({"what": f"render 128x128, {interpolation} floor", "num_worlds": render_worlds,
+                    "cameras": images.shape[0] * images.shape[1],
+                    "frames_per_s": n * images.shape[0] * images.shape[1] / elapsed})
+    off = {"termination": {"lost": False, "collision": False}}
+    for mode, W in (("image", image_worlds), ("image_segmented", 1)):
+        if mode == "image_segmented" and importlib.util.find_spec("cv2") is None:
+            continue
+        batch = FormationBatch(scenario, W, mode, **off)
+        batch.reset(seed=0)
+        zeros = np.zeros((W, batch.num_followers, 2))
+        n, elapsed = 0, 0.0
+        while n == 0 or elapsed < seconds:
+            if n % 100 == 99:
+                batch.reset()
+            t0 = time.perf_counter()
+            batch.step(zeros)
+            elapsed += time.perf_counter() - t0
+            n += 1
+        out.append({"what": f"FormationBatch {mode}", "num_worlds": W, "env_steps_per_s": n * W / elapsed})
+    return out
+
+
+def format_image_cells(cells: list[dict]) -> str:
+    lines = ["", "camera images (--images):"]
+    for c in cells:
+        figure = (f"{c['frames_per_s']:,.0f} camera frames/s ({c['cameras']} cameras)" if "frames_per_s" in c
+                  else f"{c['env_steps_per_s']:,.1f} env-steps/s")
+        lines.append(f"  {c['what']:<40} W={c['num_worlds']:<5} {figure}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = command_parser("benchmark", __doc__)
     parser.add_argument("--scenario", default="random_leader", help="scenario of the single and batch cells")
@@ -522,11 +581,25 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ppo", action="store_true", help="also time PPO end to end")
     parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
     parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
+    parser.add_argument("--images", action="store_true",
+                        help="also time the camera renderer (128 x 128, batched) and the image modes (image_cells)")
+    parser.add_argument("--images-only", action="store_true", help="only the --images figures")
     parser.add_argument("--cell", default=None, help=argparse.SUPPRESS)  # child side of run_cell
     args = parser.parse_args(argv)
     limit = args.memory_limit_gb or None
     if args.cell is not None:
         sys.exit(_cell_main(args.cell, limit))
+    if args.images_only:
+        cells = image_cells(args.scenario)
+        table = format_image_cells(cells)
+        print(table)
+        results = {"images": cells, "machine": machine_info(), "settings": {"command": " ".join(
+            ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)])}}
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "results.json").write_text(json.dumps(results, indent=2))
+            (args.out / "table.txt").write_text(table + "\n")
+        return results
     base = QUICK if args.quick else Budget()
     budget = Budget(max_steps=args.steps or base.max_steps, max_seconds=args.seconds or base.max_seconds,
                     warmup_steps=args.warmup_steps or base.warmup_steps,
@@ -543,6 +616,9 @@ def main(argv: list[str] | None = None) -> dict:
     if "ppo" in results:
         table += "\n" + "\n".join(f"PPO end to end, {k.split('_')[1]} torch thread(s): {v:,.0f} follower-steps/s"
                                   for k, v in results["ppo"].items())
+    if args.images:
+        results["images"] = image_cells(args.scenario)
+        table += "\n" + format_image_cells(results["images"])
     print(table)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, save_results,
-                          summary_columns)
+from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, record_episode,
+                          save_results, summary_columns)
 from ..rl import make_policy
 from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
     positive_float, positive_int, run
@@ -37,6 +37,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--settle-tol", type=positive_float, default=EvalSettings.settle_tol)
     parser.add_argument("--out", type=Path, default=Path("results/evaluate"), help="output folder")
     parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument("--video", type=Path, default=None,
+                        help="also write a video of the first seed's episode here (.mp4, or .gif; video extra)")
+    parser.add_argument("--video-every", type=positive_int, default=10, help="a video frame every this many steps")
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
@@ -52,6 +55,12 @@ def main(argv: list[str] | None = None) -> dict:
     files = list(save_results(args.out, results, config))
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces({args.policy: traces}, env, args.out))
+    if args.video is not None:
+        video_env = make(args.scenario, obs_mode=args.obs_mode, render_mode="rgb_array",
+                         **parse_overrides(args.overrides))
+        files.append(record_episode(video_env, make_policy(args.policy, video_env), seeds[0], args.video,
+                                    every=args.video_every))
+        video_env.close()
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

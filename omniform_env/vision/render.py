@@ -52,7 +52,7 @@ _BLUR_TEXELS = (0.0, 1.5, 4.0, 10.0, 25.0)
 """Gaussian blur (texels, std) of the texture copies; a pixel uses the copy matching its floor footprint."""
 _SUPERSAMPLE_REACH = 1.6
 """Pixels whose ground point lies within this many robot radii of a robot's centre are supersampled."""
-_CHUNK_PIXELS = 1 << 20
+_CHUNK_PIXELS = 1 << 18
 """Pixels per block of work: temporaries stay a few MB whatever the batch."""
 
 
