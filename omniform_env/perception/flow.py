@@ -9,7 +9,9 @@ the same :class:`~omniform_env.perception.tracker.VisionPipeline` (eq. 14, the
 segmentation, eq. 15) runs on either.
 
 Per step: every live track is followed from the last image to the new one by
-OpenCV's pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``), checked by
+OpenCV's pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``; the last image first
+warped by the motion the last command predicts for the static floor, eq. 12, then
+a :data:`LK_WINDOW` pass and a :data:`REFINE_WINDOW` refinement), checked by
 tracking back (forward-backward error below :data:`FB_MAX_PX` pixels) and kept
 while it stays in the sensor annulus ``r_min <= r < r_max``; the free track slots
 are refilled with Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) away from the
@@ -30,7 +32,7 @@ from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
 __all__ = ["ImageFlowTracker", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
-           "BAND_PX", "DETECTION_RINGS"]
+           "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW"]
 
 FB_MAX_PX = 0.5
 """A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
@@ -44,10 +46,8 @@ CORNER_DISTANCE_PX = 2.0
 """Fewest pixels between two corners (and between a new corner and a live track)."""
 BAND_PX = 32
 """Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
-REFINE_WINDOW = 7
-"""Window [pixels] of the second Lucas-Kanade pass on tracks that move against the warped floor (0: none)."""
-REFINE_MOTION_PX = 0.3
-"""... those whose residual motion after the warp exceeds this [pixels]."""
+REFINE_WINDOW = 5
+"""Window [pixels] of the second, single-level Lucas-Kanade pass that refines every track (0: none)."""
 DETECTION_RINGS = 4
 """New corners are sought in this many rings of the annulus, each with its share of the track slots."""
 
@@ -146,15 +146,14 @@ class ImageFlowTracker:
                 ref = self._warp(prev_m, u)
                 q0 = self._to_mosaic(self._warped_position(start, u[i]), i)
             p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, q0.copy(), **params)
-            if motion is not None and REFINE_WINDOW:
-                # what moves against the warped floor (a robot) is refined in a small window: less floor in it
-                moving = np.flatnonzero(np.sqrt(((p1 - q0) ** 2).sum(-1)).reshape(-1) > REFINE_MOTION_PX)
-                if moving.size:
-                    p1m, stm, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0[moving], p1[moving].copy(),
-                                                           **dict(params, winSize=(REFINE_WINDOW, REFINE_WINDOW),
-                                                                  maxLevel=0))
-                    okm = stm.reshape(-1) == 1
-                    p1[moving[okm]] = p1m[okm]
+            if REFINE_WINDOW:
+                # a second pass in a small window, from the first's answer: a floor point next to a robot no
+                # longer has the robot's high-contrast target in its window (and is no longer dragged along)
+                p1r, str_, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, p1.copy(),
+                                                        **dict(params, winSize=(REFINE_WINDOW, REFINE_WINDOW),
+                                                               maxLevel=0))
+                refined = str_.reshape(-1) == 1
+                p1[refined] = p1r[refined]
             # the check starts at the answer it should find: one pyramid level above the image is enough, and
             # coarser ones let the floor around a small robot pull the window away
             back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, ref, p1, q0.copy(), **dict(params, maxLevel=1))
