@@ -32,7 +32,7 @@ from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
 __all__ = ["ImageFlowTracker", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
-           "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW"]
+           "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
 
 FB_MAX_PX = 0.5
 """A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
@@ -46,6 +46,9 @@ CORNER_DISTANCE_PX = 2.0
 """Fewest pixels between two corners (and between a new corner and a live track)."""
 BAND_PX = 32
 """Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
+TRACK_RADIUS = 0.8
+"""Tracks are kept inside this image radius at most (beyond, a pixel sees over a mirror height of floor:
+Lucas-Kanade's flows there are twice as noisy, with long tails)."""
 REFINE_WINDOW = 5
 """Window [pixels] of the second, single-level Lucas-Kanade pass that refines every track (0: none)."""
 DETECTION_RINGS = 4
@@ -57,7 +60,8 @@ class ImageFlowTracker:
 
     ``config``: the sensor settings (``window`` m, ``max_features`` K);
     ``size``: image side [pixels]; ``dt``: seconds between frames; ``r_min``,
-    ``r_max``: the sensor annulus in image units; ``z_ground``: the floor (for the
+    ``r_max``: the sensor annulus in image units (tracks stay inside
+    min(r_max, :data:`TRACK_RADIUS`)); ``z_ground``: the floor (for the
     search's starting guess, :meth:`update`). Call :meth:`reset` with the
     first images of the cameras to (re)start, then :meth:`update` with each new
     frame. The layout of ``points`` is the feature sensor's: current pixel, the
@@ -71,7 +75,7 @@ class ImageFlowTracker:
         self.config = config
         self.m, self.K = config.window, config.max_features
         self.size, self.dt = int(size), float(dt)
-        self.r_min, self.r_max = float(r_min), float(r_max)
+        self.r_min, self.r_max = float(r_min), min(float(r_max), TRACK_RADIUS)
         self.z_ground = float(z_ground)
         self._h_fields = None
         self.pixel = 2.0 / self.size                                      # one pixel in image units
