@@ -25,20 +25,21 @@ SEGMENT_COLOURS = {"static": "tab:cyan", "moving": "tab:red"}
 
 
 def track_segments(points: np.ndarray, own_motion: np.ndarray, z_ground: float, window: int,
-                   threshold: float = 0.01) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   threshold: float = 0.01, relative: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Usable tracks of one camera and their segment: ``(pixels (n, 2), flows (n, 2), moving (n,))``.
 
     ``points``: ``(K, 2 + 2m + 1)`` in the feature sensor's layout; ``own_motion``:
     the (v_f, omega_f) estimate of eq. (14). A track is *moving* when its newest flow
     differs from the static floor's, H(p) u_f (eq. 12), by more than ``threshold``
-    image units / s (a display of the segmentation, not the pipeline's own decision).
+    image units / s plus ``relative`` times the static flow (a display of the
+    segmentation, not the pipeline's own decision).
     """
     ok = points[:, -1] > 0.5
     p = points[ok, :2]
     flows = points[ok, 2 + 2 * (window - 1):2 + 2 * window]
     H, _ = interaction_matrices(p, z_ground)
     static = np.einsum("kij,j->ki", H, np.asarray(own_motion, dtype=np.float64))
-    moving = np.linalg.norm(flows - static, axis=-1) > threshold
+    moving = np.linalg.norm(flows - static, axis=-1) > threshold + relative * np.linalg.norm(static, axis=-1)
     return p, flows, moving
 
 FOLLOWER_COLOURS = ["tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
