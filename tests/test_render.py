@@ -76,12 +76,18 @@ def _ray_march_hits(rays, centre, R, body_height, z_ground):
     """Independent check: march each pixel's 3D ray from the mirror to the floor; which pixels a body or footprint stops."""
     s = np.linspace(0.0, 1.0, 2001)[:, None]                            # fraction of the way to the ground point
     gx, gy = rays.ground.astype(np.float64)
+    ux, uy = rays.direction.astype(np.float64)
+    # only rays that pass within 1.5 R of the centre can meet the robot: march those
+    near = np.flatnonzero(np.abs(ux * centre[1] - uy * centre[0]) < 1.5 * R)
+    footprint_all, body_all = np.zeros(gx.size, bool), np.zeros(gx.size, bool)
+    gx, gy = gx[near], gy[near]
     x, y = s * gx, s * gy
     height = abs(z_ground) * (1.0 - s)                                    # above the floor
     inside = (x - centre[0]) ** 2 + (y - centre[1]) ** 2 < R * R
     footprint = inside[-1]
     body = np.any(inside & (height < body_height), axis=0) & ~footprint
-    return footprint & rays.floor, body & rays.floor
+    footprint_all[near], body_all[near] = footprint, body
+    return footprint_all & rays.floor, body_all & rays.floor
 
 
 @pytest.mark.parametrize("body_height", [1.0, 0.4])
