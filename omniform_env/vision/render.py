@@ -5,7 +5,7 @@ image point (x, y) meets the ground plane at (lambda x, lambda y, Z_ground) with
 lambda = Z_ground / z (:func:`~omniform_env.geometry.camera.back_project_to_ground`).
 That pixel-to-ground map is a property of the camera alone, so it is computed
 once (:class:`CameraRays`); a frame is then only the rigid motion of the map into
-the world (one matrix product for every camera of the batch) and a lookup into a
+the world (two multiply-adds per pixel and coordinate, batched over cameras) and a lookup into a
 periodic floor texture, plus the other robots drawn over it:
 
 * the floor: band-limited noise on a torus of :data:`TEXTURE_PERIOD` mirror
@@ -190,10 +190,11 @@ class ImageRenderer:
     (their edges antialiased; the floor is band-limited already).
 
     :meth:`render` takes the world poses ``(W, N, 3)`` and returns the images.
-    Per frame the cost is one ``(2 cameras, 3) x (3, pixels)`` matrix product
-    and one texture gather per pixel, plus, per other robot, a cross product
-    per pixel that selects the few pixels near its bearing (the rest of the
-    robot's drawing works on those).
+    Per frame the cost is the rigid motion of the fixed ground map (broadcast
+    multiply-adds; a (2, 3) x (3, P) matmul per camera was 4x slower, BLAS being
+    poor at an inner size of 3) and one texture gather per pixel; each other
+    robot costs only the pixels of its bearing wedge (the floor pixels are sorted
+    by azimuth once, a wedge is a range of that order).
     """
 
     def __init__(self, scenario, follower_index, size: int = 128, body_height: float = 1.0, texture_seed: int = 0,
@@ -274,7 +275,6 @@ class ImageRenderer:
 
     def _floor(self, cams: np.ndarray, out: np.ndarray) -> None:
         """The floor texture under every pixel of cameras ``cams (n, 3)``, written into ``out (n, P)``."""
-        n = cams.shape[0]
         s = TEXELS / TEXTURE_PERIOD
         c, sn = np.cos(cams[:, 2]), np.sin(cams[:, 2])
         # world texel coordinates = R(theta) ground + position, the position taken modulo the torus
@@ -297,7 +297,6 @@ class ImageRenderer:
     def _floor_bilinear(self, cams: np.ndarray, out: np.ndarray) -> None:
         """As :meth:`_floor`, interpolated bilinearly by ``cv2.remap`` (wrapping border: the torus)."""
         cv2 = self.cv2
-        n = cams.shape[0]
         s = TEXELS / TEXTURE_PERIOD
         c, sn = np.cos(cams[:, 2]), np.sin(cams[:, 2])
         offset = np.mod(cams[:, :2] * s, TEXELS)
