@@ -120,3 +120,15 @@ def test_image_sensor_keys_are_validated():
                        ({"image_header": 2}, "image_header"), ({"flow_image_size": 0}, "flow_image_size")):
         with pytest.raises(ValueError, match=match):
             make("v_formation", obs_mode="image", sensor=bad)
+
+
+def test_images_doc_cites_tests_and_results_that_exist():
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "images.md").read_text()
+    for file, name in re.findall(r"tests/(test_\w+\.py)::(\w+)", text):
+        assert f"def {name}(" in (root / "tests" / file).read_text(), f"docs/images.md cites missing {file}::{name}"
+    for path in re.findall(r"`((?:docs|omniform_env|configs|tests|baselines)/[\w/.]+)`", text):
+        assert (root / path).exists(), f"docs/images.md cites missing {path}"

@@ -42,7 +42,7 @@ LK_LEVELS = 3
 """Pyramid levels above the image (motions up to about 2^3 windows)."""
 CORNER_QUALITY = 0.01
 """Shi-Tomasi threshold relative to the best corner of the mosaic."""
-CORNER_DISTANCE_PX = 2.0
+CORNER_DISTANCE_PX = 1.0
 """Fewest pixels between two corners (and between a new corner and a live track)."""
 BAND_PX = 32
 """Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
