@@ -1,9 +1,16 @@
-"""Observation modes: what each follower's camera gives it, as a fixed-size float32 vector.
+"""Observation modes: what each follower's camera gives it, as a fixed-size float32 vector (or an image).
 
 A mode is a class registered in :data:`OBSERVATION_MODES`. It is built on a
 :class:`~omniform_env.sim.world.FormationWorld` and the scenario's ``sensor`` block,
 and the environment calls ``reset`` after every world reset and ``observe``
-after every reset and step. ``observe`` returns ``(num_worlds, num_followers, D)``.
+after every reset and step. ``observe`` returns ``(num_worlds, num_followers, D)``;
+the ``image`` mode returns uint8 images ``(num_worlds, num_followers, C, S, S)``, in an
+:class:`ObservationDict` with the header when ``sensor.image_header`` is 1.
+
+Modes: ``oracle`` (a perfect camera), ``features`` (the tracked points),
+``segmented`` (the pipeline on them), ``image`` (the rendered camera image,
+:mod:`omniform_env.vision.render`) and ``image_segmented`` (the pipeline on optical
+flow measured in the rendered images, :mod:`omniform_env.perception.flow`).
 
 The *summary* layout (:data:`~omniform_env.env.layouts.SUMMARY_LAYOUT`, below) is shared by the ``oracle`` mode (a perfect camera)
 and by modes that estimate the same quantities from noisy image measurements,
