@@ -254,6 +254,9 @@ CASES = [
      lambda t: __import__("omniform_env.rl", fromlist=["checkpoint_policy"]).checkpoint_policy(
          PRETRAINED, env=FormationEnv("random_leader", obs_mode="features")),
      r"trained on obs_mode 'oracle' observations of shape \(15,\), but the environment .* gives shape"),
+    ("reference policy on obs_mode image", None,
+     lambda t: FeedbackLinearizationPolicy(FormationEnv("v_formation", obs_mode="image")),
+     r"reads the summary layout or features observations \(obs_mode oracle, features, segmented, image_segmented\), not obs_mode 'image'"),
     ("OMNIFORM_ENV_BACKEND=cuda", None, lambda t: _features_batch_with_backend_variable("cuda"),
      r"OMNIFORM_ENV_BACKEND must be one of auto, numpy, numba, got 'cuda'"),
     ("FeatureSensor backend='gpu'", None, lambda t: _sensor_with_backend("gpu"),

@@ -9,6 +9,7 @@ import numpy as np
 from ..checks import check_real
 from ..env.batch import ACTION_BOUND
 from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
+from ..env.modes import OBSERVATION_MODES
 from ..geometry.camera import interaction_matrices
 from ..numerics import solve_2x2
 from .features import FeaturesAdapter
@@ -81,6 +82,12 @@ class FeedbackLinearizationPolicy:
         self.limit = 1.0 if self.saturate else check_real(unbounded_limit, "unbounded_limit", low=0.0, low_open=True)
         self.det_eps = check_real(det_eps, "det_eps", low=0.0, low_open=True)
         mode = getattr(env, "obs_mode", None) if obs_mode is None else obs_mode
+        model = OBSERVATION_MODES.get(mode) if isinstance(mode, str) else None
+        if model is not None and mode != "features" and not model.summary_layout:
+            readable = [m for m, c in OBSERVATION_MODES.items() if c.summary_layout or m == "features"]
+            raise ValueError(f"FeedbackLinearizationPolicy reads the summary layout or features observations "
+                             f"(obs_mode {', '.join(readable)}), not obs_mode {mode!r}: its observations "
+                             f"carry no estimate of the followed robot")
         # the features path, explicit: only a policy built for features observations runs a pipeline
         self.features = FeaturesAdapter(sc) if mode == "features" else None
         self.obs_mode = mode
