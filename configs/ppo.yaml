@@ -46,3 +46,31 @@ random_leader:               # the shipped pretrained policy: 8M follower-steps,
   max_minutes: 15
   lr_final: 1.0e-5
   eval: {freq: 500000}
+
+# --- vision recipes ---
+# Named recipes (`train --recipe NAME`): each block's `scenario:` key is the scenario it trains on.
+# Under sensor noise the image error cannot go below ~2e-3 (README, Vision observations), so the
+# precision bonus exp(-|e| / error_scale) uses 2e-3: at 1e-4 it is ~0 on every step and says nothing.
+random_leader_segmented:     # plain PPO on the perception pipeline's summary observations
+  scenario: random_leader
+  obs_mode: segmented
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64             # the pipeline is cheaper per camera in larger batches
+  total_timesteps: 1600000
+  max_minutes: 15
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}         # 64 worlds x 2 followers x 64 steps = 8192 per rollout, as the default
+  eval: {freq: 400000}
+random_leader_segmented_residual:   # the same, residual: eq. (13)'s action + 0.05 x PPO's
+  scenario: random_leader
+  obs_mode: segmented
+  residual_scale: 0.05
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1600000
+  max_minutes: 15
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}
+  eval: {freq: 400000}

@@ -2,9 +2,11 @@
 
     python -m omniform_env train --scenario random_leader --out runs/ppo_random_leader --max-minutes 15
     python baselines/train_ppo.py --scenario random_leader --out runs/ppo_random_leader   # the same
+    python -m omniform_env train --recipe random_leader_segmented --out runs/ppo_random_leader_segmented
 
 Hyper-parameters come from configs/ppo.yaml (the `default` block merged with the
-scenario's block); flags override them, `--set` overrides any config key, dotted
+scenario's block, or with the block named by --recipe, whose `scenario:` key says what it
+trains on); flags override them, `--set` overrides any config key, dotted
 (`--set ppo.learning_rate=1e-4 --set scenario_overrides.reward.effort_weight=0.001`).
 Writes <out>/final/ and <out>/best/ (model.zip, vecnormalize.pkl, config.yaml),
 <out>/evaluations.json (periodic evaluations beside the reference policy),
@@ -28,7 +30,11 @@ def main(argv: list[str] | None = None) -> Path:
     from ..rl.training import train
 
     parser = command_parser("train", __doc__)
-    parser.add_argument("--scenario", default="random_leader", help="scenario name (a key of the config)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario name: trains with the config's block of that name, if any "
+                             "(default random_leader; with --recipe: train that recipe on this scenario)")
+    parser.add_argument("--recipe", default=None,
+                        help="a named block of the config (its scenario: key, default its name)")
     parser.add_argument("--config", type=Path, default=PPO_CONFIG, help="PPO config YAML")
     parser.add_argument("--out", type=Path, default=Path("runs/ppo"), help="output folder")
     parser.add_argument("--total-timesteps", type=positive_int, default=None)
@@ -49,7 +55,8 @@ def main(argv: list[str] | None = None) -> Path:
     if args.eval_freq is not None:
         overrides["eval"] = {"freq": args.eval_freq}
     overrides = merge_overrides(overrides, parse_overrides(args.overrides))
-    cfg = load_train_config(args.scenario, args.config, overrides)
+    scenario = args.scenario if args.scenario is not None or args.recipe is not None else "random_leader"
+    cfg = load_train_config(scenario, args.config, overrides, recipe=args.recipe)
     final = train(cfg, args.out, progress=not args.no_progress)
     print(f"wrote {final} (and {args.out / 'best'}, {args.out / 'evaluations.json'})")
     return final

@@ -25,7 +25,7 @@ from ..env.batch import TaskSpec
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
 
 __all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
-           "policy_keywords"]
+           "policy_keywords", "train_recipes"]
 
 PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
 
@@ -37,7 +37,7 @@ class ConfigError(ValueError):
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale",
+    "residual_scale", "recipe",
 }
 _NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
 _EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
@@ -195,6 +195,8 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
         raise ConfigError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
     if "scenario" not in cfg:
         raise ConfigError("the PPO config has no 'scenario' key")
+    if not isinstance(cfg.get("recipe", ""), str):
+        raise ConfigError(f"recipe must be the name of a block of configs/ppo.yaml, got {shown(cfg['recipe'])}")
     _integer(cfg, "num_worlds", 1)
     _integer(cfg, "total_timesteps", 1)
     _integer(cfg, "seed", 0)
@@ -238,23 +240,76 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     return cfg
 
 
-def load_train_config(scenario: str = "random_leader", path: str | Path | None = None,
-                      overrides: dict | None = None) -> dict:
-    """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
-
-    ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
-    unknown keys and bad values raise :class:`ConfigError` naming them.
-    """
+def train_recipes(path: str | Path | None = None) -> dict[str, str]:
+    """The recipes of a PPO config file: block name -> the scenario it trains on (``default`` excluded)."""
     path = Path(path) if path is not None else PPO_CONFIG
+    data = _read_config(path)
+    return {name: _block_scenario(path, name, block) for name, block in data.items() if name != "default"}
+
+
+def _read_config(path: Path) -> dict:
     data = read_yaml(path, ConfigError)
     if not isinstance(data, dict) or not isinstance(data.get("default"), dict):
         raise ConfigError(f"{path}: needs a 'default' block (a mapping of config keys)")
-    block = data.get(scenario) or {}
+    return data
+
+
+def _block_scenario(path: Path, name: str, block) -> str:
+    """The scenario a block trains on: its ``scenario`` key, else the block's name."""
+    if block is None:
+        return name
     if not isinstance(block, dict):
-        raise ConfigError(f"{path}: the {scenario!r} block must be a mapping, got {shown(block)}")
+        raise ConfigError(f"{path}: the {name!r} block must be a mapping, got {shown(block)}")
+    scenario = block.get("scenario", name)
+    if not isinstance(scenario, str) or not scenario:
+        raise ConfigError(f"{path}: {name}.scenario must be a scenario name, got {shown(scenario)}")
+    return scenario
+
+
+def load_train_config(scenario: str | None = "random_leader", path: str | Path | None = None,
+                      overrides: dict | None = None, recipe: str | None = None) -> dict:
+    """Resolved PPO config: ``default`` block, then the recipe's (or scenario's) block, then ``overrides``.
+
+    A block of ``configs/ppo.yaml`` is a named training *recipe*; its ``scenario`` key
+    names the scenario it trains on (default: the block's name), so one scenario can
+    have several recipes (``random_leader_segmented: {scenario: random_leader,
+    obs_mode: segmented}``).
+
+    * ``recipe`` given: that block (an unknown recipe is a :class:`ConfigError`
+      naming it and the recipes there are); ``scenario``, if also given and not
+      None, replaces the recipe's scenario.
+    * ``recipe`` None: the block named ``scenario`` if there is one (``{}`` if not),
+      as before recipes existed; a block of that name that trains another scenario
+      is refused (select it with ``recipe``).
+
+    The resolved config records the block as ``recipe``. ``overrides`` use the
+    config's own keys (``{"ppo": {"learning_rate": 1e-4}}``); unknown keys and bad
+    values raise :class:`ConfigError` naming them.
+    """
+    path = Path(path) if path is not None else PPO_CONFIG
+    data = _read_config(path)
     if overrides is not None and not isinstance(overrides, collections.abc.Mapping):
         raise ConfigError(f"overrides must be a mapping of config keys, got {shown(overrides)}")
+    if recipe is not None:
+        if not isinstance(recipe, str) or recipe not in data:
+            names = ", ".join(sorted(n for n in data if n != "default")) or "none"
+            raise ConfigError(f"unknown recipe {recipe!r} in {path} (recipes: {names})")
+        name = recipe
+        block_scenario = _block_scenario(path, name, data[name])
+        scenario = block_scenario if scenario is None else scenario
+    else:
+        if not isinstance(scenario, str) or not scenario:
+            raise ConfigError(f"scenario must be a scenario name, got {shown(scenario)}")
+        name = scenario
+        block_scenario = _block_scenario(path, name, data.get(name))
+        if block_scenario != scenario:
+            raise ConfigError(f"{path}: the {name!r} block is a recipe for scenario {block_scenario!r}, "
+                              f"not {scenario!r}: select it with --recipe {name}")
+    block = dict(data.get(name) or {})
+    block.pop("scenario", None)
     cfg = merge_overrides(data["default"], block)
     cfg = merge_overrides(cfg, dict(overrides or {}))
     cfg["scenario"] = scenario
+    if name in data and name != "default":
+        cfg["recipe"] = name
     return check_train_config(cfg)
