@@ -57,11 +57,11 @@ random_leader_segmented:     # plain PPO on the perception pipeline's summary ob
   scenario_overrides:
     reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
   num_worlds: 64             # the pipeline is cheaper per camera in larger batches
-  total_timesteps: 1600000
-  max_minutes: 15
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_steps: 64}         # 64 worlds x 2 followers x 64 steps = 8192 per rollout, as the default
-  eval: {freq: 400000}
+  eval: {freq: 300000}
 random_leader_segmented_residual:   # the same, residual: eq. (13)'s action + 0.05 x PPO's
   scenario: random_leader
   obs_mode: segmented
@@ -69,8 +69,22 @@ random_leader_segmented_residual:   # the same, residual: eq. (13)'s action + 0.
   scenario_overrides:
     reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
   num_worlds: 64
-  total_timesteps: 1600000
-  max_minutes: 15
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_steps: 64}
-  eval: {freq: 400000}
+  eval: {freq: 300000}
+random_leader_features:      # PPO on the raw tracked points: a Deep Sets extractor (omniform_env/rl/extractors.py)
+  scenario: random_leader
+  obs_mode: features
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  normalize: {obs: false}    # VecNormalize would shift the valid flag and the zero padding: the extractor scales
+  policy:
+    features_extractor: deep_sets
+    features_extractor_kwargs: {point_net: [32, 32], pooling: [mean, max]}
+  total_timesteps: 1000000
+  max_minutes: 15
+  lr_final: 1.0e-5
+  ppo: {n_epochs: 4}         # the per-point network makes each epoch ~K times dearer than an MLP's
+  eval: {freq: 250000}

@@ -49,7 +49,7 @@ _PPO_SET_ELSEWHERE = {"policy": "the MlpPolicy, always", "env": "the SB3VecEnv o
                       "_init_setup_model": "stable-baselines3"}
 _POLICY_SET_ELSEWHERE = {"observation_space": "the environment", "action_space": "the environment",
                          "lr_schedule": "ppo.learning_rate and lr_final", "activation_fn": "policy.activation",
-                         "use_sde": "ppo.use_sde"}
+                         "use_sde": "ppo.use_sde", "features_extractor_class": "policy.features_extractor"}
 # value ranges SB3 would otherwise refuse with a bare assert, or not at all
 _RANGES = {"ppo.learning_rate": (0.0, None, True), "ppo.n_steps": (1, None, False),
            "ppo.batch_size": (2, None, False), "ppo.n_epochs": (1, None, False), "ppo.gamma": (0.0, 1.0, False),
@@ -230,13 +230,21 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if policy.get("activation", "tanh") not in ACTIVATIONS:
         raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, got {shown(policy['activation'])}")
     _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(), _PPO_SET_ELSEWHERE)
-    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE, ours={"activation"})
+    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE,
+                 ours={"activation", "features_extractor", "features_extractor_kwargs"})
+    from .extractors import check_extractor_config  # imports this module: not at the top
+
+    extractor = check_extractor_config(policy)
 
     # the scenario with its overrides and the observation mode must load (bad scenario keys are named there)
     try:
         TaskSpec.from_config(cfg)
     except ValueError as exc:
         raise ConfigError(f"scenario {cfg['scenario']!r} with scenario_overrides / obs_mode: {exc}") from None
+    mode = TaskSpec.from_config(cfg).obs_mode
+    if extractor and mode != "features":
+        raise ConfigError(f"policy.features_extractor {policy['features_extractor']!r} reads features observations, "
+                          f"but obs_mode is {mode!r} (set obs_mode: features)")
     return cfg
 
 
