@@ -82,9 +82,9 @@ random_leader_features:      # PPO on the raw tracked points: a Deep Sets extrac
   normalize: {obs: false}    # VecNormalize would shift the valid flag and the zero padding: the extractor scales
   policy:
     features_extractor: deep_sets
-    features_extractor_kwargs: {point_net: [32, 32], pooling: [mean, max]}
+    features_extractor_kwargs: {point_net: [32], pooling: [mean, max]}
   total_timesteps: 1000000
   max_minutes: 15
   lr_final: 1.0e-5
-  ppo: {n_epochs: 4}         # the per-point network makes each epoch ~K times dearer than an MLP's
+  ppo: {n_epochs: 3}         # the per-point network makes each epoch ~K = 256 times dearer than an MLP's
   eval: {freq: 250000}

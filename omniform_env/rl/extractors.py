@@ -1,0 +1,226 @@
+"""Permutation-invariant features extractors for stable-baselines3 on ``features`` observations.
+
+A ``features`` observation (:mod:`omniform_env.env.layouts`) is a header of
+``HEADER_SIZE`` numbers, then K tracked points of ``point_size`` numbers each
+(pixel, m flows, valid flag), in an order shuffled every step: the order carries
+no label, so the policy must not depend on it. :class:`DeepSetsExtractor` is a
+Deep Sets / PointNet network (Zaheer et al. 2017, Qi et al. 2017):
+
+    h_k = phi([s_p * point_k, s_h * header])       a shared MLP on every point (with the header as context)
+    z   = [s_h * header, pool_{k: valid_k = 1} h_k]  masked mean and/or max over the valid points
+
+so ``z`` is invariant to any permutation of the point rows, and padding rows
+(valid flag 0) contribute nothing to it (whatever numbers they hold).
+
+**Scaling instead of VecNormalize.** ``VecNormalize`` would shift and scale every
+index on its own, turning the valid flag and the zero padding into running-mean
+dependent numbers (and, the rows being shuffled, each index's statistics are
+just the pooled statistics of all points). The features recipes therefore turn
+observation normalisation off (``normalize.obs: false``) and the extractor
+scales each field by a fixed factor (``pixel_scale``, ``flow_scale``,
+``command_scale``): the flag is read raw, exactly 0 or 1.
+
+Configured from the ``policy`` block of ``configs/ppo.yaml``::
+
+    policy:
+      features_extractor: deep_sets
+      features_extractor_kwargs: {point_net: [32, 32], pooling: [mean, max], ...}
+
+:func:`check_extractor_config` validates that block without torch;
+:func:`extractor_policy_kwargs` turns it into SB3 ``policy_kwargs``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..checks import shown
+from ..env.layouts import HEADER_FIELDS, HEADER_SIZE
+from ..vision.config import SensorConfig, point_size
+from .config import ConfigError
+
+__all__ = ["EXTRACTORS", "DEEP_SETS_DEFAULTS", "POOLINGS", "check_extractor_config", "extractor_policy_kwargs",
+           "DeepSetsExtractor", "masked_pool"]
+
+EXTRACTORS = ("deep_sets",)
+POOLINGS = ("mean", "max")
+ACTIVATIONS = ("relu", "tanh", "elu")
+
+DEEP_SETS_DEFAULTS: dict[str, Any] = {
+    "point_net": [32],         # widths of the shared per-point MLP
+    "pooling": ["mean", "max"],  # masked pooling over the valid points, concatenated
+    "activation": "relu",
+    "header_context": True,    # the header (desired pixel, last command, ...) is an input of every point's MLP
+    "pixel_scale": 1.0,        # pixels are within the unit circle (image units)
+    "flow_scale": 30.0,        # flows: std ~0.03 image units/s on random_leader, so ~1 after scaling
+    "command_scale": 1.0,      # last command [m/s, rad/s], within the actuator limits 1.5
+}
+# kwargs taken from the scenario's sensor block (the observation's layout), not from the config
+_FROM_SENSOR = ("num_points", "point_size")
+
+
+def _positive_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 and v == v and v != float("inf")
+
+
+def check_extractor_config(policy: dict) -> dict:
+    """Check the extractor keys of a ``policy`` block; returns the resolved kwargs (defaults filled) or {}.
+
+    Raises :class:`~omniform_env.rl.config.ConfigError` naming ``policy.features_extractor`` or
+    ``policy.features_extractor_kwargs.<key>``.
+    """
+    name = policy.get("features_extractor")
+    kwargs = policy.get("features_extractor_kwargs")
+    if name is None:
+        if kwargs:
+            raise ConfigError("policy.features_extractor_kwargs needs policy.features_extractor "
+                                       f"(one of {', '.join(EXTRACTORS)})")
+        return {}
+    if name not in EXTRACTORS:
+        raise ConfigError(f"policy.features_extractor must be one of {', '.join(EXTRACTORS)} or null, "
+                                   f"got {shown(name)}")
+    if kwargs is None:
+        kwargs = {}
+    if not isinstance(kwargs, dict):
+        raise ConfigError(f"policy.features_extractor_kwargs must be a mapping, got {shown(kwargs)}")
+    where = "policy.features_extractor_kwargs"
+    for key in kwargs:
+        if key in _FROM_SENSOR:
+            raise ConfigError(f"{where}.{key} cannot be set: it comes from the scenario's sensor block")
+        if key not in DEEP_SETS_DEFAULTS:
+            raise ConfigError(f"unknown key {where}.{key} (allowed: {', '.join(DEEP_SETS_DEFAULTS)})")
+    out = dict(DEEP_SETS_DEFAULTS, **kwargs)
+    net = out["point_net"]
+    if (not isinstance(net, list) or not net
+            or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in net)):
+        raise ConfigError(f"{where}.point_net must be a non-empty list of positive integers, got {shown(net)}")
+    pool = out["pooling"]
+    if (not isinstance(pool, list) or not pool or any(p not in POOLINGS for p in pool)
+            or len(set(pool)) != len(pool)):
+        raise ConfigError(f"{where}.pooling must be a non-empty list of distinct {' / '.join(POOLINGS)}, "
+                                   f"got {shown(pool)}")
+    if out["activation"] not in ACTIVATIONS:
+        raise ConfigError(f"{where}.activation must be one of {', '.join(ACTIVATIONS)}, "
+                                   f"got {shown(out['activation'])}")
+    if not isinstance(out["header_context"], bool):
+        raise ConfigError(f"{where}.header_context must be true or false, got {shown(out['header_context'])}")
+    for key in ("pixel_scale", "flow_scale", "command_scale"):
+        if not _positive_number(out[key]):
+            raise ConfigError(f"{where}.{key} must be a positive number, got {shown(out[key])}")
+    out["point_net"], out["pooling"] = list(net), list(pool)
+    return out
+
+
+def extractor_policy_kwargs(policy: dict, sensor: SensorConfig, obs_mode: str) -> dict:
+    """SB3 ``policy_kwargs`` entries for the ``policy`` block's extractor (``{}`` without one).
+
+    The point count and size come from ``sensor`` (the layout of the observation);
+    an extractor on another observation mode than ``features`` is refused.
+    """
+    kwargs = check_extractor_config(policy)
+    if not kwargs:
+        return {}
+    if obs_mode != "features":
+        raise ConfigError(f"policy.features_extractor {policy['features_extractor']!r} reads features "
+                                   f"observations, but obs_mode is {obs_mode!r} (set obs_mode: features)")
+    kwargs = dict(kwargs, num_points=int(sensor.max_features), point_size=int(point_size(sensor)))
+    return {"features_extractor_class": _deep_sets_class(), "features_extractor_kwargs": kwargs}
+
+
+def masked_pool(h, valid, pooling):
+    """Pool per-point features ``h (n, K, c)`` over the rows with ``valid (n, K)`` true.
+
+    ``mean``: sum of the valid rows / their number; ``max``: the largest valid row
+    entry. Invalid rows contribute nothing (a world with no valid row gives 0).
+    Returns ``(n, c * len(pooling))``.
+    """
+    import torch
+
+    mask = valid.unsqueeze(-1)
+    weight = mask.to(h.dtype)
+    count = weight.sum(dim=1)
+    out = []
+    for p in pooling:
+        if p == "mean":  # padding rows are multiplied by exactly 0
+            out.append((h * weight).sum(dim=1) / count.clamp(min=1.0))
+        else:
+            top = h.masked_fill(~mask, -torch.inf).amax(dim=1)
+            out.append(torch.where(count > 0, top, torch.zeros((), dtype=h.dtype)))
+    return torch.cat(out, dim=-1)
+
+
+_CLASS: dict[str, type] = {}
+
+
+def _deep_sets_class() -> type:
+    if "DeepSetsExtractor" not in _CLASS:
+        _CLASS["DeepSetsExtractor"] = _build_deep_sets()
+    return _CLASS["DeepSetsExtractor"]
+
+
+def __getattr__(name: str):
+    """``DeepSetsExtractor`` subclasses SB3's ``BaseFeaturesExtractor``: built on first access (extra ``train``)."""
+    if name == "DeepSetsExtractor":
+        return _deep_sets_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _build_deep_sets() -> type:
+    import torch
+    from torch import nn
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class DeepSetsExtractor(BaseFeaturesExtractor):
+        """A shared per-point MLP pooled over the valid points, concatenated with the header (module docstring).
+
+        Args:
+            observation_space: ``Box((HEADER_SIZE + num_points * point_size,))``.
+            num_points, point_size: K and the numbers per point (from the sensor block).
+            point_net, pooling, activation, header_context, pixel_scale, flow_scale,
+            command_scale: see :data:`DEEP_SETS_DEFAULTS`.
+
+        Output ``(n, HEADER_SIZE + point_net[-1] * len(pooling))``.
+        """
+
+        def __init__(self, observation_space, num_points: int, point_size: int, point_net=(32,),
+                     pooling=("mean", "max"), activation: str = "relu", header_context: bool = True,
+                     pixel_scale: float = 1.0, flow_scale: float = 30.0, command_scale: float = 1.0):
+            expected = HEADER_SIZE + num_points * point_size
+            if observation_space.shape != (expected,):
+                raise ConfigError(
+                    f"DeepSetsExtractor: observations of shape {observation_space.shape}, but a header of "
+                    f"{HEADER_SIZE} and {num_points} points of {point_size} give ({expected},): is obs_mode features "
+                    f"with the same sensor block?")
+            pooling = tuple(pooling)
+            super().__init__(observation_space, HEADER_SIZE + int(point_net[-1]) * len(pooling))
+            self.num_points, self.point_size, self.pooling = num_points, point_size, pooling
+            self.header_context = header_context
+            act = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}[activation]
+            # per-field input scales: point = pixel (2), flows (2m), valid (1, read raw, not scaled)
+            point = torch.full((point_size - 1,), float(flow_scale))
+            point[:2] = float(pixel_scale)
+            header = torch.ones(HEADER_SIZE)
+            header[HEADER_FIELDS["last_command"]] = float(command_scale)
+            header[HEADER_FIELDS["frames"]] = 1.0 / max(1, (point_size - 3) // 2)  # frames / m
+            self.register_buffer("point_scale", point)
+            self.register_buffer("header_scale", header)
+            layers, width = [], point_size - 1 + (HEADER_SIZE if header_context else 0)
+            for w in point_net:
+                layers += [nn.Linear(width, int(w)), act()]
+                width = int(w)
+            self.point_net = nn.Sequential(*layers)
+
+        def forward(self, observations):
+            n = observations.shape[0]
+            header = observations[:, :HEADER_SIZE] * self.header_scale
+            points = observations[:, HEADER_SIZE:].reshape(n, self.num_points, self.point_size)
+            valid = points[..., -1] > 0.5
+            x = points[..., :-1] * self.point_scale
+            if self.header_context:
+                x = torch.cat([x, header.unsqueeze(1).expand(n, self.num_points, HEADER_SIZE)], dim=-1)
+            pooled = masked_pool(self.point_net(x), valid, self.pooling)
+            return torch.cat([header, pooled], dim=-1)
+
+    DeepSetsExtractor.__module__ = __name__
+    DeepSetsExtractor.__qualname__ = "DeepSetsExtractor"
+    return DeepSetsExtractor
