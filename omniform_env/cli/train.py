@@ -55,8 +55,7 @@ def main(argv: list[str] | None = None) -> Path:
     if args.eval_freq is not None:
         overrides["eval"] = {"freq": args.eval_freq}
     overrides = merge_overrides(overrides, parse_overrides(args.overrides))
-    scenario = args.scenario if args.scenario is not None or args.recipe is not None else "random_leader"
-    cfg = load_train_config(scenario, args.config, overrides, recipe=args.recipe)
+    cfg = load_train_config(args.scenario, args.config, overrides, recipe=args.recipe)
     final = train(cfg, args.out, progress=not args.no_progress)
     print(f"wrote {final} (and {args.out / 'best'}, {args.out / 'evaluations.json'})")
     return final

@@ -274,7 +274,7 @@ def _block_scenario(path: Path, name: str, block) -> str:
     return scenario
 
 
-def load_train_config(scenario: str | None = "random_leader", path: str | Path | None = None,
+def load_train_config(scenario: str | None = None, path: str | Path | None = None,
                       overrides: dict | None = None, recipe: str | None = None) -> dict:
     """Resolved PPO config: ``default`` block, then the recipe's (or scenario's) block, then ``overrides``.
 
@@ -286,7 +286,7 @@ def load_train_config(scenario: str | None = "random_leader", path: str | Path |
     * ``recipe`` given: that block (an unknown recipe is a :class:`ConfigError`
       naming it and the recipes there are); ``scenario``, if also given and not
       None, replaces the recipe's scenario.
-    * ``recipe`` None: the block named ``scenario`` if there is one (``{}`` if not),
+    * ``recipe`` None: the block named ``scenario`` (default ``random_leader``) if there is one (``{}`` if not),
       as before recipes existed; a block of that name that trains another scenario
       is refused (select it with ``recipe``).
 
@@ -306,6 +306,7 @@ def load_train_config(scenario: str | None = "random_leader", path: str | Path |
         block_scenario = _block_scenario(path, name, data[name])
         scenario = block_scenario if scenario is None else scenario
     else:
+        scenario = "random_leader" if scenario is None else scenario
         if not isinstance(scenario, str) or not scenario:
             raise ConfigError(f"scenario must be a scenario name, got {shown(scenario)}")
         name = scenario

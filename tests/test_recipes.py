@@ -1,0 +1,80 @@
+"""Named training recipes of configs/ppo.yaml: a block's `scenario:` key, `train --recipe NAME`."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+pytest.importorskip("stable_baselines3")
+
+from omniform_env.rl.config import ConfigError, load_train_config, train_recipes  # noqa: E402
+
+
+def _config(tmp_path, blocks: dict):
+    path = tmp_path / "ppo.yaml"
+    path.write_text(yaml.safe_dump(dict({"default": {"num_worlds": 4, "total_timesteps": 100, "seed": 0}}, **blocks)))
+    return path
+
+
+def test_shipped_recipes_name_their_scenario():
+    recipes = train_recipes()
+    assert recipes["random_leader"] == "random_leader"
+    for name in ("random_leader_segmented", "random_leader_segmented_residual", "random_leader_features"):
+        assert recipes[name] == "random_leader", name
+    cfg = load_train_config(recipe="random_leader_segmented_residual")
+    assert (cfg["scenario"], cfg["obs_mode"], cfg["residual_scale"], cfg["recipe"]) == \
+        ("random_leader", "segmented", 0.05, "random_leader_segmented_residual")
+    assert cfg["ppo"]["n_epochs"] == 10 and cfg["ppo"]["n_steps"] == 64  # default merged under the recipe
+    assert cfg["scenario_overrides"]["reward"]["error_scale"] == 2.0e-3
+
+
+def test_scenario_selection_is_unchanged(tmp_path):
+    """--scenario X: the block named X over default, as before recipes; no block: default alone."""
+    cfg = load_train_config("random_leader")
+    assert cfg["scenario"] == "random_leader" and cfg["total_timesteps"] == 8_000_000 and cfg["obs_mode"] is None
+    assert cfg["recipe"] == "random_leader"
+    bare = load_train_config("v_formation", _config(tmp_path, {}))
+    assert bare["scenario"] == "v_formation" and "recipe" not in bare and bare["num_worlds"] == 4
+
+
+def test_recipe_block_scenario_key(tmp_path):
+    path = _config(tmp_path, {"fast_column": {"scenario": "column", "num_worlds": 2},
+                              "v_formation": {"total_timesteps": 7}})
+    cfg = load_train_config(recipe="fast_column", path=path)
+    assert (cfg["scenario"], cfg["num_worlds"], cfg["total_timesteps"], cfg["recipe"]) == ("column", 2, 100,
+                                                                                          "fast_column")
+    assert load_train_config(recipe="v_formation", path=path)["scenario"] == "v_formation"  # default: its name
+    # a scenario beside the recipe replaces the recipe's
+    assert load_train_config("v_formation", path, recipe="fast_column")["scenario"] == "v_formation"
+    # a recipe block is not picked by --scenario with its name: it trains another scenario
+    with pytest.raises(ConfigError, match="'fast_column' block is a recipe for scenario 'column'.*--recipe"):
+        load_train_config("fast_column", path)
+
+
+def test_bad_recipes_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="unknown recipe 'random_leadr'.*random_leader_segmented"):
+        load_train_config(recipe="random_leadr")
+    path = _config(tmp_path, {"bad": {"scenario": 3}, "typo": {"scenario": "column", "num_wrlds": 2},
+                              "nowhere": {"scenario": "no_such_scenario"}})
+    with pytest.raises(ConfigError, match="bad.scenario must be a scenario name"):
+        load_train_config(recipe="bad", path=path)
+    with pytest.raises(ConfigError, match="unknown key num_wrlds"):
+        load_train_config(recipe="typo", path=path)
+    with pytest.raises(ConfigError, match="no_such_scenario"):
+        load_train_config(recipe="nowhere", path=path)
+
+
+def test_train_cli_takes_a_recipe(tmp_path, monkeypatch):
+    """`train --recipe NAME` resolves that block (the run itself is stubbed: the smoke run is in test_extractors)."""
+    from omniform_env.cli import train as cli
+    from omniform_env.rl import training
+
+    seen = {}
+    monkeypatch.setattr(training, "train", lambda cfg, out, progress=True: seen.setdefault("cfg", cfg) and out)
+    cli.main(["--recipe", "random_leader_segmented", "--out", str(tmp_path), "--total-timesteps", "64"])
+    assert seen["cfg"]["obs_mode"] == "segmented" and seen["cfg"]["total_timesteps"] == 64
+    seen.clear()
+    cli.main(["--out", str(tmp_path)])  # no flag: random_leader, as before
+    assert seen["cfg"]["scenario"] == "random_leader" and seen["cfg"]["obs_mode"] is None
+    with pytest.raises(ConfigError, match="unknown recipe 'nope'"):
+        cli.main(["--recipe", "nope", "--out", str(tmp_path)])
