@@ -83,8 +83,8 @@ random_leader_features:      # PPO on the raw tracked points: a Deep Sets extrac
   policy:
     features_extractor: deep_sets
     features_extractor_kwargs: {point_net: [32], pooling: [mean, max]}
-  total_timesteps: 1000000
-  max_minutes: 15
+  total_timesteps: 500000    # ~1000 follower-steps/s on the idle 2-core machine (the per-point network's updates)
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_epochs: 3}         # the per-point network makes each epoch ~K = 256 times dearer than an MLP's
-  eval: {freq: 250000}
+  eval: {freq: 125000}
