@@ -88,3 +88,15 @@ random_leader_features:      # PPO on the raw tracked points: a Deep Sets extrac
   lr_final: 1.0e-5
   ppo: {n_epochs: 3}         # the per-point network makes each epoch ~K = 256 times dearer than an MLP's
   eval: {freq: 125000}
+random_leader_segmented_finetune:   # plain PPO started from the oracle-trained policy, then trained on segmented
+  scenario: random_leader
+  obs_mode: segmented
+  init_from: baselines/pretrained/ppo_random_leader   # same layout (summary) and network: its weights and statistics
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, learning_rate: 1.0e-4}
+  eval: {freq: 300000}

@@ -19,7 +19,8 @@ def _config(tmp_path, blocks: dict):
 def test_shipped_recipes_name_their_scenario():
     recipes = train_recipes()
     assert recipes["random_leader"] == "random_leader"
-    for name in ("random_leader_segmented", "random_leader_segmented_residual", "random_leader_features"):
+    for name in ("random_leader_segmented", "random_leader_segmented_residual", "random_leader_features",
+                 "random_leader_segmented_finetune"):
         assert recipes[name] == "random_leader", name
     cfg = load_train_config(recipe="random_leader_segmented_residual")
     assert (cfg["scenario"], cfg["obs_mode"], cfg["residual_scale"], cfg["recipe"]) == \
@@ -78,3 +79,28 @@ def test_train_cli_takes_a_recipe(tmp_path, monkeypatch):
     assert seen["cfg"]["scenario"] == "random_leader" and seen["cfg"]["obs_mode"] is None
     with pytest.raises(ConfigError, match="unknown recipe 'nope'"):
         cli.main(["--recipe", "nope", "--out", str(tmp_path)])
+
+
+def test_init_from_starts_from_a_checkpoint(tmp_path):
+    """init_from: the policy parameters and VecNormalize statistics of a checkpoint, refused on another architecture."""
+    import torch
+
+    from omniform_env.rl.checkpoints import load_checkpoint
+    from omniform_env.rl.training import build_model, make_training_env, warm_start
+
+    shipped = "baselines/pretrained/ppo_random_leader"
+    cfg = load_train_config(recipe="random_leader_segmented", overrides={"num_worlds": 1, "init_from": shipped})
+    venv = make_training_env(cfg)
+    model = build_model(cfg, venv)
+    warm_start(model, venv, cfg["init_from"])
+    ck = load_checkpoint(shipped)
+    src, dst = ck.model.policy.state_dict(), model.policy.state_dict()
+    assert all(torch.equal(src[k], dst[k]) for k in src)
+    assert (venv.obs_rms.mean == ck.normalizer.obs_rms.mean).all() and venv.obs_rms is not ck.normalizer.obs_rms
+    wide = load_train_config(recipe="random_leader_segmented", overrides={"num_worlds": 1,
+                                                                          "policy": {"net_arch": [32, 32]}})
+    venv2 = make_training_env(wide)
+    with pytest.raises(ConfigError, match="init_from .*no parameter"):
+        warm_start(build_model(wide, venv2), venv2, shipped)
+    with pytest.raises(ConfigError, match="init_from must be a checkpoint folder"):
+        load_train_config(overrides={"init_from": 3})

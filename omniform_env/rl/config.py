@@ -37,7 +37,7 @@ class ConfigError(ValueError):
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale", "recipe",
+    "residual_scale", "recipe", "init_from",
 }
 _NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
 _EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
@@ -195,6 +195,8 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
         raise ConfigError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
     if "scenario" not in cfg:
         raise ConfigError("the PPO config has no 'scenario' key")
+    if cfg.get("init_from") is not None and (not isinstance(cfg["init_from"], str) or not cfg["init_from"]):
+        raise ConfigError(f"init_from must be a checkpoint folder (a path) or null, got {shown(cfg['init_from'])}")
     if not isinstance(cfg.get("recipe", ""), str):
         raise ConfigError(f"recipe must be the name of a block of configs/ppo.yaml, got {shown(cfg['recipe'])}")
     _integer(cfg, "num_worlds", 1)

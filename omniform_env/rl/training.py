@@ -14,6 +14,7 @@ stable-baselines3 and torch are imported inside the functions (extra ``train``).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -40,6 +41,7 @@ __all__ = [
     "check_train_config",
     "make_training_env",
     "build_model",
+    "warm_start",
     "PeriodicEvaluation",
     "train",
 ]
@@ -85,6 +87,36 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
                    policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
     except AssertionError as exc:  # SB3 checks some values (n_steps * worlds vs batch_size, ...) by assert
         raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
+
+
+def warm_start(model, venv, folder: str | Path) -> None:
+    """Start ``model`` (and ``venv``'s ``VecNormalize`` statistics) from the checkpoint in ``folder`` (``init_from``).
+
+    The checkpoint must have the same observation size and policy architecture
+    (same parameter names and shapes), else :class:`ConfigError` names the first
+    difference. Its observation and return statistics are copied when both runs
+    normalise them, and keep updating in training.
+    """
+    from .checkpoints import load_checkpoint
+
+    path = Path(folder)
+    if not path.is_absolute() and not path.exists():  # a repository path, from any working directory
+        path = PPO_CONFIG.parents[1] / path
+    ck = load_checkpoint(path)
+    if ck.model.observation_space.shape != model.observation_space.shape:
+        raise ConfigError(f"init_from {folder}: trained on observations of shape {ck.model.observation_space.shape}, "
+                          f"this run's are {model.observation_space.shape}")
+    src, dst = ck.model.policy.state_dict(), model.policy.state_dict()
+    for name, tensor in dst.items():
+        if name not in src or src[name].shape != tensor.shape:
+            raise ConfigError(f"init_from {folder}: its policy has no parameter {name} of shape {tuple(tensor.shape)} "
+                              f"(another policy block?)")
+    model.policy.load_state_dict(src)
+    if ck.normalizer is not None and hasattr(venv, "obs_rms"):
+        for attr in ("obs_rms", "ret_rms"):
+            if getattr(venv, "norm_obs" if attr == "obs_rms" else "norm_reward") and \
+                    getattr(ck.normalizer, "norm_obs" if attr == "obs_rms" else "norm_reward"):
+                setattr(venv, attr, copy.deepcopy(getattr(ck.normalizer, attr)))
 
 
 def _score(results: dict) -> dict:
@@ -237,6 +269,8 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
         tb = str(out / "tensorboard")
     venv = make_training_env(cfg)
     model = build_model(cfg, venv, tensorboard_log=tb)
+    if cfg.get("init_from"):
+        warm_start(model, venv, cfg["init_from"])
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
 
     start = time.monotonic()
