@@ -26,89 +26,18 @@ Configured from the ``policy`` block of ``configs/ppo.yaml``::
       features_extractor: deep_sets
       features_extractor_kwargs: {point_net: [32, 32], pooling: [mean, max], ...}
 
-:func:`check_extractor_config` validates that block without torch;
+:func:`~omniform_env.rl.config.check_extractor_config` validates that block without torch;
 :func:`extractor_policy_kwargs` turns it into SB3 ``policy_kwargs``.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
-from ..checks import shown
 from ..env.layouts import HEADER_FIELDS, HEADER_SIZE
 from ..vision.config import SensorConfig, point_size
-from .config import ConfigError
+from .config import DEEP_SETS_DEFAULTS, EXTRACTORS, POOLINGS, ConfigError, check_extractor_config
 
 __all__ = ["EXTRACTORS", "DEEP_SETS_DEFAULTS", "POOLINGS", "check_extractor_config", "extractor_policy_kwargs",
-           "DeepSetsExtractor", "masked_pool"]
-
-EXTRACTORS = ("deep_sets",)
-POOLINGS = ("mean", "max")
-ACTIVATIONS = ("relu", "tanh", "elu")
-
-DEEP_SETS_DEFAULTS: dict[str, Any] = {
-    "point_net": [32],         # widths of the shared per-point MLP
-    "pooling": ["mean", "max"],  # masked pooling over the valid points, concatenated
-    "activation": "relu",
-    "header_context": True,    # the header (desired pixel, last command, ...) is an input of every point's MLP
-    "pixel_scale": 1.0,        # pixels are within the unit circle (image units)
-    "flow_scale": 30.0,        # flows: std ~0.03 image units/s on random_leader, so ~1 after scaling
-    "command_scale": 1.0,      # last command [m/s, rad/s], within the actuator limits 1.5
-}
-# kwargs taken from the scenario's sensor block (the observation's layout), not from the config
-_FROM_SENSOR = ("num_points", "point_size")
-
-
-def _positive_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 and v == v and v != float("inf")
-
-
-def check_extractor_config(policy: dict) -> dict:
-    """Check the extractor keys of a ``policy`` block; returns the resolved kwargs (defaults filled) or {}.
-
-    Raises :class:`~omniform_env.rl.config.ConfigError` naming ``policy.features_extractor`` or
-    ``policy.features_extractor_kwargs.<key>``.
-    """
-    name = policy.get("features_extractor")
-    kwargs = policy.get("features_extractor_kwargs")
-    if name is None:
-        if kwargs:
-            raise ConfigError("policy.features_extractor_kwargs needs policy.features_extractor "
-                                       f"(one of {', '.join(EXTRACTORS)})")
-        return {}
-    if name not in EXTRACTORS:
-        raise ConfigError(f"policy.features_extractor must be one of {', '.join(EXTRACTORS)} or null, "
-                                   f"got {shown(name)}")
-    if kwargs is None:
-        kwargs = {}
-    if not isinstance(kwargs, dict):
-        raise ConfigError(f"policy.features_extractor_kwargs must be a mapping, got {shown(kwargs)}")
-    where = "policy.features_extractor_kwargs"
-    for key in kwargs:
-        if key in _FROM_SENSOR:
-            raise ConfigError(f"{where}.{key} cannot be set: it comes from the scenario's sensor block")
-        if key not in DEEP_SETS_DEFAULTS:
-            raise ConfigError(f"unknown key {where}.{key} (allowed: {', '.join(DEEP_SETS_DEFAULTS)})")
-    out = dict(DEEP_SETS_DEFAULTS, **kwargs)
-    net = out["point_net"]
-    if (not isinstance(net, list) or not net
-            or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in net)):
-        raise ConfigError(f"{where}.point_net must be a non-empty list of positive integers, got {shown(net)}")
-    pool = out["pooling"]
-    if (not isinstance(pool, list) or not pool or any(p not in POOLINGS for p in pool)
-            or len(set(pool)) != len(pool)):
-        raise ConfigError(f"{where}.pooling must be a non-empty list of distinct {' / '.join(POOLINGS)}, "
-                                   f"got {shown(pool)}")
-    if out["activation"] not in ACTIVATIONS:
-        raise ConfigError(f"{where}.activation must be one of {', '.join(ACTIVATIONS)}, "
-                                   f"got {shown(out['activation'])}")
-    if not isinstance(out["header_context"], bool):
-        raise ConfigError(f"{where}.header_context must be true or false, got {shown(out['header_context'])}")
-    for key in ("pixel_scale", "flow_scale", "command_scale"):
-        if not _positive_number(out[key]):
-            raise ConfigError(f"{where}.{key} must be a positive number, got {shown(out[key])}")
-    out["point_net"], out["pooling"] = list(net), list(pool)
-    return out
+           "DeepSetsExtractor", "masked_pool"]  # noqa: F822 (DeepSetsExtractor: module __getattr__)
 
 
 def extractor_policy_kwargs(policy: dict, sensor: SensorConfig, obs_mode: str) -> dict:
