@@ -100,3 +100,16 @@ random_leader_segmented_finetune:   # plain PPO started from the oracle-trained 
   lr_final: 1.0e-5
   ppo: {n_steps: 64, learning_rate: 1.0e-4}
   eval: {freq: 300000}
+random_leader_segmented_residual_lownoise:   # the residual recipe with PPO's exploration noise at the correction's scale
+  scenario: random_leader
+  obs_mode: segmented
+  residual_scale: 0.05
+  policy: {log_std_init: -3.0}   # std 0.05 x 0.05: a correction of ~1e-3 (eq. 13 at half gain) is not buried in noise
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}
+  eval: {freq: 300000}

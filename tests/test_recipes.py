@@ -20,7 +20,7 @@ def test_shipped_recipes_name_their_scenario():
     recipes = train_recipes()
     assert recipes["random_leader"] == "random_leader"
     for name in ("random_leader_segmented", "random_leader_segmented_residual", "random_leader_features",
-                 "random_leader_segmented_finetune"):
+                 "random_leader_segmented_finetune", "random_leader_segmented_residual_lownoise"):
         assert recipes[name] == "random_leader", name
     cfg = load_train_config(recipe="random_leader_segmented_residual")
     assert (cfg["scenario"], cfg["obs_mode"], cfg["residual_scale"], cfg["recipe"]) == \
