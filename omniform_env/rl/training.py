@@ -94,8 +94,9 @@ def warm_start(model, venv, folder: str | Path) -> None:
 
     The checkpoint must have the same observation size and policy architecture
     (same parameter names and shapes), else :class:`ConfigError` names the first
-    difference. Its observation and return statistics are copied when both runs
-    normalise them, and keep updating in training.
+    difference. Its observation statistics are copied when both runs normalise
+    observations (they keep updating in training); the return statistics are not,
+    since they belong to the checkpoint's reward, which the recipe may change.
     """
     from .checkpoints import load_checkpoint
 
@@ -112,11 +113,8 @@ def warm_start(model, venv, folder: str | Path) -> None:
             raise ConfigError(f"init_from {folder}: its policy has no parameter {name} of shape {tuple(tensor.shape)} "
                               f"(another policy block?)")
     model.policy.load_state_dict(src)
-    if ck.normalizer is not None and hasattr(venv, "obs_rms"):
-        for attr in ("obs_rms", "ret_rms"):
-            if getattr(venv, "norm_obs" if attr == "obs_rms" else "norm_reward") and \
-                    getattr(ck.normalizer, "norm_obs" if attr == "obs_rms" else "norm_reward"):
-                setattr(venv, attr, copy.deepcopy(getattr(ck.normalizer, attr)))
+    if ck.normalizer is not None and ck.normalizer.norm_obs and getattr(venv, "norm_obs", False):
+        venv.obs_rms = copy.deepcopy(ck.normalizer.obs_rms)
 
 
 def _score(results: dict) -> dict:
