@@ -2,6 +2,8 @@
 
     python baselines/train_ppo.py --scenario random_leader --out runs/ppo_random_leader \
         --max-minutes 15
+    python baselines/train_ppo.py --recipe random_leader_segmented_residual_lownoise \
+        --out runs/ppo_residual_lownoise_random_leader_segmented    # a named block of configs/ppo.yaml
 
 The same command as ``python -m omniform_env train`` (:mod:`omniform_env.cli.train`,
 whose ``--help`` lists the flags): configs/ppo.yaml plus flags and ``--set`` overrides;
