@@ -104,3 +104,29 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
         warm_start(build_model(wide, venv2), venv2, shipped)
     with pytest.raises(ConfigError, match="init_from must be a checkpoint folder"):
         load_train_config(overrides={"init_from": 3})
+
+
+@pytest.mark.parametrize("name, recipe, mode", [
+    ("ppo_random_leader_segmented", "random_leader_segmented", "segmented"),
+    ("ppo_residual_random_leader_segmented", "random_leader_segmented_residual", "segmented"),
+    ("ppo_residual_lownoise_random_leader_segmented", "random_leader_segmented_residual_lownoise", "segmented"),
+    ("ppo_finetune_random_leader_segmented", "random_leader_segmented_finetune", "segmented"),
+    ("ppo_random_leader_features", "random_leader_features", "features"),
+])
+def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
+    """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""
+    import numpy as np
+
+    from pathlib import Path
+
+    from omniform_env import FormationEnv
+    from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
+
+    folder = Path(__file__).resolve().parents[1] / "baselines" / "pretrained" / name
+    ck = load_checkpoint(folder)
+    saved = {k: v for k, v in ck.config.items() if k != "checkpoint"}
+    assert saved == load_train_config(recipe=recipe)
+    assert ck.model.num_timesteps >= saved["total_timesteps"]  # stopped on its step budget
+    env = FormationEnv("random_leader", obs_mode=mode)
+    actions = checkpoint_policy(ck, env=env).act(env.batch.reset(seed=100)[0])
+    assert actions.shape == (2, 2) and np.isfinite(actions).all()
