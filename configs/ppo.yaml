@@ -46,3 +46,70 @@ random_leader:               # the shipped pretrained policy: 8M follower-steps,
   max_minutes: 15
   lr_final: 1.0e-5
   eval: {freq: 500000}
+
+# --- vision recipes ---
+# Named recipes (`train --recipe NAME`): each block's `scenario:` key is the scenario it trains on.
+# Under sensor noise the image error cannot go below ~2e-3 (README, Vision observations), so the
+# precision bonus exp(-|e| / error_scale) uses 2e-3: at 1e-4 it is ~0 on every step and says nothing.
+random_leader_segmented:     # plain PPO on the perception pipeline's summary observations
+  scenario: random_leader
+  obs_mode: segmented
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64             # the pipeline is cheaper per camera in larger batches
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}         # 64 worlds x 2 followers x 64 steps = 8192 per rollout, as the default
+  eval: {freq: 300000}
+random_leader_segmented_residual:   # the same, residual: eq. (13)'s action + 0.05 x PPO's
+  scenario: random_leader
+  obs_mode: segmented
+  residual_scale: 0.05
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}
+  eval: {freq: 300000}
+random_leader_features:      # PPO on the raw tracked points: a Deep Sets extractor (omniform_env/rl/extractors.py)
+  scenario: random_leader
+  obs_mode: features
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  normalize: {obs: false}    # VecNormalize would shift the valid flag and the zero padding: the extractor scales
+  policy:
+    features_extractor: deep_sets
+    features_extractor_kwargs: {point_net: [32], pooling: [mean, max]}
+  total_timesteps: 500000    # ~1000 follower-steps/s on the idle 2-core machine (the per-point network's updates)
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_epochs: 3}         # the per-point network makes each epoch ~K = 256 times dearer than an MLP's
+  eval: {freq: 125000}
+random_leader_segmented_finetune:   # plain PPO started from the oracle-trained policy, then trained on segmented
+  scenario: random_leader
+  obs_mode: segmented
+  init_from: baselines/pretrained/ppo_random_leader   # same layout (summary) and network: its weights and statistics
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, learning_rate: 1.0e-4}
+  eval: {freq: 300000}
+random_leader_segmented_residual_lownoise:   # the residual recipe with PPO's exploration noise at the correction's scale
+  scenario: random_leader
+  obs_mode: segmented
+  residual_scale: 0.05
+  policy: {log_std_init: -3.0}   # std 0.05 x 0.05: a correction of ~1e-3 (eq. 13 at half gain) is not buried in noise
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000   # ~9 min on the idle 2-core machine
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}
+  eval: {freq: 300000}

@@ -25,7 +25,8 @@ from ..env.batch import TaskSpec
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
 
 __all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
-           "policy_keywords"]
+           "policy_keywords", "train_recipes",
+           "check_extractor_config", "EXTRACTORS", "POOLINGS", "DEEP_SETS_DEFAULTS"]
 
 PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
 
@@ -37,7 +38,7 @@ class ConfigError(ValueError):
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale",
+    "residual_scale", "recipe", "init_from",
 }
 _NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
 _EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
@@ -49,7 +50,7 @@ _PPO_SET_ELSEWHERE = {"policy": "the MlpPolicy, always", "env": "the SB3VecEnv o
                       "_init_setup_model": "stable-baselines3"}
 _POLICY_SET_ELSEWHERE = {"observation_space": "the environment", "action_space": "the environment",
                          "lr_schedule": "ppo.learning_rate and lr_final", "activation_fn": "policy.activation",
-                         "use_sde": "ppo.use_sde"}
+                         "use_sde": "ppo.use_sde", "features_extractor_class": "policy.features_extractor"}
 # value ranges SB3 would otherwise refuse with a bare assert, or not at all
 _RANGES = {"ppo.learning_rate": (0.0, None, True), "ppo.n_steps": (1, None, False),
            "ppo.batch_size": (2, None, False), "ppo.n_epochs": (1, None, False), "ppo.gamma": (0.0, 1.0, False),
@@ -57,6 +58,76 @@ _RANGES = {"ppo.learning_rate": (0.0, None, True), "ppo.n_steps": (1, None, Fals
            "ppo.clip_range_vf": (0.0, None, True), "ppo.ent_coef": (0.0, None, False),
            "ppo.vf_coef": (0.0, None, False), "ppo.max_grad_norm": (0.0, None, True),
            "ppo.target_kl": (0.0, None, True), "ppo.stats_window_size": (1, None, False)}
+
+
+# the permutation-invariant features extractors of omniform_env.rl.extractors (policy.features_extractor)
+EXTRACTORS = ("deep_sets",)
+POOLINGS = ("mean", "max")
+EXTRACTOR_ACTIVATIONS = ("relu", "tanh", "elu")
+
+DEEP_SETS_DEFAULTS: dict[str, Any] = {
+    "point_net": [32],         # widths of the shared per-point MLP
+    "pooling": ["mean", "max"],  # masked pooling over the valid points, concatenated
+    "activation": "relu",
+    "header_context": True,    # the header (desired pixel, last command, ...) is an input of every point's MLP
+    "pixel_scale": 1.0,        # pixels are within the unit circle (image units)
+    "flow_scale": 30.0,        # flows: std ~0.03 image units/s on random_leader, so ~1 after scaling
+    "command_scale": 1.0,      # last command [m/s, rad/s], within the actuator limits 1.5
+}
+# extractor kwargs taken from the scenario's sensor block (the observation's layout), not from the config
+_FROM_SENSOR = ("num_points", "point_size")
+
+
+def _positive_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 and v == v and v != float("inf")
+
+
+def check_extractor_config(policy: dict) -> dict:
+    """Check the extractor keys of a ``policy`` block; returns the resolved kwargs (defaults filled) or {}.
+
+    Raises :class:`~omniform_env.rl.config.ConfigError` naming ``policy.features_extractor`` or
+    ``policy.features_extractor_kwargs.<key>``.
+    """
+    name = policy.get("features_extractor")
+    kwargs = policy.get("features_extractor_kwargs")
+    if name is None:
+        if kwargs:
+            raise ConfigError("policy.features_extractor_kwargs needs policy.features_extractor "
+                                       f"(one of {', '.join(EXTRACTORS)})")
+        return {}
+    if name not in EXTRACTORS:
+        raise ConfigError(f"policy.features_extractor must be one of {', '.join(EXTRACTORS)} or null, "
+                                   f"got {shown(name)}")
+    if kwargs is None:
+        kwargs = {}
+    if not isinstance(kwargs, dict):
+        raise ConfigError(f"policy.features_extractor_kwargs must be a mapping, got {shown(kwargs)}")
+    where = "policy.features_extractor_kwargs"
+    for key in kwargs:
+        if key in _FROM_SENSOR:
+            raise ConfigError(f"{where}.{key} cannot be set: it comes from the scenario's sensor block")
+        if key not in DEEP_SETS_DEFAULTS:
+            raise ConfigError(f"unknown key {where}.{key} (allowed: {', '.join(DEEP_SETS_DEFAULTS)})")
+    out = dict(DEEP_SETS_DEFAULTS, **kwargs)
+    net = out["point_net"]
+    if (not isinstance(net, list) or not net
+            or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in net)):
+        raise ConfigError(f"{where}.point_net must be a non-empty list of positive integers, got {shown(net)}")
+    pool = out["pooling"]
+    if (not isinstance(pool, list) or not pool or any(p not in POOLINGS for p in pool)
+            or len(set(pool)) != len(pool)):
+        raise ConfigError(f"{where}.pooling must be a non-empty list of distinct {' / '.join(POOLINGS)}, "
+                                   f"got {shown(pool)}")
+    if out["activation"] not in EXTRACTOR_ACTIVATIONS:
+        raise ConfigError(f"{where}.activation must be one of {', '.join(EXTRACTOR_ACTIVATIONS)}, "
+                                   f"got {shown(out['activation'])}")
+    if not isinstance(out["header_context"], bool):
+        raise ConfigError(f"{where}.header_context must be true or false, got {shown(out['header_context'])}")
+    for key in ("pixel_scale", "flow_scale", "command_scale"):
+        if not _positive_number(out[key]):
+            raise ConfigError(f"{where}.{key} must be a positive number, got {shown(out[key])}")
+    out["point_net"], out["pooling"] = list(net), list(pool)
+    return out
 
 
 def ppo_keywords() -> dict[str, inspect.Parameter]:
@@ -195,6 +266,10 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
         raise ConfigError(f"unknown key {unknown[0]} in the PPO config (allowed: {', '.join(sorted(allowed))})")
     if "scenario" not in cfg:
         raise ConfigError("the PPO config has no 'scenario' key")
+    if cfg.get("init_from") is not None and (not isinstance(cfg["init_from"], str) or not cfg["init_from"]):
+        raise ConfigError(f"init_from must be a checkpoint folder (a path) or null, got {shown(cfg['init_from'])}")
+    if not isinstance(cfg.get("recipe", ""), str):
+        raise ConfigError(f"recipe must be the name of a block of configs/ppo.yaml, got {shown(cfg['recipe'])}")
     _integer(cfg, "num_worlds", 1)
     _integer(cfg, "total_timesteps", 1)
     _integer(cfg, "seed", 0)
@@ -228,33 +303,93 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if policy.get("activation", "tanh") not in ACTIVATIONS:
         raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, got {shown(policy['activation'])}")
     _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(), _PPO_SET_ELSEWHERE)
-    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE, ours={"activation"})
+    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE,
+                 ours={"activation", "features_extractor", "features_extractor_kwargs"})
+    extractor = check_extractor_config(policy)
 
     # the scenario with its overrides and the observation mode must load (bad scenario keys are named there)
     try:
         TaskSpec.from_config(cfg)
     except ValueError as exc:
         raise ConfigError(f"scenario {cfg['scenario']!r} with scenario_overrides / obs_mode: {exc}") from None
+    mode = TaskSpec.from_config(cfg).obs_mode
+    if extractor and mode != "features":
+        raise ConfigError(f"policy.features_extractor {policy['features_extractor']!r} reads features observations, "
+                          f"but obs_mode is {mode!r} (set obs_mode: features)")
     return cfg
 
 
-def load_train_config(scenario: str = "random_leader", path: str | Path | None = None,
-                      overrides: dict | None = None) -> dict:
-    """Resolved PPO config: ``default`` block, then the ``scenario`` block, then ``overrides``.
-
-    ``overrides`` use the config's own keys (``{"ppo": {"learning_rate": 1e-4}}``);
-    unknown keys and bad values raise :class:`ConfigError` naming them.
-    """
+def train_recipes(path: str | Path | None = None) -> dict[str, str]:
+    """The recipes of a PPO config file: block name -> the scenario it trains on (``default`` excluded)."""
     path = Path(path) if path is not None else PPO_CONFIG
+    data = _read_config(path)
+    return {name: _block_scenario(path, name, block) for name, block in data.items() if name != "default"}
+
+
+def _read_config(path: Path) -> dict:
     data = read_yaml(path, ConfigError)
     if not isinstance(data, dict) or not isinstance(data.get("default"), dict):
         raise ConfigError(f"{path}: needs a 'default' block (a mapping of config keys)")
-    block = data.get(scenario) or {}
+    return data
+
+
+def _block_scenario(path: Path, name: str, block) -> str:
+    """The scenario a block trains on: its ``scenario`` key, else the block's name."""
+    if block is None:
+        return name
     if not isinstance(block, dict):
-        raise ConfigError(f"{path}: the {scenario!r} block must be a mapping, got {shown(block)}")
+        raise ConfigError(f"{path}: the {name!r} block must be a mapping, got {shown(block)}")
+    scenario = block.get("scenario", name)
+    if not isinstance(scenario, str) or not scenario:
+        raise ConfigError(f"{path}: {name}.scenario must be a scenario name, got {shown(scenario)}")
+    return scenario
+
+
+def load_train_config(scenario: str | None = None, path: str | Path | None = None,
+                      overrides: dict | None = None, recipe: str | None = None) -> dict:
+    """Resolved PPO config: ``default`` block, then the recipe's (or scenario's) block, then ``overrides``.
+
+    A block of ``configs/ppo.yaml`` is a named training *recipe*; its ``scenario`` key
+    names the scenario it trains on (default: the block's name), so one scenario can
+    have several recipes (``random_leader_segmented: {scenario: random_leader,
+    obs_mode: segmented}``).
+
+    * ``recipe`` given: that block (an unknown recipe is a :class:`ConfigError`
+      naming it and the recipes there are); ``scenario``, if also given and not
+      None, replaces the recipe's scenario.
+    * ``recipe`` None: the block named ``scenario`` (default ``random_leader``) if there is one (``{}`` if not),
+      as before recipes existed; a block of that name that trains another scenario
+      is refused (select it with ``recipe``).
+
+    The resolved config records the block as ``recipe``. ``overrides`` use the
+    config's own keys (``{"ppo": {"learning_rate": 1e-4}}``); unknown keys and bad
+    values raise :class:`ConfigError` naming them.
+    """
+    path = Path(path) if path is not None else PPO_CONFIG
+    data = _read_config(path)
     if overrides is not None and not isinstance(overrides, collections.abc.Mapping):
         raise ConfigError(f"overrides must be a mapping of config keys, got {shown(overrides)}")
+    if recipe is not None:
+        if not isinstance(recipe, str) or recipe not in data:
+            names = ", ".join(sorted(n for n in data if n != "default")) or "none"
+            raise ConfigError(f"unknown recipe {recipe!r} in {path} (recipes: {names})")
+        name = recipe
+        block_scenario = _block_scenario(path, name, data[name])
+        scenario = block_scenario if scenario is None else scenario
+    else:
+        scenario = "random_leader" if scenario is None else scenario
+        if not isinstance(scenario, str) or not scenario:
+            raise ConfigError(f"scenario must be a scenario name, got {shown(scenario)}")
+        name = scenario
+        block_scenario = _block_scenario(path, name, data.get(name))
+        if block_scenario != scenario:
+            raise ConfigError(f"{path}: the {name!r} block is a recipe for scenario {block_scenario!r}, "
+                              f"not {scenario!r}: select it with --recipe {name}")
+    block = dict(data.get(name) or {})
+    block.pop("scenario", None)
     cfg = merge_overrides(data["default"], block)
     cfg = merge_overrides(cfg, dict(overrides or {}))
     cfg["scenario"] = scenario
+    if name in data and name != "default":
+        cfg["recipe"] = name
     return check_train_config(cfg)

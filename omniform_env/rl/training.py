@@ -14,6 +14,7 @@ stable-baselines3 and torch are imported inside the functions (extra ``train``).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -27,8 +28,10 @@ from ..evaluation.harness import EvalSettings, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
+from ..vision.config import SensorConfig
 from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, save_checkpoint
 from .config import PPO_CONFIG, ConfigError, check_train_config, load_train_config
+from .extractors import extractor_policy_kwargs
 from .vec_env import make_sb3_vec_env
 
 __all__ = [
@@ -38,6 +41,7 @@ __all__ = [
     "check_train_config",
     "make_training_env",
     "build_model",
+    "warm_start",
     "PeriodicEvaluation",
     "train",
 ]
@@ -67,6 +71,12 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     policy_kwargs = dict(pol, activation_fn=act)
     if "net_arch" in policy_kwargs:
         policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
+    # a permutation-invariant extractor for features observations (its layout from the sensor block)
+    spec = TaskSpec.from_config(cfg)
+    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode)
+    policy_kwargs.pop("features_extractor", None)
+    policy_kwargs.pop("features_extractor_kwargs", None)
+    policy_kwargs.update(extractor)
     ppo = dict(cfg.get("ppo", {}))
     if cfg.get("lr_final") is not None:  # linear decay over total_timesteps, for a precise final policy
         lr0, lr1 = float(ppo.get("learning_rate", 3e-4)), float(cfg["lr_final"])
@@ -77,6 +87,34 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
                    policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
     except AssertionError as exc:  # SB3 checks some values (n_steps * worlds vs batch_size, ...) by assert
         raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
+
+
+def warm_start(model, venv, folder: str | Path) -> None:
+    """Start ``model`` (and ``venv``'s ``VecNormalize`` statistics) from the checkpoint in ``folder`` (``init_from``).
+
+    The checkpoint must have the same observation size and policy architecture
+    (same parameter names and shapes), else :class:`ConfigError` names the first
+    difference. Its observation statistics are copied when both runs normalise
+    observations (they keep updating in training); the return statistics are not,
+    since they belong to the checkpoint's reward, which the recipe may change.
+    """
+    from .checkpoints import load_checkpoint
+
+    path = Path(folder)
+    if not path.is_absolute() and not path.exists():  # a repository path, from any working directory
+        path = PPO_CONFIG.parents[1] / path
+    ck = load_checkpoint(path)
+    if ck.model.observation_space.shape != model.observation_space.shape:
+        raise ConfigError(f"init_from {folder}: trained on observations of shape {ck.model.observation_space.shape}, "
+                          f"this run's are {model.observation_space.shape}")
+    src, dst = ck.model.policy.state_dict(), model.policy.state_dict()
+    for name, tensor in dst.items():
+        if name not in src or src[name].shape != tensor.shape:
+            raise ConfigError(f"init_from {folder}: its policy has no parameter {name} of shape {tuple(tensor.shape)} "
+                              f"(another policy block?)")
+    model.policy.load_state_dict(src)
+    if ck.normalizer is not None and ck.normalizer.norm_obs and getattr(venv, "norm_obs", False):
+        venv.obs_rms = copy.deepcopy(ck.normalizer.obs_rms)
 
 
 def _score(results: dict) -> dict:
@@ -229,6 +267,8 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
         tb = str(out / "tensorboard")
     venv = make_training_env(cfg)
     model = build_model(cfg, venv, tensorboard_log=tb)
+    if cfg.get("init_from"):
+        warm_start(model, venv, cfg["init_from"])
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
 
     start = time.monotonic()
