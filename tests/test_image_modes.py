@@ -132,3 +132,35 @@ def test_images_doc_cites_tests_and_results_that_exist():
         assert f"def {name}(" in (root / "tests" / file).read_text(), f"docs/images.md cites missing {file}::{name}"
     for path in re.findall(r"`((?:docs|omniform_env|configs|tests|baselines)/[\w/.]+)`", text):
         assert (root / path).exists(), f"docs/images.md cites missing {path}"
+
+
+@pytest.mark.parametrize("header, policy", [(1, "MultiInputPolicy"), (0, "CnnPolicy")])
+def test_parameter_sharing_ppo_on_images_through_sb3vecenv(tmp_path, header, policy):
+    # the project's own VecEnv (W worlds x F followers) carries uint8 images and the Dict with its header
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from omniform_env.rl import SB3VecEnv
+    from omniform_env.rl.checkpoints import check_observation_size
+
+    venv = SB3VecEnv("random_leader", 2, obs_mode="image", sensor={"image_size": 36, "image_header": header},
+                     duration=1.0)
+    obs = venv.reset(seed=0)
+    image = obs["image"] if header else obs
+    assert image.dtype == np.uint8 and image.shape == (4, 2, 36, 36) and image.max() > 0
+    ended = []
+    for _ in range(12):                                             # past the 10-step episode: terminal obs
+        obs, _, done, infos = venv.step(np.zeros((4, 2), np.float32))
+        ended += [i for i in infos if "terminal_observation" in i]
+    assert len(ended) == 4
+    assert venv.observation_space.contains(ended[0]["terminal_observation"])
+    model = PPO(policy, venv, n_steps=8, batch_size=16, n_epochs=1, seed=0,
+                policy_kwargs={"net_arch": [16], "normalize_images": True})
+    model.learn(32)
+    assert model.num_timesteps >= 32
+    ck = type("Ck", (), {"model": model, "config": {"obs_mode": "image"}, "kind": "ppo", "folder": tmp_path,
+                         "normalizer": None})()
+    check_observation_size(ck, venv.observation_space, "the same env")          # the trained layout passes
+    other = SB3VecEnv("random_leader", 1, obs_mode="image", sensor={"image_size": 40, "image_header": header})
+    with pytest.raises(ValueError, match=r"trained on obs_mode 'image' observations of .*36, 36\) uint8.*40, 40"):
+        check_observation_size(ck, other.observation_space, "another env")

@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 import numpy as np
 import yaml
+from gymnasium import spaces
 
 from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
@@ -255,23 +256,45 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
         normalizer.training = False
         normalizer.norm_reward = False
     ck = Checkpoint(model, normalizer, cfg, folder)
-    check_observation_size(ck, TaskSpec.from_config(cfg).batch(1).obs_model.space().shape[0], "its own config")
+    check_observation_size(ck, TaskSpec.from_config(cfg).batch(1).obs_model.space(), "its own config")
     return ck
 
 
-def check_observation_size(ck: Checkpoint, size: int, where: str) -> None:
-    """Refuse to run checkpoint ``ck`` on observations of ``size`` entries if it was trained on another size."""
-    trained = ck.model.observation_space.shape
+def check_observation_size(ck: Checkpoint, space, where: str) -> None:
+    """Refuse to run checkpoint ``ck`` on observations of ``space`` if it was trained on other ones.
+
+    ``space``: the environment's observation space (or, for vector observations, its size):
+    vectors must have the trained size, images and dicts the trained shape, dtype and keys.
+    """
+    trained = ck.model.observation_space
     mode = ck.config.get("obs_mode") or TaskSpec.from_config(ck.config).obs_mode
     where_cfg = "" if ck.kind == "ppo" else " (RLlib)"
-    if trained != (size,):
-        raise ConfigError(f"checkpoint {ck.folder}{where_cfg} was trained on obs_mode {mode!r} observations of shape {trained}, "
-                          f"but {where} gives shape ({size},): evaluate it with --obs-mode {mode} "
-                          f"(or the same sensor settings)")
+    if isinstance(space, int):
+        space = spaces.Box(-np.inf, np.inf, (space,), np.float32)
+    if _layout(trained) != _layout(space):
+        raise ConfigError(f"checkpoint {ck.folder}{where_cfg} was trained on obs_mode {mode!r} observations of "
+                          f"{_shown_layout(trained)}, but {where} gives {_shown_layout(space)}: evaluate it with "
+                          f"--obs-mode {mode} (or the same sensor settings)")
     norm = ck.normalizer
-    if norm is not None and getattr(norm, "obs_rms", None) is not None and norm.obs_rms.mean.shape != (size,):
+    rms = getattr(norm, "obs_rms", None) if norm is not None else None
+    if isinstance(rms, dict) or rms is None or not isinstance(space, spaces.Box):
+        return
+    if rms.mean.shape != space.shape:
         raise ConfigError(f"{ck.folder / 'vecnormalize.pkl'} normalises observations of shape "
-                          f"{norm.obs_rms.mean.shape}, but {where} gives shape ({size},)")
+                          f"{rms.mean.shape}, but {where} gives shape {space.shape}")
+
+
+def _layout(space):
+    """What must match between a checkpoint's observation space and an environment's: shapes, and dtypes of images."""
+    if isinstance(space, spaces.Dict):
+        return tuple((k, _layout(v)) for k, v in space.spaces.items())
+    return (tuple(space.shape), "uint8") if space.dtype == np.uint8 else (tuple(space.shape),)
+
+
+def _shown_layout(space) -> str:
+    if isinstance(space, spaces.Dict):
+        return "{" + ", ".join(f"{k}: {_shown_layout(v)}" for k, v in space.spaces.items()) + "}"
+    return f"shape {tuple(space.shape)}" + (" uint8" if space.dtype == np.uint8 else "")
 
 
 def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = True, env=None):
@@ -285,7 +308,7 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
     ck = folder if isinstance(folder, Checkpoint) else load_any_checkpoint(folder)
     if env is not None:  # a FormationEnv, or a FormationBatch
         space = env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
-        check_observation_size(ck, space.shape[0], f"the environment ({env.scenario.name}, obs_mode {env.obs_mode!r})")
+        check_observation_size(ck, space, f"the environment ({env.scenario.name}, obs_mode {env.obs_mode!r})")
     if ck.kind == "rllib":
         return RLlibPolicy(ck.model, deterministic=deterministic)
     reference = None

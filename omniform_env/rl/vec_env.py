@@ -102,7 +102,7 @@ class _SB3VecEnvBody:
         # residual learning: the applied action is eq. (13)'s plus residual_scale * the agent's
         self.residual_scale = None if residual_scale is None else float(residual_scale)
         self.reference = FeedbackLinearizationPolicy(batch) if residual_scale is not None else None
-        self._obs = np.zeros((W, F, self.observation_space.shape[0]))
+        self._obs = None                                              # the batch's last observations
 
     # ------------------------------------------------------------------ VecEnv API
 
@@ -139,7 +139,7 @@ class _SB3VecEnvBody:
         infos = b.infos(("image_error", "termination_reason"))  # slot k is record k
         ended_flat, returns = ended.reshape(-1), self._ep_return.reshape(-1)
         for k in np.flatnonzero(done):
-            infos[k]["terminal_observation"] = flat_obs[k].copy()
+            infos[k]["terminal_observation"] = _slot(flat_obs, k)
             infos[k]["TimeLimit.truncated"] = not bool(ended_flat[k])
             infos[k]["episode"] = {"r": float(returns[k]), "l": int(self._ep_length[k // self.num_followers]),
                                    "t": 0.0}
@@ -176,5 +176,18 @@ class _SB3VecEnvBody:
             return list(range(self.num_envs))
         return [indices] if isinstance(indices, int) else list(indices)
 
-    def _flat(self, obs: np.ndarray) -> np.ndarray:
+    def _flat(self, obs):
+        """``(W, F, ...)`` observations as SB3's ``(W F, ...)``: float32 vectors; images keep their uint8 and shape.
+
+        Dict observations (``obs_mode="image"`` with its header) become a dict of such arrays.
+        """
+        if isinstance(obs, dict):
+            return {key: self._flat(value) for key, value in obs.items()}
+        if obs.dtype == np.uint8:
+            return np.ascontiguousarray(obs.reshape((self.num_envs,) + obs.shape[2:]))
         return np.ascontiguousarray(obs.reshape(self.num_envs, -1), dtype=np.float32)
+
+
+def _slot(obs, k: int):
+    """Slot ``k``'s own copy of SB3-layout observations (an array or a dict of arrays)."""
+    return {key: value[k].copy() for key, value in obs.items()} if isinstance(obs, dict) else obs[k].copy()
