@@ -46,3 +46,20 @@ random_leader:               # the shipped pretrained policy: 8M follower-steps,
   max_minutes: 15
   lr_final: 1.0e-5
   eval: {freq: 500000}
+
+v_formation:                 # plain PPO for the paper's V-formation (dt 0.05, actuator limits 1.5)
+  scenario_overrides:        # the leader's schedule is drawn at random (random_leader's ranges) so the worlds
+    leaders:                 # of a rollout are not all in the same phase of the paper's one schedule
+      - {pose: [0.0, 0.0, 0.0], schedule: random}
+    random_schedule: {segment_duration: [5.0, 30.0], v: [0.4, 0.6], omega: [-0.03, 0.13]}
+    duration: 40.0
+    followers:               # each starts near its own slot (the evaluation's swapped start is a 0.65 error)
+      - {follows: leader_0, r_d: 0.7071067811865476, alpha_d_deg: 30.0}
+      - {follows: leader_0, r_d: 0.7071067811865476, alpha_d_deg: -30.0}
+    init_noise: {xy: 0.4, theta: 0.3}
+    actuators: {limits: true, v_max: 1.5, omega_max: 1.5}
+    reward: {precision_bonus: 1.0, error_scale: 3.0e-5}   # precision rewarded at the target's scale
+  total_timesteps: 8000000
+  max_minutes: 30            # a safety cap only: the run stops on its step budget
+  lr_final: 1.0e-6
+  eval: {freq: 1000000}
