@@ -47,9 +47,10 @@ random_leader:               # the shipped pretrained policy: 8M follower-steps,
   lr_final: 1.0e-5
   eval: {freq: 500000}
 
-v_formation:                 # plain PPO for the paper's V-formation (dt 0.05, actuator limits 1.5)
-  scenario_overrides:        # the leader's schedule is drawn at random (random_leader's ranges) so the worlds
-    leaders:                 # of a rollout are not all in the same phase of the paper's one schedule
+v_formation:                 # plain PPO for the paper's V-formation at dt 0.05, limits 1.5 (task-specific: at
+                             # random_leader's dt 0.1 its gain is unstable); baselines/pretrained/ppo_v_formation
+  scenario_overrides:        # the leader's schedule is drawn around the paper's (v 0.5, omega 0 / 0.1), so the
+    leaders:                 # worlds of a rollout are not all in the same phase of the paper's one schedule
       - {pose: [0.0, 0.0, 0.0], schedule: random}
     random_schedule: {segment_duration: [5.0, 30.0], v: [0.4, 0.6], omega: [-0.03, 0.13]}
     duration: 40.0
@@ -59,7 +60,7 @@ v_formation:                 # plain PPO for the paper's V-formation (dt 0.05, a
     init_noise: {xy: 0.4, theta: 0.3}
     actuators: {limits: true, v_max: 1.5, omega_max: 1.5}
     reward: {precision_bonus: 1.0, error_scale: 3.0e-5}   # precision rewarded at the target's scale
-  total_timesteps: 8000000
+  total_timesteps: 8000000   # 830 s on the shared 2-core machine (load 5-9)
   max_minutes: 30            # a safety cap only: the run stops on its step budget
   lr_final: 1.0e-6
   eval: {freq: 1000000}
