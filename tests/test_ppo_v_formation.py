@@ -28,7 +28,7 @@ def test_v_formation_block_trains_around_the_paper_schedule_with_limits():
     assert rs["v"][0] < 0.5 < rs["v"][1] and rs["omega"][0] < 0.0 and rs["omega"][1] > 0.1
     # the followers start near their own slots (not swapped, as in the evaluation)
     assert all("init" not in f for f in sc["followers"])
-    assert cfg["total_timesteps"] == 8_000_000 and cfg["lr_final"] == 1e-6
+    assert cfg["total_timesteps"] == 12_000_000 and cfg["lr_final"] == 1e-6
     # the other blocks are untouched by this one
     assert load_train_config("random_leader")["scenario_overrides"] == {
         "reward": {"precision_bonus": 1.0, "error_scale": 1e-4}}
@@ -45,12 +45,12 @@ def _steady_error(folder: Path, t_end: float = 40.0) -> np.ndarray:
 
 
 def test_shipped_v_formation_policy_lowers_the_bias_floor():
-    """On the constant circle (t = 40 s) the random_leader policy sits at 4.7-5.2e-5, the v_formation one at 3.1-3.7e-5.
+    """On the constant circle (t = 40 s) the random_leader policy sits at 4.7-5.2e-5, the v_formation one at 5-9e-6.
 
-    Both are deterministic runs of a noiseless scenario; the floor is the policy's feed-forward bias
-    divided by its gain (docs/learned_v_formation.md), which the new recipe lowers by about 30 %.
+    Both are deterministic runs of a noiseless scenario; the floor is the policy's feed-forward offset
+    divided by its loop gain (docs/learned_v_formation.md), which the new recipe lowers about 7-fold.
     """
     old = _steady_error(PRETRAINED / "ppo_random_leader")
     new = _steady_error(PRETRAINED / "ppo_v_formation")
     assert old.min() > 4e-5
-    assert new.max() < 4e-5 and new.mean() < 0.8 * old.mean()
+    assert new.max() < 1.2e-5 and new.mean() < 0.25 * old.mean()

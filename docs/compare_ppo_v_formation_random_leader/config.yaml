@@ -95,8 +95,8 @@ checkpoint_config:
       error_scale: 3.0e-05
   obs_mode: null
   num_worlds: 32
-  total_timesteps: 8000000
-  max_minutes: 30
+  total_timesteps: 12000000
+  max_minutes: 45
   seed: 0
   device: cpu
   torch_threads: 1
@@ -133,14 +133,14 @@ checkpoint_config:
   scenario: v_formation
   checkpoint:
     evaluation:
-      image_error_after_transient: 3.278400278474796e-05
-      world_error_after_transient: 0.3386443948652319
+      image_error_after_transient: 1.622469955570207e-05
+      world_error_after_transient: 0.3386425169440723
       success_rate: 1.0
       terminations: 0
-      timesteps: 8003584
-      ratio_to_reference: 0.9296204918767728
-    wall_seconds: 830.2913908659993
-    timesteps: 8003584
+      timesteps: 12001280
+      ratio_to_reference: 0.4600662487907536
+    wall_seconds: 591.467921726
+    timesteps: 12001280
 seeds:
 - 0
 - 1
