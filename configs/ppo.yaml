@@ -60,7 +60,7 @@ v_formation:                 # plain PPO for the paper's V-formation at dt 0.05,
     init_noise: {xy: 0.4, theta: 0.3}
     actuators: {limits: true, v_max: 1.5, omega_max: 1.5}
     reward: {precision_bonus: 1.0, error_scale: 3.0e-5}   # precision rewarded at the target's scale
-  total_timesteps: 12000000  # 591 s on the shared 2-core machine (load 3-6); 8M steps gave 2.13x, 12M 0.67x
+  total_timesteps: 12000000  # 435-591 s on the shared 2-core machine; 8M steps gave 2.13x, 12M 0.67x
   max_minutes: 45            # a safety cap only: the run stops on its step budget
   lr_final: 1.0e-6
   eval: {freq: 1000000}
