@@ -55,7 +55,7 @@ scenario:
   termination:
     lost: true
     collision: true
-scenario_source: /work/wt_ppo_vision/configs/scenarios/random_leader.yaml
+scenario_source: configs/scenarios/random_leader.yaml
 obs_mode: segmented
 checkpoint: baselines/pretrained/ppo_random_leader_segmented
 checkpoint_kind: ppo

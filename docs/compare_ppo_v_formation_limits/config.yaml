@@ -54,7 +54,7 @@ scenario:
   termination:
     lost: true
     collision: false
-scenario_source: /work/wt_ppo_vform/configs/scenarios/v_formation.yaml
+scenario_source: configs/scenarios/v_formation.yaml
 obs_mode: oracle
 checkpoint: baselines/pretrained/ppo_v_formation
 checkpoint_kind: ppo

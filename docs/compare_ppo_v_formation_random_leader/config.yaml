@@ -53,7 +53,7 @@ scenario:
   termination:
     lost: true
     collision: true
-scenario_source: /work/wt_ppo_vform/configs/scenarios/random_leader.yaml
+scenario_source: configs/scenarios/random_leader.yaml
 obs_mode: oracle
 checkpoint: baselines/pretrained/ppo_v_formation
 checkpoint_kind: ppo

@@ -56,7 +56,7 @@ scenario:
   init_noise:
     xy: 0.4
     theta: 0.3
-scenario_source: /work/wt_ppo_vform/configs/scenarios/v_formation.yaml
+scenario_source: configs/scenarios/v_formation.yaml
 obs_mode: oracle
 checkpoint: baselines/pretrained/ppo_v_formation
 checkpoint_kind: ppo

@@ -54,7 +54,7 @@ scenario:
   termination:
     lost: true
     collision: false
-scenario_source: /tmp/snap/configs/scenarios/v_formation.yaml
+scenario_source: configs/scenarios/v_formation.yaml
 obs_mode: image_segmented
 policy: reference
 seeds:
