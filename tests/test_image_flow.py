@@ -1,5 +1,6 @@
 """Optical flow from the rendered images (omniform_env/perception/flow.py) against eq. (2)."""
 
+import importlib.util
 import sys
 
 import numpy as np
@@ -11,6 +12,9 @@ from omniform_env.perception.flow import ImageFlowTracker
 from omniform_env.sim.scenario import load_scenario
 from omniform_env.vision.config import SensorConfig
 from omniform_env.vision.render import ImageRenderer
+
+needs_cv2 = pytest.mark.skipif(importlib.util.find_spec("cv2") is None,
+                               reason="needs OpenCV (the vision extra)")
 
 SC = load_scenario("v_formation")
 DT = 0.05
@@ -56,6 +60,7 @@ def analytic_error(pts, v, omega):
     return np.linalg.norm(fl[:, -1] - true, axis=-1), np.median(np.linalg.norm(true, axis=-1))
 
 
+@needs_cv2
 @pytest.mark.parametrize("v, omega", [(0.5, 0.0), (0.0, 0.3), (1.0, 0.5)])
 def test_image_flow_matches_eq2_for_ego_motion(v, omega):
     pts, frames = tracked_flows(512, "bilinear", v, omega)
@@ -68,6 +73,7 @@ def test_image_flow_matches_eq2_for_ego_motion(v, omega):
     assert np.percentile(err, 90) < 0.02
 
 
+@needs_cv2
 def test_image_flow_at_128_pixels_numpy_floor():
     pts, _ = tracked_flows(128, "nearest", 0.5, 0.0)
     err, typical = analytic_error(pts, 0.5, 0.0)
@@ -75,6 +81,7 @@ def test_image_flow_at_128_pixels_numpy_floor():
     assert np.median(err) < 0.035 and np.median(err) < 0.25 * typical
 
 
+@needs_cv2
 def test_tracker_layout_rows_and_errors():
     rend = ImageRenderer(SC, [1, 2], 64)
     poses = np.array([[[FAR, FAR, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 0.0]]] * 2)

@@ -1,5 +1,6 @@
 """The image observation modes: ``image`` (pixels + header) and ``image_segmented`` (the pipeline on image flow)."""
 
+import importlib.util
 import sys
 
 import gymnasium
@@ -11,6 +12,9 @@ from omniform_env import FeedbackLinearizationPolicy, FormationBatch, make
 from omniform_env.env.layouts import HEADER_FIELDS, SUMMARY_FIELDS
 from omniform_env.extras import MissingExtra
 
+needs_cv2 = pytest.mark.skipif(importlib.util.find_spec("cv2") is None,
+                               reason="needs OpenCV (the vision extra)")
+
 SMALL = {"image_size": 32}
 LIMITS = {"actuators": {"limits": True, "v_max": 1.5, "omega_max": 1.5}}
 
@@ -20,6 +24,7 @@ def test_image_mode_passes_the_parallel_api_test(sensor):
     parallel_api_test(make("v_formation", obs_mode="image", sensor=sensor), num_cycles=40)
 
 
+@needs_cv2
 def test_image_segmented_passes_the_parallel_api_test():
     parallel_api_test(make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 128}, **LIMITS),
                       num_cycles=12)
@@ -57,6 +62,7 @@ def test_image_mode_masked_reset_keeps_the_other_worlds_previous_frame():
     np.testing.assert_array_equal(o3["image"][1, :, 1], o1["image"][1, :, 0])
 
 
+@needs_cv2
 def test_image_modes_in_the_gymnasium_views():
     from gymnasium.utils.env_checker import check_env as gym_check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -89,6 +95,7 @@ def test_views_record_video(tmp_path):
     assert list(tmp_path.glob("*.mp4"))
 
 
+@needs_cv2
 def test_image_segmented_estimates_follow_the_truth():
     env = make("v_formation", obs_mode="image_segmented", **LIMITS)
     obs, _ = env.reset(seed=0)
