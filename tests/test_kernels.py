@@ -4,6 +4,7 @@ import sys
 
 import numpy as np
 import pytest
+from vision_fixtures import drive_sensors
 
 from omniform_env.extras import MissingExtra
 from omniform_env.sim.scenario import load_scenario
@@ -52,26 +53,14 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
         events["partial"] += int(np.sum((fa > 0) & (fa < ref.m)))
         events["full"] += int(np.sum(fa == ref.m))
 
-    world.reset(rng_world)
-    ref.reset(rng_ref)
-    fast.reset(rng_fast)
-    scale = np.array([world.scenario.v_max, world.scenario.omega_max])
-    for t in range(steps):
-        check()
-        base = ref._base.copy()
-        u = rng_world.uniform(-1.0, 1.0, (num_worlds, world.num_followers, 2)) * scale
-        if t % 7 == 3:
-            u[0] *= 10.0                                 # a jump of several floor cells in one step
-        world.step(u)
-        if t % 9 == 4:
-            mask = rng_world.random(num_worlds) < 0.4
-            mask[t % num_worlds] = True
-            world.reset(rng_world, mask)
-            ref.reset(rng_ref, mask)
-            fast.reset(rng_fast, mask)
-            events["resets"] += int(mask.sum())
-        check()
-        events["cell_changes"] += int(np.any(ref._base != base, -1).sum())
+    base = [ref._base.copy()]
+
+    def after_step(t):
+        check()                                          # after every step, not only after resets
+        events["cell_changes"] += int(np.any(ref._base != base[0], -1).sum())
+        base[0] = ref._base.copy()
+
+    drive_sensors(world, (ref, fast), (rng_ref, rng_fast), rng_world, steps, check, events, after_step)
     return events
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from vision_fixtures import EXACT, features_layout, vision_batch
+from vision_fixtures import EXACT, drive_sensors, features_layout, vision_batch
 
 from omniform_env import make
 from omniform_env.env import FormationBatch
@@ -142,24 +142,7 @@ def _drive_pair(scenario, num_worlds=4, steps=30, seed=0, compare=None, **sensor
         np.testing.assert_array_equal(new.last_tracked, ref.last_tracked)
         events["tracked"] += int(new.last_tracked.sum())
 
-    world.reset(rng_world)
-    new.reset(rng_new)
-    ref.reset(rng_ref)
-    scale = np.array([world.scenario.v_max, world.scenario.omega_max])
-    for t in range(steps):
-        check()
-        u = rng_world.uniform(-1.0, 1.0, (num_worlds, world.num_followers, 2)) * scale
-        if t % 7 == 3:
-            u[0] *= 10.0                             # a jump of several floor cells in one step
-        world.step(u)
-        if t % 9 == 4:
-            mask = rng_world.random(num_worlds) < 0.4
-            mask[t % num_worlds] = True
-            world.reset(rng_world, mask)
-            new.reset(rng_new, mask)
-            ref.reset(rng_ref, mask)
-            events["resets"] += int(mask.sum())
-            check()
+    drive_sensors(world, (new, ref), (rng_new, rng_ref), rng_world, steps, check, events)
     return events
 
 

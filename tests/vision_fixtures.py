@@ -17,3 +17,36 @@ def vision_batch(mode="features", num_worlds=1, **sensor):
     b = FormationBatch("v_formation", num_worlds, mode, sensor=sensor)
     b.reset(seed=0)
     return b
+
+
+def drive_sensors(world, sensors, rngs, rng_world, steps, check, events, after_step=None):
+    """Reset ``world`` and ``sensors`` (each with its generator in ``rngs``) and step them ``steps`` times.
+
+    Random commands, every seventh step a jump of several floor cells in world 0, and
+    every ninth step a partial reset (``events["resets"]`` counts the reset worlds).
+    ``check()`` runs before every step and after every reset; ``after_step(t)``, when
+    given, after every step.
+    """
+    import numpy as np
+
+    world.reset(rng_world)
+    for sensor, rng in zip(sensors, rngs):
+        sensor.reset(rng)
+    scale = np.array([world.scenario.v_max, world.scenario.omega_max])
+    W = world.num_worlds
+    for t in range(steps):
+        check()
+        u = rng_world.uniform(-1.0, 1.0, (W, world.num_followers, 2)) * scale
+        if t % 7 == 3:
+            u[0] *= 10.0                             # a jump of several floor cells in one step
+        world.step(u)
+        if t % 9 == 4:
+            mask = rng_world.random(W) < 0.4
+            mask[t % W] = True
+            world.reset(rng_world, mask)
+            for sensor, rng in zip(sensors, rngs):
+                sensor.reset(rng, mask)
+            events["resets"] += int(mask.sum())
+            check()
+        if after_step is not None:
+            after_step(t)

@@ -30,7 +30,7 @@ from ..perception.flow import ImageFlowTracker
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
-from ..vision.noise import hash_keys
+from ..vision.noise import draw_keys, hash_keys
 from ..vision.render import ImageRenderer
 from ..vision.sensor import FeatureSensor
 from .layouts import (
@@ -227,10 +227,7 @@ class SegmentedObservation(_VisionObservation):
         super().reset(rng, mask)
         # each camera's hypotheses keyed by its world's sensor key and its follower index: a world's
         # estimates do not depend on the batch it is in
-        w = self.world
-        idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
-        rows = (idx[:, None] * w.num_followers + np.arange(w.num_followers)[None]).ravel()
-        self.pipeline.seed_rows(rows, hash_keys(self.tracker.key[idx][:, None], np.arange(w.num_followers)[None]).ravel())
+        _seed_pipeline(self.pipeline, self.tracker.key, mask, self.world.num_followers)
 
     def observe(self) -> np.ndarray:
         w = self.world
@@ -238,17 +235,41 @@ class SegmentedObservation(_VisionObservation):
         # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
         points = np.empty(self._points_shape, self.pipeline.dtype)
         pts, frames = self.tracker.measure(out=points)
-        # the association is given at reset only (never read from the world state afterwards)
-        cue = (np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any()
-               else np.zeros((n_worlds, n_followers, 2)))
-        cameras = n_worlds * n_followers
-        est = self.pipeline.update(pts.reshape(cameras, *pts.shape[2:]), np.repeat(frames, n_followers),
-                                   cue.reshape(cameras, 2), self._cue.reshape(cameras))
-        self._cue[:] = False
-        shape = (n_worlds, n_followers, 2)
-        return summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape),
-                              est["own_motion"].reshape(shape), w.desired, est["leader_term"].reshape(shape),
-                              est["valid"].reshape(n_worlds, n_followers), w.follower_inputs())
+        summary, _ = _pipeline_summary(w, self.pipeline, pts.reshape(n_worlds * n_followers, *pts.shape[2:]),
+                                       np.repeat(frames, n_followers), self._cue)
+        return summary
+
+
+def _seed_pipeline(pipeline: VisionPipeline, keys: np.ndarray, mask: np.ndarray | None, num_followers: int) -> None:
+    """Key each reset camera's random hypotheses by its world's key and its follower index.
+
+    So a world's estimates do not depend on the batch it is in. ``keys (W,)``; ``mask``
+    the reset worlds (all when None).
+    """
+    idx = np.arange(len(keys)) if mask is None else np.flatnonzero(mask)
+    F = num_followers
+    rows = (idx[:, None] * F + np.arange(F)[None]).ravel()
+    pipeline.seed_rows(rows, hash_keys(keys[idx][:, None], np.arange(F)[None]).ravel())
+
+
+def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: np.ndarray, frames: np.ndarray,
+                      cue_flags: np.ndarray) -> tuple[np.ndarray, dict]:
+    """The summary layout ``(W, F, 15)`` estimated by ``pipeline`` from ``points (W F, K, D)``, ``frames (W F,)``.
+
+    The association cue (the followed robot's pixel) is given to the cameras flagged
+    in ``cue_flags (W, F)`` only, right after their reset, and the flags are then
+    cleared: the pipeline never reads the world state afterwards. Returns the
+    summary and the pipeline's estimates.
+    """
+    W, F = world.num_worlds, world.num_followers
+    cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if cue_flags.any() else np.zeros((W, F, 2))
+    est = pipeline.update(points, frames, cue.reshape(W * F, 2), cue_flags.reshape(W * F))
+    cue_flags[:] = False
+    shape = (W, F, 2)
+    summary = summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape), est["own_motion"].reshape(shape),
+                             world.desired, est["leader_term"].reshape(shape), est["valid"].reshape(W, F),
+                             world.follower_inputs())
+    return summary, est
 
 
 OBSERVATION_MODES["features"] = FeaturesObservation
@@ -416,24 +437,18 @@ class ImageSegmentedObservation(ObservationModel):
     def reset(self, rng, mask: np.ndarray | None = None) -> None:
         w = self.world
         idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
-        if isinstance(rng, np.random.Generator):
-            self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
-        else:
-            self.key[idx] = [rng[i].integers(0, 2 ** 63, size=1, dtype=np.uint64)[0] for i in idx]
-        F = w.num_followers
-        rows = (idx[:, None] * F + np.arange(F)[None]).ravel()
-        self.pipeline.seed_rows(rows, hash_keys(self.key[idx][:, None], np.arange(F)[None]).ravel())
+        self.key[idx] = draw_keys(rng, idx)
+        _seed_pipeline(self.pipeline, self.key, mask, w.num_followers)
         self._cue[idx] = True
         images = self.source.render()
         self.last_images = images
-        restart = np.zeros(w.num_worlds * F, bool)
-        restart[rows] = True
+        restart = np.repeat(np.isin(np.arange(w.num_worlds), idx), w.num_followers)   # the reset worlds' cameras
         self.flow.reset(images.reshape(-1, *images.shape[2:]), restart)
         self._last_step[idx] = w.step_count[idx]
 
     def observe(self) -> np.ndarray:
         w = self.world
-        n_worlds, n_followers = w.num_worlds, w.num_followers
+        n_followers = w.num_followers
         moved = w.step_count != self._last_step
         if moved.any():
             images = self.source.render()
@@ -445,17 +460,9 @@ class ImageSegmentedObservation(ObservationModel):
         else:
             pts, frames = self.flow.points(), self.flow.frames.copy()
         self.last_points = pts
-        cue = (np.where(self._cue[..., None], w.followed_pixel(), 0.0) if self._cue.any()
-               else np.zeros((n_worlds, n_followers, 2)))
-        cameras = n_worlds * n_followers
-        est = self.pipeline.update(pts.astype(self.pipeline.dtype), frames, cue.reshape(cameras, 2),
-                                   self._cue.reshape(cameras))
-        self._cue[:] = False
-        self.last_estimates = est
-        shape = (n_worlds, n_followers, 2)
-        return summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape),
-                              est["own_motion"].reshape(shape), w.desired, est["leader_term"].reshape(shape),
-                              est["valid"].reshape(n_worlds, n_followers), w.follower_inputs())
+        summary, self.last_estimates = _pipeline_summary(w, self.pipeline, pts.astype(self.pipeline.dtype), frames,
+                                                         self._cue)
+        return summary
 
 
 OBSERVATION_MODES["image"] = ImageObservation

@@ -18,13 +18,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..geometry.camera import back_project_to_ground, image_radius_to_ground_distance
+from ..geometry.camera import back_project_to_ground
 from ..geometry.kinematics import integrate_unicycle
 from ..vision.config import SensorConfig
 from ..vision.render import ImageRenderer
 from .flow import ImageFlowTracker
 from .segmentation import flow_matrix, misclassification_rate, segment_motions
-from .synthetic import FlowScene
+from .synthetic import FlowScene, place_robots
 from .tracker import track_geometry
 
 __all__ = ["image_flow_scene", "image_segmentation_trials"]
@@ -45,19 +45,7 @@ def image_flow_scene(rng=None, *, n_robots: int = 2, robot_radius: float = 0.25,
     """
     rng = np.random.default_rng(rng)
     m, zg = int(num_frames), float(z_ground)
-    rho_lo = max(float(image_radius_to_ground_distance(r_min, zg)) + robot_radius, robot_distance[0])
-    rho_hi = min(float(image_radius_to_ground_distance(r_max, zg)) - robot_radius, robot_distance[1])
-    centres = []
-    for _ in range(1000 * max(n_robots, 1)):
-        if len(centres) == n_robots:
-            break
-        rho, phi = rng.uniform(rho_lo, rho_hi), rng.uniform(-np.pi, np.pi)
-        c = np.array([rho * np.cos(phi), rho * np.sin(phi)])
-        if all(np.linalg.norm(c - o) > 2.2 * robot_radius for o in centres):
-            centres.append(c)
-    if len(centres) < n_robots:
-        raise ValueError("could not place the robots without overlap")
-    centres = np.asarray(centres).reshape(n_robots, 2)
+    centres = place_robots(rng, n_robots, robot_radius, robot_distance, r_min, r_max, zg)
     v_f = follower_speed + velocity_jitter * rng.standard_normal(m)
     w_f = turn_rate * rng.standard_normal(m)
     v_l = rng.uniform(*robot_speed, (n_robots, 1)) + velocity_jitter * rng.standard_normal((n_robots, m))

@@ -21,7 +21,7 @@ from ..geometry.camera import (back_project_to_ground, ground_depth, ground_dist
                      image_radius_to_ground_distance, planar_flow, project)
 from .segmentation import SEGMENTATION_METHODS, flow_matrix, misclassification_rate, segment_motions
 
-__all__ = ["FlowScene", "synthetic_flow_scene", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
+__all__ = ["FlowScene", "synthetic_flow_scene", "place_robots", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
            "segmentation_trials", "segmentation_benchmark"]
 
 
@@ -49,6 +49,31 @@ class FlowScene:
     def W(self) -> np.ndarray:
         """The optical-flow matrix of eq. (3), (n, 2m)."""
         return flow_matrix(self.flows)
+
+
+def place_robots(rng: np.random.Generator, n_robots: int, robot_radius: float, robot_distance, r_min: float,
+                 r_max: float, z_ground: float) -> np.ndarray:
+    """``(n_robots, 2)`` robot centres on the floor (follower frame), footprints disjoint, all inside the annulus.
+
+    Distances uniform in ``robot_distance`` clipped to where a whole footprint is
+    seen (``r_min <= r < r_max``), bearings uniform; rejection sampling (tiny counts).
+    """
+    zg = float(z_ground)
+    rho_lo = max(float(image_radius_to_ground_distance(r_min, zg)) + robot_radius, robot_distance[0])
+    rho_hi = min(float(image_radius_to_ground_distance(r_max, zg)) - robot_radius, robot_distance[1])
+    if n_robots and rho_hi <= rho_lo:
+        raise ValueError("robot_radius too large for the annulus")
+    centres = []
+    for _ in range(1000 * max(n_robots, 1)):
+        if len(centres) == n_robots:
+            break
+        rho, phi = rng.uniform(rho_lo, rho_hi), rng.uniform(-np.pi, np.pi)
+        c = np.array([rho * np.cos(phi), rho * np.sin(phi)])
+        if all(np.linalg.norm(c - o) > 2.2 * robot_radius for o in centres):
+            centres.append(c)
+    if len(centres) < n_robots:
+        raise ValueError("could not place the robots without overlap")
+    return np.asarray(centres).reshape(n_robots, 2)
 
 
 def synthetic_flow_scene(rng=None, *, n_background: int = 300, n_robots: int = 2,
@@ -81,21 +106,7 @@ def synthetic_flow_scene(rng=None, *, n_background: int = 300, n_robots: int = 2
         raise ValueError(f"need 0 <= r_min < r_max < 1, got {r_min}, {r_max}")
 
     # robots: centres on the floor, in the follower frame, footprints disjoint
-    rho_lo = max(float(image_radius_to_ground_distance(r_min, zg)) + robot_radius, robot_distance[0])
-    rho_hi = min(float(image_radius_to_ground_distance(r_max, zg)) - robot_radius, robot_distance[1])
-    if n_robots and rho_hi <= rho_lo:
-        raise ValueError("robot_radius too large for the annulus")
-    centres = []
-    for _ in range(1000 * max(n_robots, 1)):                      # rejection sampling, tiny counts
-        if len(centres) == n_robots:
-            break
-        rho, phi = rng.uniform(rho_lo, rho_hi), rng.uniform(-np.pi, np.pi)
-        c = np.array([rho * np.cos(phi), rho * np.sin(phi)])
-        if all(np.linalg.norm(c - o) > 2.2 * robot_radius for o in centres):
-            centres.append(c)
-    if len(centres) < n_robots:
-        raise ValueError("could not place the robots without overlap")
-    centres = np.asarray(centres).reshape(n_robots, 2)
+    centres = place_robots(rng, n_robots, robot_radius, robot_distance, r_min, r_max, zg)
 
     # floor points uniform in the image annulus
     r = np.sqrt(rng.uniform(r_min ** 2, r_max ** 2, n_background))

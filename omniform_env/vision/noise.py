@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["mix", "hash_keys", "Streams", "SENSOR_STREAMS", "uniform", "uniform_pair", "normal_pair"]
+__all__ = ["mix", "hash_keys", "draw_keys", "Streams", "SENSOR_STREAMS", "uniform", "uniform_pair", "normal_pair"]
 
 _GOLDEN = 0x9E3779B97F4A7C15
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
@@ -44,6 +44,16 @@ def hash_keys(*keys) -> np.ndarray:
     for k in keys:
         h = mix(np.asarray(h, dtype=np.uint64) ^ np.asarray(k).astype(np.uint64))
     return h
+
+
+def draw_keys(rng, idx: np.ndarray) -> np.ndarray:
+    """One uint64 key per world of ``idx``: from one generator for all, or world i's from ``rng[i]`` (a sequence).
+
+    With one generator per world, a world's key does not depend on the batch it is in.
+    """
+    if isinstance(rng, np.random.Generator):
+        return rng.integers(0, 2 ** 63, size=len(idx), dtype=np.uint64)
+    return np.array([rng[i].integers(0, 2 ** 63, size=1, dtype=np.uint64)[0] for i in idx], dtype=np.uint64)
 
 
 class Streams:

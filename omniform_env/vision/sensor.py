@@ -36,7 +36,7 @@ from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
 from .config import SensorConfig
-from .noise import SENSOR_STREAMS, hash_keys, mix, normal_pair, uniform
+from .noise import SENSOR_STREAMS, draw_keys, hash_keys, mix, normal_pair, uniform
 from .scene import floor_features, sunflower
 
 __all__ = ["FeatureSensor"]
@@ -155,10 +155,7 @@ class FeatureSensor:
         """
         w = self.world
         idx = np.arange(w.num_worlds) if mask is None else np.flatnonzero(mask)
-        if isinstance(rng, np.random.Generator):
-            self.key[idx] = rng.integers(0, 2 ** 63, size=idx.size, dtype=np.uint64)
-        else:
-            self.key[idx] = [rng[i].integers(0, 2 ** 63, size=1, dtype=np.uint64)[0] for i in idx]
+        self.key[idx] = draw_keys(rng, idx)
         self.frames[idx] = 0
         self.last_step[idx] = w.step_count[idx]
         self._started[idx] = True
