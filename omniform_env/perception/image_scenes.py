@@ -13,7 +13,6 @@ point is the robot whose footprint its ray meets in the last frame (0: the floor
 
 from __future__ import annotations
 
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -23,8 +22,8 @@ from ..geometry.kinematics import integrate_unicycle
 from ..vision.config import SensorConfig
 from ..vision.render import ImageRenderer
 from .flow import ImageFlowTracker
-from .segmentation import flow_matrix, misclassification_rate, segment_motions
-from .synthetic import FlowScene, place_robots
+from .segmentation import flow_matrix
+from .synthetic import FlowScene, place_robots, score_methods, summarise_scores
 from .tracker import track_geometry
 
 __all__ = ["image_flow_scene", "image_segmentation_trials"]
@@ -100,17 +99,8 @@ def image_segmentation_trials(methods, scene: dict, seeds, known_k: bool = False
         sc = image_flow_scene(seed, **scene)
         points.append(len(sc.labels))
         robot_points.append(int((sc.labels > 0).sum()))
-        k_true = int(sc.labels.max()) + 1
-        for m in methods:
-            t0 = time.perf_counter()
-            lab = segment_motions(flow_matrix(sc.flows), k_true if known_k else None, method=m, pixels=sc.pixels,
-                                  z_ground=sc.z_ground, rng=seed)
-            out[m]["time_ms"].append(1e3 * (time.perf_counter() - t0))
-            out[m]["error"].append(misclassification_rate(sc.labels, lab))
-            out[m]["k_correct"].append(float(lab.max() + 1 == k_true))
-    res = {m: {"error": float(np.mean(v["error"])), "error_max": float(np.max(v["error"])),
-               "time_ms": float(np.median(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
-           for m, v in out.items()}
+        score_methods(out, flow_matrix(sc.flows), sc.labels, sc.pixels, sc.z_ground, methods, known_k, seed)
+    res = summarise_scores(out)
     res["points"] = float(np.mean(points))
     res["robot_points"] = float(np.mean(robot_points))
     return res

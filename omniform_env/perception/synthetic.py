@@ -21,7 +21,7 @@ from ..geometry.camera import (back_project_to_ground, ground_depth, ground_dist
                      image_radius_to_ground_distance, planar_flow, project)
 from .segmentation import SEGMENTATION_METHODS, flow_matrix, misclassification_rate, segment_motions
 
-__all__ = ["FlowScene", "synthetic_flow_scene", "place_robots", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
+__all__ = ["FlowScene", "synthetic_flow_scene", "place_robots", "score_methods", "summarise_scores", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
            "segmentation_trials", "segmentation_benchmark"]
 
 
@@ -74,6 +74,30 @@ def place_robots(rng: np.random.Generator, n_robots: int, robot_radius: float, r
     if len(centres) < n_robots:
         raise ValueError("could not place the robots without overlap")
     return np.asarray(centres).reshape(n_robots, 2)
+
+
+def score_methods(out: dict, W: np.ndarray, labels: np.ndarray, pixels: np.ndarray, z_ground: float, methods,
+                  known_k: bool, seed: int) -> None:
+    """Segment one scene's flow matrix ``W`` with each method, timed; append to ``out[method]``.
+
+    ``out[method]`` holds lists ``error`` (misclassification against ``labels``),
+    ``time_ms`` and ``k_correct`` (the number of motions found right). ``known_k``:
+    give the methods the true number of motions.
+    """
+    k_true = int(labels.max()) + 1
+    for m in methods:
+        t0 = time.perf_counter()
+        lab = segment_motions(W, k_true if known_k else None, method=m, pixels=pixels, z_ground=z_ground, rng=seed)
+        out[m]["time_ms"].append(1e3 * (time.perf_counter() - t0))
+        out[m]["error"].append(misclassification_rate(labels, lab))
+        out[m]["k_correct"].append(float(lab.max() + 1 == k_true))
+
+
+def summarise_scores(out: dict) -> dict:
+    """Per method: mean and largest error, median time [ms], share of scenes with the right number of motions."""
+    return {m: {"error": float(np.mean(v["error"])), "error_max": float(np.max(v["error"])),
+                "time_ms": float(np.median(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
+            for m, v in out.items()}
 
 
 def synthetic_flow_scene(rng=None, *, n_background: int = 300, n_robots: int = 2,
@@ -208,17 +232,8 @@ def segmentation_trials(methods, scene: dict, seeds, known_k: bool = False) -> d
         sc = synthetic_flow_scene(seed, **scene)
         radius.extend(sc.apparent_radius.tolist())
         points.append(len(sc.labels))
-        k_true = int(sc.labels.max()) + 1
-        for m in methods:
-            t0 = time.perf_counter()
-            lab = segment_motions(sc.W, k_true if known_k else None, method=m, pixels=sc.pixels,
-                                  z_ground=sc.z_ground, rng=seed)
-            out[m]["time_ms"].append(1e3 * (time.perf_counter() - t0))
-            out[m]["error"].append(misclassification_rate(sc.labels, lab))
-            out[m]["k_correct"].append(float(lab.max() + 1 == k_true))
-    res = {m: {"error": float(np.mean(v["error"])), "error_max": float(np.max(v["error"])),
-               "time_ms": float(np.median(v["time_ms"])), "k_correct": float(np.mean(v["k_correct"]))}
-           for m, v in out.items()}
+        score_methods(out, sc.W, sc.labels, sc.pixels, sc.z_ground, methods, known_k, seed)
+    res = summarise_scores(out)
     res["apparent_radius"] = float(np.mean(radius)) if radius else 0.0
     res["points"] = float(np.mean(points))
     return res
