@@ -109,13 +109,13 @@ class FeatureSensor:
         self._not_self = np.arange(N)[None, :] != follower_index[:, None]  # (F, N): robots other than the camera's
 
         # the compiled kernels' scalar arguments (vision/kernels.py), in their order
-        R, z = float(sc.robot_radius), float(sc.z_ground)
+        radius, z = float(sc.robot_radius), float(sc.z_ground)
         st = SENSOR_STREAMS
         self._kernel_constants = {
             "projection": (z, float(sc.r_min), float(sc.r_max),
-                           math.inf if self._range_limit is None else self._range_limit ** 2, R,
-                           max(1.0 - cfg.body_height / abs(z), 0.0), (2.0 * R) ** 2,
-                           ((self.visible_range + R) ** 2 + R * R) * (1.0 + 1e-9)),
+                           math.inf if self._range_limit is None else self._range_limit ** 2, radius,
+                           max(1.0 - cfg.body_height / abs(z), 0.0), (2.0 * radius) ** 2,
+                           ((self.visible_range + radius) ** 2 + radius * radius) * (1.0 + 1e-9)),
             "draws": (float(cfg.dropout), float(cfg.outlier_fraction), st.offset("dropout"),
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
