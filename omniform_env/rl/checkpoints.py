@@ -263,14 +263,12 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
 def check_observation_size(ck: Checkpoint, space, where: str) -> None:
     """Refuse to run checkpoint ``ck`` on observations of ``space`` if it was trained on other ones.
 
-    ``space``: the environment's observation space (or, for vector observations, its size):
-    vectors must have the trained size, images and dicts the trained shape, dtype and keys.
+    ``space``: the environment's observation space. Vectors must have the trained
+    size, images and dicts the trained shape, dtype and keys.
     """
     trained = ck.model.observation_space
     mode = ck.config.get("obs_mode") or TaskSpec.from_config(ck.config).obs_mode
     where_cfg = "" if ck.kind == "ppo" else " (RLlib)"
-    if isinstance(space, int):
-        space = spaces.Box(-np.inf, np.inf, (space,), np.float32)
     if _layout(trained) != _layout(space):
         raise ConfigError(f"checkpoint {ck.folder}{where_cfg} was trained on obs_mode {mode!r} observations of "
                           f"{_shown_layout(trained)}, but {where} gives {_shown_layout(space)}: evaluate it with "

@@ -108,14 +108,19 @@ class FeatureSensor:
         self._body_x, self._body_y = np.tile(self.body[:, 0], N), np.tile(self.body[:, 1], N)   # (N R,) each
         self._not_self = np.arange(N)[None, :] != follower_index[:, None]  # (F, N): robots other than the camera's
 
-        # the compiled kernels' scalar arguments (vision/kernels.py), in their order
+        # occlusion: a robot can hide a visible point when its centre's squared distance from the camera
+        # is in [low, high) (not overlapping the camera, not beyond the visible range plus a body); a short
+        # body leaves visible the floor beyond this share of a point's distance (0: a tall body)
         radius, z = float(sc.robot_radius), float(sc.z_ground)
+        self._hider_d2 = ((2.0 * radius) ** 2, ((self.visible_range + radius) ** 2 + radius * radius) * (1.0 + 1e-9))
+        self._visible_behind = max(1.0 - cfg.body_height / abs(z), 0.0)
+
+        # the compiled kernels' scalar arguments (vision/kernels.py), in their order
         st = SENSOR_STREAMS
         self._kernel_constants = {
             "projection": (z, float(sc.r_min), float(sc.r_max),
                            math.inf if self._range_limit is None else self._range_limit ** 2, radius,
-                           max(1.0 - cfg.body_height / abs(z), 0.0), (2.0 * radius) ** 2,
-                           ((self.visible_range + radius) ** 2 + radius * radius) * (1.0 + 1e-9)),
+                           self._visible_behind, *self._hider_d2),
             "draws": (float(cfg.dropout), float(cfg.outlier_fraction), st.offset("dropout"),
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
@@ -203,7 +208,6 @@ class FeatureSensor:
             if fresh:
                 head = np.zeros(ws.size, dtype=np.int64)
                 self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
-                prev_run = None
             else:
                 head = (self._head[sel] + 1) % S
                 shift = base - self._base[sel]
@@ -211,7 +215,6 @@ class FeatureSensor:
                 if moved_cell.any():
                     self._refresh_floor(ws, base, moved_cell, fresh=False)
                     self._shift_tracks(ws, shift, moved_cell)
-                prev_run = self._run[sel]
 
             step = self.world.step_count[sel]
             if self.backend == "numba":
@@ -221,9 +224,10 @@ class FeatureSensor:
                 px, py, rho, seen = self._visible(qx, qy)
                 self._hide_occluded(cams, poses, qx, qy, rho, seen)
                 frame, seen = self._measurements(sel, px, py, seen, step)
-                if prev_run is None:
+                if fresh:
                     self._run[sel] = seen
                 else:
+                    prev_run = self._run[sel]
                     np.minimum(prev_run, self.m, out=prev_run)
                     prev_run += 1
                     prev_run *= seen
@@ -324,14 +328,13 @@ class FeatureSensor:
         visible range plus a body. The candidates are padded (with NaN, which
         hides nothing) to the largest count among the cameras of the block.
         """
-        sc, cfg = self.world.scenario, self.config
+        sc = self.world.scenario
         R = sc.robot_radius
         n, F, P = seen.shape
         N = self.world.num_robots
         centres = relative_position(cams[:, :, None, :], poses[:, None, :, :2])   # (n, F, N, 2)
         d2 = (centres ** 2).sum(-1)
-        limit = (self.visible_range + R) ** 2 + R * R
-        cand = (d2 >= (2.0 * R) ** 2) & (d2 < limit * (1.0 + 1e-9))
+        cand = (d2 >= self._hider_d2[0]) & (d2 < self._hider_d2[1])
         cand &= self._not_self[None]
         nc = int(cand.sum(-1).max(initial=0))
         if nc == 0:
@@ -357,7 +360,7 @@ class FeatureSensor:
         hides = c2 - along * along < R * R                                    # the ray passes within R
         hides &= along - R < r                                                # the body is nearer than the point
         hides &= along > -R
-        low = max(1.0 - cfg.body_height / abs(sc.z_ground), 0.0)
+        low = self._visible_behind
         if low > 0.0:                                                         # a short body: the far floor shows
             hides &= along + R > r * low
         hides &= np.take(self._owner, where % P) != robot                   # a robot hides none of its points
