@@ -215,7 +215,8 @@ class SegmentedObservation(_VisionObservation):
         super().__init__(world, sensor)
         sc = world.scenario
         self.pipeline = VisionPipeline(sc.z_ground, sc.dt, self.config,
-                                       batch=world.num_worlds * world.num_followers)
+                                       batch=world.num_worlds * world.num_followers,
+                                       compiled=bool(self.config.compiled_pipeline))
         m = self.config.window
         self._points_shape = (world.num_worlds, world.num_followers, self.config.max_features, 2 + 2 * m + 1)
 
@@ -423,7 +424,7 @@ class ImageSegmentedObservation(ObservationModel):
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)
-        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras)
+        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, compiled=bool(cfg.compiled_pipeline))
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)
         self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
         self._last_step = np.full(world.num_worlds, -1, dtype=np.int64)

@@ -23,8 +23,10 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from .estimators import (INLIER_PROBABILITY, consensus_from_moments, ego_motion_from_moments, flow_moments,
-                         rigid_motion_frames)
+from ..extras import require
+from ..numerics import RIDGE, TINY
+from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
+                         consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
 
 __all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR",
@@ -80,12 +82,20 @@ class VisionPipeline:
     check and the estimates are float64 (``tests/test_tracker.py`` compares
     float32 with float64 on the sensor's output). ``counts`` tallies the consensus paths taken (``warm``, ``cold``,
     ``refit_cold``: a warm start that failed its check).
+
+    ``compiled=True`` runs the whole update as one compiled pass over the cameras
+    (:mod:`omniform_env.perception.compiled`, the ``fast`` extra): the same algorithm
+    and random pairs, its estimates equal to this class's NumPy code up to rounding
+    (sums add in another order), so not bit for bit; ``chunk`` does not apply there.
     """
 
     def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
-                 chunk: int = CHUNK_CAMERAS, dtype=np.float32):
+                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
+        if compiled:
+            require("numba", "fast")
+        self.compiled = bool(compiled)
         self.m = config.window
         self.rng = np.random.default_rng(rng)
         if warm_hypotheses is not None and int(warm_hypotheses) < 1:
@@ -135,6 +145,13 @@ class VisionPipeline:
         T = (self.warm_hypotheses or 0) + self.config.n_hypotheses
         if self.keys is None:
             return self.rng.random((B, T, 2))
+        if self.compiled:
+            from .compiled import keyed_draws
+
+            draws = np.empty((B, T, 2))
+            keyed_draws(self.keys, self.draw_count, draws)
+            self.draw_count += np.uint64(1)
+            return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
         self.draw_count += np.uint64(1)
         return np.stack([first, second], -1)
@@ -151,6 +168,8 @@ class VisionPipeline:
         # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
         # on the chunks the batch is cut into, nor on which other cameras needed a cold start
         draws = self._draws(B)
+        if self.compiled:
+            return self._update_compiled(pts, frames, cue_valid, draws)
         out = {"pixel": np.zeros((B, 2)), "flow": np.zeros((B, 2)), "own_motion": np.zeros((B, 2)),
                "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
         for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time
@@ -158,6 +177,34 @@ class VisionPipeline:
             chunk = self._update_chunk(c, pts[c].astype(self.dtype, copy=False), frames[c], cue_valid[c], draws[c])
             for key, value in chunk.items():
                 out[key][c] = value
+        return out
+
+    def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
+        """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
+        from . import compiled
+
+        B = pts.shape[0]
+        if pts.dtype not in (np.float32, np.float64):
+            pts = pts.astype(self.dtype)
+        pts = np.ascontiguousarray(pts.astype(self.dtype, copy=False))
+        dof = np.arange(2 * self.m + 1)
+        if not hasattr(self, "_chi"):
+            self._chi = tuple(np.ascontiguousarray(chi2_quantiles(p, dof))
+                              for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
+        consts = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
+                  float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
+                  WARM_SCALE_GROWTH)
+        out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}
+        out["valid"] = np.zeros(B, dtype=bool)
+        counts = np.zeros(3, np.int64)
+        compiled.pipeline_update(pts, frames, cue_valid, np.ascontiguousarray(draws), self.warm_hypotheses or 0,
+                                 self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last,
+                                 self.inlier_share, self.noise_var, self.z_ground, self.dt, float(self.config.gate),
+                                 int(self.config.min_group_size), self.candidates, *self._chi, consts,
+                                 out["pixel"], out["flow"], out["own_motion"], out["leader_term"], out["valid"],
+                                 counts)
+        for key, n in zip(("warm", "cold", "refit_cold"), counts):
+            self.counts[key] += int(n)
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:

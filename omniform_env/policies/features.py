@@ -35,7 +35,8 @@ class FeaturesAdapter:
     def __init__(self, scenario: Any, rng=0):
         self.config = SensorConfig.from_dict(scenario.sensor)
         self.size = features_size(self.config)
-        self.pipeline = VisionPipeline(scenario.z_ground, scenario.dt, self.config, rng=rng)
+        self.pipeline = VisionPipeline(scenario.z_ground, scenario.dt, self.config, rng=rng,
+                                       compiled=bool(self.config.compiled_pipeline))
         self._agents: list[str] = []
 
     def reset(self) -> None:

@@ -52,6 +52,9 @@ class SensorConfig:
         "1: the image observation is a Dict of image and the 8-number header; 0: the image Box alone"})
     flow_image_size: int = field(default=512, metadata={"doc":
         "pixels per side of the images the image_segmented mode computes optical flow on"})
+    compiled_pipeline: int = field(default=0, metadata={"doc":
+        "1: the perception pipeline (segmented modes, features adapter) runs compiled (the fast extra): "
+        "the same estimates to rounding, not bit for bit; 0: NumPy"})
 
     @classmethod
     def from_dict(cls, sensor: dict | None) -> "SensorConfig":
@@ -85,8 +88,9 @@ class SensorConfig:
                 raise ValueError(f"sensor.{key} must be >= 16 pixels, got {out[key]!r}")
         if out["image_frames"] not in (1, 2):
             raise ValueError(f"sensor.image_frames must be 1 or 2, got {out['image_frames']!r}")
-        if out["image_header"] not in (0, 1):
-            raise ValueError(f"sensor.image_header must be 0 or 1, got {out['image_header']!r}")
+        for key in ("image_header", "compiled_pipeline"):
+            if out[key] not in (0, 1):
+                raise ValueError(f"sensor.{key} must be 0 or 1, got {out[key]!r}")
         for key in ("outlier_fraction", "dropout"):
             if not 0.0 <= out[key] < 1.0:
                 raise ValueError(f"sensor.{key} must be in [0, 1), got {out[key]!r}")

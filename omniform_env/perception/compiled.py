@@ -1,0 +1,628 @@
+"""The perception pipeline as one compiled pass over cameras (the optional ``fast`` extra: numba).
+
+:func:`pipeline_update` does for each camera, in a loop, what
+:class:`~omniform_env.perception.tracker.VisionPipeline`'s NumPy code does for a
+chunk of cameras at once: the frames' geometry, the moments of eq. (14), the
+static-ground consensus (warm start, random pairs, least quantile of squares, MSAC,
+refits), the prediction by eq. (12), the followed robot's proximity group, its
+rigid-motion check and the estimates (eq. 14 on the static points, eq. 15). Same
+algorithm, same random pairs, same thresholds; only the order in which sums add
+differs (a loop here, BLAS and pairwise sums in NumPy), so the estimates agree
+with the NumPy pipeline's to rounding (about 1e-12) except where a point sits on an
+inlier threshold to that precision and the two take different sides. One more
+difference: when more unexplained points than ``candidates`` are eligible, points at
+exactly the same distance from the anchor (quantised pixels make ties) are kept here
+by index and there by ``np.argpartition``'s order; with the default 48 candidates
+every eligible point is nearly always a candidate and the order does not matter.
+``tests/test_compiled_pipeline.py`` measures the agreement; this is why the
+compiled pipeline is opt-in (``sensor.compiled_pipeline: 1``) rather than the
+default: a run with it is not bit for bit a run without.
+
+Why it exists: at one world a pipeline update is about 1,400 small NumPy calls
+(call overhead, about 0.6 ms per camera); here a camera costs tens of microseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..extras import require
+
+numba = require("numba", "fast")
+
+__all__ = ["pipeline_update", "keyed_draws"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+
+@numba.njit(cache=True, inline="always")
+def _mix(x):  # pragma: no cover - compiled
+    z = x + _GOLDEN
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+    return z
+
+
+@numba.njit(cache=True)
+def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested against VisionPipeline._draws
+    """``uniform_pair(hash_keys(keys, count, t))`` for t < T into ``out (B, T, 2)``: the same integers, so the same draws."""
+    B, T, _ = out.shape
+    for b in range(B):
+        h = _mix(_mix(np.uint64(0) ^ keys[b]) ^ count[b])
+        for t in range(T):
+            w = _mix(h ^ np.uint64(t))
+            out[b, t, 0] = np.float64(w >> _S32) * 2.0 ** -32
+            out[b, t, 1] = np.float64(w & _LOW32) * 2.0 ** -32
+
+
+@numba.njit(cache=True)
+def _select(buf, n, k):  # pragma: no cover - compiled
+    """The ``k``-th smallest of ``buf[:n]`` (0-based; reorders ``buf[:n]``): quickselect."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = buf[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while buf[i] < pivot:
+                i += 1
+            while buf[j] > pivot:
+                j -= 1
+            if i <= j:
+                buf[i], buf[j] = buf[j], buf[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return buf[k]
+    return buf[k]
+
+
+@numba.njit(cache=True)
+def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compiled
+    """:func:`~omniform_env.numerics.masked_quantile` of one row: the lower ``q``-quantile of the finite masked values."""
+    count = 0
+    for i in range(values.shape[0]):
+        v = values[i]
+        if mask[i] and np.isfinite(v):
+            buf[count] = v
+            count += 1
+    if count == 0:
+        return empty
+    k = int(np.floor(q * (count - 1)))
+    k = max(k, 0)
+    return _select(buf, count, k)
+
+
+@numba.njit(cache=True)
+def _solve_sums(s0, s1, s2, s3, s4, s5, ridge):  # pragma: no cover - compiled
+    """``estimators._solve_moment_sums`` of one set of summed moments: ``(u0, u1, ok)``."""
+    a, b, d = s3 + ridge, s4, s5 + ridge
+    det = a * d - b * b
+    if det != 0.0:
+        u0, u1 = (d * s1 - b * s2) / det, (a * s2 - b * s1) / det
+    else:                                                         # NumPy's x / 0: inf or nan
+        num0, num1 = d * s1 - b * s2, a * s2 - b * s1
+        u0 = np.nan if num0 == 0.0 or num0 != num0 else np.inf * np.sign(num0)
+        u1 = np.nan if num1 == 0.0 or num1 != num1 else np.inf * np.sign(num1)
+    scale = (s3 + s5 + 2 * ridge) ** 2
+    return u0, u1, abs(det) > 1e-14 * max(scale, 1e-300)
+
+
+@numba.njit(cache=True)
+def _residuals(Mt, n, coef, out):  # pragma: no cover - compiled
+    """``|f - H u|^2`` over the frames of every point from moment-major ``Mt (m 6, n)`` and ``coef (m 6,)``, clipped at 0."""
+    for i in range(n):
+        out[i] = 0.0
+    for c in range(Mt.shape[0]):
+        a = coef[c]
+        if a != 0.0:
+            for i in range(n):
+                out[i] += a * Mt[c, i]
+    for i in range(n):
+        if out[i] < 0.0:
+            out[i] = 0.0
+
+
+@numba.njit(cache=True)
+def _coefficients(u, frames, coef):  # pragma: no cover - compiled
+    """The residual's coefficients ``(m 6,)`` of the moments for per-frame motion ``u (m, 2)`` (frames masked)."""
+    m = u.shape[0]
+    for j in range(m):
+        u0, u1 = u[j, 0], u[j, 1]
+        k = 6 * j
+        if frames[j]:
+            coef[k] = 1.0
+            coef[k + 1], coef[k + 2] = -2.0 * u0, -2.0 * u1
+            coef[k + 3], coef[k + 4], coef[k + 5] = u0 * u0, 2.0 * u0 * u1, u1 * u1
+        else:
+            for c in range(6):
+                coef[k + c] = 0.0
+
+
+@numba.njit(cache=True)
+def _weighted_solve(Mp, n, m, w, ridge, u, ok):  # pragma: no cover - compiled
+    """Eq. (14) per frame on the points of ``w`` (bool, n) from point-major ``Mp (n, m 6)``: ``u (m, 2)``, ``ok (m,)``."""
+    sums = np.zeros(6 * m)
+    for i in range(n):
+        if w[i]:
+            for c in range(6 * m):
+                sums[c] += Mp[i, c]
+    for j in range(m):
+        k = 6 * j
+        u[j, 0], u[j, 1], ok[j] = _solve_sums(sums[k], sums[k + 1], sums[k + 2], sums[k + 3], sums[k + 4],
+                                              sums[k + 5], ridge)
+
+
+@numba.njit(cache=True)
+def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_inlier, chi_quantile, chi_median,
+               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, inlier, u_out):  # pragma: no cover
+    """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2."""
+    count = 0
+    for i in range(n):
+        if ok[i]:
+            count += 1
+    T = draws.shape[0] + (1 if use_warm else 0)
+    hyp = np.zeros((T, m, 2))
+    order = np.empty(n, np.int64)                      # valid points first, in index order
+    k = 0
+    for i in range(n):
+        if ok[i]:
+            order[k] = i
+            k += 1
+    for i in range(n):
+        if not ok[i]:
+            order[k] = i
+            k += 1
+    c = max(count, 2)
+    e = scratch[0]
+    buf = scratch[1]
+    coef = np.empty(6 * m)
+    allf = np.ones(m, np.bool_)
+    if use_warm:                                       # the warm start, its unknown (NaN) frames by eq. (14)
+        known = np.empty(m, np.bool_)
+        all_known = True
+        for j in range(m):
+            known[j] = np.isfinite(warm[j, 0]) and np.isfinite(warm[j, 1])
+            all_known = all_known and known[j]
+        for j in range(m):
+            hyp[0, j, 0] = warm[j, 0] if known[j] else 0.0
+            hyp[0, j, 1] = warm[j, 1] if known[j] else 0.0
+        if not all_known:
+            _coefficients(hyp[0], known, coef)
+            _residuals(Mt, n, coef, e)
+            qv = _masked_quantile(e[:n], ok, quantile, np.inf, buf)
+            best = np.empty(n, np.bool_)
+            for i in range(n):
+                best[i] = ok[i] and e[i] <= qv
+            fill = np.empty((m, 2))
+            fok = np.empty(m, np.bool_)
+            _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok)
+            for j in range(m):
+                if not known[j]:
+                    hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
+                    hyp[0, j, 1] = fill[j, 1] if fok[j] else 0.0
+    first = 1 if use_warm else 0
+    for t in range(draws.shape[0]):                    # random pairs of distinct valid points
+        k1 = int(np.floor(draws[t, 0] * c))
+        k2 = (k1 + 1 + int(np.floor(draws[t, 1] * (c - 1)))) % c
+        a, b = order[min(k1, n - 1)], order[min(k2, n - 1)]
+        ra, rb = Mp[a], Mp[b]
+        for j in range(m):
+            k = 6 * j
+            u0, u1, _ = _solve_sums(ra[k] + rb[k], ra[k + 1] + rb[k + 1], ra[k + 2] + rb[k + 2], ra[k + 3] + rb[k + 3],
+                                    ra[k + 4] + rb[k + 4], ra[k + 5] + rb[k + 5], pair_ridge)
+            hyp[first + t, j, 0] = u0 if np.isfinite(u0) else 0.0
+            hyp[first + t, j, 1] = u1 if np.isfinite(u1) else 0.0
+    fsq = 0.0                                          # the residual floor (round-off of noise-free data)
+    for j in range(m):
+        row = Mt[6 * j]
+        for i in range(n):
+            fsq += row[i]
+    floor = ridge_floor * (fsq / max(count * max(D, 1), 1)) * D + tiny
+    # least quantile of squares sets the scale; MSAC picks the hypothesis
+    E = scratch[2:2 + T]
+    qmin = np.inf
+    for t in range(T):
+        _coefficients(hyp[t], allf, coef)
+        _residuals(Mt, n, coef, E[t])
+        qv = _masked_quantile(E[t, :n], ok, quantile, np.inf, buf)
+        qmin = min(qmin, qv)
+    sigma2 = qmin / chi_quantile
+    tau2 = max(sigma2 * chi_inlier, floor)
+    best_t, best_score = 0, np.inf
+    for t in range(T):
+        score = 0.0
+        for i in range(n):
+            if ok[i]:
+                score += min(E[t, i], tau2)
+        if score < best_score:
+            best_t, best_score = t, score
+    for i in range(n):
+        inlier[i] = ok[i] and E[best_t, i] < tau2
+    u_ref = hyp[best_t].copy()
+    u_new = np.empty((m, 2))
+    fok = np.empty(m, np.bool_)
+    new = np.empty(n, np.bool_)
+    for _ in range(n_refits):                          # least-squares refits on the inliers
+        _weighted_solve(Mp, n, m, inlier, refit_ridge, u_new, fok)
+        size = 0
+        for i in range(n):
+            if inlier[i]:
+                size += 1
+        if size >= 2:
+            u_ref[:] = u_new
+        _coefficients(u_ref, allf, coef)
+        _residuals(Mt, n, coef, e)
+        if size > 2:
+            sigma2 = _masked_quantile(e[:n], inlier, 0.5, np.inf, buf) / chi_median
+            tau2 = max(sigma2 * chi_inlier, floor)
+        kept = 0
+        for i in range(n):
+            new[i] = ok[i] and e[i] < tau2
+            if new[i]:
+                kept += 1
+        if kept < 2:
+            new[:] = inlier
+        same = True
+        for i in range(n):
+            if new[i] != inlier[i]:
+                same = False
+                break
+        if same:
+            break
+        inlier[:] = new
+    if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
+        inlier[:] = ok[:n]
+        u_ref[:] = 0.0
+    u_out[:] = u_ref
+    return tau2
+
+
+@numba.njit(cache=True)
+def _interaction(x, y, zg):  # pragma: no cover - compiled
+    """``geometry.camera._interaction_coefficients``: the entries a, b, c of eq. (12)'s H and G."""
+    z = 0.5 * (x * x + y * y - 1.0)
+    s = z / (zg * (1.0 + z))
+    return s * (1.0 + z - x * x), -s * x * y, s * (1.0 + z - y * y)
+
+
+@numba.njit(cache=True)
+def _solve3(A, rhs):  # pragma: no cover - compiled
+    """``A x = rhs`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting (A, rhs overwritten)."""
+    for col in range(3):
+        piv = col
+        for r in range(col + 1, 3):
+            if abs(A[r, col]) > abs(A[piv, col]):
+                piv = r
+        if piv != col:
+            for q in range(3):
+                A[col, q], A[piv, q] = A[piv, q], A[col, q]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        for r in range(col + 1, 3):
+            f = A[r, col] / A[col, col]
+            for q in range(col, 3):
+                A[r, q] -= f * A[col, q]
+            rhs[r] -= f * rhs[col]
+    x = np.empty(3)
+    for r in range(2, -1, -1):
+        acc = rhs[r]
+        for q in range(r + 1, 3):
+            acc -= A[r, q] * x[q]
+        x[r] = acc / A[r, r]
+    return x
+
+
+@numba.njit(cache=True)
+def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_state, own_state, gd_state, lost,
+                    u_last, frames_last, inlier_share, noise_var, zg, dt, gate0, min_group, n_candidates,
+                    chi_inlier, chi_quantile, chi_median, consts, out_pixel, out_flow, out_own, out_gd, out_valid,
+                    counts):  # pragma: no cover - compiled; tested against the NumPy pipeline
+    """One :meth:`VisionPipeline.update` after its cue (see the module docstring); state arrays updated in place.
+
+    ``pts (B, K, 2 + 2m + 1)`` float32 or float64; ``frames (B,)``; ``cue_valid (B,)``;
+    ``draws (B, T, 2)`` (warm pairs first); ``warm_hypotheses`` (0: no warm start);
+    ``chi_* (2m + 1,)`` chi-square quantiles by dof; ``consts``: quantile, pair ridge,
+    refit ridge, refits, RIDGE, TINY, link factor, link neighbour, gate widening, gate cap,
+    rigid factor, warm keep, warm scale growth. ``counts (3,)``: warm, cold, refit_cold.
+    """
+    B, K, Dp = pts.shape
+    m = u_last.shape[1]
+    (quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor, link_neighbour,
+     widening, cap, rigid_factor, warm_keep, scale_growth) = consts
+    n_refits_i, neighbour = int(n_refits), int(link_neighbour)
+    T_all = draws.shape[1]
+    scratch = np.empty((2 + T_all + 1, K))
+    Mt = np.empty((6 * m, K))                                  # moments, moment-major (residuals)
+    Mp = np.empty((K, 6 * m))                                  # and point-major (weighted sums)
+    p = np.empty((K, 2), pts.dtype)
+    mid = np.empty((K, m, 2), pts.dtype)
+    ok = np.empty(K, np.bool_)
+    fmask = np.empty(m, np.bool_)
+    inlier = np.empty(K, np.bool_)
+    inlier_w = np.empty(K, np.bool_)
+    u = np.empty((m, 2))
+    warm = np.empty((m, 2))
+    C = min(n_candidates, K)
+    dist = np.empty(K)
+    fin = np.empty(K, np.int64)
+    gm = np.empty((2, 3))
+    fv = np.empty(2)
+    half = pts.dtype.type(0.5 * dt)
+    one, halfz = pts.dtype.type(1.0), pts.dtype.type(0.5)
+    inv_z = pts.dtype.type(1.0 / zg)
+    for cam in range(B):
+        fr = frames[cam]
+        fresh = fr == 0
+        D = 0
+        for j in range(m):
+            fmask[j] = j >= m - fr
+            if fmask[j]:
+                D += 2
+        # the frames' geometry (tracker.track_geometry) and the moments (estimators._moments), point-major
+        for i in range(K):
+            okk = pts[cam, i, Dp - 1] > 0.5
+            ok[i] = okk
+            p[i, 0], p[i, 1] = pts[cam, i, 0], pts[cam, i, 1]
+            bx, by = pts[cam, i, 0], pts[cam, i, 1]
+            for j in range(m - 1, -1, -1):
+                hx, hy = half * pts[cam, i, 2 + 2 * j], half * pts[cam, i, 3 + 2 * j]
+                mid[i, j, 0], mid[i, j, 1] = bx - hx, by - hy
+                bx -= hx + hx
+                by -= hy + hy
+            for j in range(m):
+                xx, yy = mid[i, j, 0], mid[i, j, 1]
+                z = halfz * (xx * xx + yy * yy - one)
+                qz = z * inv_z
+                sz = qz / (one + z)
+                a, c = np.float64(sz * xx * xx - qz), np.float64(sz * xx * yy)
+                f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
+                yv, xv = np.float64(yy), np.float64(xx)
+                k = 1.0 if (okk and fmask[j]) else 0.0
+                o = 6 * j
+                Mp[i, o] = (f0 * f0 + f1 * f1) * k
+                Mp[i, o + 1] = (a * f0 + c * f1) * k
+                Mp[i, o + 2] = (yv * f0 - xv * f1) * k
+                Mp[i, o + 3] = (a * a + c * c) * k
+                Mp[i, o + 4] = (a * yv - c * xv) * k
+                Mp[i, o + 5] = (yv * yv + xv * xv) * k
+        for c6 in range(6 * m):                                # and moment-major for the residuals
+            for i in range(K):
+                Mt[c6, i] = Mp[i, c6]
+        n_ok = 0
+        for i in range(K):
+            if ok[i]:
+                n_ok += 1
+        # the static-ground consensus, warm-started where last step's fit continues (tracker._consensus)
+        last = frames_last[cam]
+        use_warm = warm_hypotheses > 0 and last >= 1 and fr == min(last + 1, m) and not cue_valid[cam]
+        cold = (not use_warm) and fr > 0
+        tau2 = 0.0
+        inlier[:] = ok
+        u[:] = 0.0
+        if use_warm:
+            for j in range(m - 1):
+                warm[j] = u_last[cam, j + 1]
+            warm[m - 1] = np.nan
+            tau2 = _consensus(Mt, Mp, ok, K, m, fmask, D, draws[cam, :warm_hypotheses], warm, True, quantile,
+                              chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
+                              ridge_floor, tiny, scratch, inlier, u)
+            n_in = 0
+            for i in range(K):
+                if inlier[i]:
+                    n_in += 1
+            share = n_in / max(n_ok, 1)
+            var = tau2 / chi_inlier[D]
+            if share >= warm_keep * inlier_share[cam] and var <= scale_growth * noise_var[cam]:
+                counts[0] += 1
+            else:
+                counts[2] += 1
+                cold = True
+        if cold:
+            tau2 = _consensus(Mt, Mp, ok, K, m, fmask, D, draws[cam, warm_hypotheses:], warm, False, quantile,
+                              chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
+                              ridge_floor, tiny, scratch, inlier, u)
+            if not use_warm:
+                counts[1] += 1
+        u_last[cam] = u
+        frames_last[cam] = fr
+        n_in = 0
+        for i in range(K):
+            if inlier[i]:
+                n_in += 1
+        inlier_share[cam] = n_in / max(n_ok, 1)
+        noise_var[cam] = tau2 / chi_inlier[D]
+        # the robot's pixel moved over one step by eq. (12) (tracker._predict)
+        hold = fresh or cue_valid[cam]
+        lx, ly = pred[cam, 0], pred[cam, 1]
+        if hold:
+            px_, py_ = lx, ly
+        else:
+            a, b, c = _interaction(lx, ly, zg)
+            un0, un1 = u[m - 1, 0], u[m - 1, 1]
+            un0 = 0.0 if un0 != un0 else min(max(un0, -1.7976931348623157e308), 1.7976931348623157e308)
+            un1 = 0.0 if un1 != un1 else min(max(un1, -1.7976931348623157e308), 1.7976931348623157e308)
+            px_ = lx + dt * ((-a * un0 + ly * un1) + gd_state[cam, 0])
+            py_ = ly + dt * ((-b * un0 - lx * un1) + gd_state[cam, 1])
+        gate = np.float64(pts.dtype.type(gate0 * min(1.0 + widening * lost[cam], cap)))   # compared in dtype
+        # the followed robot's group among the C points nearest it (tracker._local_group)
+        pxd, pyd = pts.dtype.type(px_), pts.dtype.type(py_)
+        best_j, best_d = 0, np.inf
+        for i in range(K):
+            if ok[i] and not inlier[i] and not fresh:
+                dx, dy = p[i, 0] - pxd, p[i, 1] - pyd
+                d = np.float64(np.sqrt(dx * dx + dy * dy))
+                if d < best_d:
+                    best_j, best_d = i, d
+        near = best_d < gate
+        if fresh:
+            ax, ay = pxd, pyd
+        else:
+            ax, ay = p[best_j, 0], p[best_j, 1]
+        n_fin = 0
+        for i in range(K):
+            eligible = ok[i] if fresh else (ok[i] and not inlier[i])
+            if eligible:
+                dx, dy = p[i, 0] - ax, p[i, 1] - ay
+                dist[i] = np.float64(np.sqrt(dx * dx + dy * dy))
+                fin[n_fin] = i
+                n_fin += 1
+            else:
+                dist[i] = np.inf
+        fin_idx = fin[:n_fin]
+        cand = fin_idx[np.argsort(dist[fin_idx], kind="mergesort")]   # nearest first, ties by index
+        n_real = min(n_fin, C)
+        radius = gate if fresh else np.float64(pts.dtype.type(gate0))
+        group = np.zeros(C, np.bool_)
+        if n_real > 0 and (fresh or near):
+            if fresh:
+                for r in range(n_real):
+                    group[r] = dist[cand[r]] < radius
+            else:
+                # link length: LINK_FACTOR x the median distance to the LINK_NEIGHBOUR-th nearest candidate
+                dcc = np.empty((n_real, n_real), pts.dtype)
+                for r in range(n_real):
+                    for s_ in range(n_real):
+                        dx, dy = p[cand[r], 0] - p[cand[s_], 0], p[cand[r], 1] - p[cand[s_], 1]
+                        dcc[r, s_] = np.sqrt(dx * dx + dy * dy)
+                kk = min(neighbour - 1, max(C - 1, 0))
+                kth = np.empty(n_real)
+                row_buf = np.empty(max(n_real, 1))
+                low = np.empty(kk + 1)                          # the kk + 1 smallest of a row, ascending
+                for r in range(n_real):
+                    cnt = 0
+                    for s_ in range(n_real):
+                        if s_ != r:
+                            v = np.float64(dcc[r, s_])
+                            if cnt <= kk:                       # insert into the short sorted list
+                                pos = cnt
+                                cnt += 1
+                            elif v < low[kk]:
+                                pos = kk
+                            else:
+                                continue
+                            while pos > 0 and low[pos - 1] > v:
+                                low[pos] = low[pos - 1]
+                                pos -= 1
+                            low[pos] = v
+                    kth[r] = low[kk] if cnt > kk else np.inf
+                link = link_factor * _masked_quantile(kth, np.ones(n_real, np.bool_), 0.5, 0.0, row_buf)
+                link_t = pts.dtype.type(link)
+                seen = np.zeros(n_real, np.bool_)               # the anchor's component (candidate 0)
+                stack = np.empty(n_real, np.int64)
+                seen[0] = True
+                stack[0] = 0
+                top = 1
+                while top > 0:
+                    top -= 1
+                    r = stack[top]
+                    for s_ in range(n_real):
+                        if not seen[s_] and dcc[r, s_] <= link_t:
+                            seen[s_] = True
+                            stack[top] = s_
+                            top += 1
+                for r in range(n_real):
+                    group[r] = seen[r] and dist[cand[r]] < radius
+        # drop the group's points one rigid planar motion per frame does not explain (tracker._rigid_check)
+        if not fresh:
+            n_g = 0
+            for r in range(n_real):
+                if group[r]:
+                    n_g += 1
+            theta = np.zeros((m, 3))
+            for j in range(m):
+                A = np.zeros((3, 3))
+                rhs = np.zeros(3)
+                for r in range(n_real):
+                    if group[r]:
+                        i = cand[r]
+                        x, y = np.float64(mid[i, j, 0]), np.float64(mid[i, j, 1])
+                        a, b, c = _interaction(x, y, zg)
+                        gm[0, 0], gm[0, 1], gm[0, 2] = a, b, -y
+                        gm[1, 0], gm[1, 1], gm[1, 2] = b, c, x
+                        fv[0], fv[1] = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
+                        for rr in range(2):
+                            for q1 in range(3):
+                                rhs[q1] += gm[rr, q1] * fv[rr]
+                                for q2 in range(3):
+                                    A[q1, q2] += gm[rr, q1] * gm[rr, q2]
+                trace = A[0, 0] + A[1, 1] + A[2, 2]
+                ridge = ridge_floor * trace + tiny
+                for q1 in range(3):
+                    A[q1, q1] += ridge
+                th = _solve3(A, rhs)
+                theta[j] = th
+            limit = rigid_factor * tau2
+            for r in range(n_real):
+                if group[r]:
+                    i = cand[r]
+                    res = 0.0
+                    for j in range(m):
+                        if fmask[j]:
+                            x, y = np.float64(mid[i, j, 0]), np.float64(mid[i, j, 1])
+                            a, b, c = _interaction(x, y, zg)
+                            t0, t1, t2 = theta[j, 0], theta[j, 1], theta[j, 2]
+                            r0 = np.float64(pts[cam, i, 2 + 2 * j]) - (a * t0 + b * t1 - y * t2)
+                            r1 = np.float64(pts[cam, i, 3 + 2 * j]) - (b * t0 + c * t1 + x * t2)
+                            res += r0 * r0 + r1 * r1
+                    group[r] = res < limit
+        # pixel and flow of the group, own motion on the static points but the group, eq. (15) (tracker._estimates)
+        size = 0
+        sx = sy = fx = fy = 0.0
+        for i in range(K):
+            inlier_w[i] = inlier[i] and ok[i]
+        for r in range(n_real):
+            if group[r]:
+                i = cand[r]
+                size += 1
+                sx += np.float64(p[i, 0])
+                sy += np.float64(p[i, 1])
+                fx += np.float64(pts[cam, i, 2 + 2 * (m - 1)])
+                fy += np.float64(pts[cam, i, 3 + 2 * (m - 1)])
+                inlier_w[i] = False
+        valid = size >= min_group
+        given = fresh and cue_valid[cam] and not valid
+        valid = valid or given
+        nn = max(size, 1)
+        pix0, pix1 = (px_, py_) if given else (sx / nn, sy / nn)
+        fl0, fl1 = fx / nn, fy / nn
+        sums = np.zeros(6)
+        for i in range(K):
+            if inlier_w[i]:
+                for c6 in range(6):
+                    sums[c6] += Mp[i, 6 * (m - 1) + c6]
+        o0, o1, sok = _solve_sums(sums[0], sums[1], sums[2], sums[3], sums[4], sums[5], 0.0)
+        own_ok = sok and np.isfinite(o0) and np.isfinite(o1) and not fresh
+        if not own_ok:
+            if fresh:
+                o0, o1 = 0.0, 0.0
+            else:
+                o0, o1 = own_state[cam, 0], own_state[cam, 1]
+        a, b, c = _interaction(pix0, pix1, zg)
+        g0 = fl0 - (-a * o0 + pix1 * o1)
+        g1 = fl1 - (-b * o0 - pix0 * o1)
+        valid = valid and (fresh or own_ok)
+        own_state[cam, 0], own_state[cam, 1] = o0, o1
+        if valid:
+            pred[cam, 0], pred[cam, 1] = pix0, pix1
+            lost[cam] = 0
+            flow_state[cam, 0], flow_state[cam, 1] = fl0, fl1
+            gd_state[cam, 0], gd_state[cam, 1] = g0, g1
+        else:
+            pred[cam, 0], pred[cam, 1] = px_, py_
+            lost[cam] += 1
+        for d_ in range(2):
+            out_pixel[cam, d_] = pred[cam, d_] if np.isfinite(pred[cam, d_]) else 0.0
+            out_flow[cam, d_] = flow_state[cam, d_] if np.isfinite(flow_state[cam, d_]) else 0.0
+            out_own[cam, d_] = own_state[cam, d_] if np.isfinite(own_state[cam, d_]) else 0.0
+            out_gd[cam, d_] = gd_state[cam, d_] if np.isfinite(gd_state[cam, d_]) else 0.0
+        out_valid[cam] = valid

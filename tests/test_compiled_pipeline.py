@@ -1,0 +1,156 @@
+"""The compiled perception pipeline (``sensor.compiled_pipeline: 1``) against the NumPy one it replaces.
+
+Same algorithm and random pairs; only the order of sums differs, so the estimates
+must agree to rounding wherever the two take the same inlier decisions, and those
+decisions must agree on nearly every camera-step.
+"""
+
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from omniform_env import FeedbackLinearizationPolicy, make  # noqa: E402
+from omniform_env.env import FormationBatch  # noqa: E402
+from omniform_env.extras import MissingExtra  # noqa: E402
+from omniform_env.perception.tracker import VisionPipeline  # noqa: E402
+from omniform_env.vision import SensorConfig  # noqa: E402
+
+KEYS = ("pixel", "flow", "own_motion", "leader_term")
+PIXEL_NOISE = 0.1 * 2.0 / 512          # the default sensor's tracking noise, image units (0.1 px)
+
+
+def _record(scenario, num_worlds, steps, seed, actions):
+    """Every ``seed_rows`` and ``update`` call of a segmented batch's pipeline, in order, with partial resets."""
+    b = FormationBatch(scenario, num_worlds, "segmented")
+    pipe, calls = b.obs_model.pipeline, []
+    update, seed_rows = pipe.update, pipe.seed_rows
+
+    def rec_update(*args):
+        calls.append(("update", tuple(np.array(a) for a in args)))
+        return update(*args)
+
+    def rec_seed(rows, keys):
+        calls.append(("seed", (np.array(rows), np.array(keys))))
+        return seed_rows(rows, keys)
+
+    pipe.update, pipe.seed_rows = rec_update, rec_seed
+    rng = np.random.default_rng(seed)
+    b.reset(seed=seed)
+    for t in range(steps):
+        b.step(actions(rng, t, (num_worlds, b.num_followers, 2)))
+        if t % 23 == 11:                                       # a partial reset: cues and cold starts
+            mask = np.zeros(num_worlds, bool)
+            mask[t % num_worlds] = True
+            b.reset(mask=mask)
+    return calls, b.scenario, num_worlds * b.num_followers
+
+
+def _replay(calls, sc, cameras, **options):
+    pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict(sc.sensor), batch=cameras, **options)
+    out = []
+    for kind, args in calls:
+        if kind == "seed":
+            pipe.seed_rows(*args)
+        else:
+            out.append(pipe.update(*args))
+    return out, pipe
+
+
+def _driving(rng, t, shape):
+    a = np.zeros(shape)
+    a[..., 0], a[..., 1] = 0.3, 0.1 * np.sin(0.2 * t)
+    return a
+
+
+def _random(rng, t, shape):
+    return rng.uniform(-0.4, 0.4, shape)
+
+
+@pytest.fixture(scope="module", params=[("v_formation", 2, _driving), ("random_leader", 4, _random)],
+                ids=["v_formation", "random_leader"])
+def stream(request):
+    scenario, worlds, actions = request.param
+    return _record(scenario, worlds, 90, 7, actions)
+
+
+def _compare(a_steps, b_steps):
+    """Share of camera-steps whose valid flags agree, and the estimates' differences where they do."""
+    agree, diffs = [], []
+    for a, b in zip(a_steps, b_steps):
+        same = a["valid"] == b["valid"]
+        agree.append(same)
+        diffs.append(np.max([np.abs(a[k] - b[k]).max(-1) for k in KEYS], 0)[same])
+    return np.concatenate(agree).mean(), np.concatenate(diffs)
+
+
+@pytest.mark.parametrize("options", [{}, {"warm_hypotheses": None}, {"dtype": np.float64}],
+                         ids=["default", "cold_every_step", "float64"])
+def test_compiled_pipeline_matches_numpy_to_rounding(stream, options):
+    calls, sc, cameras = stream
+    (ref, ref_pipe), (fast, fast_pipe) = _replay(calls, sc, cameras, **options), \
+        _replay(calls, sc, cameras, compiled=True, **options)
+    agree, diff = _compare(ref, fast)
+    assert agree >= 0.995
+    assert np.quantile(diff, 0.99) < 1e-12                        # the same decisions: rounding only
+    assert diff.max() < 0.1 * PIXEL_NOISE
+    assert ref_pipe.counts == fast_pipe.counts                    # warm, cold and refitted starts alike
+    assert np.mean([r["valid"].mean() for r in ref]) > 0.8        # the comparison saw the robot found
+
+
+def test_compiled_pipeline_without_keys_draws_from_the_same_generator(stream):
+    calls, sc, cameras = stream
+    calls = [c for c in calls if c[0] == "update"]                # never seeded: pairs from rng
+    (ref, _), (fast, _) = _replay(calls, sc, cameras, rng=3), _replay(calls, sc, cameras, rng=3, compiled=True)
+    agree, diff = _compare(ref, fast)
+    assert agree >= 0.995 and np.quantile(diff, 0.99) < 1e-12
+
+
+def test_keyed_draws_are_the_numpy_draws():
+    cfg = SensorConfig.from_dict({})
+    pipes = [VisionPipeline(-1.0, 0.1, cfg, batch=5, compiled=c) for c in (False, True)]
+    keys = np.random.default_rng(1).integers(0, 2 ** 63, 5, dtype=np.uint64)
+    for p in pipes:
+        p.seed_rows(np.arange(5), keys)
+        p._draws(5)                                                # a later update's draws, too
+    a, b = (p._draws(5) for p in pipes)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (5, 8 + cfg.n_hypotheses, 2)
+
+
+def test_segmented_env_with_compiled_pipeline_observes_what_numpy_does():
+    obs = []
+    for flag in (0, 1):
+        b = FormationBatch("random_leader", 3, "segmented", sensor={"compiled_pipeline": flag})
+        o = b.reset(seed=4)
+        rng, run = np.random.default_rng(0), [o]
+        for _ in range(60):
+            run.append(b.step(rng.uniform(-0.3, 0.3, (3, b.num_followers, 2)))[0])
+        obs.append(np.array(run))
+    assert np.abs(obs[0] - obs[1]).max() < 1e-6                  # float32 observations: the same numbers
+
+
+def test_reference_policy_closes_the_loop_on_the_compiled_pipeline():
+    errors = {}
+    for flag in (0, 1):
+        env = make("random_leader", obs_mode="segmented", sensor={"compiled_pipeline": flag})
+        obs, _ = env.reset(seed=3)
+        policy = FeedbackLinearizationPolicy(env)
+        run = []
+        for _ in range(150):
+            obs, _, term, _, infos = env.step(policy(obs))
+            assert not any(term.values())
+            run.append([i["image_error"] for i in infos.values()])
+        errors[flag] = np.array(run)
+    assert np.mean(errors[1][80:]) < 0.01
+    np.testing.assert_allclose(errors[1], errors[0], rtol=0, atol=1e-6)
+
+
+def test_compiled_pipeline_key_is_validated_and_needs_the_fast_extra(monkeypatch):
+    with pytest.raises(ValueError, match="sensor.compiled_pipeline must be 0 or 1, got 2"):
+        SensorConfig.from_dict({"compiled_pipeline": 2})
+    monkeypatch.setitem(sys.modules, "numba", None)               # import numba fails
+    with pytest.raises(MissingExtra, match=r"omniform_env\[fast\]"):
+        VisionPipeline(-1.0, 0.1, SensorConfig.from_dict({}), compiled=True)
