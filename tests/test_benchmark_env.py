@@ -146,17 +146,25 @@ def test_ratios_divide_the_cells_the_issue_compares():
 
 def test_vision_cells_run_once_per_backend_and_ratios_take_the_fastest():
     specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"))
-    keys = [(s["group"], s["obs_mode"], s.get("backend")) for s in specs]
-    assert keys == [("single", "oracle", None), ("single", "features", "numba"), ("single", "features", "numpy"),
-                    ("single", "segmented", "numba"), ("single", "segmented", "numpy"),
-                    ("batch", "oracle", None), ("batch", "features", "numba"), ("batch", "features", "numpy"),
-                    ("batch", "segmented", "numba"), ("batch", "segmented", "numpy"),
-                    ("followers", "oracle", None), ("followers", "features", "numba"),
+    keys = [(s["group"], s["obs_mode"], bench.cell_label(s)) for s in specs]
+    assert keys == [("single", "oracle", "-"), ("single", "features", "numba"), ("single", "features", "numpy"),
+                    ("single", "segmented", "numba/cp"), ("single", "segmented", "numba"),
+                    ("single", "segmented", "numpy"),
+                    ("batch", "oracle", "-"), ("batch", "features", "numba"), ("batch", "features", "numpy"),
+                    ("batch", "segmented", "numba/cp"), ("batch", "segmented", "numba"),
+                    ("batch", "segmented", "numpy"),
+                    ("followers", "oracle", "-"), ("followers", "features", "numba"),
                     ("followers", "segmented", "numba")]
+    numpy_only, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numpy",))
+    assert not any(s.get("pipeline") for s in numpy_only)            # the compiled pipeline needs numba
     cells = [{"group": "single", "kind": "formation_env", "name": "rl", "obs_mode": "features", "num_worlds": 1,
               "backend": k, "env_steps_per_s": v} for k, v in (("numpy", 10.0), ("numba", 30.0))]
     cells.append({"group": "peer", "kind": "mpe2", "name": bench.MPE2_ENV, "num_worlds": 1, "env_steps_per_s": 20.0})
     assert bench.ratios(cells, "rl")["single_features_vs_mpe2"]["value"] == 1.5
+    cells += [{"group": "single", "kind": "formation_env", "name": "rl", "obs_mode": "segmented", "num_worlds": 1,
+               "backend": "numba", **p, "env_steps_per_s": v} for p, v in (({}, 10.0), ({"pipeline": "compiled"}, 40.0))]
+    seg = bench.ratios(cells, "rl")["single_segmented_vs_mpe2"]
+    assert seg["value"] == 2.0 and "[numba/cp]" in seg["what"]
     with pytest.raises(ValueError, match="'cuda'"):
         bench.cell_specs(peers=False, budget=TINY, backends=("cuda",))
 
@@ -174,6 +182,24 @@ def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "features", "num_worlds": 1,
             "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numpy"}
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == ["numpy"]
+
+
+def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatch):
+    pytest.importorskip("numba")
+    monkeypatch.setenv(BACKEND_VARIABLE, "auto")
+    built = []
+
+    class Spy(FormationBatch):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.obs_model.pipeline.compiled)
+
+    monkeypatch.setattr(bench, "FormationBatch", Spy)
+    scenario = bench.benchmark_scenario("v_formation", TINY)
+    spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 1,
+            "scenario": scenario, "budget": vars(TINY), "backend": "numba", "pipeline": "compiled"}
+    assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [True]
+    assert "compiled_pipeline" not in scenario.get("sensor", {})      # the spec's scenario is left as it was
 
 
 def test_bad_settings_raise_naming_the_value():

@@ -182,6 +182,9 @@ def _import(kind: str) -> None:
 def _build(spec: dict):
     """``(reset, step, num_worlds, agents_per_world, world_or_None, context)`` for one cell."""
     kind, W = spec["kind"], int(spec["num_worlds"])
+    if spec.get("pipeline") == "compiled":
+        spec = dict(spec, scenario=copy.deepcopy(spec["scenario"]))
+        spec["scenario"].setdefault("sensor", {})["compiled_pipeline"] = 1
     if kind == "formation_env":
         if W != 1:
             raise ValueError(f"formation_env is one world, got num_worlds={W}")
@@ -331,7 +334,10 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
     def per_backend(mode, all_backends=True):
         if mode not in VISION_MODES:
             return [{}]
-        return [{"backend": k} for k in (backends if all_backends else backends[:1])]
+        out = [{"backend": k} for k in (backends if all_backends else backends[:1])]
+        if mode == "segmented" and all_backends and "numba" in backends:
+            out.insert(0, {"backend": "numba", "pipeline": "compiled"})    # sensor.compiled_pipeline: 1
+        return out
     for name, values in (("worlds", worlds), ("followers", followers), ("follower_worlds", [follower_worlds])):
         if not values or any(int(v) < 1 for v in values):
             raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
@@ -376,6 +382,17 @@ def _find(cells: list[dict], **match) -> dict | None:
     return None
 
 
+def _fastest(cells: list[dict], **match) -> dict | None:
+    """The cell with the most env-steps/s among those matching (every sensor backend and pipeline)."""
+    found = [c for c in cells if "error" not in c and all(c.get(k) == v for k, v in match.items())]
+    return max(found, key=lambda c: c["env_steps_per_s"], default=None)
+
+
+def cell_label(cell: dict) -> str:
+    """The sensor column: backend, and ``/cp`` for the compiled pipeline."""
+    return (cell.get("backend") or "-") + ("/cp" if cell.get("pipeline") == "compiled" else "")
+
+
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
     """The comparisons issue 8 states its targets in; ``value`` is None where a cell is missing."""
     out = {}
@@ -389,25 +406,28 @@ def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict
     def ratio(key, what, num, den, field, target, op=">="):
         entry(key, what, num[field] / den[field] if num and den else None, op, target)
 
+    def label(cell):
+        return f" [{cell_label(cell)}]" if cell else ""
+
     mpe2 = _find(cells, kind="mpe2", name=MPE2_ENV)
     for mode in ("segmented", "features"):
-        ratio(f"single_{mode}_vs_mpe2", f"single FormationEnv {mode} / mpe2 {MPE2_ENV}, env-steps/s",
-              _find(cells, group="single", obs_mode=mode, name=scenario_name, backend=best), mpe2,
-              "env_steps_per_s", 1.0)
+        cell = _fastest(cells, group="single", obs_mode=mode, name=scenario_name)
+        ratio(f"single_{mode}_vs_mpe2", f"single FormationEnv {mode}{label(cell)} / mpe2 {MPE2_ENV}, env-steps/s",
+              cell, mpe2, "env_steps_per_s", 1.0)
     nav = _find(cells, kind="vmas", name="navigation", num_worlds=big_world)
     for mode in ("segmented", "features"):
+        cell = _fastest(cells, group="batch", obs_mode=mode, num_worlds=big_world)
         ratio(f"batch{big_world}_{mode}_vs_vmas_navigation",
-              f"FormationBatch W={big_world} {mode} / VMAS navigation W={big_world}, env-steps/s",
-              _find(cells, group="batch", obs_mode=mode, num_worlds=big_world, backend=best), nav,
-              "env_steps_per_s", 1.0)
+              f"FormationBatch W={big_world} {mode}{label(cell)} / VMAS navigation W={big_world}, env-steps/s",
+              cell, nav, "env_steps_per_s", 1.0)
     ratio(f"batch{big_world}_oracle_vs_vmas_simple_spread",
           f"FormationBatch W={big_world} oracle / VMAS simple_spread W={big_world}, env-steps/s",
           _find(cells, group="batch", obs_mode="oracle", num_worlds=big_world),
           _find(cells, kind="vmas", name="simple_spread", num_worlds=big_world), "env_steps_per_s", 2.0)
-    seg = _find(cells, group="batch", obs_mode="segmented", num_worlds=big_world, backend=best)
+    seg = _fastest(cells, group="batch", obs_mode="segmented", num_worlds=big_world)
     per_world = f"{seg['net_rss_per_world_mb']:.2f} MB" if seg else "n/a"
     entry(f"batch{big_world}_segmented_peak_rss_gb",
-          f"peak RSS of FormationBatch W={big_world} segmented [GB] (net per world {per_world})",
+          f"peak RSS of FormationBatch W={big_world} segmented{label(seg)} [GB] (net per world {per_world})",
           seg["peak_rss_mb"] / 1024 if seg else None, "<=", 1.0)
     fol = sorted((c for c in cells if c.get("group") == "followers" and c.get("obs_mode") == "segmented"
                   and c.get("backend") == best and "error" not in c), key=lambda c: c["num_followers"])
@@ -434,12 +454,12 @@ def format_table(results: dict) -> str:
              f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"torch threads {s['torch_threads']}; {results['machine']['cpus']} CPUs",
-             f"{'group':<9} {'environment':<30} {'mode':<9} {'sensor':<6} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
+             f"{'group':<9} {'environment':<30} {'mode':<9} {'sensor':<8} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
              f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
              f"{'in view':>7}"]
     for c in results["cells"]:
         head = (f"{c['group']:<9} {_FRONTS[c['kind']] + ' ' + c['name']:<30} {c.get('obs_mode') or '-':<9} "
-                f"{c.get('backend') or '-':<6} {c['num_worlds']:>5} ")
+                f"{cell_label(c):<8} {c['num_worlds']:>5} ")
         if "error" in c:
             lines.append(head + f"{c.get('num_followers', '-'):>6} error: {c['error']}")
             continue

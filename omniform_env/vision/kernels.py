@@ -285,31 +285,34 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
                     idx[kept] = idx[i]
                     kept += 1
             nt = kept
-        idx = idx[:nt]
+        idx = idx[:nt]                                # in point order
         key = np.empty(nt)
         step = np.uint64(last_step[w])
         for i in range(nt):
             h = _mix(point_hash[w, f, idx[i]] ^ step)
             key[i] = np.float64(_mix(h + order_offset) >> _S11) * 2.0 ** -53
-        idx = idx[_argsort_uniform(key)]
+        order = _argsort_uniform(key)
+        row_of = np.empty(nt, np.int64)               # output row of the i-th kept point
+        for i in range(nt):
+            row_of[order[i]] = i
         first = m - frames[w]                         # first flow slot whose two frames are in the window
         slot = np.empty(S, np.int64)                  # ring slot of frame k, oldest first
         for k in range(S):
             slot[k] = (head[w] - m + k + S) % S
-        for i in range(nt):
-            p = idx[i]
-            row = out[w, f, i]
-            meas = hist[w, :, f, p]                   # (S, 2) float32
-            row[0] = meas[slot[m], 0]
-            row[1] = meas[slot[m], 1]
+        # rows written in point order (the ring is read in memory order; the camera's rows fit in cache)
+        for k in range(nt):
+            p = idx[k]
+            i = row_of[k]
+            out[w, f, i, 0] = hist[w, slot[m], f, p, 0]
+            out[w, f, i, 1] = hist[w, slot[m], f, p, 1]
             for j in range(m):                        # flow j: frames j and j + 1
                 a, b = slot[j], slot[j + 1]
                 for d in range(2):
-                    v = np.float64(meas[b, d] - meas[a, d]) / dt     # a float32 difference, as the NumPy path
+                    v = np.float64(hist[w, b, f, p, d] - hist[w, a, f, p, d]) / dt   # a float32 difference
                     if j < first:
                         v = v * 0.0
-                    row[2 + 2 * j + d] = v
-            row[D - 1] = 1.0
+                    out[w, f, i, 2 + 2 * j + d] = v
+            out[w, f, i, D - 1] = 1.0
         for i in range(nt, K):
             for d in range(D):
                 out[w, f, i, d] = 0.0
