@@ -261,6 +261,9 @@ CASES = [
      r"OMNIFORM_ENV_BACKEND must be one of auto, numpy, numba, got 'cuda'"),
     ("FeatureSensor backend='gpu'", None, lambda t: _sensor_with_backend("gpu"),
      r"backend must be one of auto, numpy, numba, got 'gpu'"),
+    ("sensor.compiled_pipeline=2", None,
+     lambda t: FormationEnv("v_formation", obs_mode="segmented", sensor={"compiled_pipeline": 2}),
+     r"sensor\.compiled_pipeline must be 0 or 1, got 2"),
 ]
 
 

@@ -534,10 +534,6 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                     group[r] = seen[r] and dist[cand[r]] < radius
         # drop the group's points one rigid planar motion per frame does not explain (tracker._rigid_check)
         if not fresh:
-            n_g = 0
-            for r in range(n_real):
-                if group[r]:
-                    n_g += 1
             theta = np.zeros((m, 3))
             for j in range(m):
                 A = np.zeros((3, 3))
