@@ -235,6 +235,15 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
     for t in range(T):
         _coefficients(hyp[t], allf, coef)
         _residuals(Mt, n, coef, E[t])
+        if qmin < np.inf:                              # a quantile below qmin needs k + 1 values below it
+            valid = 0
+            below = 0
+            for i in range(n):
+                v = E[t, i]
+                valid += ok[i] and np.isfinite(v)
+                below += ok[i] and v < qmin
+            if valid == 0 or below < max(int(np.floor(quantile * (valid - 1))), 0) + 1:
+                continue                               # this hypothesis' quantile is not lower: skip the selection
         qv = _masked_quantile(E[t, :n], ok, quantile, np.inf, buf)
         qmin = min(qmin, qv)
     sigma2 = qmin / chi_quantile
