@@ -2,6 +2,7 @@
 
 import importlib.util
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,3 +109,36 @@ def test_missing_opencv_names_the_vision_extra(monkeypatch):
     with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):
         ImageRenderer(SC, [1, 2], 64, interpolation="bilinear")
     ImageRenderer(SC, [1, 2], 64)                                              # NumPy alone: no extra needed
+
+
+@needs_cv2
+def test_forward_backward_threshold_is_validated():
+    with pytest.raises(ValueError, match="fb_max_px"):
+        ImageFlowTracker(CFG, 64, DT, SC.r_min, SC.r_max, fb_max_px=0.0)
+    assert ImageFlowTracker(CFG, 64, DT, SC.r_min, SC.r_max, fb_max_px=0.3).fb_max_px == 0.3
+
+
+@needs_cv2
+def test_image_scene_segments_with_the_calibrated_noise():
+    from omniform_env.perception.image_scenes import calibrate_flow_noise, image_flow_scene
+    from omniform_env.perception.segmentation import flow_matrix, misclassification_rate, segment_motions
+    scene = {"num_frames": 5, "n_robots": 2, "robot_radius": 0.25, "flow_noise": 0.005}
+    sc = image_flow_scene(0, **{k: v for k, v in scene.items() if k != "flow_noise"})
+    assert (sc.labels == 1).sum() >= 5 and (sc.labels == 2).sum() >= 5         # the textured robots are tracked
+    noise = calibrate_flow_noise(dict(scene, size=256), [1000])
+    assert 0.001 < noise < 0.02                                                  # image units / s at 256 px
+    # the tracker's noise at 1024 px (docs/segmentation_images: 0.00224) separates the scene's three motions
+    lab = segment_motions(flow_matrix(sc.flows), None, method="ego_consensus", pixels=sc.pixels, z_ground=sc.z_ground,
+                          rng=0, noise_std=0.00224)
+    assert misclassification_rate(sc.labels, lab) < 0.02
+
+
+@needs_cv2
+def test_image_segmentation_benchmark_script_runs(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from baseline_scripts import load_baseline
+    res = load_baseline("image_segmentation_benchmark").main(
+        ["--out", str(tmp_path), "--seeds", "1", "--calibration-seeds", "1", "--size", "192"])
+    assert (tmp_path / "results.json").exists() and "noise calibrated" in (tmp_path / "table.md").read_text()
+    assert res["calibrated_noise_std"] > 0 and res["base"]["points"] > 20
+    assert set(res) >= {"base", "base_known_k", "calibrated", "calibrated_known_k"}

@@ -152,3 +152,29 @@ def test_rigid_motion_of_the_camera_moves_the_image():
     # a small forward step: the floor flows outward in front (the image differs)
     d = rend.render(poses((0.8, 0.2, 0.3)))[0, 0]
     assert np.mean(d[inner] != a[inner]) > 0.3
+
+
+def test_texture_footprint_is_the_targets_pixels_and_moves_with_the_robot():
+    target = ImageRenderer(SC, [1, 2], 256)
+    texture = ImageRenderer(SC, [1, 2], 256, footprint="texture")
+    robot = (1.6, 0.4, 0.4)
+    a = texture.render(poses(others=(robot, (FAR, FAR, 0.0))))[0, 0]
+    t = target.render(poses(others=(robot, (FAR, FAR, 0.0))))[0, 0]
+    floor = texture.render(poses())[0, 0]
+    fp = np.isin(t, [FOOTPRINT_LIGHT, FOOTPRINT_DARK]) & (t != floor)
+    assert fp.sum() > 50
+    # the same pixels are drawn (footprint and body; a texture value may equal the floor's by chance) and the body
+    # is the same grey
+    assert np.sum((a != floor) != (t != floor)) <= 2
+    np.testing.assert_array_equal(a[t == BODY_GREY], t[t == BODY_GREY])
+    assert a[fp].std() > 40                                               # structure on the footprint
+    # camera and robot moved together (same relative pose): the floor changes, the footprint does not
+    shift = np.array([5.3, 2.9, 0.0])
+    b = texture.render(poses(camera=tuple(shift), others=(tuple(np.add(robot, shift)), (FAR, FAR, 0.0))))[0, 0]
+    assert np.mean(b[fp] == a[fp]) > 0.99
+    assert np.mean(b[~fp & (floor > 0)] == a[~fp & (floor > 0)]) < 0.2
+    # the pattern turns with the robot's body
+    c = texture.render(poses(others=((1.6, 0.4, 1.2), (FAR, FAR, 0.0))))[0, 0]
+    assert np.mean(np.abs(c[fp].astype(int) - a[fp]) > 10) > 0.5
+    with pytest.raises(ValueError, match="footprint"):
+        ImageRenderer(SC, [1, 2], 64, footprint="dots")

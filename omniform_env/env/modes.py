@@ -301,10 +301,10 @@ class _ImageSource:
     """The renderer of every follower's camera and its reset bookkeeping, shared by the image modes."""
 
     def __init__(self, world: FormationWorld, config: SensorConfig, size: int, interpolation: str,
-                 supersample: int = 1):
+                 supersample: int = 1, footprint: str = "target"):
         self.world = world
         self.renderer = ImageRenderer(world.scenario, world.follower_index, size, body_height=config.body_height,
-                                      interpolation=interpolation, supersample=supersample)
+                                      interpolation=interpolation, supersample=supersample, footprint=footprint)
         self.size = size
 
     def render(self) -> np.ndarray:
@@ -419,7 +419,7 @@ class ImageSegmentedObservation(ObservationModel):
         super().__init__(world, sensor)
         self.config = cfg = SensorConfig.from_dict(self.sensor)
         sc = world.scenario
-        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear", supersample=4)
+        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear", supersample=8)
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)

@@ -58,7 +58,8 @@ DETECTION_RINGS = 4
 class ImageFlowTracker:
     """Lucas-Kanade tracks on ``B`` cameras' images -> ``points (B, K, 2 + 2m + 1)``, ``frames (B,)`` (module docstring).
 
-    ``config``: the sensor settings (``window`` m, ``max_features`` K);
+    ``config``: the sensor settings (``window`` m, ``max_features`` K); ``fb_max_px``: the
+    forward-backward check's threshold [pixels] (default :data:`FB_MAX_PX`);
     ``size``: image side [pixels]; ``dt``: seconds between frames; ``r_min``,
     ``r_max``: the sensor annulus in image units (tracks stay inside
     min(r_max, :data:`TRACK_RADIUS`)); ``z_ground``: the floor (for the
@@ -70,8 +71,11 @@ class ImageFlowTracker:
     """
 
     def __init__(self, config: SensorConfig, size: int, dt: float, r_min: float, r_max: float, batch: int = 1,
-                 z_ground: float = -1.0):
+                 z_ground: float = -1.0, fb_max_px: float = FB_MAX_PX):
         self.cv2 = require("cv2", "vision")
+        self.fb_max_px = float(fb_max_px)
+        if not self.fb_max_px > 0.0:
+            raise ValueError(f"fb_max_px must be > 0, got {fb_max_px!r}")
         self.config = config
         self.m, self.K = config.window, config.max_features
         self.size, self.dt = int(size), float(dt)
@@ -163,7 +167,7 @@ class ImageFlowTracker:
             back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, ref, p1, q0.copy(), **dict(params, maxLevel=1))
             p0 = q0
             fb = np.sqrt(((back - p0) ** 2).sum(-1)).reshape(-1)
-            good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < FB_MAX_PX)
+            good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < self.fb_max_px)
             pos = self._from_mosaic(p1, i)
             r = np.sqrt((pos ** 2).sum(-1))
             good &= (r >= self.r_min) & (r < self.r_max)

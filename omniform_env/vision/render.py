@@ -12,8 +12,9 @@ periodic floor texture, plus the other robots drawn over it:
   heights (lookups wrap), with copies pre-blurred for the pixels that see a large
   patch of floor (far away), so that the far floor is not aliased noise;
 * every other robot: its footprint, a disk of the scenario's robot radius at ground
-  height painted with an eight-sector target in its body frame (corners at its
-  centre and rim, moving rigidly with it), and its body, a cylinder of ``body_height``
+  height painted in its body frame (moving rigidly with it) with an eight-sector
+  target (``footprint="target"``: corners at its centre and rim) or with the floor's
+  texture at a higher contrast (``"texture"``: corners all over it), and its body, a cylinder of ``body_height``
   (the sensor's) in a plain grey, hiding the floor behind it; the nearest
   surface along the ray wins;
 * dark (0): the blind disk r < r_min (the camera's own body) and everything
@@ -38,7 +39,8 @@ from ..extras import require
 from ..numerics import as_batch
 
 __all__ = ["CameraRays", "ImageRenderer", "floor_texture", "pixel_grid", "image_to_pixel", "pixel_to_image",
-           "TEXTURE_PERIOD", "TEXELS", "MAX_GROUND_RANGE", "FOOTPRINT_LIGHT", "FOOTPRINT_DARK", "BODY_GREY"]
+           "TEXTURE_PERIOD", "TEXELS", "MAX_GROUND_RANGE", "FOOTPRINT_LIGHT", "FOOTPRINT_DARK", "BODY_GREY",
+           "FOOTPRINT_CONTRAST"]
 
 TEXTURE_PERIOD = 16.0
 """Side of the floor texture's torus [mirror heights]: the floor repeats every 16 mirror heights."""
@@ -48,6 +50,10 @@ MAX_GROUND_RANGE = 64.0
 """Rays that meet the ground farther than this (just inside the horizon) are clamped to it [mirror heights]."""
 FOOTPRINT_LIGHT, FOOTPRINT_DARK, BODY_GREY = 235, 20, 128
 """Grey levels of a robot's footprint target (two light, two dark quadrants) and of its body."""
+FOOTPRINT_CONTRAST = 2.0
+"""The ``"texture"`` footprint: the floor texture's contrast around mid-grey times this (clipped to 1 ... 255)."""
+_FOOTPRINT_OFFSET = 5.37
+"""Mirror heights between two robots' patches of the texture (the ``"texture"`` footprint)."""
 _BLUR_TEXELS = (0.0, 1.5, 4.0, 10.0, 25.0)
 """Gaussian blur (texels, std) of the texture copies; a pixel uses the copy matching its floor footprint."""
 _SUPERSAMPLE_REACH = 1.6
@@ -187,7 +193,8 @@ class ImageRenderer:
     [mirror heights] (the sensor's ``body_height``); ``texture_seed``: the floor;
     ``interpolation``: ``"nearest"`` texel (NumPy) or ``"bilinear"`` (``cv2.remap``,
     the ``vision`` extra); ``supersample``: k x k samples per pixel for the robots
-    (their edges antialiased; the floor is band-limited already).
+    (their edges antialiased; the floor is band-limited already); ``footprint``:
+    ``"target"`` or ``"texture"`` (module docstring; :meth:`_footprint_texture`).
 
     :meth:`render` takes the world poses ``(W, N, 3)`` and returns the images.
     Per frame the cost is the rigid motion of the fixed ground map (broadcast
@@ -198,7 +205,10 @@ class ImageRenderer:
     """
 
     def __init__(self, scenario, follower_index, size: int = 128, body_height: float = 1.0, texture_seed: int = 0,
-                 interpolation: str = "nearest", supersample: int = 1):
+                 interpolation: str = "nearest", supersample: int = 1, footprint: str = "target"):
+        if footprint not in ("target", "texture"):
+            raise ValueError(f"footprint must be 'target' or 'texture', got {footprint!r}")
+        self.footprint = footprint
         if interpolation not in ("nearest", "bilinear"):
             raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
         self.interpolation = interpolation
@@ -215,6 +225,7 @@ class ImageRenderer:
             raise ValueError(f"body_height must be >= 0, got {body_height!r}")
         self.radius = float(scenario.robot_radius)
         tex = floor_texture(texture_seed)
+        self._texture_levels = tex
         self._shift = int(round(math.log2(TEXELS)))
         if 1 << self._shift != TEXELS:
             raise ValueError("TEXELS must be a power of two")
@@ -370,8 +381,9 @@ class ImageRenderer:
             near = (rho * ux - ccx) ** 2 + (rho * uy - ccy) ** 2 < (_SUPERSAMPLE_REACH * R) ** 2
             near_pix, near_pair = pix[near], pair[near]
             floor_values = flat[cam[near] * P + near_pix].astype(np.float64)
-        key, value = self._nearest_surface(ux, uy, rho, cam, robot, cx, cy, heading, pix, P)
-        flat[key] = value
+        key, value = self._nearest_surface(ux, uy, rho, cam, robot, cx, cy, heading, pix, P,
+                                           self.rays.level_continuous[pix])
+        flat[key] = np.rint(value)
         if S2 == 1 or not near.any():
             return
         E = near_pix.size
@@ -385,7 +397,7 @@ class ImageRenderer:
         rho_s = np.where(inside, np.minimum(h * 2.0 * r / (1.0 - r * r), MAX_GROUND_RANGE), 0.0)
         cam_s, robot_s = pair_s // N, pair_s % N
         key, value = self._nearest_surface(xy[:, 0] / r, xy[:, 1] / r, rho_s, cam_s, robot_s, cx, cy, heading,
-                                           pix_s * S2 + sub, P * S2)
+                                           pix_s * S2 + sub, P * S2, self.rays.level_continuous[pix_s])
         # a pixel is the mean of its samples: the robot's where a sample hits it, the floor's elsewhere
         near_keys, first = np.unique(cam[near] * P + near_pix, return_index=True)
         floor_of = floor_values[first]
@@ -396,7 +408,7 @@ class ImageRenderer:
         floor = floor_of[np.searchsorted(near_keys, pixels)]
         flat[pixels] = np.rint((drawn + (S2 - count) * floor) / S2).astype(np.uint8)
 
-    def _nearest_surface(self, ux, uy, rho, cam, robot, cx, cy, heading, sample, samples_per_camera):
+    def _nearest_surface(self, ux, uy, rho, cam, robot, cx, cy, heading, sample, samples_per_camera, level):
         """For rays ``(ux, uy)`` with ground distance ``rho`` of cameras ``cam`` against ``robot``: the nearest robot surface.
 
         Returns ``(key, value)``: the flat sample index ``cam * samples_per_camera + sample``
@@ -415,8 +427,12 @@ class ImageRenderer:
         h = heading[cam, robot]
         ch, sh = np.cos(h), np.sin(h)
         bx, by = ch * gx + sh * gy, -sh * gx + ch * gy                         # body frame of the robot
-        light = (bx * by >= 0.0) ^ (np.abs(bx) >= np.abs(by))                   # eight 45-degree sectors
-        value = np.where(on_footprint, np.where(light, FOOTPRINT_LIGHT, FOOTPRINT_DARK), BODY_GREY)
+        if self.footprint == "texture":
+            fp_value = self._footprint_texture(bx, by, robot, level)
+        else:
+            light = (bx * by >= 0.0) ^ (np.abs(bx) >= np.abs(by))               # eight 45-degree sectors
+            fp_value = np.where(light, FOOTPRINT_LIGHT, FOOTPRINT_DARK)
+        value = np.where(on_footprint, fp_value, BODY_GREY)
         depth = np.where(on_footprint, rho, np.maximum(np.maximum(s_in, rho * self._low), 0.0))
         key = cam[hit] * samples_per_camera + sample[hit]
         depth, value = depth[hit], value[hit]
@@ -425,3 +441,33 @@ class ImageRenderer:
         first = np.ones(key.size, bool)
         first[1:] = key[1:] != key[:-1]
         return key[first], value[first]
+
+    def _footprint_texture(self, bx, by, robot, level):
+        """Grey levels of the ``"texture"`` footprint at body-frame points ``(bx, by)`` [mirror heights] of ``robot``.
+
+        The floor's texture (at the pixel's continuous ``level``, the blur of its floor footprint) read bilinearly in
+        the robot's body frame, each robot at its own offset into the torus, contrast stretched by
+        :data:`FOOTPRINT_CONTRAST` around mid-grey: corners everywhere on the footprint, stronger than the
+        floor's (so the corner search picks them), moving rigidly with the robot.
+        """
+        T = TEXELS
+        s = T / TEXTURE_PERIOD
+        shift = (np.asarray(robot, np.float64) * _FOOTPRINT_OFFSET + 0.5 * _FOOTPRINT_OFFSET) * s
+        u = np.mod(bx * s + shift, T)
+        v = np.mod(by * s + 0.61 * shift, T)
+        iu, iv = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        fu, fv = u - iu, v - iv
+        iu, iv = iu & (T - 1), iv & (T - 1)                                    # u, v < T but rounding may give T
+        i1, j1 = (iu + 1) & (T - 1), (iv + 1) & (T - 1)
+        flat = self._texture_levels.reshape(-1)
+        # the two texture copies around the pixel's continuous level, blended as the floor's are (no jump in
+        # blur when the robot crosses from one copy's pixels to the next)
+        lc = np.asarray(level, np.float64)
+        low = np.minimum(np.floor(lc), self._texture_levels.shape[0] - 2).astype(np.int64)
+        w = np.clip(lc - low, 0.0, 1.0)
+        t = 0.0
+        for lev, weight in ((low, 1.0 - w), (low + 1, w)):
+            base = lev * (T * T)
+            t = t + weight * (flat[base + iu * T + iv] * ((1 - fu) * (1 - fv)) + flat[base + iu * T + j1] * ((1 - fu) * fv)
+                              + flat[base + i1 * T + iv] * (fu * (1 - fv)) + flat[base + i1 * T + j1] * (fu * fv))
+        return np.clip(128.0 + FOOTPRINT_CONTRAST * (t - 128.0), 1.0, 255.0)
