@@ -301,10 +301,10 @@ class _ImageSource:
     """The renderer of every follower's camera and its reset bookkeeping, shared by the image modes."""
 
     def __init__(self, world: FormationWorld, config: SensorConfig, size: int, interpolation: str,
-                 supersample: int = 1, footprint: str = "target"):
+                 supersample: int = 1):
         self.world = world
         self.renderer = ImageRenderer(world.scenario, world.follower_index, size, body_height=config.body_height,
-                                      interpolation=interpolation, supersample=supersample, footprint=footprint)
+                                      interpolation=interpolation, supersample=supersample)
         self.size = size
 
     def render(self) -> np.ndarray:
