@@ -420,7 +420,7 @@ class ImageSegmentedObservation(ObservationModel):
         super().__init__(world, sensor)
         self.config = cfg = SensorConfig.from_dict(self.sensor)
         sc = world.scenario
-        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear", supersample=4)
+        self.source = _ImageSource(world, cfg, cfg.flow_image_size, "bilinear", supersample=8)
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)
