@@ -131,3 +131,20 @@ random_leader_segmented_residual_lownoise:   # the residual recipe with PPO's ex
   lr_final: 1.0e-5
   ppo: {n_steps: 64}
   eval: {freq: 300000}
+random_leader_features_residual:   # residual on features: eq. (13) through the pipeline on the features obs + 0.05 x Deep Sets'
+  scenario: random_leader
+  obs_mode: features
+  residual_scale: 0.05       # the base action reads the pipeline's summary of the points; the correction reads the points
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  normalize: {obs: false}    # as random_leader_features: the extractor scales the fields, the valid flag is read raw
+  policy:
+    log_std_init: -3.0       # as the segmented low-noise residual: exploration noise at the correction's scale
+    features_extractor: deep_sets
+    features_extractor_kwargs: {point_net: [32], pooling: [mean, max]}
+  num_worlds: 64             # the reference's pipeline is cheaper per camera in larger batches
+  total_timesteps: 1200000   # ~2,000 follower-steps/s idle on 2 cores (49,152-step probe): ~10 min with the evaluations
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, n_epochs: 3}
+  eval: {freq: 300000}

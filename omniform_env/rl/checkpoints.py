@@ -63,7 +63,10 @@ class SB3Policy(ArrayPolicy):
         normalizer: a ``VecNormalize`` (its ``normalize_obs`` is applied) or None.
         deterministic: use the mean action (default) rather than a sample.
         reference, residual_scale: for a residual policy, the action is
-            ``reference.act(obs) + residual_scale * model's action`` (as in training).
+            ``reference.act(obs) + residual_scale * model's action`` (as in training). A
+            reference on ``features`` observations runs the perception pipeline, whose
+            trackers keep state: called on a dict, its rows stay fixed per follower for the
+            episode, and :meth:`reset` (called by the harness) clears them.
 
     :meth:`act` maps observations ``(..., D)`` to actions ``(..., 2)``; calling
     the policy on a dict of observations returns the dict of actions.
@@ -89,6 +92,22 @@ class SB3Policy(ArrayPolicy):
         if self.reference is not None:
             actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)
         return actions
+
+    def reset(self) -> None:
+        """Start of an episode (the harness calls it): a features reference forgets its trackers."""
+        if self.reference is not None and hasattr(self.reference, "reset"):
+            self.reference.reset()
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        features = getattr(self.reference, "features", None)
+        if features is None or not observations:
+            return super().__call__(observations)
+        # a features reference keeps one tracker row per follower for the whole episode, as the
+        # reference policy alone does (FeedbackLinearizationPolicy.__call__), even as followers finish
+        agents = list(observations)
+        full, rows = features.rows(agents, np.stack([observations[a] for a in agents]))
+        actions = self.act(full)
+        return {a: actions[r] for a, r in zip(agents, rows)}
 
 
 
