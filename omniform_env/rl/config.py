@@ -26,7 +26,7 @@ from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
 
 __all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
            "policy_keywords", "train_recipes",
-           "check_extractor_config", "EXTRACTORS", "POOLINGS", "DEEP_SETS_DEFAULTS"]
+           "check_extractor_config", "EXTRACTORS", "POOLINGS", "DEEP_SETS_DEFAULTS", "CLONING_DEFAULTS"]
 
 PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
 
@@ -38,7 +38,7 @@ class ConfigError(ValueError):
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale", "recipe", "init_from",
+    "residual_scale", "recipe", "init_from", "cloning",
 }
 _NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
 _EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
@@ -73,6 +73,14 @@ DEEP_SETS_DEFAULTS: dict[str, Any] = {
     "pixel_scale": 1.0,        # pixels are within the unit circle (image units)
     "flow_scale": 30.0,        # flows: std ~0.03 image units/s on random_leader, so ~1 after scaling
     "command_scale": 1.0,      # last command [m/s, rad/s], within the actuator limits 1.5
+}
+# behaviour cloning of the reference before PPO (omniform_env.rl.cloning): the optional cloning block
+CLONING_DEFAULTS: dict[str, Any] = {
+    "timesteps": 0,            # follower-steps of reference-labelled rollouts; 0: no cloning
+    "epochs": 4,               # passes over each round's samples (a round: num_worlds * F * ppo.n_steps)
+    "batch_size": 512,
+    "learning_rate": 1.0e-3,   # Adam, on the actor's mean action (mean squared error to the reference's)
+    "dagger_from": 1.0,        # share of the rounds after which the learner acts (DAgger); 1.0: the reference always
 }
 # extractor kwargs taken from the scenario's sensor block (the observation's layout), not from the config
 _FROM_SENSOR = ("num_points", "point_size")
@@ -296,6 +304,19 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
             raise ConfigError(f"eval.{key} must be an integer >= {low}, got {shown(ev[key])}")
     if "transient" in ev and (not _is_real(ev["transient"]) or ev["transient"] < 0):
         raise ConfigError(f"eval.transient must be a number >= 0 [s], got {shown(ev['transient'])}")
+
+    if cfg.get("cloning") is not None:
+        cl = _own_block(cfg, "cloning", set(CLONING_DEFAULTS))
+        for key, low in (("timesteps", 0), ("epochs", 1), ("batch_size", 1)):
+            if key in cl and (isinstance(cl[key], bool) or not isinstance(cl[key], int) or cl[key] < low):
+                raise ConfigError(f"cloning.{key} must be an integer >= {low}, got {shown(cl[key])}")
+        if "learning_rate" in cl and (not _is_real(cl["learning_rate"]) or cl["learning_rate"] <= 0):
+            raise ConfigError(f"cloning.learning_rate must be a positive number, got {shown(cl['learning_rate'])}")
+        if "dagger_from" in cl and (not _is_real(cl["dagger_from"]) or not 0 <= cl["dagger_from"] <= 1):
+            raise ConfigError(f"cloning.dagger_from must be a number in [0, 1], got {shown(cl['dagger_from'])}")
+        if cl.get("timesteps") and cfg.get("residual_scale") is not None:
+            raise ConfigError("cloning with residual_scale: a residual policy's action is a correction to the "
+                              "reference, it starts at the reference without cloning")
 
     policy = cfg.get("policy", {}) or {}
     if not isinstance(policy, dict):

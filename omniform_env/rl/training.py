@@ -272,6 +272,13 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
 
     start = time.monotonic()
+    if (cfg.get("cloning") or {}).get("timesteps"):  # the actor starts as a clone of the reference (eq. 13)
+        from .cloning import clone_reference
+
+        cloned = clone_reference(model, cfg, log)
+        evaluation.history["cloning"] = cloned
+        cloned_score = evaluation()  # the clone, before any PPO update (timesteps 0)
+        log(f"cloned policy: {cloned_score['ratio_to_reference']:.2f} x reference")
     model.learn(total_timesteps=int(cfg["total_timesteps"]),
                 callback=_training_callback(cfg, evaluation, start, progress, log), progress_bar=False)
     last = evaluation.history["evaluations"][-1:]
