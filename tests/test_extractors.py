@@ -131,3 +131,41 @@ def test_ppo_smoke_run_on_features(tmp_path):
     obs = env.batch.reset(seed=0)[0]
     actions = checkpoint_policy(ck, env=env).act(obs)
     assert actions.shape == (2, 2) and np.isfinite(actions).all()
+
+
+def test_ego_flow_input_is_zero_on_the_ground():
+    """ego_flow: each point's newest flow minus eq. (14)'s ground flow H(p) u_last; 0 for a static point."""
+    from omniform_env.env.layouts import HEADER_FIELDS
+    from omniform_env.geometry.camera import interaction_matrices
+
+    net, plain = _extractor(ego_flow=True, z_ground=-1.0), _extractor()
+    assert net.point_net[0].in_features == plain.point_net[0].in_features + 2
+    obs = _observations()
+    u = np.array([0.4, -0.3])
+    obs[:, HEADER_FIELDS["last_command"]] = torch.as_tensor(u, dtype=torch.float32)
+    pts = _points(obs)
+    H = interaction_matrices(pts[..., :2].numpy().astype(np.float64), -1.0)[0]
+    ground = torch.as_tensor(H @ u, dtype=torch.float32)
+    pts[..., P - 3:P - 1] = ground                      # the newest flow of every point: the ground's
+    pts[0, 1, P - 3:P - 1] += torch.tensor([0.05, -0.02])  # one moving point
+    res = net.ego_flow_residual(obs, pts)
+    assert res.shape == (5, K, 2)
+    torch.testing.assert_close(res[0, 1], torch.tensor([0.05, -0.02]), rtol=0, atol=1e-6)
+    res[0, 1] = 0.0
+    assert res.abs().max() < 1e-6
+    out = net(obs)
+    assert out.shape == (5, HEADER_SIZE + 16 * 2) and torch.isfinite(out).all()
+
+
+def test_ego_flow_kwargs_only_where_asked():
+    from omniform_env.rl.extractors import extractor_policy_kwargs
+    from omniform_env.vision.config import SensorConfig
+
+    sensor = SensorConfig.from_dict({})
+    plain = extractor_policy_kwargs({"features_extractor": "deep_sets"}, sensor, "features", -1.0)
+    assert "ego_flow" not in plain["features_extractor_kwargs"] and "z_ground" not in plain["features_extractor_kwargs"]
+    ego = extractor_policy_kwargs({"features_extractor": "deep_sets", "features_extractor_kwargs": {"ego_flow": True}},
+                                  sensor, "features", -0.8)
+    assert ego["features_extractor_kwargs"]["z_ground"] == -0.8
+    with pytest.raises(ConfigError, match="ego_flow must be true or false"):
+        check_extractor_config({"features_extractor": "deep_sets", "features_extractor_kwargs": {"ego_flow": 1}})

@@ -73,6 +73,7 @@ DEEP_SETS_DEFAULTS: dict[str, Any] = {
     "pixel_scale": 1.0,        # pixels are within the unit circle (image units)
     "flow_scale": 30.0,        # flows: std ~0.03 image units/s on random_leader, so ~1 after scaling
     "command_scale": 1.0,      # last command [m/s, rad/s], within the actuator limits 1.5
+    "ego_flow": False,         # also give each point its newest flow minus eq. (14)'s ground flow H(p) u_last
 }
 # behaviour cloning of the reference before PPO (omniform_env.rl.cloning): the optional cloning block
 CLONING_DEFAULTS: dict[str, Any] = {
@@ -83,7 +84,7 @@ CLONING_DEFAULTS: dict[str, Any] = {
     "dagger_from": 1.0,        # share of the rounds after which the learner acts (DAgger); 1.0: the reference always
 }
 # extractor kwargs taken from the scenario's sensor block (the observation's layout), not from the config
-_FROM_SENSOR = ("num_points", "point_size")
+_FROM_SENSOR = ("num_points", "point_size", "z_ground")
 
 
 def _positive_number(v) -> bool:
@@ -129,8 +130,9 @@ def check_extractor_config(policy: dict) -> dict:
     if out["activation"] not in EXTRACTOR_ACTIVATIONS:
         raise ConfigError(f"{where}.activation must be one of {', '.join(EXTRACTOR_ACTIVATIONS)}, "
                                    f"got {shown(out['activation'])}")
-    if not isinstance(out["header_context"], bool):
-        raise ConfigError(f"{where}.header_context must be true or false, got {shown(out['header_context'])}")
+    for key in ("header_context", "ego_flow"):
+        if not isinstance(out[key], bool):
+            raise ConfigError(f"{where}.{key} must be true or false, got {shown(out[key])}")
     for key in ("pixel_scale", "flow_scale", "command_scale"):
         if not _positive_number(out[key]):
             raise ConfigError(f"{where}.{key} must be a positive number, got {shown(out[key])}")

@@ -32,7 +32,10 @@ Configured from the ``policy`` block of ``configs/ppo.yaml``::
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..env.layouts import HEADER_FIELDS, HEADER_SIZE
+from ..geometry.camera import interaction_matrices
 from ..vision.config import SensorConfig, point_size
 from .config import DEEP_SETS_DEFAULTS, EXTRACTORS, POOLINGS, ConfigError, check_extractor_config
 
@@ -40,11 +43,12 @@ __all__ = ["EXTRACTORS", "DEEP_SETS_DEFAULTS", "POOLINGS", "check_extractor_conf
            "DeepSetsExtractor", "masked_pool"]  # noqa: F822 (DeepSetsExtractor: module __getattr__)
 
 
-def extractor_policy_kwargs(policy: dict, sensor: SensorConfig, obs_mode: str) -> dict:
+def extractor_policy_kwargs(policy: dict, sensor: SensorConfig, obs_mode: str, z_ground: float = -1.0) -> dict:
     """SB3 ``policy_kwargs`` entries for the ``policy`` block's extractor (``{}`` without one).
 
-    The point count and size come from ``sensor`` (the layout of the observation);
-    an extractor on another observation mode than ``features`` is refused.
+    The point count and size come from ``sensor`` (the layout of the observation),
+    ``z_ground`` from the scenario (only ``ego_flow`` uses it); an extractor on
+    another observation mode than ``features`` is refused.
     """
     kwargs = check_extractor_config(policy)
     if not kwargs:
@@ -53,6 +57,10 @@ def extractor_policy_kwargs(policy: dict, sensor: SensorConfig, obs_mode: str) -
         raise ConfigError(f"policy.features_extractor {policy['features_extractor']!r} reads features "
                                    f"observations, but obs_mode is {obs_mode!r} (set obs_mode: features)")
     kwargs = dict(kwargs, num_points=int(sensor.max_features), point_size=int(point_size(sensor)))
+    if kwargs.get("ego_flow"):
+        kwargs["z_ground"] = float(z_ground)
+    else:  # the kwargs of the extractors saved before ego_flow existed
+        kwargs.pop("ego_flow", None)
     return {"features_extractor_class": _deep_sets_class(), "features_extractor_kwargs": kwargs}
 
 
@@ -113,7 +121,8 @@ def _build_deep_sets() -> type:
 
         def __init__(self, observation_space, num_points: int, point_size: int, point_net=(32,),
                      pooling=("mean", "max"), activation: str = "relu", header_context: bool = True,
-                     pixel_scale: float = 1.0, flow_scale: float = 30.0, command_scale: float = 1.0):
+                     pixel_scale: float = 1.0, flow_scale: float = 30.0, command_scale: float = 1.0,
+                     ego_flow: bool = False, z_ground: float = -1.0):
             expected = HEADER_SIZE + num_points * point_size
             if observation_space.shape != (expected,):
                 raise ConfigError(
@@ -124,6 +133,7 @@ def _build_deep_sets() -> type:
             super().__init__(observation_space, HEADER_SIZE + int(point_net[-1]) * len(pooling))
             self.num_points, self.point_size, self.pooling = num_points, point_size, pooling
             self.header_context = header_context
+            self.ego_flow, self.z_ground, self.flow_scale = bool(ego_flow), float(z_ground), float(flow_scale)
             act = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}[activation]
             # per-field input scales: point = pixel (2), flows (2m), valid (1, read raw, not scaled)
             point = torch.full((point_size - 1,), float(flow_scale))
@@ -133,7 +143,7 @@ def _build_deep_sets() -> type:
             header[HEADER_FIELDS["frames"]] = 1.0 / max(1, (point_size - 3) // 2)  # frames / m
             self.register_buffer("point_scale", point)
             self.register_buffer("header_scale", header)
-            layers, width = [], point_size - 1 + (HEADER_SIZE if header_context else 0)
+            layers, width = [], point_size - 1 + (HEADER_SIZE if header_context else 0) + (2 if ego_flow else 0)
             for w in point_net:
                 layers += [nn.Linear(width, int(w)), act()]
                 width = int(w)
@@ -145,10 +155,27 @@ def _build_deep_sets() -> type:
             points = observations[:, HEADER_SIZE:].reshape(n, self.num_points, self.point_size)
             valid = points[..., -1] > 0.5
             x = points[..., :-1] * self.point_scale
+            if self.ego_flow:
+                x = torch.cat([x, self.flow_scale * self.ego_flow_residual(observations, points)], dim=-1)
             if self.header_context:
                 x = torch.cat([x, header.unsqueeze(1).expand(n, self.num_points, HEADER_SIZE)], dim=-1)
             pooled = masked_pool(self.point_net(x), valid, self.pooling)
             return torch.cat([header, pooled], dim=-1)
+
+        def ego_flow_residual(self, observations, points):
+            """Each point's newest flow minus the ground's by eq. (14), ``f - H(p) u`` with u the last command.
+
+            Near 0 on the static ground (u is the motion over the newest frame), large on a moving
+            robot: what tells the followed robot's points from the ground's without the pipeline.
+            H is an input, not learned: taken from :func:`interaction_matrices` on the detached pixels.
+            """
+            n = observations.shape[0]
+            pixels = points[..., :2].detach().cpu().numpy().astype(np.float64)
+            H = torch.as_tensor(interaction_matrices(pixels, self.z_ground)[0], dtype=points.dtype,
+                                device=points.device)                                  # (n, K, 2, 2)
+            u = observations[:, HEADER_FIELDS["last_command"]].reshape(n, 1, 2, 1)
+            newest = points[..., self.point_size - 3:self.point_size - 1]               # flows: oldest first
+            return newest - (H @ u)[..., 0]
 
     DeepSetsExtractor.__module__ = __name__
     DeepSetsExtractor.__qualname__ = "DeepSetsExtractor"

@@ -73,7 +73,8 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
         policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
     # a permutation-invariant extractor for features observations (its layout from the sensor block)
     spec = TaskSpec.from_config(cfg)
-    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode)
+    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode,
+                                        spec.scenario.z_ground)
     policy_kwargs.pop("features_extractor", None)
     policy_kwargs.pop("features_extractor_kwargs", None)
     policy_kwargs.update(extractor)
