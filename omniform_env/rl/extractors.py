@@ -20,6 +20,11 @@ observation normalisation off (``normalize.obs: false``) and the extractor
 scales each field by a fixed factor (``pixel_scale``, ``flow_scale``,
 ``command_scale``): the flag is read raw, exactly 0 or 1.
 
+**Ego flow** (``ego_flow: true``): each point also gets its newest flow minus the
+flow eq. (14) predicts for the static ground from the last command, ``f - H(p) u``
+(H from :func:`~omniform_env.geometry.camera.interaction_matrices`, ``z_ground``
+from the scenario): about 0 on the ground, large on a moving robot.
+
 Configured from the ``policy`` block of ``configs/ppo.yaml``::
 
     policy:

@@ -5,7 +5,8 @@ Library functions behind ``baselines/train_ppo.py`` and ``baselines/compare.py``
 * :func:`load_train_config` (:mod:`.config`): ``configs/ppo.yaml`` (``default``
   merged with the scenario's block) plus overrides, validated key by key.
 * :func:`train`: builds the :class:`~omniform_env.rl.vec_env.SB3VecEnv` (optionally
-  under ``VecNormalize``), runs PPO with a progress bar and periodic evaluation
+  under ``VecNormalize``), optionally clones the reference first (the ``cloning``
+  block, :mod:`.cloning`), runs PPO with a progress bar and periodic evaluation
   against the reference policy, and writes checkpoints.
 
 Checkpoints are written and read by :mod:`.checkpoints`.
