@@ -143,7 +143,7 @@ random_leader_features_residual:   # residual on features: eq. (13) through the 
     features_extractor: deep_sets
     features_extractor_kwargs: {point_net: [32], pooling: [mean, max]}
   num_worlds: 64             # the reference's pipeline is cheaper per camera in larger batches
-  total_timesteps: 1200000   # ~1,750 follower-steps/s idle (a 49,152-step probe): ~12 min with its evaluations
+  total_timesteps: 1200000   # 890 s with its evaluations on the idle 2-core machine (load 1.0)
   max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_steps: 64, n_epochs: 3}
