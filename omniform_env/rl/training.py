@@ -5,7 +5,8 @@ Library functions behind ``baselines/train_ppo.py`` and ``baselines/compare.py``
 * :func:`load_train_config` (:mod:`.config`): ``configs/ppo.yaml`` (``default``
   merged with the scenario's block) plus overrides, validated key by key.
 * :func:`train`: builds the :class:`~omniform_env.rl.vec_env.SB3VecEnv` (optionally
-  under ``VecNormalize``), runs PPO with a progress bar and periodic evaluation
+  under ``VecNormalize``), optionally clones the reference first (the ``cloning``
+  block, :mod:`.cloning`), runs PPO with a progress bar and periodic evaluation
   against the reference policy, and writes checkpoints.
 
 Checkpoints are written and read by :mod:`.checkpoints`.
@@ -73,7 +74,8 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
         policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
     # a permutation-invariant extractor for features observations (its layout from the sensor block)
     spec = TaskSpec.from_config(cfg)
-    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode)
+    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode,
+                                        spec.scenario.z_ground)
     policy_kwargs.pop("features_extractor", None)
     policy_kwargs.pop("features_extractor_kwargs", None)
     policy_kwargs.update(extractor)
@@ -272,6 +274,13 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
 
     start = time.monotonic()
+    if (cfg.get("cloning") or {}).get("timesteps"):  # the actor starts as a clone of the reference (eq. 13)
+        from .cloning import clone_reference
+
+        cloned = clone_reference(model, cfg, log)
+        evaluation.history["cloning"] = cloned
+        cloned_score = evaluation()  # the clone, before any PPO update (timesteps 0)
+        log(f"cloned policy: {cloned_score['ratio_to_reference']:.2f} x reference")
     model.learn(total_timesteps=int(cfg["total_timesteps"]),
                 callback=_training_callback(cfg, evaluation, start, progress, log), progress_bar=False)
     last = evaluation.history["evaluations"][-1:]
