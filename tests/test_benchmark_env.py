@@ -169,16 +169,22 @@ def test_vision_cells_run_once_per_backend_and_ratios_take_the_fastest():
         bench.cell_specs(peers=False, budget=TINY, backends=("cuda",))
 
 
-def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
+def _spy_batches(monkeypatch, read):
+    """Make the benchmark build spying batches; returns the list ``read(batch)`` of each is appended to."""
     monkeypatch.setenv(BACKEND_VARIABLE, "auto")                       # restored after the test
     built = []
 
     class Spy(FormationBatch):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            built.append(self.obs_model.tracker.backend)
+            built.append(read(self))
 
     monkeypatch.setattr(bench, "FormationBatch", Spy)
+    return built
+
+
+def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
+    built = _spy_batches(monkeypatch, lambda b: b.obs_model.tracker.backend)
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "features", "num_worlds": 1,
             "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numpy"}
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == ["numpy"]
@@ -186,15 +192,7 @@ def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
 
 def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatch):
     pytest.importorskip("numba")
-    monkeypatch.setenv(BACKEND_VARIABLE, "auto")
-    built = []
-
-    class Spy(FormationBatch):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            built.append(self.obs_model.pipeline.compiled)
-
-    monkeypatch.setattr(bench, "FormationBatch", Spy)
+    built = _spy_batches(monkeypatch, lambda b: b.obs_model.pipeline.compiled)
     scenario = bench.benchmark_scenario("v_formation", TINY)
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 1,
             "scenario": scenario, "budget": vars(TINY), "backend": "numba", "pipeline": "compiled"}

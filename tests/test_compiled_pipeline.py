@@ -12,7 +12,9 @@ import pytest
 
 pytest.importorskip("numba")
 
-from omniform_env import FeedbackLinearizationPolicy, make  # noqa: E402
+from vision_fixtures import reference_image_errors  # noqa: E402
+
+from omniform_env import make  # noqa: E402
 from omniform_env.env import FormationBatch  # noqa: E402
 from omniform_env.extras import MissingExtra  # noqa: E402
 from omniform_env.perception.tracker import VisionPipeline  # noqa: E402
@@ -133,17 +135,8 @@ def test_segmented_env_with_compiled_pipeline_observes_what_numpy_does():
 
 
 def test_reference_policy_closes_the_loop_on_the_compiled_pipeline():
-    errors = {}
-    for flag in (0, 1):
-        env = make("random_leader", obs_mode="segmented", sensor={"compiled_pipeline": flag})
-        obs, _ = env.reset(seed=3)
-        policy = FeedbackLinearizationPolicy(env)
-        run = []
-        for _ in range(150):
-            obs, _, term, _, infos = env.step(policy(obs))
-            assert not any(term.values())
-            run.append([i["image_error"] for i in infos.values()])
-        errors[flag] = np.array(run)
+    errors = {flag: reference_image_errors(make("random_leader", obs_mode="segmented",
+                                                sensor={"compiled_pipeline": flag}), 3, 150) for flag in (0, 1)}
     assert np.mean(errors[1][80:]) < 0.01
     np.testing.assert_allclose(errors[1], errors[0], rtol=0, atol=1e-6)
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from vision_fixtures import vision_batch
+from vision_fixtures import reference_image_errors, vision_batch
 
 from omniform_env import FeedbackLinearizationPolicy, make
 
@@ -109,12 +109,5 @@ def test_vision_modes_never_read_the_association_after_reset(mode):
 
 
 def test_reference_policy_on_segmented_random_leader_with_actuator_limits():
-    env = make("random_leader", obs_mode="segmented")
-    obs, _ = env.reset(seed=3)
-    policy = FeedbackLinearizationPolicy(env)
-    errors = []
-    for _ in range(150):
-        obs, _, term, _, infos = env.step(policy(obs))
-        assert not any(term.values())
-        errors.append([i["image_error"] for i in infos.values()])
+    errors = reference_image_errors(make("random_leader", obs_mode="segmented"), 3, 150)
     assert np.mean(errors[80:]) < 0.01

@@ -50,3 +50,19 @@ def drive_sensors(world, sensors, rngs, rng_world, steps, check, events, after_s
             check()
         if after_step is not None:
             after_step(t)
+
+
+def reference_image_errors(env, seed, steps):
+    """Image errors ``(steps, F)`` of the reference policy on ``env`` from ``reset(seed)``; no follower may end."""
+    import numpy as np
+
+    from omniform_env import FeedbackLinearizationPolicy
+
+    obs, _ = env.reset(seed=seed)
+    policy = FeedbackLinearizationPolicy(env)
+    errors = []
+    for _ in range(steps):
+        obs, _, term, _, infos = env.step(policy(obs))
+        assert not any(term.values())
+        errors.append([i["image_error"] for i in infos.values()])
+    return np.array(errors)

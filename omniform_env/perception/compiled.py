@@ -27,27 +27,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..extras import require
+from ..vision.kernels import mix_word
 
 numba = require("numba", "fast")
 
 __all__ = ["pipeline_update", "keyed_draws"]
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
+_S32 = np.uint64(32)
 _LOW32 = np.uint64(0xFFFFFFFF)
-
-
-@numba.njit(cache=True, inline="always")
-def _mix(x):  # pragma: no cover - compiled
-    z = x + _GOLDEN
-    z ^= z >> _S30
-    z *= _M1
-    z ^= z >> _S27
-    z *= _M2
-    z ^= z >> _S31
-    return z
 
 
 @numba.njit(cache=True)
@@ -55,9 +42,9 @@ def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested agains
     """``uniform_pair(hash_keys(keys, count, t))`` for t < T into ``out (B, T, 2)``: the same integers, so the same draws."""
     B, T, _ = out.shape
     for b in range(B):
-        h = _mix(_mix(np.uint64(0) ^ keys[b]) ^ count[b])
+        h = mix_word(mix_word(np.uint64(0) ^ keys[b]) ^ count[b])
         for t in range(T):
-            w = _mix(h ^ np.uint64(t))
+            w = mix_word(h ^ np.uint64(t))
             out[b, t, 0] = np.float64(w >> _S32) * 2.0 ** -32
             out[b, t, 1] = np.float64(w & _LOW32) * 2.0 ** -32
 

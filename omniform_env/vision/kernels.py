@@ -22,7 +22,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["project_and_occlude", "draw_measurements", "store_frame", "assemble_rows"]
+__all__ = ["project_and_occlude", "draw_measurements", "store_frame", "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -33,7 +33,8 @@ _TURN32 = np.float32(2.0 * np.pi * 2.0 ** -32)
 
 
 @numba.njit(cache=True, inline="always")
-def _mix(x):
+def mix_word(x):  # pragma: no cover - compiled
+    """:func:`.noise.mix` (splitmix64's finaliser on ``x + golden``) of one uint64, compiled (the same bits)."""
     z = x + _GOLDEN
     z ^= z >> _S30
     z *= _M1
@@ -180,14 +181,14 @@ def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dro
             for p in range(P):
                 if not seen[w, f, p]:
                     continue
-                h = _mix(point_hash[w, f, p] ^ s)
-                if np.float64(_mix(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
+                h = mix_word(point_hash[w, f, p] ^ s)
+                if np.float64(mix_word(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
                     continue
                 where[M] = (w * F + f) * P + p
-                one_minus_u[M], angle[M] = _box_muller_inputs(_mix(h + off_noise))
-                if np.float64(_mix(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
+                one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h + off_noise))
+                if np.float64(mix_word(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
                     bad[B] = M
-                    error_u[B], error_angle[B] = _box_muller_inputs(_mix(h + off_error))
+                    error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h + off_error))
                     B += 1
                 M += 1
     return where[:M], one_minus_u[:M], angle[:M], bad[:B], error_u[:B], error_angle[:B]
@@ -289,8 +290,8 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
         key = np.empty(nt)
         step = np.uint64(last_step[w])
         for i in range(nt):
-            h = _mix(point_hash[w, f, idx[i]] ^ step)
-            key[i] = np.float64(_mix(h + order_offset) >> _S11) * 2.0 ** -53
+            h = mix_word(point_hash[w, f, idx[i]] ^ step)
+            key[i] = np.float64(mix_word(h + order_offset) >> _S11) * 2.0 ** -53
         order = _argsort_uniform(key)
         row_of = np.empty(nt, np.int64)               # output row of the i-th kept point
         for i in range(nt):
