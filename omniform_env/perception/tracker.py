@@ -52,6 +52,12 @@ CHUNK_CAMERAS = 128
 """Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
 
+_COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
+                       float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
+                       WARM_SCALE_GROWTH)
+"""The module constants the compiled pipeline reads, in the order of its ``consts`` argument."""
+
+
 class VisionPipeline:
     """From tracked points to the summary quantities of the followed robot (batched over ``B``).
 
@@ -96,6 +102,9 @@ class VisionPipeline:
         if compiled:
             require("numba", "fast")
         self.compiled = bool(compiled)
+        # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
+        dof = np.arange(2 * config.window + 1)
+        self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
         self.m = config.window
         self.rng = np.random.default_rng(rng)
         if warm_hypotheses is not None and int(warm_hypotheses) < 1:
@@ -184,23 +193,14 @@ class VisionPipeline:
         from . import compiled
 
         B = pts.shape[0]
-        if pts.dtype not in (np.float32, np.float64):
-            pts = pts.astype(self.dtype)
-        pts = np.ascontiguousarray(pts.astype(self.dtype, copy=False))
-        dof = np.arange(2 * self.m + 1)
-        if not hasattr(self, "_chi"):
-            self._chi = tuple(np.ascontiguousarray(chi2_quantiles(p, dof))
-                              for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
-        consts = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
-                  float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
-                  WARM_SCALE_GROWTH)
+        pts = np.ascontiguousarray(pts, dtype=self.dtype)
         out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}
         out["valid"] = np.zeros(B, dtype=bool)
         counts = np.zeros(3, np.int64)
         compiled.pipeline_update(pts, frames, cue_valid, np.ascontiguousarray(draws), self.warm_hypotheses or 0,
                                  self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last,
                                  self.inlier_share, self.noise_var, self.z_ground, self.dt, float(self.config.gate),
-                                 int(self.config.min_group_size), self.candidates, *self._chi, consts,
+                                 int(self.config.min_group_size), self.candidates, *self._chi, _COMPILED_CONSTANTS,
                                  out["pixel"], out["flow"], out["own_motion"], out["leader_term"], out["valid"],
                                  counts)
         for key, n in zip(("warm", "cold", "refit_cold"), counts):
