@@ -375,17 +375,18 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
 # ----------------------------------------------------------------------------- ratios and the table
 
 
+def _matching(cells: list[dict], **match):
+    """The cells that ran (no error) with every ``key == value`` of ``match``, in run order."""
+    return (c for c in cells if "error" not in c and all(c.get(k) == v for k, v in match.items()))
+
+
 def _find(cells: list[dict], **match) -> dict | None:
-    for c in cells:
-        if "error" not in c and all(c.get(k) == v for k, v in match.items()):
-            return c
-    return None
+    return next(_matching(cells, **match), None)
 
 
 def _fastest(cells: list[dict], **match) -> dict | None:
     """The cell with the most env-steps/s among those matching (every sensor backend and pipeline)."""
-    found = [c for c in cells if "error" not in c and all(c.get(k) == v for k, v in match.items())]
-    return max(found, key=lambda c: c["env_steps_per_s"], default=None)
+    return max(_matching(cells, **match), key=lambda c: c["env_steps_per_s"], default=None)
 
 
 def cell_label(cell: dict) -> str:

@@ -74,6 +74,12 @@ def _select(buf, n, k):  # pragma: no cover - compiled
     return buf[k]
 
 
+@numba.njit(cache=True, inline="always")
+def _quantile_rank(q, count):  # pragma: no cover - compiled
+    """0-based rank of the lower ``q``-quantile among ``count >= 1`` values (``numerics.masked_quantile``'s k)."""
+    return max(int(np.floor(q * (count - 1))), 0)
+
+
 @numba.njit(cache=True)
 def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compiled
     """:func:`~omniform_env.numerics.masked_quantile` of one row: the lower ``q``-quantile of the finite masked values."""
@@ -85,9 +91,7 @@ def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compile
             count += 1
     if count == 0:
         return empty
-    k = int(np.floor(q * (count - 1)))
-    k = max(k, 0)
-    return _select(buf, count, k)
+    return _select(buf, count, _quantile_rank(q, count))
 
 
 @numba.njit(cache=True)
@@ -229,7 +233,7 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
                 v = E[t, i]
                 valid += ok[i] and np.isfinite(v)
                 below += ok[i] and v < qmin
-            if valid == 0 or below < max(int(np.floor(quantile * (valid - 1))), 0) + 1:
+            if valid == 0 or below < _quantile_rank(quantile, valid) + 1:
                 continue                               # this hypothesis' quantile is not lower: skip the selection
         qv = _masked_quantile(E[t, :n], ok, quantile, np.inf, buf)
         qmin = min(qmin, qv)
