@@ -108,6 +108,14 @@ class OracleObservation(ObservationModel):
     def observe(self) -> np.ndarray:
         w = self.world
         p = w.followed_pixel()
+        if w.backend == "numba":
+            from .kernels import SUMMARY_STARTS, oracle_summary
+
+            sc = w.scenario
+            out = np.empty(p.shape[:-1] + (SUMMARY_SIZE,), dtype=np.float32)
+            oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired, float(w.z_ground),
+                           float(sc.r_min), float(sc.r_max), SUMMARY_STARTS, out)
+            return out
         u_f = w.follower_inputs()
         hu, gd = image_velocity_terms(p, w.z_ground, u_f, w.external_input())
         r = np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2)

@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from ..checks import check_integer
+from ..extras import resolve_backend
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from ..numerics import norm2
@@ -42,8 +43,16 @@ class FormationWorld:
         desired: ``(F, 2)`` desired image position of the followed robot.
     """
 
-    def __init__(self, scenario: Scenario, num_worlds: int = 1):
+    def __init__(self, scenario: Scenario, num_worlds: int = 1, backend: str | None = None):
         self.scenario = sc = scenario
+        # "numba": the per-step arithmetic runs in sim/kernels.py (the same numbers bit for bit)
+        self.backend = resolve_backend(backend)
+        self._kernels = None
+        if self.backend == "numba":
+            from . import kernels as _kernels
+
+            self._kernels = _kernels
+        self._trig_theta = None                   # the headings pose_trig's cosines and sines are of
         self.num_worlds = W = check_integer(num_worlds, "num_worlds", low=1)
         self.num_leaders = L = len(sc.leaders)
         self.num_followers = F = len(sc.followers)
@@ -205,17 +214,44 @@ class FormationWorld:
             ul = self.leader_inputs(self.time + k * h)
             self.inputs[:, : self.num_leaders] = ul
             self.inputs[:, self.num_leaders:] = u
-            self.poses = integrate_unicycle(self.poses, self.inputs, h)
+            if self._kernels is None:
+                self.poses = integrate_unicycle(self.poses, self.inputs, h)
+            else:
+                cos_t, sin_t = self.pose_trig()
+                wh = self.inputs[..., 1] * h
+                poses = self.poses.copy()
+                self._kernels.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
+                self.poses = poses
         self.step_count += 1
         self.time = self.step_count * sc.dt
         self._refresh()
 
     # ------------------------------------------------------------------ what each camera sees
 
+    def pose_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """``cos`` and ``sin`` of every robot's heading, ``(W, N)`` each (read-only).
+
+        Taken once per heading: they are kept with the headings they are of and taken
+        again when ``poses`` changed since (a step, a reset, or a caller writing to it).
+        """
+        theta = self.poses[..., 2]
+        if self._trig_theta is None or not np.array_equal(theta, self._trig_theta):
+            self._trig_theta = theta.copy()
+            self._cos_t, self._sin_t = np.cos(theta), np.sin(theta)
+            self._cos_t.flags.writeable = self._sin_t.flags.writeable = False
+        return self._cos_t, self._sin_t
+
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
-        self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
-        self._followed_pixel = project(self.followed_point())
+        if self._kernels is None:
+            self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+            self._followed_pixel = project(self.followed_point())
+        else:
+            cos_t, sin_t = self.pose_trig()
+            self._followed_xy = np.empty((self.num_worlds, self.num_followers, 2))
+            self._followed_pixel = np.empty((self.num_worlds, self.num_followers, 2))
+            self._kernels.followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
+                                        float(self.z_ground), self._followed_xy, self._followed_pixel)
         self._followed_xy.flags.writeable = False  # shared with callers: read-only
         self._followed_pixel.flags.writeable = False
 
@@ -238,6 +274,11 @@ class FormationWorld:
 
     def external_input(self) -> np.ndarray:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
+        if self._kernels is not None:
+            dth = self.poses[:, self.parent, 2] - self.poses[:, self.follower_index, 2]
+            out = np.empty((self.num_worlds, self.num_followers, 3))
+            self._kernels.leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth), np.sin(dth), out)
+            return out
         return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
                             self.inputs[:, self.parent], relative=self._followed_xy)
 
@@ -266,5 +307,11 @@ class FormationWorld:
 
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
+        if self._kernels is not None:
+            a = self.poses[:, self.parent, 2] + self.alpha_d
+            out = np.empty((self.num_worlds, self.num_followers))
+            self._kernels.slot_distance(self.poses, self.follower_index, self.parent, self.rho_d, np.cos(a), np.sin(a),
+                                        out)
+            return out
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
         return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])

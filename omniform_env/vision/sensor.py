@@ -414,7 +414,8 @@ class FeatureSensor:
         px, py = np.empty((n, F, P)), np.empty((n, F, P))
         seen = np.empty((n, F, P), dtype=bool)
         poses = np.ascontiguousarray(poses)
-        project_and_occlude(floor, poses, np.cos(poses[..., 2]), np.sin(poses[..., 2]), self._follower_index,
+        cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
+        project_and_occlude(floor, poses, cos_t[sel], sin_t[sel], self._follower_index,
                             self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
                             self._not_self, *k["projection"], px, py, seen)
         where, u, angle, bad, error_u, error_angle = draw_measurements(self._point_hash[sel], seen, step,

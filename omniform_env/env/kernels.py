@@ -1,0 +1,65 @@
+"""Compiled kernel of the ``oracle`` observation (the optional ``fast`` extra: numba).
+
+:func:`oracle_summary` does what :class:`~.modes.OracleObservation`'s NumPy code does
+(eq. 12's two terms by ``image_velocity_terms``, the annulus test, then
+:func:`~.layouts.summary_vector`), in the same floating-point operations in the same
+order, so the observation is the same bit for bit (``tests/test_world_kernels.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..extras import require
+from .layouts import SUMMARY_FIELDS
+
+numba = require("numba", "fast")
+
+__all__ = ["oracle_summary", "SUMMARY_STARTS"]
+
+# where each summary field starts, in the order oracle_summary writes them
+SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
+                           ("pixel", "flow", "own_motion", "desired", "error", "leader_term", "valid", "last_command")],
+                          dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r_max, starts, out):  # pragma: no cover
+    """The oracle's summary ``out (W, F, 15)`` float32 of pixels ``(W, F, 2)``, inputs ``(W, N, 2)``, d_lf ``(W, F, 3)``.
+
+    ``desired (F, 2)``; ``starts``: :data:`SUMMARY_STARTS`.
+    """
+    W, F = pixel.shape[0], pixel.shape[1]
+    for i in range(W):
+        for k in range(F):
+            x, y = pixel[i, k, 0], pixel[i, k, 1]
+            u0, u1 = inputs[i, follower_index[k], 0], inputs[i, follower_index[k], 1]
+            d0, d1, d2 = d[i, k, 0], d[i, k, 1], d[i, k, 2]
+            z = 0.5 * (x * x + y * y - 1.0)
+            s = z / (z_ground * (1.0 + z))
+            a = s * (1.0 + z - x * x)
+            b = -s * x * y
+            c = s * (1.0 + z - y * y)
+            hu0 = -a * u0 + y * u1
+            hu1 = -b * u0 - x * u1
+            gd0 = a * d0 + b * d1 - y * d2
+            gd1 = b * d0 + c * d1 + x * d2
+            r = math.sqrt(x * x + y * y)
+            o = out[i, k]
+            o[starts[0]] = x
+            o[starts[0] + 1] = y
+            o[starts[1]] = hu0 + gd0
+            o[starts[1] + 1] = hu1 + gd1
+            o[starts[2]] = u0
+            o[starts[2] + 1] = u1
+            o[starts[3]] = desired[k, 0]
+            o[starts[3] + 1] = desired[k, 1]
+            o[starts[4]] = x - desired[k, 0]
+            o[starts[4] + 1] = y - desired[k, 1]
+            o[starts[5]] = gd0
+            o[starts[5] + 1] = gd1
+            o[starts[6]] = 1.0 if (r >= r_min) and (r < r_max) else 0.0
+            o[starts[7]] = u0
+            o[starts[7] + 1] = u1

@@ -1,0 +1,107 @@
+"""Compiled kernels of the world's per-step arithmetic (the optional ``fast`` extra: numba).
+
+Each kernel does what :mod:`omniform_env.geometry.kinematics` and :mod:`omniform_env.geometry.camera`
+do for :class:`~.world.FormationWorld`, in the same floating-point operations in the same
+order, so the results are the same bit for bit (``tests/test_world_kernels.py`` checks it
+against the NumPy path, which stays the reference). Cosines and sines are taken by NumPy
+and passed in, as in :mod:`omniform_env.vision.kernels`: NumPy's and the C library's may
+round differently in the last bit on some machines. A kernel replaces a few dozen small
+NumPy calls (at one world: call overhead) or as many passes over the batch (at a thousand
+worlds: memory traffic) with one loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..extras import require
+
+numba = require("numba", "fast")
+
+__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance"]
+
+_PI = np.pi
+_TWO_PI = 2.0 * np.pi
+
+
+@numba.njit(cache=True)
+def advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t):  # pragma: no cover - compiled
+    """One exact arc of :func:`~omniform_env.geometry.kinematics.integrate_unicycle` (``substeps=1``), in place.
+
+    ``poses (W, N, 3)`` (overwritten), ``inputs (W, N, 2)``; ``sin_wh``, ``cos_wh``: the sine and
+    cosine of ``omega h``; ``cos_t``, ``sin_t``: those of the poses' headings, all ``(W, N)``.
+    """
+    W, N = poses.shape[0], poses.shape[1]
+    for i in range(W):
+        for j in range(N):
+            v = inputs[i, j, 0]
+            w = inputs[i, j, 1]
+            wh = w * h
+            if abs(wh) < 1e-9:                          # the series of sin(wh)/w and (1 - cos(wh))/w
+                s = h * (1.0 - wh * wh / 6.0)
+                c = h * wh / 2.0
+            else:
+                s = sin_wh[i, j] / w
+                c = (1.0 - cos_wh[i, j]) / w
+            ct, st = cos_t[i, j], sin_t[i, j]
+            poses[i, j, 0] += v * (s * ct - c * st)
+            poses[i, j, 1] += v * (s * st + c * ct)
+            poses[i, j, 2] = (poses[i, j, 2] + wh + _PI) % _TWO_PI - _PI
+
+
+@numba.njit(cache=True)
+def followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, xy, pixel):  # pragma: no cover - compiled
+    """Each follower's followed robot in its frame (eq. 5) and its eq. (1) pixel, written to ``xy`` and ``pixel``.
+
+    ``poses (W, N, 3)``; ``cos_t``, ``sin_t (W, N)`` of their headings; ``xy``, ``pixel``: ``(W, F, 2)``.
+    The operations of ``relative_position`` then ``project`` of the point at ground height.
+    """
+    W, F = xy.shape[0], xy.shape[1]
+    zz = z_ground * z_ground
+    for i in range(W):
+        for k in range(F):
+            f, p = follower_index[k], parent[k]
+            dx = poses[i, p, 0] - poses[i, f, 0]
+            dy = poses[i, p, 1] - poses[i, f, 1]
+            c, s = cos_t[i, f], sin_t[i, f]
+            x = c * dx + s * dy
+            y = -s * dx + c * dy
+            xy[i, k, 0] = x
+            xy[i, k, 1] = y
+            lam = -z_ground + math.sqrt(x * x + y * y + zz)
+            pixel[i, k, 0] = x / lam
+            pixel[i, k, 1] = y / lam
+
+
+@numba.njit(cache=True)
+def leader_inputs_of(inputs, parent, xy, cos_dth, sin_dth, out):  # pragma: no cover - compiled
+    """d_lf = (F_lf, omega_l) of eq. (12) (``leader_input`` with ``relative=xy``), written to ``out (W, F, 3)``.
+
+    ``inputs (W, N, 2)``; ``xy (W, F, 2)``: the followed robots in the followers' frames;
+    ``cos_dth``, ``sin_dth (W, F)``: of the heading differences theta_l - theta_f.
+    """
+    W, F = out.shape[0], out.shape[1]
+    for i in range(W):
+        for k in range(F):
+            v_l = inputs[i, parent[k], 0]
+            w_l = inputs[i, parent[k], 1]
+            out[i, k, 0] = cos_dth[i, k] * v_l + xy[i, k, 1] * w_l
+            out[i, k, 1] = sin_dth[i, k] * v_l - xy[i, k, 0] * w_l
+            out[i, k, 2] = w_l
+
+
+@numba.njit(cache=True)
+def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pragma: no cover - compiled
+    """Distance of each follower to its slot (``world_error``), written to ``out (W, F)``.
+
+    ``rho (F,)``: the slots' ground distances; ``cos_a``, ``sin_a (W, F)``: of theta_parent + alpha_d.
+    """
+    W, F = out.shape[0], out.shape[1]
+    for i in range(W):
+        for k in range(F):
+            p, f = parent[k], follower_index[k]
+            dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
+            dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
+            out[i, k] = math.sqrt(dx * dx + dy * dy)

@@ -1,0 +1,102 @@
+"""The compiled world step (omniform_env.sim.kernels) and oracle observation (omniform_env.env.kernels)
+against the NumPy path, bit for bit, and the world's cache of heading cosines."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from omniform_env.env.modes import OracleObservation
+from omniform_env.extras import BACKEND_VARIABLE
+from omniform_env.sim.scenario import load_scenario
+from omniform_env.sim.world import FormationWorld
+
+pytest.importorskip("numba")
+
+
+def _scenario(name, **changes):
+    sc = load_scenario(name)
+    data = copy.deepcopy(sc.raw)
+    data.update(changes)
+    return load_scenario(data)
+
+
+SCENARIOS = {
+    "v_formation": lambda: _scenario("v_formation", termination={"lost": False, "collision": False}),
+    "random_leader_terminating": lambda: _scenario("random_leader", termination={"lost": True, "collision": True}),
+    "column_substeps": lambda: _scenario("column", substeps=3),
+    "wedge": lambda: _scenario("wedge"),
+}
+
+
+def _commands(rng, t, W, F):
+    """Random commands with exact zeros (the series branch), tiny turn rates and large ones."""
+    u = rng.uniform(-2.0, 2.0, (W, F, 2))
+    u[0, :, 1] = 3.0                                     # world 0 turns on the spot: its headings wrap
+    if t % 7 == 0:
+        u[..., 1] = 0.0
+    elif t % 7 == 1:
+        u[..., 1] = rng.choice([1e-12, -3e-10, 5e-9], (W, F))
+    return u
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_compiled_world_step_is_the_numpy_step_bit_for_bit(name):
+    sc = SCENARIOS[name]()
+    W = 6
+    ref, fast = FormationWorld(sc, W, backend="numpy"), FormationWorld(sc, W, backend="numba")
+    assert (ref.backend, fast.backend) == ("numpy", "numba")
+    obs_ref, obs_fast = OracleObservation(ref), OracleObservation(fast)
+    rng = np.random.default_rng(3)
+    for world in (ref, fast):
+        world.reset([np.random.default_rng(100 + i) for i in range(W)])
+    ended, wraps = 0, 0
+    for t in range(160):
+        u = _commands(rng, t, W, ref.num_followers)
+        before = ref.poses[..., 2].copy()
+        ref.step(u)
+        fast.step(u)
+        wraps += int(np.sum(np.abs(ref.poses[..., 2] - before) > np.pi))
+        new_ref, new_fast = ref.update_terminations(), fast.update_terminations()
+        ended += int(new_ref.sum())
+        np.testing.assert_array_equal(new_ref, new_fast)
+        for attr in ("poses", "inputs", "time", "alive", "reason"):
+            np.testing.assert_array_equal(getattr(ref, attr), getattr(fast, attr), err_msg=attr)
+        np.testing.assert_array_equal(ref.followed_position(), fast.followed_position())
+        np.testing.assert_array_equal(ref.followed_pixel(), fast.followed_pixel())
+        np.testing.assert_array_equal(ref.external_input(), fast.external_input())
+        np.testing.assert_array_equal(ref.world_error(), fast.world_error())
+        np.testing.assert_array_equal(obs_ref.observe(), obs_fast.observe())
+        if t % 40 == 39:                                              # a partial reset, different worlds each time
+            mask = rng.random(W) < 0.5
+            for world in (ref, fast):
+                world.reset([np.random.default_rng(200 + t + i) for i in range(W)], mask)
+    assert wraps > 0                                               # headings went round: the wrap was exercised
+    if name == "random_leader_terminating":
+        assert ended > 0                                           # terminations compared, not only running worlds
+
+
+def test_pose_trig_follows_writes_to_the_poses():
+    sc = load_scenario("v_formation")
+    world = FormationWorld(sc, 3, backend="numpy")
+    world.reset(np.random.default_rng(0))
+    c, s = world.pose_trig()
+    np.testing.assert_array_equal(c, np.cos(world.poses[..., 2]))
+    assert world.pose_trig()[0] is c                                # kept while the headings stay
+    world.poses[1, 2, 2] += 0.5                                     # a caller moves a robot in place
+    c2, s2 = world.pose_trig()
+    np.testing.assert_array_equal(c2, np.cos(world.poses[..., 2]))
+    np.testing.assert_array_equal(s2, np.sin(world.poses[..., 2]))
+    assert c2[1, 2] != c[1, 2]
+    with pytest.raises(ValueError):
+        c2[0, 0] = 1.0                                              # read-only: shared with the sensor
+
+
+def test_world_backend_follows_the_environment_variable(monkeypatch):
+    sc = load_scenario("v_formation")
+    monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
+    assert FormationWorld(sc, 1).backend == "numpy"
+    monkeypatch.setenv(BACKEND_VARIABLE, "auto")
+    assert FormationWorld(sc, 1).backend == "numba"
+    with pytest.raises(ValueError, match="backend"):
+        FormationWorld(sc, 1, backend="fortran")
