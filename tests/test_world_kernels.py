@@ -67,6 +67,9 @@ def test_compiled_world_step_is_the_numpy_step_bit_for_bit(name):
         np.testing.assert_array_equal(ref.external_input(), fast.external_input())
         np.testing.assert_array_equal(ref.world_error(), fast.world_error())
         np.testing.assert_array_equal(obs_ref.observe(), obs_fast.observe())
+        if t % 25 == 24:                                              # the schedule read at an earlier time, and now
+            for when in (0.5 * ref.time, None):
+                np.testing.assert_array_equal(ref.leader_inputs(when), fast.leader_inputs(when))
         if t % 40 == 39:                                              # a partial reset, different worlds each time
             mask = rng.random(W) < 0.5
             for world in (ref, fast):

@@ -100,6 +100,7 @@ class OracleObservation(ObservationModel):
 
     name = "oracle"
     summary_layout = True
+    _kernels = None                   # env/kernels.py, imported on the first observation with numba
 
     @property
     def observation_size(self) -> int:
@@ -109,12 +110,15 @@ class OracleObservation(ObservationModel):
         w = self.world
         p = w.followed_pixel()
         if w.backend == "numba":
-            from .kernels import SUMMARY_STARTS, oracle_summary
+            if self._kernels is None:
+                from . import kernels
 
+                self._kernels = kernels
             sc = w.scenario
             out = np.empty(p.shape[:-1] + (SUMMARY_SIZE,), dtype=np.float32)
-            oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired, float(w.z_ground),
-                           float(sc.r_min), float(sc.r_max), SUMMARY_STARTS, out)
+            self._kernels.oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired,
+                                         float(w.z_ground), float(sc.r_min), float(sc.r_max),
+                                         self._kernels.SUMMARY_STARTS, out)
             return out
         u_f = w.follower_inputs()
         hu, gd = image_velocity_terms(p, w.z_ground, u_f, w.external_input())

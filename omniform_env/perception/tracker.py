@@ -99,9 +99,13 @@ class VisionPipeline:
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
                  chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
+        self.compiled = bool(compiled)
+        self._compiled = None                      # perception/compiled.py, imported once
         if compiled:
             require("numba", "fast")
-        self.compiled = bool(compiled)
+            from . import compiled as _compiled
+
+            self._compiled = _compiled
         # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
         dof = np.arange(2 * config.window + 1)
         self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
@@ -155,10 +159,8 @@ class VisionPipeline:
         if self.keys is None:
             return self.rng.random((B, T, 2))
         if self.compiled:
-            from .compiled import keyed_draws
-
             draws = np.empty((B, T, 2))
-            keyed_draws(self.keys, self.draw_count, draws)
+            self._compiled.keyed_draws(self.keys, self.draw_count, draws)
             self.draw_count += np.uint64(1)
             return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
@@ -190,8 +192,7 @@ class VisionPipeline:
 
     def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
-        from . import compiled
-
+        compiled = self._compiled
         B = pts.shape[0]
         pts = np.ascontiguousarray(pts, dtype=self.dtype)
         out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}
@@ -234,9 +235,10 @@ class VisionPipeline:
         """Where the association is given (reset), it replaces the tracked pixel and clears the state."""
         B = self.batch
         cue_valid = np.asarray(cue_valid, dtype=bool).reshape(B)
-        self.pred = np.where(cue_valid[:, None], np.asarray(cue, dtype=np.float64).reshape(B, 2), self.pred)
-        self.flow = np.where(cue_valid[:, None], 0.0, self.flow)
-        self.lost = np.where(cue_valid, 0, self.lost)
+        if cue_valid.any():                                      # else nothing changes
+            self.pred = np.where(cue_valid[:, None], np.asarray(cue, dtype=np.float64).reshape(B, 2), self.pred)
+            self.flow = np.where(cue_valid[:, None], 0.0, self.flow)
+            self.lost = np.where(cue_valid, 0, self.lost)
         return cue_valid
 
     def _consensus(self, c, moments, ok, fmask, frames, cue_valid, draws):

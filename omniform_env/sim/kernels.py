@@ -20,7 +20,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance"]
+__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs"]
 
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi
@@ -105,3 +105,30 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
             dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
             dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
             out[i, k] = math.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
+def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - compiled
+    """Each leader's scheduled (v, omega) at ``t (W,)`` (``FormationWorld.leader_inputs``), written to ``out (W, L, 2)``.
+
+    ``starts (W, L, S)`` sorted segment start times, ``inputs (W, L, S, 2)``; ``segment (W, L)``:
+    the segments in force at the last call, updated in place: moved forward a segment at a time,
+    or searched from the start where that one began after ``t`` (the index a full search gives).
+    """
+    W, L, S = starts.shape
+    for i in range(W):
+        tt = t[i] + 1e-9
+        for j in range(L):
+            s = segment[i, j]
+            if starts[i, j, s] > tt:                        # after a reset or an earlier time: search
+                s = -1
+                for k in range(S):
+                    if starts[i, j, k] <= tt:
+                        s += 1
+                s = max(s, 0)
+            else:
+                while s + 1 < S and starts[i, j, s + 1] <= tt:
+                    s += 1
+            segment[i, j] = s
+            out[i, j, 0] = inputs[i, j, s, 0]
+            out[i, j, 1] = inputs[i, j, s, 1]

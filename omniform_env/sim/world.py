@@ -185,6 +185,13 @@ class FormationWorld:
         the start where that one began later (after a reset, or an earlier ``time``):
         the same index as a full search, without comparing every segment on every step.
         """
+        if self._kernels is not None:
+            if self._segment is None:
+                self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
+            out = np.empty((self.num_worlds, self.num_leaders, 2))
+            t = self.time if time is None else np.asarray(time, dtype=np.float64)
+            self._kernels.schedule_inputs(self.seg_start, self.seg_input, t, self._segment, out)
+            return out
         t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
         starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
         wi, li = np.arange(W)[:, None], np.arange(L)[None, :]

@@ -73,6 +73,11 @@ class FeatureSensor:
     def __init__(self, world, config: SensorConfig, backend: str | None = None):
         self.world = world
         self.backend = resolve_backend(backend)
+        self._kernels = None                        # vision/kernels.py, imported once (numba only)
+        if self.backend == "numba":
+            from . import kernels
+
+            self._kernels = kernels
         self.config = cfg = config
         sc = world.scenario
         self.m = m = cfg.window
@@ -406,8 +411,7 @@ class FeatureSensor:
         Between them NumPy takes the poses' cosines and sines and the noise's logs,
         cosines and sines (as :func:`.noise.normal_pair`), so the values are the same.
         """
-        from .kernels import draw_measurements, project_and_occlude, store_frame
-
+        kn = self._kernels
         k = self._kernel_constants
         floor = self._floor_xy[sel]
         n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
@@ -415,13 +419,13 @@ class FeatureSensor:
         seen = np.empty((n, F, P), dtype=bool)
         poses = np.ascontiguousarray(poses)
         cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
-        project_and_occlude(floor, poses, cos_t[sel], sin_t[sel], self._follower_index,
-                            self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
-                            self._not_self, *k["projection"], px, py, seen)
-        where, u, angle, bad, error_u, error_angle = draw_measurements(self._point_hash[sel], seen, step,
-                                                                       *k["draws"])
-        store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, np.log(error_u),
-                    np.cos(error_angle), np.sin(error_angle), *k["noise"], ws, head, fresh, self._hist, self._run)
+        kn.project_and_occlude(floor, poses, cos_t[sel], sin_t[sel], self._follower_index,
+                               self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
+                               self._not_self, *k["projection"], px, py, seen)
+        where, u, angle, bad, error_u, error_angle = kn.draw_measurements(self._point_hash[sel], seen, step,
+                                                                          *k["draws"])
+        kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, np.log(error_u),
+                       np.cos(error_angle), np.sin(error_angle), *k["noise"], ws, head, fresh, self._hist, self._run)
 
     # ------------------------------------------------------------------ the output
 
@@ -436,11 +440,10 @@ class FeatureSensor:
             raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
                              f"got {out.dtype} {out.shape}")
         if self.backend == "numba" and cfg.flow_noise == 0:
-            from .kernels import assemble_rows
-
             tracked = np.empty(self._run.shape, dtype=bool)
-            assemble_rows(self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist,
-                          self._head, self._kernel_constants["order"], float(w.scenario.dt), K, out, tracked)
+            self._kernels.assemble_rows(self._run, self.frames, self._priority, self._point_hash, self.last_step,
+                                        self._hist, self._head, self._kernel_constants["order"], float(w.scenario.dt),
+                                        K, out, tracked)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
