@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import importlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
-__all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend"]
+__all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend", "THREADS_VARIABLE",
+           "resolve_threads", "run_in_threads"]
 
 BACKENDS = ("auto", "numpy", "numba")
 BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
+THREADS_VARIABLE = "OMNIFORM_ENV_THREADS"
 
 
 class MissingExtra(ImportError):
@@ -46,3 +49,41 @@ def resolve_backend(backend: str | None = None) -> str:
             raise
         return "numpy"
     return "numba"
+
+
+def resolve_threads(threads: int | str | None = None) -> int:
+    """How many threads the compiled kernels of a large batch run on (None: ``$OMNIFORM_ENV_THREADS``, else 1).
+
+    An integer >= 1, or ``"auto"`` for every CPU of the machine. More than one thread splits
+    the batch into blocks of worlds (or cameras) that the kernels, which release the GIL,
+    work on at once; each block writes only its own rows, so the results are the same bit for
+    bit whatever the count. The default is one thread: a process among several (a
+    ``SubprocVecEnv``, RLlib's workers) should not take every core.
+    """
+    source = "threads"
+    if threads is None:
+        threads, source = os.environ.get(THREADS_VARIABLE, "1"), THREADS_VARIABLE
+    if threads == "auto":
+        return max(1, os.cpu_count() or 1)
+    try:
+        n = int(threads)
+        ok = n >= 1 and float(threads) == n and not isinstance(threads, bool)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{source} must be an integer >= 1 or 'auto', got {threads!r}")
+    return n
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def run_in_threads(fn, blocks, threads: int) -> list:
+    """``[fn(b) for b in blocks]``, on ``threads`` threads when there are that many (one pool per count, kept)."""
+    blocks = list(blocks)
+    if threads <= 1 or len(blocks) <= 1:
+        return [fn(b) for b in blocks]
+    pool = _POOLS.get(threads)
+    if pool is None:
+        pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="omniform_env")
+    return list(pool.map(fn, blocks))

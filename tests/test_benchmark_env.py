@@ -13,7 +13,7 @@ import pytest
 
 from omniform_env import FormationBatch
 from omniform_env.cli import benchmark as bench
-from omniform_env.extras import BACKEND_VARIABLE
+from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE
 
 from baseline_scripts import load_baseline
 
@@ -198,6 +198,19 @@ def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatc
             "scenario": scenario, "budget": vars(TINY), "backend": "numba", "pipeline": "compiled"}
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [True]
     assert "compiled_pipeline" not in scenario.get("sensor", {})      # the spec's scenario is left as it was
+
+
+def test_threads_reach_our_cells_and_the_peers_torch(monkeypatch):
+    pytest.importorskip("numba")
+    specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba",),
+                                threads=2)
+    assert specs and all(s["threads"] == 2 for s in specs)
+    monkeypatch.setenv(THREADS_VARIABLE, "1")                          # restored after the test
+    built = _spy_batches(monkeypatch, lambda b: (b.obs_model.tracker.threads, b.obs_model.pipeline.threads))
+    spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 4,
+            "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numba",
+            "pipeline": "compiled", "threads": 2}
+    assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [(2, 2)]
 
 
 def test_bad_settings_raise_naming_the_value():

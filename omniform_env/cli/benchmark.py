@@ -31,11 +31,12 @@ Each cell builds, resets (``reset_s``), warms up (at most ``--warmup-steps`` ste
 ``--warmup-seconds``), then times at most ``--steps`` steps or ``--seconds`` seconds of
 stepping, whichever comes first (at least one step each). Memory: the child's peak
 RSS (``ru_maxrss``), and ``net`` = peak minus the peak right after the imports, i.e.
-what the environment added; ``MB/world`` = net / W. Torch (VMAS, SB3) runs without
-autograd on ``--torch-threads`` threads: default 1, since the numpy code mostly runs on
-one core, and more torch threads stall when other processes share the cores. numpy
-uses its BLAS as the environment configures it (the thread variables are saved with
-the machine information).
+what the environment added; ``MB/world`` = net / W. This package's compiled kernels run
+on ``--threads`` threads (``OMNIFORM_ENV_THREADS``, default 1: blocks of worlds at once,
+the same results) and torch (VMAS, SB3) without autograd on ``--torch-threads`` threads
+(default: as many), so that a run compares the two on the same cores; more threads
+stall when other processes share the cores. numpy uses its BLAS as the environment
+configures it (the thread variables are saved with the machine information).
 
 The ratios the issue's targets are stated in are printed after the table; with
 ``--out`` everything is written to ``results.json`` together with the resolved
@@ -66,7 +67,7 @@ import yaml
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
 from ..sim.scenario import CONFIG_DIR, load_scenario
-from ..extras import BACKEND_VARIABLE
+from ..extras import BACKEND_VARIABLE, THREADS_VARIABLE
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")
@@ -236,6 +237,8 @@ def measure(spec: dict) -> dict:
     budget = Budget(**spec["budget"])
     if spec.get("backend"):
         os.environ[BACKEND_VARIABLE] = spec["backend"]
+    if spec.get("threads"):
+        os.environ[THREADS_VARIABLE] = str(spec["threads"])
     _import(spec["kind"])
     import_rss = _peak_rss_mb()
     t0 = time.perf_counter()
@@ -313,7 +316,7 @@ def peers_available() -> dict[str, bool]:
 def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
                followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                torch_threads: int = 1, budget: Budget = Budget(),
-               backends=None) -> tuple[list[dict], list[str]]:
+               backends=None, threads: int = 1) -> tuple[list[dict], list[str]]:
     """The cells of one run, in run order, and the lines saying what was skipped.
 
     Peers run right after the omniform_env cells they are compared with, so that
@@ -342,6 +345,7 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
         if not values or any(int(v) < 1 for v in values):
             raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
     b = asdict(budget)
+    ours = {"threads": int(threads)}          # the compiled kernels' threads (OMNIFORM_ENV_THREADS) of our cells
     base = benchmark_scenario(scenario, budget)
     have = peers_available() if peers else {"mpe2": False, "vmas": False}
     skipped = [] if peers else ["peers: skipped (--no-peers)"]
@@ -350,16 +354,16 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
                     if not ok]
     name = base["name"]
     specs = [dict(group="single", kind="formation_env", name=name, obs_mode=m, num_worlds=1, scenario=base,
-                  budget=b, **k) for m in obs_modes for k in per_backend(m)]
+                  budget=b, **ours, **k) for m in obs_modes for k in per_backend(m)]
     if have["mpe2"]:
         specs.append(dict(group="peer", kind="mpe2", name=MPE2_ENV, obs_mode=None, num_worlds=1, budget=b,
                           max_cycles=budget.episode_steps + 2))
     for W in worlds:
         specs += [dict(group="batch", kind="formation_batch", name=name, obs_mode=m, num_worlds=int(W),
-                       scenario=base, budget=b, **k) for m in obs_modes for k in per_backend(m)]
+                       scenario=base, budget=b, **ours, **k) for m in obs_modes for k in per_backend(m)]
         if vec_env:
             specs += [dict(group="vec_env", kind="sb3_vec_env", name=name, obs_mode=m, num_worlds=int(W),
-                           scenario=base, budget=b, torch_threads=torch_threads, **k)
+                           scenario=base, budget=b, torch_threads=torch_threads, **ours, **k)
                       for m in obs_modes for k in per_backend(m, all_backends=False)]
         if have["vmas"]:
             specs += [dict(group="peer", kind="vmas", name=s, obs_mode=None, num_worlds=int(W), budget=b,
@@ -367,7 +371,8 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
     for F in followers:
         column = benchmark_scenario(column_scenario(int(F)), budget)
         specs += [dict(group="followers", kind="formation_batch", name=column["name"], obs_mode=m,
-                       num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b, **k)
+                       num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b, **ours,
+                       **k)
                   for m in obs_modes for k in per_backend(m, all_backends=False)]
     return specs, skipped
 
@@ -454,7 +459,8 @@ def format_table(results: dict) -> str:
     lines = [f"zero actions, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
              f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
-             f"torch threads {s['torch_threads']}; {results['machine']['cpus']} CPUs",
+             f"kernel threads {s.get('threads', 1)}, torch threads {s['torch_threads']}; "
+             f"{results['machine']['cpus']} CPUs",
              f"{'group':<9} {'environment':<30} {'mode':<9} {'sensor':<8} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
              f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
              f"{'in view':>7}"]
@@ -494,7 +500,7 @@ def machine_info() -> dict:
     except Exception:  # numpy < 1.26 has no dict mode
         blas = None
     threads = {k: v for k, v in os.environ.items()
-               if k.startswith(("OPENBLAS", "OMP_", "MKL_", "NUMEXPR", "VECLIB", "BLIS"))}
+               if k.startswith(("OPENBLAS", "OMP_", "MKL_", "NUMEXPR", "VECLIB", "BLIS", "NUMBA", "OMNIFORM_ENV"))}
     info = {"python": platform.python_version(), "platform": platform.platform(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "versions": versions, "blas": blas, "thread_env": threads,
             "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
@@ -522,17 +528,18 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                   torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
-                  backends=None, progress=print) -> dict:
+                  backends=None, threads: int = 1, progress=print) -> dict:
     """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios."""
     settings = dict(scenario=scenario, obs_modes=list(obs_modes), worlds=[int(w) for w in worlds],
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
-                    vec_env=vec_env, torch_threads=int(torch_threads), budget=asdict(budget),
+                    vec_env=vec_env, torch_threads=int(torch_threads), threads=int(threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
                     policy="zero actions", terminations="off",
                     backends=list(backends) if backends is not None else list(available_backends()))
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
-                                torch_threads=torch_threads, budget=budget, backends=settings["backends"])
+                                torch_threads=torch_threads, budget=budget, backends=settings["backends"],
+                                threads=threads)
     settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
     machine = machine_info()
     cells = []
@@ -626,7 +633,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--episode-steps", type=positive_int, default=None, help="steps between (untimed) resets")
     parser.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
     parser.add_argument("--vec-env", action="store_true", help="also time the SB3 adapter")
-    parser.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads of VMAS and SB3 cells")
+    parser.add_argument("--threads", type=positive_int, default=1,
+                        help="threads of this package's compiled kernels (OMNIFORM_ENV_THREADS) in its cells")
+    parser.add_argument("--torch-threads", type=positive_int, default=None,
+                        help="torch threads of the VMAS and SB3 cells (default: --threads)")
     parser.add_argument("--cell-timeout", type=positive_float, default=900.0, help="seconds before a cell is abandoned")
     parser.add_argument("--memory-limit-gb", type=nonnegative_float, default=16.0,
                         help="address-space limit of each cell's process (0: none)")
@@ -661,7 +671,8 @@ def main(argv: list[str] | None = None) -> dict:
                     episode_steps=args.episode_steps or base.episode_steps)
     results = run_benchmark(scenario=args.scenario, obs_modes=args.obs_modes, worlds=args.worlds,
                             followers=args.followers, follower_worlds=args.follower_worlds,
-                            peers=not args.no_peers, vec_env=args.vec_env, torch_threads=args.torch_threads,
+                            peers=not args.no_peers, vec_env=args.vec_env,
+                            torch_threads=args.torch_threads or args.threads, threads=args.threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
                             cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends)
     results["settings"].update(quick=args.quick, command=" ".join(

@@ -322,7 +322,7 @@ def _solve3(A, rhs):  # pragma: no cover - compiled
     return x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_state, own_state, gd_state, lost,
                     u_last, frames_last, inlier_share, noise_var, zg, dt, gate0, min_group, n_candidates,
                     chi_inlier, chi_quantile, chi_median, consts, out_pixel, out_flow, out_own, out_gd, out_valid,

@@ -23,7 +23,7 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from ..extras import require
+from ..extras import require, resolve_threads, run_in_threads
 from ..numerics import RIDGE, TINY
 from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
                          consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
@@ -93,14 +93,18 @@ class VisionPipeline:
     (:mod:`omniform_env.perception.compiled`, the ``fast`` extra): the same algorithm
     and random pairs, its estimates equal to this class's NumPy code up to rounding
     (sums add in another order), so not bit for bit; ``chunk`` does not apply there.
+    It runs blocks of cameras on ``threads`` threads (default ``$OMNIFORM_ENV_THREADS``,
+    else 1); each block updates only its cameras, so the estimates do not depend on it.
     """
 
     def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
-                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False):
+                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False,
+                 threads: int | str | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
         self.compiled = bool(compiled)
         self._compiled = None                      # perception/compiled.py, imported once
+        self.threads = resolve_threads(threads) if compiled else 1
         if compiled:
             require("numba", "fast")
             from . import compiled as _compiled
@@ -197,15 +201,22 @@ class VisionPipeline:
         pts = np.ascontiguousarray(pts, dtype=self.dtype)
         out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}
         out["valid"] = np.zeros(B, dtype=bool)
-        counts = np.zeros(3, np.int64)
-        compiled.pipeline_update(pts, frames, cue_valid, np.ascontiguousarray(draws), self.warm_hypotheses or 0,
-                                 self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last,
-                                 self.inlier_share, self.noise_var, self.z_ground, self.dt, float(self.config.gate),
-                                 int(self.config.min_group_size), self.candidates, *self._chi, _COMPILED_CONSTANTS,
-                                 out["pixel"], out["flow"], out["own_motion"], out["leader_term"], out["valid"],
-                                 counts)
-        for key, n in zip(("warm", "cold", "refit_cold"), counts):
-            self.counts[key] += int(n)
+        draws = np.ascontiguousarray(draws)
+
+        def block(c):                                 # cameras c (a slice): each block updates only its rows
+            counts = np.zeros(3, np.int64)
+            compiled.pipeline_update(pts[c], frames[c], cue_valid[c], draws[c], self.warm_hypotheses or 0,
+                                     self.pred[c], self.flow[c], self.own[c], self.gd[c], self.lost[c], self.u_last[c],
+                                     self.frames_last[c], self.inlier_share[c], self.noise_var[c], self.z_ground,
+                                     self.dt, float(self.config.gate), int(self.config.min_group_size),
+                                     self.candidates, *self._chi, _COMPILED_CONSTANTS, out["pixel"][c],
+                                     out["flow"][c], out["own_motion"][c], out["leader_term"][c], out["valid"][c],
+                                     counts)
+            return counts
+        n = -(-B // self.threads)
+        for counts in run_in_threads(block, [slice(lo, min(lo + n, B)) for lo in range(0, B, n)], self.threads):
+            for key, k in zip(("warm", "cold", "refit_cold"), counts):
+                self.counts[key] += int(k)
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:

@@ -52,7 +52,7 @@ class FormationWorld:
             from . import kernels as _kernels
 
             self._kernels = _kernels
-        self._trig_theta = None                   # the headings pose_trig's cosines and sines are of
+        self._trig = None                         # (headings, their cosines, their sines) of pose_trig
         self.num_worlds = W = check_integer(num_worlds, "num_worlds", low=1)
         self.num_leaders = L = len(sc.leaders)
         self.num_followers = F = len(sc.followers)
@@ -242,11 +242,12 @@ class FormationWorld:
         again when ``poses`` changed since (a step, a reset, or a caller writing to it).
         """
         theta = self.poses[..., 2]
-        if self._trig_theta is None or not np.array_equal(theta, self._trig_theta):
-            self._trig_theta = theta.copy()
-            self._cos_t, self._sin_t = np.cos(theta), np.sin(theta)
-            self._cos_t.flags.writeable = self._sin_t.flags.writeable = False
-        return self._cos_t, self._sin_t
+        kept = self._trig                       # one tuple, replaced whole: safe to read from several threads
+        if kept is None or not np.array_equal(theta, kept[0]):
+            cos_t, sin_t = np.cos(theta), np.sin(theta)
+            cos_t.flags.writeable = sin_t.flags.writeable = False
+            kept = self._trig = (theta.copy(), cos_t, sin_t)
+        return kept[1], kept[2]
 
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""

@@ -10,8 +10,9 @@ last bit. The kernels exist because at one world a frame is about a hundred smal
 NumPy calls (call overhead), and at a thousand worlds several passes over
 arrays of millions of points (memory traffic); a kernel makes one pass.
 
-Loops run over cameras with ``numba.prange``; each camera writes only its own
-rows, so the result does not depend on the number of threads.
+Loops run over cameras; each camera writes only its own rows, and the per-frame kernels
+release the GIL, so :class:`~.sensor.FeatureSensor` may run blocks of worlds on several
+threads (``OMNIFORM_ENV_THREADS``) with the same result bit for bit.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def _argsort_uniform(key):  # pragma: no cover - compiled
     return order
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
                         own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
                         px, py, seen):  # pragma: no cover - compiled; tested against the NumPy path
@@ -156,7 +157,7 @@ def _box_muller_inputs(word):
     return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
                       off_error):  # pragma: no cover - compiled; tested against the NumPy path
     """The random draws of one frame (``FeatureSensor._measurements`` up to the transcendental functions).
@@ -194,7 +195,7 @@ def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dro
     return where[:M], one_minus_u[:M], angle[:M], bad[:B], error_u[:B], error_angle[:B]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos, error_sin, noise_scale,
                 error_scale, qstep, worlds, head, fresh, hist, run):  # pragma: no cover - compiled; tested
     """Noisy, quantised measurements of the points ``where`` into the track window, and the run counts.
@@ -246,7 +247,7 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos,
                     run[w, f, p] = min(run[w, f, p], cap) + 1 if ok else 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, order_offset, dt, K,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).

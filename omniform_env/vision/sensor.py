@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ..extras import resolve_backend
+from ..extras import resolve_backend, resolve_threads, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -67,12 +67,16 @@ class FeatureSensor:
     run counts ``(F, P)`` and a cache of the current points' floor position,
     hash and priority (``(F, P)`` each): about 74 kB with the defaults and two
     followers (P = 461). Work is done in blocks of worlds of about
-    ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W.
+    ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
+    compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
+    :func:`~omniform_env.extras.resolve_threads`) blocks are measured at once; each
+    writes only its own worlds' rows, so the results do not depend on it.
     """
 
-    def __init__(self, world, config: SensorConfig, backend: str | None = None):
+    def __init__(self, world, config: SensorConfig, backend: str | None = None, threads: int | str | None = None):
         self.world = world
         self.backend = resolve_backend(backend)
+        self.threads = resolve_threads(threads) if self.backend == "numba" else 1
         self._kernels = None                        # vision/kernels.py, imported once (numba only)
         if self.backend == "numba":
             from . import kernels
@@ -193,54 +197,62 @@ class FeatureSensor:
 
     # ------------------------------------------------------------------ one new frame
 
-    def _chunks(self, idx: np.ndarray):
-        """``idx`` in blocks of worlds holding about ``_CHUNK_POINTS`` points each."""
+    def _chunks(self, idx: np.ndarray, threads: int = 1):
+        """``idx`` in blocks of worlds holding about ``_CHUNK_POINTS`` points each (at least ``threads`` blocks)."""
         n = max(1, _CHUNK_POINTS // (self.world.num_followers * self._hist.shape[3]))
+        if threads > 1:
+            n = max(1, min(n, -(-idx.size // threads)))
         for start in range(0, idx.size, n):
             yield idx[start:start + n]
 
     def _record(self, idx: np.ndarray, fresh: bool) -> None:
         """Measure the current frame of worlds ``idx`` and push it into their track window.
 
-        ``fresh``: the first frame after a reset (every track starts again).
+        ``fresh``: the first frame after a reset (every track starts again). Blocks of
+        worlds run on :attr:`threads` threads (each touches only its own worlds' state).
         """
-        S = self.m + 1
-        for ws in self._chunks(idx):
-            sel = _span(ws)                                                  # a slice when contiguous: views
-            poses = self.world.poses[sel]                                     # (n, N, 3)
-            cams = poses[:, self._follower_index]                            # (n, F, 3)
-            base = np.floor(cams[..., :2] / self.cell).astype(np.int64)      # (n, F, 2)
-            if fresh:
-                head = np.zeros(ws.size, dtype=np.int64)
-                self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
-            else:
-                head = (self._head[sel] + 1) % S
-                shift = base - self._base[sel]
-                moved_cell = np.any(shift != 0, -1)
-                if moved_cell.any():
-                    self._refresh_floor(ws, base, moved_cell, fresh=False)
-                    self._shift_tracks(ws, shift, moved_cell)
+        if self.backend == "numba":
+            self.world.pose_trig()                                           # taken here once, read by every block
+        run_in_threads(lambda ws: self._record_block(ws, fresh), self._chunks(idx, self.threads), self.threads)
 
-            step = self.world.step_count[sel]
-            if self.backend == "numba":
-                self._frame_compiled(ws, sel, poses, step, head, fresh)
+    def _record_block(self, ws: np.ndarray, fresh: bool) -> None:
+        """:meth:`_record` of one block of worlds ``ws``."""
+        S = self.m + 1
+        sel = _span(ws)                                                  # a slice when contiguous: views
+        poses = self.world.poses[sel]                                     # (n, N, 3)
+        cams = poses[:, self._follower_index]                            # (n, F, 3)
+        base = np.floor(cams[..., :2] / self.cell).astype(np.int64)      # (n, F, 2)
+        if fresh:
+            head = np.zeros(ws.size, dtype=np.int64)
+            self._refresh_floor(ws, base, np.ones(base.shape[:2], bool), fresh=True)
+        else:
+            head = (self._head[sel] + 1) % S
+            shift = base - self._base[sel]
+            moved_cell = np.any(shift != 0, -1)
+            if moved_cell.any():
+                self._refresh_floor(ws, base, moved_cell, fresh=False)
+                self._shift_tracks(ws, shift, moved_cell)
+
+        step = self.world.step_count[sel]
+        if self.backend == "numba":
+            self._frame_compiled(ws, sel, poses, step, head, fresh)
+        else:
+            qx, qy = self._scene_points(sel, cams, poses)                # (n, F, P) each
+            px, py, rho, seen = self._visible(qx, qy)
+            self._hide_occluded(cams, poses, qx, qy, rho, seen)
+            frame, seen = self._measurements(sel, px, py, seen, step)
+            if fresh:
+                self._run[sel] = seen
             else:
-                qx, qy = self._scene_points(sel, cams, poses)                # (n, F, P) each
-                px, py, rho, seen = self._visible(qx, qy)
-                self._hide_occluded(cams, poses, qx, qy, rho, seen)
-                frame, seen = self._measurements(sel, px, py, seen, step)
-                if fresh:
-                    self._run[sel] = seen
-                else:
-                    prev_run = self._run[sel]
-                    np.minimum(prev_run, self.m, out=prev_run)
-                    prev_run += 1
-                    prev_run *= seen
-                    self._run[sel] = prev_run
-                self._hist[ws, head] = frame
-            self._base[sel] = base
-            self._slot_step[ws, head] = step
-            self._head[sel] = head
+                prev_run = self._run[sel]
+                np.minimum(prev_run, self.m, out=prev_run)
+                prev_run += 1
+                prev_run *= seen
+                self._run[sel] = prev_run
+            self._hist[ws, head] = frame
+        self._base[sel] = base
+        self._slot_step[ws, head] = step
+        self._head[sel] = head
 
     def _refresh_floor(self, ws: np.ndarray, base: np.ndarray, which: np.ndarray, fresh: bool) -> None:
         """Floor features around the new cell ``base (n, F, 2)`` of the cameras ``which (n, F)``.
@@ -441,9 +453,14 @@ class FeatureSensor:
                              f"got {out.dtype} {out.shape}")
         if self.backend == "numba" and cfg.flow_noise == 0:
             tracked = np.empty(self._run.shape, dtype=bool)
-            self._kernels.assemble_rows(self._run, self.frames, self._priority, self._point_hash, self.last_step,
-                                        self._hist, self._head, self._kernel_constants["order"], float(w.scenario.dt),
-                                        K, out, tracked)
+            order, dt = self._kernel_constants["order"], float(w.scenario.dt)
+
+            def rows(ws):                                                     # worlds ws: a slice, views
+                self._kernels.assemble_rows(self._run[ws], self.frames[ws], self._priority[ws], self._point_hash[ws],
+                                            self.last_step[ws], self._hist[ws], self._head[ws], order, dt, K, out[ws],
+                                            tracked[ws])
+            n = -(-W // self.threads)
+            run_in_threads(rows, [slice(lo, min(lo + n, W)) for lo in range(0, W, n)], self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]

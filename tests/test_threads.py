@@ -1,0 +1,62 @@
+"""Blocks of worlds on several threads (OMNIFORM_ENV_THREADS): the same observations bit for bit."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from omniform_env.env.batch import FormationBatch
+from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE, resolve_threads, run_in_threads
+from omniform_env.sim.scenario import load_scenario
+
+pytest.importorskip("numba")
+
+
+def _rollout(monkeypatch, threads, mode, sensor=None, W=7, steps=36, backend="numba"):
+    monkeypatch.setenv(THREADS_VARIABLE, str(threads))
+    monkeypatch.setenv(BACKEND_VARIABLE, backend)
+    data = copy.deepcopy(load_scenario("random_leader").raw)
+    data["termination"] = {"lost": False, "collision": False}
+    data["sensor"] = {**data.get("sensor", {}), **(sensor or {})}
+    batch = FormationBatch(data, W, mode)
+    assert batch.obs_model.tracker.threads == (threads if backend == "numba" else 1)
+    rng = np.random.default_rng(5)
+    out = [batch.reset(seed=3)]
+    for t in range(steps):
+        out.append(batch.step(rng.uniform(-1.0, 1.0, (W, batch.num_followers, 2)))[0])
+        if t % 12 == 11:                                           # partial resets: blocks of unequal work
+            out.append(batch.reset(mask=rng.random(W) < 0.5))
+    extra = getattr(batch.obs_model, "pipeline", None)
+    return np.array(out), (dict(extra.counts) if extra is not None else None)
+
+
+@pytest.mark.parametrize("mode, sensor", [("features", None), ("segmented", {"compiled_pipeline": 1}),
+                                          ("features", {"dropout": 0.1, "outlier_fraction": 0.1})])
+def test_threads_give_the_same_observations(monkeypatch, mode, sensor):
+    one, counts_one = _rollout(monkeypatch, 1, mode, sensor)
+    for threads in (2, 3):                                         # 7 worlds: blocks of 4 + 3 and 3 + 3 + 1
+        many, counts_many = _rollout(monkeypatch, threads, mode, sensor)
+        np.testing.assert_array_equal(one, many)
+        assert counts_one == counts_many                           # the consensus paths, summed over blocks
+    assert np.count_nonzero(one) > one.size // 10                  # observations with content, not padding
+    if mode == "features":                                         # and the NumPy reference's, bit for bit
+        np.testing.assert_array_equal(one, _rollout(monkeypatch, 1, mode, sensor, backend="numpy")[0])
+
+
+def test_resolve_threads_names_the_bad_value(monkeypatch):
+    monkeypatch.delenv(THREADS_VARIABLE, raising=False)
+    assert resolve_threads() == 1
+    assert resolve_threads("auto") >= 1
+    monkeypatch.setenv(THREADS_VARIABLE, "4")
+    assert resolve_threads() == 4
+    for bad in (0, -2, 1.5, "two", True):
+        with pytest.raises(ValueError, match="threads must be an integer"):
+            resolve_threads(bad)
+    monkeypatch.setenv(THREADS_VARIABLE, "0")
+    with pytest.raises(ValueError, match=THREADS_VARIABLE):
+        resolve_threads()
+
+
+def test_run_in_threads_keeps_the_blocks_order():
+    assert run_in_threads(lambda b: b * b, range(7), 3) == [b * b for b in range(7)]
+    assert run_in_threads(lambda b: -b, [4], 2) == [-4]
