@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 __all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend", "THREADS_VARIABLE",
-           "resolve_threads", "run_in_threads"]
+           "resolve_threads", "run_in_threads", "kernel_module"]
 
 BACKENDS = ("auto", "numpy", "numba")
 BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
@@ -25,6 +26,16 @@ def require(module: str, extra: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as exc:
         raise MissingExtra(f"{module} is needed here: pip install 'omniform_env[{extra}]'") from exc
+
+
+@functools.cache
+def kernel_module(name: str) -> ModuleType:
+    """The compiled kernels' module ``name`` (it imports numba), imported on first use, then looked up.
+
+    Objects call this rather than keep the module as an attribute: a module does not pickle,
+    and environments must (``copy.deepcopy``, worker processes).
+    """
+    return importlib.import_module(name)
 
 
 def resolve_backend(backend: str | None = None) -> str:

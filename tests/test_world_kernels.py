@@ -103,3 +103,27 @@ def test_world_backend_follows_the_environment_variable(monkeypatch):
     assert FormationWorld(sc, 1).backend == "numba"
     with pytest.raises(ValueError, match="backend"):
         FormationWorld(sc, 1, backend="fortran")
+
+
+@pytest.mark.parametrize("mode, sensor", [("oracle", {}), ("features", {}), ("segmented", {}),
+                                          ("segmented", {"compiled_pipeline": 1})])
+def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor):
+    """No module is kept on an object: the copies step on, the same as the original."""
+    import pickle
+
+    from omniform_env.env.parallel import FormationEnv
+
+    data = copy.deepcopy(load_scenario("v_formation").raw)
+    data["sensor"] = {**data.get("sensor", {}), **sensor}
+    env = FormationEnv(data, obs_mode=mode)
+    assert env.world.backend == "numba"
+    env.reset(seed=4)
+    actions = {a: np.array([0.3, -0.2], np.float32) for a in env.agents}
+    env.step(actions)
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    for _ in range(3):
+        want = env.step(actions)[0]
+        for other in copies:
+            got = other.step(actions)[0]
+            for agent in want:
+                np.testing.assert_array_equal(got[agent], want[agent])

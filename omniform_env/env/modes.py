@@ -21,9 +21,11 @@ so a policy written against it runs on either.
 
 from __future__ import annotations
 
+
 import numpy as np
 from gymnasium import spaces
 
+from ..extras import kernel_module
 from ..geometry.camera import image_velocity_terms
 from ..numerics import reshape_view
 from ..perception.flow import ImageFlowTracker
@@ -58,6 +60,9 @@ __all__ = [
     "OBSERVATION_MODES",
     "make_observation_model",
 ]
+
+_KERNELS = "omniform_env.env.kernels"           # the oracle observation compiled (numba): extras.kernel_module
+
 
 class ObservationModel:
     """Base class of an observation mode (see the module docstring).
@@ -100,7 +105,6 @@ class OracleObservation(ObservationModel):
 
     name = "oracle"
     summary_layout = True
-    _kernels = None                   # env/kernels.py, imported on the first observation with numba
 
     @property
     def observation_size(self) -> int:
@@ -110,15 +114,10 @@ class OracleObservation(ObservationModel):
         w = self.world
         p = w.followed_pixel()
         if w.backend == "numba":
-            if self._kernels is None:
-                from . import kernels
-
-                self._kernels = kernels
-            sc = w.scenario
+            kernels, sc = kernel_module(_KERNELS), w.scenario
             out = np.empty(p.shape[:-1] + (SUMMARY_SIZE,), dtype=np.float32)
-            self._kernels.oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired,
-                                         float(w.z_ground), float(sc.r_min), float(sc.r_max),
-                                         self._kernels.SUMMARY_STARTS, out)
+            kernels.oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired, float(w.z_ground),
+                                   float(sc.r_min), float(sc.r_max), kernels.SUMMARY_STARTS, out)
             return out
         u_f = w.follower_inputs()
         hu, gd = image_velocity_terms(p, w.z_ground, u_f, w.external_input())

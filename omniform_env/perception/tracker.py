@@ -17,13 +17,14 @@ chunks of :data:`CHUNK_CAMERAS` cameras.
 
 from __future__ import annotations
 
+
 import numpy as np
 
 from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from ..extras import require, resolve_threads, run_in_threads
+from ..extras import kernel_module, require, resolve_threads, run_in_threads
 from ..numerics import RIDGE, TINY
 from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
                          consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
@@ -52,6 +53,7 @@ CHUNK_CAMERAS = 128
 """Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
 
+_COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): extras.kernel_module
 _COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
                        float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
                        WARM_SCALE_GROWTH)
@@ -103,13 +105,10 @@ class VisionPipeline:
                  threads: int | str | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
         self.compiled = bool(compiled)
-        self._compiled = None                      # perception/compiled.py, imported once
         self.threads = resolve_threads(threads) if compiled else 1
         if compiled:
             require("numba", "fast")
-            from . import compiled as _compiled
-
-            self._compiled = _compiled
+            kernel_module(_COMPILED)
         # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
         dof = np.arange(2 * config.window + 1)
         self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
@@ -164,7 +163,7 @@ class VisionPipeline:
             return self.rng.random((B, T, 2))
         if self.compiled:
             draws = np.empty((B, T, 2))
-            self._compiled.keyed_draws(self.keys, self.draw_count, draws)
+            kernel_module(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
             self.draw_count += np.uint64(1)
             return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
@@ -196,7 +195,7 @@ class VisionPipeline:
 
     def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
-        compiled = self._compiled
+        compiled = kernel_module(_COMPILED)
         B = pts.shape[0]
         pts = np.ascontiguousarray(pts, dtype=self.dtype)
         out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}

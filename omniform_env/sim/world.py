@@ -13,13 +13,16 @@ from typing import Sequence
 import numpy as np
 
 from ..checks import check_integer
-from ..extras import resolve_backend
+from ..extras import kernel_module, resolve_backend
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from ..numerics import norm2
 from .scenario import Scenario
 
 __all__ = ["FormationWorld", "LOST_HORIZON", "LOST_BLIND", "COLLISION", "TERMINATION_REASONS"]
+
+_KERNELS = "omniform_env.sim.kernels"           # the step's arithmetic compiled (numba): extras.kernel_module
+
 
 # termination codes, stored per follower (0: running)
 LOST_HORIZON, LOST_BLIND, COLLISION = 1, 2, 3
@@ -47,11 +50,8 @@ class FormationWorld:
         self.scenario = sc = scenario
         # "numba": the per-step arithmetic runs in sim/kernels.py (the same numbers bit for bit)
         self.backend = resolve_backend(backend)
-        self._kernels = None
         if self.backend == "numba":
-            from . import kernels as _kernels
-
-            self._kernels = _kernels
+            kernel_module(_KERNELS)               # imported now: a missing numba fails here
         self._trig = None                         # (headings, their cosines, their sines) of pose_trig
         self.num_worlds = W = check_integer(num_worlds, "num_worlds", low=1)
         self.num_leaders = L = len(sc.leaders)
@@ -185,12 +185,12 @@ class FormationWorld:
         the start where that one began later (after a reset, or an earlier ``time``):
         the same index as a full search, without comparing every segment on every step.
         """
-        if self._kernels is not None:
+        if self.backend == "numba":
             if self._segment is None:
                 self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
             out = np.empty((self.num_worlds, self.num_leaders, 2))
             t = self.time if time is None else np.asarray(time, dtype=np.float64)
-            self._kernels.schedule_inputs(self.seg_start, self.seg_input, t, self._segment, out)
+            kernel_module(_KERNELS).schedule_inputs(self.seg_start, self.seg_input, t, self._segment, out)
             return out
         t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
         starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
@@ -221,13 +221,14 @@ class FormationWorld:
             ul = self.leader_inputs(self.time + k * h)
             self.inputs[:, : self.num_leaders] = ul
             self.inputs[:, self.num_leaders:] = u
-            if self._kernels is None:
+            if self.backend != "numba":
                 self.poses = integrate_unicycle(self.poses, self.inputs, h)
             else:
                 cos_t, sin_t = self.pose_trig()
                 wh = self.inputs[..., 1] * h
                 poses = self.poses.copy()
-                self._kernels.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
+                kernel_module(_KERNELS).advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t,
+                                                      sin_t)
                 self.poses = poses
         self.step_count += 1
         self.time = self.step_count * sc.dt
@@ -251,15 +252,15 @@ class FormationWorld:
 
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
-        if self._kernels is None:
+        if self.backend != "numba":
             self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
             self._followed_pixel = project(self.followed_point())
         else:
             cos_t, sin_t = self.pose_trig()
             self._followed_xy = np.empty((self.num_worlds, self.num_followers, 2))
             self._followed_pixel = np.empty((self.num_worlds, self.num_followers, 2))
-            self._kernels.followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
-                                        float(self.z_ground), self._followed_xy, self._followed_pixel)
+            kernel_module(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
+                                                  float(self.z_ground), self._followed_xy, self._followed_pixel)
         self._followed_xy.flags.writeable = False  # shared with callers: read-only
         self._followed_pixel.flags.writeable = False
 
@@ -282,10 +283,11 @@ class FormationWorld:
 
     def external_input(self) -> np.ndarray:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
-        if self._kernels is not None:
+        if self.backend == "numba":
             dth = self.poses[:, self.parent, 2] - self.poses[:, self.follower_index, 2]
             out = np.empty((self.num_worlds, self.num_followers, 3))
-            self._kernels.leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth), np.sin(dth), out)
+            kernel_module(_KERNELS).leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth),
+                                                     np.sin(dth), out)
             return out
         return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
                             self.inputs[:, self.parent], relative=self._followed_xy)
@@ -315,11 +317,11 @@ class FormationWorld:
 
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
-        if self._kernels is not None:
+        if self.backend == "numba":
             a = self.poses[:, self.parent, 2] + self.alpha_d
             out = np.empty((self.num_worlds, self.num_followers))
-            self._kernels.slot_distance(self.poses, self.follower_index, self.parent, self.rho_d, np.cos(a), np.sin(a),
-                                        out)
+            kernel_module(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d, np.cos(a),
+                                                  np.sin(a), out)
             return out
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
         return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])

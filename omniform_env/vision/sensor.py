@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ..extras import resolve_backend, resolve_threads, run_in_threads
+from ..extras import kernel_module, resolve_backend, resolve_threads, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -43,6 +43,7 @@ __all__ = ["FeatureSensor"]
 
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 65536
+_KERNELS = "omniform_env.vision.kernels"      # the per-frame work compiled (numba): extras.kernel_module
 
 
 def _span(ws: np.ndarray):
@@ -77,11 +78,8 @@ class FeatureSensor:
         self.world = world
         self.backend = resolve_backend(backend)
         self.threads = resolve_threads(threads) if self.backend == "numba" else 1
-        self._kernels = None                        # vision/kernels.py, imported once (numba only)
         if self.backend == "numba":
-            from . import kernels
-
-            self._kernels = kernels
+            kernel_module(_KERNELS)                     # imported now: a missing numba fails here
         self.config = cfg = config
         sc = world.scenario
         self.m = m = cfg.window
@@ -423,7 +421,7 @@ class FeatureSensor:
         Between them NumPy takes the poses' cosines and sines and the noise's logs,
         cosines and sines (as :func:`.noise.normal_pair`), so the values are the same.
         """
-        kn = self._kernels
+        kn = kernel_module(_KERNELS)
         k = self._kernel_constants
         floor = self._floor_xy[sel]
         n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
@@ -453,12 +451,11 @@ class FeatureSensor:
                              f"got {out.dtype} {out.shape}")
         if self.backend == "numba" and cfg.flow_noise == 0:
             tracked = np.empty(self._run.shape, dtype=bool)
-            order, dt = self._kernel_constants["order"], float(w.scenario.dt)
+            order, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
 
             def rows(ws):                                                     # worlds ws: a slice, views
-                self._kernels.assemble_rows(self._run[ws], self.frames[ws], self._priority[ws], self._point_hash[ws],
-                                            self.last_step[ws], self._hist[ws], self._head[ws], order, dt, K, out[ws],
-                                            tracked[ws])
+                kn.assemble_rows(self._run[ws], self.frames[ws], self._priority[ws], self._point_hash[ws],
+                                 self.last_step[ws], self._hist[ws], self._head[ws], order, dt, K, out[ws], tracked[ws])
             n = -(-W // self.threads)
             run_in_threads(rows, [slice(lo, min(lo + n, W)) for lo in range(0, W, n)], self.threads)
             self.last_tracked = tracked
