@@ -86,15 +86,20 @@ def resolve_threads(threads: int | str | None = None) -> int:
     return n
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
 
 def run_in_threads(fn, blocks, threads: int) -> list:
-    """``[fn(b) for b in blocks]``, on ``threads`` threads when there are that many (one pool per count, kept)."""
+    """``[fn(b) for b in blocks]``, on ``threads`` threads when there are that many (one pool per count, kept).
+
+    Pools are kept per process: a forked worker (``SubprocVecEnv``) starts its own rather
+    than wait on threads that exist only in its parent.
+    """
     blocks = list(blocks)
     if threads <= 1 or len(blocks) <= 1:
         return [fn(b) for b in blocks]
-    pool = _POOLS.get(threads)
+    key = (os.getpid(), threads)
+    pool = _POOLS.get(key)
     if pool is None:
-        pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="omniform_env")
+        pool = _POOLS[key] = ThreadPoolExecutor(threads, thread_name_prefix="omniform_env")
     return list(pool.map(fn, blocks))

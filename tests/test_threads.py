@@ -60,3 +60,19 @@ def test_resolve_threads_names_the_bad_value(monkeypatch):
 def test_run_in_threads_keeps_the_blocks_order():
     assert run_in_threads(lambda b: b * b, range(7), 3) == [b * b for b in range(7)]
     assert run_in_threads(lambda b: -b, [4], 2) == [-4]
+
+
+def test_a_forked_worker_gets_its_own_pool():
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    assert run_in_threads(lambda b: b + 1, range(4), 2) == [1, 2, 3, 4]      # the parent's pool exists now
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        result = pool.apply_async(_in_child).get(timeout=30)             # a stale pool would hang, then time out
+    assert result == [0, 2, 4, 6]
+
+
+def _in_child():
+    return run_in_threads(lambda b: 2 * b, range(4), 2)
