@@ -60,20 +60,18 @@ def _view_step(view, action, **kwargs):
     return env.step(action)
 
 
-def _features_batch_with_backend_variable(value):
+def _features_batch_with_variable(name, value):
     import os
 
-    from omniform_env.extras import BACKEND_VARIABLE
-
-    before = os.environ.get(BACKEND_VARIABLE)
-    os.environ[BACKEND_VARIABLE] = value
+    before = os.environ.get(name)
+    os.environ[name] = value
     try:
         return FormationBatch("v_formation", 1, "features")
     finally:
         if before is None:
-            del os.environ[BACKEND_VARIABLE]
+            del os.environ[name]
         else:
-            os.environ[BACKEND_VARIABLE] = before
+            os.environ[name] = before
 
 
 def _sensor_with_backend(backend):
@@ -257,8 +255,10 @@ CASES = [
     ("reference policy on obs_mode image", None,
      lambda t: FeedbackLinearizationPolicy(FormationEnv("v_formation", obs_mode="image")),
      r"reads the summary layout or features observations \(obs_mode oracle, features, segmented, image_segmented\), not obs_mode 'image'"),
-    ("OMNIFORM_ENV_BACKEND=cuda", None, lambda t: _features_batch_with_backend_variable("cuda"),
+    ("OMNIFORM_ENV_BACKEND=cuda", None, lambda t: _features_batch_with_variable("OMNIFORM_ENV_BACKEND", "cuda"),
      r"OMNIFORM_ENV_BACKEND must be one of auto, numpy, numba, got 'cuda'"),
+    ("OMNIFORM_ENV_THREADS=0", None, lambda t: _features_batch_with_variable("OMNIFORM_ENV_THREADS", "0"),
+     r"OMNIFORM_ENV_THREADS must be an integer >= 1 or 'auto', got '0'"),
     ("FeatureSensor backend='gpu'", None, lambda t: _sensor_with_backend("gpu"),
      r"backend must be one of auto, numpy, numba, got 'gpu'"),
     ("sensor.compiled_pipeline=2", None,

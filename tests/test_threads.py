@@ -19,7 +19,7 @@ def _rollout(monkeypatch, threads, mode, sensor=None, W=7, steps=36, backend="nu
     data["termination"] = {"lost": False, "collision": False}
     data["sensor"] = {**data.get("sensor", {}), **(sensor or {})}
     batch = FormationBatch(data, W, mode)
-    assert batch.obs_model.tracker.threads == (threads if backend == "numba" else 1)
+    assert batch.obs_model.tracker.threads == (threads if backend == "numba" else 1)   # NumPy: one thread
     rng = np.random.default_rng(5)
     out = [batch.reset(seed=3)]
     for t in range(steps):

@@ -105,7 +105,8 @@ class VisionPipeline:
                  threads: int | str | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
         self.compiled = bool(compiled)
-        self.threads = resolve_threads(threads) if compiled else 1
+        n = resolve_threads(threads)               # checked whatever the path; the NumPy one runs on one thread
+        self.threads = n if compiled else 1
         if compiled:
             require("numba", "fast")
             kernel_module(_COMPILED)

@@ -77,7 +77,8 @@ class FeatureSensor:
     def __init__(self, world, config: SensorConfig, backend: str | None = None, threads: int | str | None = None):
         self.world = world
         self.backend = resolve_backend(backend)
-        self.threads = resolve_threads(threads) if self.backend == "numba" else 1
+        n = resolve_threads(threads)                # checked whatever the backend; the NumPy path runs on one
+        self.threads = n if self.backend == "numba" else 1
         if self.backend == "numba":
             kernel_module(_KERNELS)                     # imported now: a missing numba fails here
         self.config = cfg = config
