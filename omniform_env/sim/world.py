@@ -243,11 +243,12 @@ class FormationWorld:
         again when ``poses`` changed since (a step, a reset, or a caller writing to it).
         """
         theta = self.poses[..., 2]
+        key = theta.tobytes()                   # the headings' bits: NaNs and signed zeros compared exactly
         kept = self._trig                       # one tuple, replaced whole: safe to read from several threads
-        if kept is None or not np.array_equal(theta, kept[0]):
+        if kept is None or kept[0] != key:
             cos_t, sin_t = np.cos(theta), np.sin(theta)
             cos_t.flags.writeable = sin_t.flags.writeable = False
-            kept = self._trig = (theta.copy(), cos_t, sin_t)
+            kept = self._trig = (key, cos_t, sin_t)
         return kept[1], kept[2]
 
     def _refresh(self) -> None:

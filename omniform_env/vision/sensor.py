@@ -227,7 +227,7 @@ class FeatureSensor:
         else:
             head = (self._head[sel] + 1) % S
             shift = base - self._base[sel]
-            moved_cell = np.any(shift != 0, -1)
+            moved_cell = (shift[..., 0] != 0) | (shift[..., 1] != 0)        # np.any over 2: a third of the time
             if moved_cell.any():
                 self._refresh_floor(ws, base, moved_cell, fresh=False)
                 self._shift_tracks(ws, shift, moved_cell)
