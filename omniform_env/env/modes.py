@@ -26,9 +26,9 @@ import numpy as np
 from gymnasium import spaces
 
 from ..extras import kernel_module
-from ..geometry.camera import image_velocity_terms
+from ..geometry.camera import image_velocity_terms, interaction_matrices
 from ..numerics import reshape_view
-from ..perception.flow import ImageFlowTracker
+from ..perception.flow import PIXEL_ESTIMATES, FollowedPixelFilter, ImageFlowTracker
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
@@ -265,18 +265,21 @@ def _seed_pipeline(pipeline: VisionPipeline, keys: np.ndarray, mask: np.ndarray 
 
 
 def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: np.ndarray, frames: np.ndarray,
-                      cue_flags: np.ndarray) -> tuple[np.ndarray, dict]:
+                      cue_flags: np.ndarray, refine=None) -> tuple[np.ndarray, dict]:
     """The summary layout ``(W, F, 15)`` estimated by ``pipeline`` from ``points (W F, K, D)``, ``frames (W F,)``.
 
     The association cue (the followed robot's pixel) is given to the cameras flagged
     in ``cue_flags (W, F)`` only, right after their reset, and the flags are then
-    cleared: the pipeline never reads the world state afterwards. Returns the
-    summary and the pipeline's estimates.
+    cleared: the pipeline never reads the world state afterwards. ``refine``: None, or a
+    function of the estimates that returns them with another pixel (and G d, eq. 15, at
+    it). Returns the summary and the (refined) estimates.
     """
     W, F = world.num_worlds, world.num_followers
     cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if cue_flags.any() else np.zeros((W, F, 2))
     est = pipeline.update(points, frames, cue.reshape(W * F, 2), cue_flags.reshape(W * F))
     cue_flags[:] = False
+    if refine is not None:
+        est = refine(est)
     shape = (W, F, 2)
     summary = summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape), est["own_motion"].reshape(shape),
                              world.desired, est["leader_term"].reshape(shape), est["valid"].reshape(W, F),
@@ -419,8 +422,13 @@ class ImageSegmentedObservation(ObservationModel):
     with their flows over ``sensor.window`` frames, in image units, to the same
     :class:`~omniform_env.perception.tracker.VisionPipeline` as ``segmented``
     (static-ground consensus, eq. 14; the followed robot's group, kept by
-    tracking from the association given at reset; eq. 15). Fields as the
-    summary layout; never NaN. Needs the ``vision`` extra.
+    tracking from the association given at reset; eq. 15). The followed robot's
+    pixel is then ``sensor.image_pixel_estimate``'s
+    (:class:`~omniform_env.perception.flow.FollowedPixelFilter`): 0 the group's
+    centroid, as the pipeline gives it (the paper's); 1 propagated by the group's flow
+    and pulled to the centroid; 2 (default) pulled to the centre of the robot's
+    footprint target measured in the image; G d (eq. 15) is taken at that pixel.
+    Fields as the summary layout; never NaN. Needs the ``vision`` extra.
     """
 
     name = "image_segmented"
@@ -436,9 +444,12 @@ class ImageSegmentedObservation(ObservationModel):
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)
         self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, compiled=bool(cfg.compiled_pipeline))
+        self.pixel_filter = FollowedPixelFilter(PIXEL_ESTIMATES[cfg.image_pixel_estimate], cfg.flow_image_size, sc.dt,
+                                                batch=cameras)
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)
         self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
         self._last_step = np.full(world.num_worlds, -1, dtype=np.int64)
+        self._images = None                                   # the frames the newest flows were measured in
         self.last_images = None
         self.last_points = None
 
@@ -456,6 +467,8 @@ class ImageSegmentedObservation(ObservationModel):
         self.last_images = images
         restart = np.repeat(np.isin(np.arange(w.num_worlds), idx), w.num_followers)   # the reset worlds' cameras
         self.flow.reset(images.reshape(-1, *images.shape[2:]), restart)
+        self.pixel_filter.reset(restart)
+        self._images = images.reshape(-1, *images.shape[2:])
         self._last_step[idx] = w.step_count[idx]
 
     def observe(self) -> np.ndarray:
@@ -468,13 +481,25 @@ class ImageSegmentedObservation(ObservationModel):
             # the last command seeds the tracker's search (the follower knows what it sent); flows come from the images
             pts, frames = self.flow.update(images.reshape(-1, *images.shape[2:]), np.repeat(moved, n_followers),
                                            motion=w.follower_inputs().reshape(-1, 2))
+            self._images = images.reshape(-1, *images.shape[2:])
             self._last_step = w.step_count.copy()
         else:
             pts, frames = self.flow.points(), self.flow.frames.copy()
         self.last_points = pts
         summary, self.last_estimates = _pipeline_summary(w, self.pipeline, pts.astype(self.pipeline.dtype), frames,
-                                                         self._cue)
+                                                         self._cue, refine=self._refine)
         return summary
+
+    def _refine(self, est: dict) -> dict:
+        """The estimates with :class:`FollowedPixelFilter`'s pixel, and G d (eq. 15) at it."""
+        if self.pixel_filter.estimate == "centroid":
+            return est
+        est = dict(est, centroid=est["pixel"])
+        est["pixel"] = self.pixel_filter.update(est["pixel"], est["flow"], est["valid"], self._images)
+        H, _ = interaction_matrices(est["pixel"], self.world.scenario.z_ground)
+        gd = est["flow"] - np.einsum("bij,bj->bi", H, est["own_motion"])
+        est["leader_term"] = np.where(est["valid"][:, None], gd, est["leader_term"])
+        return est
 
 
 OBSERVATION_MODES["image"] = ImageObservation

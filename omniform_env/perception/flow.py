@@ -31,7 +31,8 @@ from ..geometry.camera import interaction_matrices
 from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
-__all__ = ["ImageFlowTracker", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
+__all__ = ["ImageFlowTracker", "FollowedPixelFilter", "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT",
+           "MARKER_TIME_CONSTANT", "MARKER_WINDOW", "MARKER_GATE_PX", "MARKER_CENTROID_GATE_PX", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
            "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
 
 FB_MAX_PX = 0.5
@@ -319,3 +320,122 @@ class ImageFlowTracker:
             self.run[g, slots] = 1
             uv = np.rint(c).astype(np.int64)
             blocked[np.clip(uv[:, 1] + cam * band, 0, mosaic.shape[0] - 1), np.clip(uv[:, 0], 0, self.size - 1)] = True
+
+
+# ---------------------------------------------------------------------- the followed robot's pixel
+
+PIXEL_ESTIMATES = ("centroid", "propagated", "marker")
+"""How the image modes place the followed robot's pixel (:class:`FollowedPixelFilter`)."""
+PIXEL_TIME_CONSTANT = 0.5
+"""Seconds over which the propagated pixel is pulled to the group's centroid (chosen on seed 0 of the
+V-formation, first 120 s: 0.25 / 0.5 / 1 / 2 s gave rms errors 4.2 / 4.1 / 4.2 / 4.9e-3 for follower 0)."""
+MARKER_TIME_CONSTANT = 0.25
+"""Seconds over which the propagated pixel is pulled to the marker's measured centre."""
+MARKER_WINDOW = 3
+"""Half-side [pixels] of the window ``cv2.cornerSubPix`` refines the marker's centre in (a 7 x 7 window)."""
+MARKER_GATE_PX = 2.0
+"""The marker's centre is used when it lies within this many pixels of the propagated pixel ..."""
+MARKER_CENTROID_GATE_PX = 2.5
+"""... and of the group's centroid (else the refinement slid to another saddle: the centroid is used)."""
+
+
+class FollowedPixelFilter:
+    """The followed robot's pixel, propagated by its group's flow and corrected slowly: ``(B, 2)`` per step.
+
+    The pipeline's pixel is the mean of the followed robot's group of tracks. A robot
+    5 x 16 pixels across holds 7-17 corners spread over its whole image, and the set
+    that the group averages changes from step to step (a corner is usable after m
+    frames, and is dropped when its forward-backward check fails), so the mean
+    jumps by a pixel while the robot moves by a tenth. Here the pixel follows the
+    group's motion and only drifts to the measurement:
+
+        x_t = x_pred + (dt / T) (z_t - x_pred),    x_pred = x_{t-1} + dt f_t,
+
+    ``f_t`` the group's mean newest flow (every usable track was tracked through
+    the last frame, so this is the mean displacement of tracks present in both
+    frames: adding or dropping a corner moves the estimate by dt / T of its pull on
+    the centroid, not by all of it), ``z_t`` the measurement and T its time
+    constant. ``estimate``:
+
+    - ``"centroid"``: the pipeline's pixel, unfiltered (the paper's estimate);
+    - ``"propagated"``: z = the group's centroid, T = :data:`PIXEL_TIME_CONSTANT`;
+    - ``"marker"``: z = the centre of the robot's footprint target, the saddle where
+      its four quadrants meet, measured in the image at sub-pixel precision
+      (``cv2.cornerSubPix`` in a :data:`MARKER_WINDOW` window, from x_pred), T =
+      :data:`MARKER_TIME_CONSTANT`; used when within :data:`MARKER_GATE_PX` of x_pred and
+      :data:`MARKER_CENTROID_GATE_PX` of the centroid, else z = the centroid as in
+      ``"propagated"``. Needs the ``"target"`` footprint (:mod:`omniform_env.vision.render`).
+
+    While the pipeline has not found the robot (``valid`` 0) the pipeline's pixel (its
+    dead reckoning) is passed on and the filter restarts from the centroid when the
+    robot is found again; :meth:`reset` restarts the given cameras.
+    """
+
+    def __init__(self, estimate: str, size: int, dt: float, batch: int = 1):
+        if estimate not in PIXEL_ESTIMATES:
+            raise ValueError(f"pixel estimate must be one of {PIXEL_ESTIMATES}, got {estimate!r}")
+        self.estimate, self.size, self.dt = estimate, int(size), float(dt)
+        self.cv2 = require("cv2", "vision") if estimate == "marker" else None
+        self.time_constant = MARKER_TIME_CONSTANT if estimate == "marker" else PIXEL_TIME_CONSTANT
+        self.pixel = np.zeros((int(batch), 2))
+        self.ready = np.zeros(int(batch), dtype=bool)
+        self.marker_used = np.zeros(int(batch), dtype=bool)
+
+    def reset(self, rows=None) -> None:
+        """Restart the cameras ``rows`` (``(B,)`` bool, all when None) from their next centroid."""
+        self.ready[slice(None) if rows is None else np.asarray(rows, dtype=bool)] = False
+
+    def update(self, centroid, flow, valid, images=None) -> np.ndarray:
+        """Filter the pipeline's ``centroid, flow (B, 2)`` [image units, image units/s], ``valid (B,)``.
+
+        ``images (B, size, size)`` uint8: the frames the flow was measured in (``"marker"`` only).
+        Returns the pixel ``(B, 2)``.
+        """
+        z = np.asarray(centroid, dtype=np.float64)
+        valid = np.asarray(valid, dtype=bool)
+        if self.estimate == "centroid":
+            return z.copy()
+        pred = self.pixel + self.dt * np.asarray(flow, dtype=np.float64)
+        gain = np.full(z.shape[0], self.dt / self.time_constant)
+        self.marker_used = np.zeros(z.shape[0], dtype=bool)
+        if self.estimate == "marker":
+            if images is None:
+                raise ValueError("the 'marker' pixel estimate needs the images")
+            track = valid & self.ready
+            marker = self.marker_centres(images, pred)
+            px = 2.0 / self.size
+            use = (track & (np.linalg.norm(marker - pred, axis=-1) < MARKER_GATE_PX * px)
+                   & (np.linalg.norm(marker - z, axis=-1) < MARKER_CENTROID_GATE_PX * px))
+            z = np.where(use[:, None], marker, z)
+            gain = np.where(use, min(1.0, self.dt / MARKER_TIME_CONSTANT), self.dt / PIXEL_TIME_CONSTANT)
+            self.marker_used = use
+        filtered = pred + gain[:, None] * (z - pred)
+        self.pixel = np.where((valid & self.ready)[:, None], filtered, np.asarray(centroid, dtype=np.float64))
+        self.ready = valid.copy()
+        return self.pixel.copy()
+
+    def marker_centres(self, images, start) -> np.ndarray:
+        """The footprint target's centre nearest ``start (B, 2)`` in each camera's image ``(B, size, size)``: ``(B, 2)``.
+
+        ``cv2.cornerSubPix`` (the saddle point where the image gradients are orthogonal to
+        the lines to it) in a window of half-side :data:`MARKER_WINDOW`, all cameras in one
+        call on their images stacked into a mosaic. A start within a window of the image
+        edge is returned unchanged.
+        """
+        cv2 = self.cv2
+        imgs = np.asarray(images)
+        B, S = imgs.shape[0], self.size
+        band = S + BAND_PX
+        mosaic = np.zeros((B * band, S), np.uint8)
+        mosaic.reshape(B, band, S)[:, :S] = imgs
+        uv = image_to_pixel(np.asarray(start, dtype=np.float64), S)
+        inside = np.all((uv > MARKER_WINDOW + 1) & (uv < S - MARKER_WINDOW - 2), -1)
+        uv_m = uv.copy()
+        uv_m[:, 1] += np.arange(B) * band
+        corners = uv_m[inside].astype(np.float32).reshape(-1, 1, 2)
+        if corners.shape[0]:
+            crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+            found = cv2.cornerSubPix(mosaic, corners, (MARKER_WINDOW, MARKER_WINDOW), (-1, -1), crit).reshape(-1, 2)
+            uv_m[inside] = found
+        uv_m[:, 1] -= np.arange(B) * band
+        return np.where(inside[:, None], pixel_to_image(uv_m, S), start)

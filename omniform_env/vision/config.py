@@ -52,6 +52,10 @@ class SensorConfig:
         "1: the image observation is a Dict of image and the 8-number header; 0: the image Box alone"})
     flow_image_size: int = field(default=512, metadata={"doc":
         "pixels per side of the images the image_segmented mode computes optical flow on"})
+    image_pixel_estimate: int = field(default=2, metadata={"doc":
+        "the image_segmented mode's pixel of the followed robot: 0 the group's centroid (the paper's), "
+        "1 propagated by the group's flow and pulled to the centroid, 2 pulled to the footprint target's "
+        "centre measured in the image (omniform_env.perception.flow.FollowedPixelFilter)"})
     compiled_pipeline: int = field(default=0, metadata={"doc":
         "1: the perception pipeline (segmented modes, features adapter) runs compiled (the fast extra): "
         "the same estimates to rounding, not bit for bit; 0: NumPy"})
@@ -86,6 +90,8 @@ class SensorConfig:
         for key in ("image_size", "flow_image_size"):
             if out[key] < 16:
                 raise ValueError(f"sensor.{key} must be >= 16 pixels, got {out[key]!r}")
+        if out["image_pixel_estimate"] not in (0, 1, 2):
+            raise ValueError(f"sensor.image_pixel_estimate must be 0, 1 or 2, got {out['image_pixel_estimate']!r}")
         if out["image_frames"] not in (1, 2):
             raise ValueError(f"sensor.image_frames must be 1 or 2, got {out['image_frames']!r}")
         for key in ("image_header", "compiled_pipeline"):
