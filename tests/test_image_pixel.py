@@ -1,13 +1,16 @@
-"""The followed robot's pixel in the image_segmented mode: :class:`FollowedPixelFilter` (propagated, marker)."""
+"""The image_segmented mode's estimates: the followed robot's pixel (:class:`FollowedPixelFilter`) and the calibrated flow noise."""
 
 import importlib.util
 
 import numpy as np
 import pytest
 
-from omniform_env import FeedbackLinearizationPolicy, make
+from omniform_env import FeedbackLinearizationPolicy, FormationBatch, make
 from omniform_env.env.layouts import SUMMARY_FIELDS
-from omniform_env.perception.flow import (MARKER_TIME_CONSTANT, PIXEL_TIME_CONSTANT, FollowedPixelFilter)
+from omniform_env.perception.flow import (CALIBRATED_FLOW_NOISE_PX, FB_MAX_PX, MARKER_TIME_CONSTANT,
+                                          PIXEL_TIME_CONSTANT, FollowedPixelFilter, calibrated_flow_noise)
+from omniform_env.perception.tracker import VisionPipeline
+from omniform_env.vision import SensorConfig
 
 needs_cv2 = pytest.mark.skipif(importlib.util.find_spec("cv2") is None,
                                reason="needs OpenCV (the vision extra)")
@@ -111,24 +114,89 @@ def test_marker_centre_is_found_at_sub_pixel_precision():
 
 
 @needs_cv2
-@pytest.mark.parametrize("estimate, bound", [(0, 0.008), (2, 0.003)])
-def test_marker_estimate_follows_the_true_pixel_closer_than_the_centroid(estimate, bound):
-    env = make("v_formation", obs_mode="image_segmented", sensor={"image_pixel_estimate": estimate})
+def test_marker_estimate_follows_the_true_pixel_closer_than_the_centroid():
+    env = make("v_formation", obs_mode="image_segmented")                # default: image_pixel_estimate 2
     obs, _ = env.reset(seed=0)
+    model = env.batch.obs_model
+    assert model.pixel_filter.estimate == "marker"
     policy = FeedbackLinearizationPolicy(env)
-    errors = []
-    for step in range(160):
+    marker, centroid, used = [], [], []
+    for step in range(260):
         obs, _, term, _, _ = env.step(policy(obs))
         assert not any(term.values())
-        if step >= 100:                                                  # after the flip of the first seconds
+        if step >= 200:                                                  # after the transient (t > 10 s)
+            truth = env.world.followed_pixel()[0]
             o = np.stack(list(obs.values()))
-            errors.append(np.linalg.norm(o[:, SUMMARY_FIELDS["pixel"]] - env.world.followed_pixel()[0], axis=-1))
-    rms = np.sqrt(np.mean(np.square(errors)))
-    # measured on steps 100-160: centroid rms 5.2e-3, marker 1.0e-3
-    assert rms < bound, rms
+            marker.append(np.linalg.norm(o[:, SUMMARY_FIELDS["pixel"]] - truth, axis=-1))
+            centroid.append(np.linalg.norm(model.last_estimates["centroid"] - truth, axis=-1))
+            used.append(model.pixel_filter.marker_used)
+    rms_marker, rms_centroid = (np.sqrt(np.mean(np.square(e))) for e in (marker, centroid))
+    # measured on steps 200-260: marker 1.8e-3, the group's centroid on the same steps 4.0e-3, the target used on 96 %
+    assert rms_marker < 3e-3, rms_marker
+    assert rms_marker < 0.6 * rms_centroid, (rms_marker, rms_centroid)
+    assert np.mean(used) > 0.8
     assert MARKER_TIME_CONSTANT < PIXEL_TIME_CONSTANT
 
 
 def test_pixel_estimate_key_is_validated():
     with pytest.raises(ValueError, match="sensor.image_pixel_estimate"):
         make("v_formation", obs_mode="image_segmented", sensor={"image_pixel_estimate": 3})
+
+
+def _segmented_stream(steps=12):
+    """The segmented mode's pipeline inputs on the V-formation (1 world, 2 followers): update() arguments."""
+    b = FormationBatch("v_formation", 1, "segmented")
+    stream, update = [], b.obs_model.pipeline.update
+
+    def record(*args):
+        stream.append(tuple(np.array(a) for a in args))
+        return update(*args)
+
+    b.obs_model.pipeline.update = record
+    b.reset(seed=0)
+    for t in range(steps):
+        a = np.zeros((1, b.num_followers, 2))
+        a[..., 0], a[..., 1] = 0.3, 0.1 * np.sin(0.2 * t)
+        b.step(a)
+    return stream, b.scenario
+
+
+def test_pipeline_hands_the_given_noise_to_the_consensus():
+    stream, sc = _segmented_stream()
+    cfg = SensorConfig.from_dict({})
+    shares = {}
+    for noise in (None, 0.004, 0.04):
+        pipe = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=2, rng=5, noise_std=noise)
+        for step in stream:
+            pipe.update(*step)
+        if noise is not None:
+            # tau^2 = chi2(2m) sigma^2: the noise behind the threshold is the given one, in every camera
+            np.testing.assert_allclose(pipe.noise_var, noise ** 2, rtol=1e-12)
+        else:
+            assert not np.allclose(pipe.noise_var, 0.004 ** 2, rtol=0.05)
+        shares[noise] = pipe.inlier_share.copy()
+    assert np.all(shares[0.04] >= shares[0.004])                    # a wider threshold explains more points
+    with pytest.raises(ValueError, match="noise_std must be > 0"):
+        VisionPipeline(sc.z_ground, sc.dt, cfg, noise_std=0.0)
+    with pytest.raises(ValueError, match="compiled pipeline"):
+        VisionPipeline(sc.z_ground, sc.dt, cfg, noise_std=0.004, compiled=True)
+
+
+def test_calibrated_flow_noise_scales_with_the_pixel():
+    assert calibrated_flow_noise(512, 0.05) == pytest.approx(CALIBRATED_FLOW_NOISE_PX * (2 / 512) / 0.05)
+    assert calibrated_flow_noise(1024, 0.05) == pytest.approx(0.5 * calibrated_flow_noise(512, 0.05))
+    env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64})
+    assert env.batch.obs_model.pipeline.noise_std == pytest.approx(calibrated_flow_noise(64, 0.05))
+    env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64, "image_flow_noise": 0})
+    assert env.batch.obs_model.pipeline.noise_std is None
+    with pytest.raises(ValueError, match="sensor.image_flow_noise"):
+        make("v_formation", obs_mode="image_segmented", sensor={"compiled_pipeline": 1})
+
+
+@needs_cv2
+def test_calibrated_flow_noise_is_what_the_calibration_measures():
+    # the constant's measurement, redone: robot-free scenes at 512 px, the tracker's default threshold
+    from omniform_env.perception.image_scenes import calibrate_flow_noise
+
+    measured = calibrate_flow_noise(dict(size=512, fb_max_px=FB_MAX_PX, r_min=0.1, r_max=0.9), range(1000, 1005))
+    assert measured == pytest.approx(calibrated_flow_noise(512, 0.05), rel=0.03)

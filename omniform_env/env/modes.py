@@ -28,7 +28,7 @@ from gymnasium import spaces
 from ..extras import kernel_module
 from ..geometry.camera import image_velocity_terms, interaction_matrices
 from ..numerics import reshape_view
-from ..perception.flow import PIXEL_ESTIMATES, FollowedPixelFilter, ImageFlowTracker
+from ..perception.flow import PIXEL_ESTIMATES, FollowedPixelFilter, ImageFlowTracker, calibrated_flow_noise
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
 from ..vision.config import SensorConfig
@@ -428,6 +428,10 @@ class ImageSegmentedObservation(ObservationModel):
     centroid, as the pipeline gives it (the paper's); 1 propagated by the group's flow
     and pulled to the centroid; 2 (default) pulled to the centre of the robot's
     footprint target measured in the image; G d (eq. 15) is taken at that pixel.
+    With ``sensor.image_flow_noise`` 1 (default) the pipeline's consensus is handed the
+    tracker's calibrated flow noise
+    (:func:`~omniform_env.perception.flow.calibrated_flow_noise`) instead of estimating
+    it per step (0); the NumPy pipeline only (``compiled_pipeline`` needs 0 here).
     Fields as the summary layout; never NaN. Needs the ``vision`` extra.
     """
 
@@ -443,7 +447,12 @@ class ImageSegmentedObservation(ObservationModel):
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)
-        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, compiled=bool(cfg.compiled_pipeline))
+        if cfg.image_flow_noise and cfg.compiled_pipeline:
+            raise ValueError("sensor.image_flow_noise: 1 (the calibrated flow noise) needs sensor.compiled_pipeline: 0 "
+                             "in the image_segmented mode (or set sensor.image_flow_noise: 0)")
+        noise = calibrated_flow_noise(cfg.flow_image_size, sc.dt) if cfg.image_flow_noise else None
+        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, compiled=bool(cfg.compiled_pipeline),
+                                       noise_std=noise)
         self.pixel_filter = FollowedPixelFilter(PIXEL_ESTIMATES[cfg.image_pixel_estimate], cfg.flow_image_size, sc.dt,
                                                 batch=cameras)
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)
@@ -496,6 +505,8 @@ class ImageSegmentedObservation(ObservationModel):
             return est
         est = dict(est, centroid=est["pixel"])
         est["pixel"] = self.pixel_filter.update(est["pixel"], est["flow"], est["valid"], self._images)
+        # the pipeline tracks the robot from this pixel: its next search is centred on the robot, not on its corners' mean
+        self.pipeline.pred = np.where(est["valid"][:, None], est["pixel"], self.pipeline.pred)
         H, _ = interaction_matrices(est["pixel"], self.world.scenario.z_ground)
         gd = est["flow"] - np.einsum("bij,bj->bi", H, est["own_motion"])
         est["leader_term"] = np.where(est["valid"][:, None], gd, est["leader_term"])

@@ -31,7 +31,7 @@ from ..geometry.camera import interaction_matrices
 from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
-__all__ = ["ImageFlowTracker", "FollowedPixelFilter", "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT",
+__all__ = ["ImageFlowTracker", "FollowedPixelFilter", "CALIBRATED_FLOW_NOISE_PX", "calibrated_flow_noise", "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT",
            "MARKER_TIME_CONSTANT", "MARKER_WINDOW", "MARKER_GATE_PX", "MARKER_CENTROID_GATE_PX", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
            "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
 
@@ -54,6 +54,16 @@ REFINE_WINDOW = 5
 """Window [pixels] of the second, single-level Lucas-Kanade pass that refines every track (0: none)."""
 DETECTION_RINGS = 4
 """New corners are sought in this many rings of the annulus, each with its share of the track slots."""
+CALIBRATED_FLOW_NOISE_PX = 0.065
+"""The tracker's flow noise [pixels per frame and component] at 512 px with the default
+:data:`FB_MAX_PX`: :func:`~omniform_env.perception.image_scenes.calibrate_flow_noise` on five
+robot-free scenes (seeds 1000-1004, r_min 0.1, r_max 0.9, dt 0.05 s): 0.00509 image units/s
+(0.00492 on seeds 1005-1009). :func:`calibrated_flow_noise` converts it to other image sizes."""
+
+
+def calibrated_flow_noise(size: int, dt: float) -> float:
+    """:data:`CALIBRATED_FLOW_NOISE_PX` in image units per second for images of ``size`` pixels and frames ``dt`` apart."""
+    return CALIBRATED_FLOW_NOISE_PX * (2.0 / size) / dt
 
 
 class ImageFlowTracker:

@@ -97,16 +97,28 @@ class VisionPipeline:
     (sums add in another order), so not bit for bit; ``chunk`` does not apply there.
     It runs blocks of cameras on ``threads`` threads (default ``$OMNIFORM_ENV_THREADS``,
     else 1); each block updates only its cameras, so the estimates do not depend on it.
+
+    ``noise_std``: the flow noise [image units / s per component] handed to the
+    consensus (eq. 14's inlier threshold and the rigid check then rest on it) instead of
+    its least-quantile estimate per camera and step; None (default): estimated. Image
+    flow has heavier tails than the sensor's Gaussian noise, so a scale that sees the
+    core puts the threshold below the robots' own noise (the ``image_segmented`` mode
+    hands it the tracker's calibrated noise). NumPy path only.
     """
 
     def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
                  chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False,
-                 threads: int | str | None = None):
+                 threads: int | str | None = None, noise_std: float | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
         self.compiled = bool(compiled)
         n = resolve_threads(threads)               # checked whatever the path; the NumPy one runs on one thread
         self.threads = n if compiled else 1
+        if noise_std is not None and not float(noise_std) > 0.0:
+            raise ValueError(f"noise_std must be > 0 or None, got {noise_std!r}")
+        if noise_std is not None and compiled:
+            raise ValueError("noise_std is not supported by the compiled pipeline (compiled=True): use the NumPy one")
+        self.noise_std = None if noise_std is None else float(noise_std)
         if compiled:
             require("numba", "fast")
             kernel_module(_COMPILED)
@@ -272,7 +284,7 @@ class VisionPipeline:
             start = self.u_last[c][iw]
             start = np.concatenate([start[:, 1:], np.full((start.shape[0], 1, 2), np.nan)], 1)
             res = consensus_from_moments(moments[iw], ok[iw], fmask[iw], warm_start=start,
-                                         draws=draws[iw, :self.warm_hypotheses])
+                                         draws=draws[iw, :self.warm_hypotheses], noise_std=self.noise_std)
             share, var = _inlier_share(res[0], ok[iw]), _noise_variance(res[2], fmask[iw])
             keep = (share >= WARM_KEEP * self.inlier_share[c][iw]) & (var <= WARM_SCALE_GROWTH * self.noise_var[c][iw])
             inlier[iw], u[iw], tau2[iw] = res
@@ -283,7 +295,8 @@ class VisionPipeline:
         ic = _rows(np.flatnonzero(cold), b)
         if n_cold:
             inlier[ic], u[ic], tau2[ic] = consensus_from_moments(moments[ic], ok[ic], fmask[ic],
-                                                                 draws=draws[ic, self.warm_hypotheses or 0:])
+                                                                 draws=draws[ic, self.warm_hypotheses or 0:],
+                                                                 noise_std=self.noise_std)
             self.counts["cold"] += n_cold - int((warm & cold).sum())
         self.u_last[c] = u
         self.frames_last[c] = frames

@@ -56,6 +56,9 @@ class SensorConfig:
         "the image_segmented mode's pixel of the followed robot: 0 the group's centroid (the paper's), "
         "1 propagated by the group's flow and pulled to the centroid, 2 pulled to the footprint target's "
         "centre measured in the image (omniform_env.perception.flow.FollowedPixelFilter)"})
+    image_flow_noise: int = field(default=1, metadata={"doc":
+        "1: the image_segmented mode's consensus is handed the tracker's calibrated flow noise "
+        "(omniform_env.perception.flow.CALIBRATED_FLOW_NOISE_PX); 0: it estimates the noise per step"})
     compiled_pipeline: int = field(default=0, metadata={"doc":
         "1: the perception pipeline (segmented modes, features adapter) runs compiled (the fast extra): "
         "the same estimates to rounding, not bit for bit; 0: NumPy"})
@@ -94,7 +97,7 @@ class SensorConfig:
             raise ValueError(f"sensor.image_pixel_estimate must be 0, 1 or 2, got {out['image_pixel_estimate']!r}")
         if out["image_frames"] not in (1, 2):
             raise ValueError(f"sensor.image_frames must be 1 or 2, got {out['image_frames']!r}")
-        for key in ("image_header", "compiled_pipeline"):
+        for key in ("image_header", "compiled_pipeline", "image_flow_noise"):
             if out[key] not in (0, 1):
                 raise ValueError(f"sensor.{key} must be 0 or 1, got {out[key]!r}")
         for key in ("outlier_fraction", "dropout"):
