@@ -505,8 +505,8 @@ class ImageSegmentedObservation(ObservationModel):
             return est
         est = dict(est, centroid=est["pixel"])
         est["pixel"] = self.pixel_filter.update(est["pixel"], est["flow"], est["valid"], self._images)
-        # the pipeline tracks the robot from this pixel: its next search is centred on the robot, not on its corners' mean
-        self.pipeline.pred = np.where(est["valid"][:, None], est["pixel"], self.pipeline.pred)
+        # the pipeline's next search is centred on the robot, not on its corners' mean (nor, while lost, on dead reckoning)
+        self.pipeline.pred = self.pixel_filter.search_centre(self.pipeline.pred, est["valid"], self._images)
         H, _ = interaction_matrices(est["pixel"], self.world.scenario.z_ground)
         gd = est["flow"] - np.einsum("bij,bj->bi", H, est["own_motion"])
         est["leader_term"] = np.where(est["valid"][:, None], gd, est["leader_term"])

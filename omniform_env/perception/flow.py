@@ -378,7 +378,9 @@ class FollowedPixelFilter:
 
     While the pipeline has not found the robot (``valid`` 0) the pipeline's pixel (its
     dead reckoning) is passed on and the filter restarts from the centroid when the
-    robot is found again; :meth:`reset` restarts the given cameras.
+    robot is found again; :meth:`reset` restarts the given cameras. :meth:`search_centre`
+    gives the pipeline its next search centre (the filtered pixel; while lost, the target's
+    centre near the dead-reckoned one).
     """
 
     def __init__(self, estimate: str, size: int, dt: float, batch: int = 1):
@@ -423,6 +425,23 @@ class FollowedPixelFilter:
         self.pixel = np.where((valid & self.ready)[:, None], filtered, np.asarray(centroid, dtype=np.float64))
         self.ready = valid.copy()
         return self.pixel.copy()
+
+    def search_centre(self, prediction, valid, images=None) -> np.ndarray:
+        """Where the pipeline should search for the robot next, ``(B, 2)``: its tracking state.
+
+        Found (``valid``): the filtered pixel of the last :meth:`update`. Lost, with
+        ``"marker"``: the target's centre found within :data:`MARKER_GATE_PX` of the
+        pipeline's dead-reckoned ``prediction (B, 2)``, else the prediction (the robot is
+        not declared found: the pipeline still needs its group for the flow).
+        """
+        pred = np.asarray(prediction, dtype=np.float64)
+        valid = np.asarray(valid, dtype=bool)
+        out = np.where(valid[:, None], self.pixel, pred)
+        if self.estimate == "marker" and not valid.all():
+            marker = self.marker_centres(images, pred)
+            near = ~valid & (np.linalg.norm(marker - pred, axis=-1) < MARKER_GATE_PX * 2.0 / self.size)
+            out = np.where(near[:, None], marker, out)
+        return out
 
     def marker_centres(self, images, start) -> np.ndarray:
         """The footprint target's centre nearest ``start (B, 2)`` in each camera's image ``(B, size, size)``: ``(B, 2)``.
