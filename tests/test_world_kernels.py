@@ -127,3 +127,40 @@ def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor):
             got = other.step(actions)[0]
             for agent in want:
                 np.testing.assert_array_equal(got[agent], want[agent])
+
+
+@pytest.mark.parametrize("reward", [{}, {"error_shape": "log"}, {"precision_bonus": 0.5}])
+@pytest.mark.parametrize("limits", [True, False])
+def test_compiled_actions_and_rewards_are_the_numpy_ones(monkeypatch, reward, limits):
+    from omniform_env.env.batch import FormationBatch
+
+    data = copy.deepcopy(load_scenario("random_leader").raw)
+    data["termination"] = {"lost": True, "collision": True}
+    data["reward"] = {**data.get("reward", {}), **reward}
+    data["actuators"] = {**data["actuators"], "limits": limits}
+    runs = {}
+    for backend in ("numpy", "numba"):
+        monkeypatch.setenv(BACKEND_VARIABLE, backend)
+        batch = FormationBatch(data, 5, "oracle")
+        assert batch.world.backend == backend
+        rng = np.random.default_rng(11)
+        out, n_ended = [batch.reset(seed=2)], 0
+        for t in range(120):
+            a = rng.uniform(-3.0, 3.0, (5, batch.num_followers, 2))           # beyond the bound with limits
+            a[~batch.world.alive] = np.nan                                     # ended followers' actions are ignored
+            obs, rew, ended, trunc = batch.step(a)
+            out += [obs, rew, ended, batch.last_action]
+            n_ended += int(ended.sum())
+            if not batch.running.all():
+                out.append(batch.reset(mask=~batch.running))
+        bad = rng.uniform(-1.0, 1.0, (5, batch.num_followers, 2))
+        live = np.argwhere(batch.world.alive)[0]
+        bad[live[0], live[1], 1] = np.inf
+        with pytest.raises(ValueError) as error:
+            batch.step(bad)
+        runs[backend] = (out, str(error.value))
+        assert n_ended > 0                                                  # terminations (and their penalty) met
+    (ref, ref_error), (fast, fast_error) = runs["numpy"], runs["numba"]
+    assert len(ref) == len(fast) and ref_error == fast_error and "not finite" in ref_error
+    for x, y in zip(ref, fast):
+        np.testing.assert_array_equal(x, y)

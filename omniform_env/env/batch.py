@@ -16,11 +16,14 @@ import numpy as np
 from gymnasium import spaces
 
 from ..checks import check_integer, check_mask, check_real_array, check_seed, shown
+from ..extras import kernel_module
 from ..numerics import norm2
 from ..sim.scenario import Scenario, load_scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .layouts import layout_table
 from .modes import OBSERVATION_MODES, make_observation_model
+
+_KERNELS = "omniform_env.env.kernels"           # actions and rewards compiled (numba): extras.kernel_module
 
 __all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS", "ACTION_BOUND"]
 
@@ -232,22 +235,37 @@ class FormationBatch:
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
-        a = self.check_actions(actions)
-        a = np.clip(a, -self.action_bound, self.action_bound)
-        a = np.where(self.world.alive[..., None], a, 0.0)
+        compiled = self.world.backend == "numba"
+        if compiled:                            # the same checks, clip and zeroing in one pass (env/kernels.py)
+            a = check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")
+            applied = np.empty(a.shape)
+            bad = kernel_module(_KERNELS).applied_actions(a, self.world.alive, float(self.action_bound), applied)
+            if bad >= 0:
+                self.check_actions(a)                                     # raises, naming the follower
+            a = applied
+        else:
+            a = self.check_actions(actions)
+            a = np.clip(a, -self.action_bound, self.action_bound)
+            a = np.where(self.world.alive[..., None], a, 0.0)
         was_alive = self.world.alive.copy()
         self.last_action = a
         self.world.step(a * self.action_scale)
         ended = self.world.update_terminations()
         obs = self.obs_model.observe()
         sc = self.scenario
-        e = self.image_error()
-        err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])        # |e|, as linalg.norm, without its overhead
-        cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
-        reward = -cost - sc.effort_weight * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]) - sc.termination_penalty * ended
-        if sc.precision_bonus > 0.0:
-            reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
-        reward = np.where(was_alive, reward, 0.0)
+        if compiled and sc.error_shape == "linear" and not sc.precision_bonus > 0.0:
+            reward = np.empty(ended.shape)
+            kernel_module(_KERNELS).linear_reward(self.world.followed_pixel(), self.world.desired, a, ended, was_alive,
+                                                  float(sc.effort_weight), float(sc.termination_penalty), reward)
+        else:
+            e = self.image_error()
+            err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])    # |e|, as linalg.norm, without its overhead
+            cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
+            reward = (-cost - sc.effort_weight * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
+                      - sc.termination_penalty * ended)
+            if sc.precision_bonus > 0.0:
+                reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
+            reward = np.where(was_alive, reward, 0.0)
         truncated = self.world.step_count >= sc.num_steps
         self.running &= ~truncated & self.world.alive.any(axis=1)
         return obs, reward, ended, truncated

@@ -1,9 +1,11 @@
-"""Compiled kernel of the ``oracle`` observation (the optional ``fast`` extra: numba).
+"""Compiled kernels of the environment's step (the optional ``fast`` extra: numba).
 
 :func:`oracle_summary` does what :class:`~.modes.OracleObservation`'s NumPy code does
 (eq. 12's two terms by ``image_velocity_terms``, the annulus test, then
-:func:`~.layouts.summary_vector`), in the same floating-point operations in the same
-order, so the observation is the same bit for bit (``tests/test_world_kernels.py``).
+:func:`~.layouts.summary_vector`); :func:`applied_actions` and :func:`linear_reward` what
+:meth:`~.batch.FormationBatch.step` does to the actions and for the (default) linear
+reward. Each in the same floating-point operations in the same order, so observations
+and rewards are the same bit for bit (``tests/test_world_kernels.py``).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from .layouts import SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
-__all__ = ["oracle_summary", "SUMMARY_STARTS"]
+__all__ = ["oracle_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward"]
 
 # where each summary field starts, in the order oracle_summary writes them
 SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
@@ -63,3 +65,44 @@ def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r
             o[starts[6]] = 1.0 if (r >= r_min) and (r < r_max) else 0.0
             o[starts[7]] = u0
             o[starts[7] + 1] = u1
+
+
+@numba.njit(cache=True)
+def applied_actions(actions, alive, bound, out):  # pragma: no cover - compiled
+    """``FormationBatch.step``'s checked actions clipped to +-``bound``, zero for ended followers, into ``out``.
+
+    ``actions``, ``out``: ``(W, F, 2)`` float64; ``alive (W, F)``. Returns the flat index of
+    the first live entry that is not finite (the caller raises), or -1.
+    """
+    W, F = alive.shape
+    for i in range(W):
+        for k in range(F):
+            for d in range(2):
+                v = actions[i, k, d]
+                if alive[i, k]:
+                    if not np.isfinite(v):
+                        return (i * F + k) * 2 + d
+                    out[i, k, d] = min(max(v, -bound), bound)
+                else:
+                    out[i, k, d] = 0.0
+    return -1
+
+
+@numba.njit(cache=True)
+def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, out):  # pragma: no cover
+    """The reward of a ``linear`` error shape without precision bonus (``FormationBatch.step``), into ``out (W, F)``.
+
+    ``-|e| - effort_weight |a|^2 - termination_penalty [ends now]``, zero where the
+    follower had ended before the step; ``e = pixel - desired``.
+    """
+    W, F = out.shape
+    for i in range(W):
+        for k in range(F):
+            if not was_alive[i, k]:
+                out[i, k] = 0.0
+                continue
+            e0 = pixel[i, k, 0] - desired[k, 0]
+            e1 = pixel[i, k, 1] - desired[k, 1]
+            a0, a1 = actions[i, k, 0], actions[i, k, 1]
+            penalty = termination_penalty * (1.0 if ended[i, k] else 0.0)
+            out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
