@@ -145,7 +145,7 @@ def test_compiled_actions_and_rewards_are_the_numpy_ones(monkeypatch, reward, li
         assert batch.world.backend == backend
         rng = np.random.default_rng(11)
         out, n_ended = [batch.reset(seed=2)], 0
-        for t in range(120):
+        for t in range(200):
             a = rng.uniform(-3.0, 3.0, (5, batch.num_followers, 2))           # beyond the bound with limits
             a[~batch.world.alive] = np.nan                                     # ended followers' actions are ignored
             obs, rew, ended, trunc = batch.step(a)
