@@ -19,7 +19,7 @@ from .layouts import SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
-__all__ = ["oracle_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward"]
+__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward"]
 
 # where each summary field starts, in the order oracle_summary writes them
 SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
@@ -106,3 +106,27 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
             a0, a1 = actions[i, k, 0], actions[i, k, 1]
             penalty = termination_penalty * (1.0 if ended[i, k] else 0.0)
             out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
+
+
+@numba.njit(cache=True)
+def estimates_summary(pixel, flow, own, leader_term, valid, desired, inputs, follower_index, starts,
+                      out):  # pragma: no cover - compiled
+    """:func:`~.layouts.summary_vector` of the pipeline's estimates (``(W F, 2)`` each, ``valid (W F,)``), into ``out``.
+
+    ``out (W, F, 15)`` float32; ``desired (F, 2)``; the last command is each follower's input in
+    ``inputs (W, N, 2)``; ``starts``: :data:`SUMMARY_STARTS`.
+    """
+    W, F = out.shape[0], out.shape[1]
+    for i in range(W):
+        for k in range(F):
+            b = i * F + k
+            o = out[i, k]
+            for d in range(2):
+                o[starts[0] + d] = pixel[b, d]
+                o[starts[1] + d] = flow[b, d]
+                o[starts[2] + d] = own[b, d]
+                o[starts[3] + d] = desired[k, d]
+                o[starts[4] + d] = pixel[b, d] - desired[k, d]
+                o[starts[5] + d] = leader_term[b, d]
+                o[starts[7] + d] = inputs[i, follower_index[k], d]
+            o[starts[6]] = 1.0 if valid[b] else 0.0

@@ -280,6 +280,13 @@ def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: n
     cue_flags[:] = False
     if refine is not None:
         est = refine(est)
+    if world.backend == "numba":                   # the same layout in one compiled pass
+        kernels = kernel_module(_KERNELS)
+        summary = np.empty((W, F, SUMMARY_SIZE), dtype=np.float32)
+        parts = [np.ascontiguousarray(est[k]) for k in ("pixel", "flow", "own_motion", "leader_term", "valid")]
+        kernels.estimates_summary(*parts, world.desired, world.inputs, world.follower_index, kernels.SUMMARY_STARTS,
+                                  summary)
+        return summary, est
     shape = (W, F, 2)
     summary = summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape), est["own_motion"].reshape(shape),
                              world.desired, est["leader_term"].reshape(shape), est["valid"].reshape(W, F),

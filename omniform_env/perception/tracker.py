@@ -210,25 +210,28 @@ class VisionPipeline:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
         compiled = kernel_module(_COMPILED)
         B = pts.shape[0]
-        pts = np.ascontiguousarray(pts, dtype=self.dtype)
-        out = {key: np.zeros((B, 2)) for key in ("pixel", "flow", "own_motion", "leader_term")}
-        out["valid"] = np.zeros(B, dtype=bool)
-        draws = np.ascontiguousarray(draws)
+        keys = ("pixel", "flow", "own_motion", "leader_term")
+        out = {key: np.empty((B, 2)) for key in keys}                  # every row is written by the kernel
+        out["valid"] = np.empty(B, dtype=bool)
+        # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads
+        rows = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws),
+                self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
+                self.noise_var, *(out[key] for key in keys), out["valid"])
+        scalars = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size), self.candidates,
+                   *self._chi, _COMPILED_CONSTANTS)
 
-        def block(c):                                 # cameras c (a slice): each block updates only its rows
+        def block(r):                                 # each block updates only its cameras' rows
             counts = np.zeros(3, np.int64)
-            compiled.pipeline_update(pts[c], frames[c], cue_valid[c], draws[c], self.warm_hypotheses or 0,
-                                     self.pred[c], self.flow[c], self.own[c], self.gd[c], self.lost[c], self.u_last[c],
-                                     self.frames_last[c], self.inlier_share[c], self.noise_var[c], self.z_ground,
-                                     self.dt, float(self.config.gate), int(self.config.min_group_size),
-                                     self.candidates, *self._chi, _COMPILED_CONSTANTS, out["pixel"][c],
-                                     out["flow"][c], out["own_motion"][c], out["leader_term"][c], out["valid"][c],
-                                     counts)
+            compiled.pipeline_update(*r[:4], self.warm_hypotheses or 0, *r[4:13], *scalars, *r[13:], counts)
             return counts
-        n = -(-B // self.threads)
-        for counts in run_in_threads(block, [slice(lo, min(lo + n, B)) for lo in range(0, B, n)], self.threads):
-            for key, k in zip(("warm", "cold", "refit_cold"), counts):
-                self.counts[key] += int(k)
+        if self.threads == 1:
+            blocks = [rows]
+        else:
+            n = -(-B // self.threads)
+            blocks = [[a[lo:lo + n] for a in rows] for lo in range(0, B, n)]
+        for counts in run_in_threads(block, blocks, self.threads):
+            for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
+                self.counts[key] += k
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
