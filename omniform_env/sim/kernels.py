@@ -20,7 +20,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs"]
+__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs", "end_followers"]
 
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi
@@ -132,3 +132,31 @@ def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - comp
             segment[i, j] = s
             out[i, j, 0] = inputs[i, j, s, 0]
             out[i, j, 1] = inputs[i, j, s, 1]
+
+
+@numba.njit(cache=True)
+def end_followers(pixel, r_min, r_max, lost, collided, alive, reason, new):  # pragma: no cover - compiled
+    """``FormationWorld.update_terminations`` after its collision test: flags, in place, who ends now.
+
+    ``pixel (W, F, 2)``; ``lost``: whether leaving the annulus ends a follower; ``collided (W, F)``
+    bool (all False when collisions do not end one). Writes ``new (W, F)``; updates ``alive`` and
+    ``reason`` (codes 1 lost at the horizon, 2 in the blind disk, 3 collision, as in ``world.py``).
+    """
+    W, F = alive.shape
+    for i in range(W):
+        for k in range(F):
+            x, y = pixel[i, k, 0], pixel[i, k, 1]
+            r = math.sqrt(x * x + y * y)
+            code = 0
+            if lost:
+                if r >= r_max:
+                    code = 1
+                if r < r_min:
+                    code = 2
+            if collided[i, k]:
+                code = 3
+            n = alive[i, k] and code > 0
+            new[i, k] = n
+            if n:
+                reason[i, k] = code
+                alive[i, k] = False

@@ -297,6 +297,12 @@ class FormationWorld:
         """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""
         sc = self.scenario
         p = self.followed_pixel()
+        if self.backend == "numba":
+            collided = self.collisions() if sc.terminate_collision else np.zeros(self.alive.shape, dtype=bool)
+            new, self.reason = np.empty(self.alive.shape, dtype=bool), self.reason.copy()
+            kernel_module(_KERNELS).end_followers(p, float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost),
+                                                  collided, self.alive, self.reason, new)
+            return new
         r = np.sqrt(p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1])         # |p|, as linalg.norm, without its overhead
         code = np.zeros(self.alive.shape, dtype=np.int64)
         if sc.terminate_lost:
