@@ -188,9 +188,13 @@ class FeatureSensor:
         w = self.world
         moved = w.step_count != self.last_step
         if moved.any():
-            idx = np.flatnonzero(moved)
+            every = moved.all()                                              # the common case: no fancy indexing
+            idx = np.arange(w.num_worlds) if every else np.flatnonzero(moved)
             self._record(idx, fresh=False)
-            self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
+            if every:
+                np.minimum(self.frames + 1, self.m, out=self.frames)
+            else:
+                self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
             self.last_step = w.step_count.copy()
         return self._assemble(out), self.frames.copy()
 
@@ -453,12 +457,12 @@ class FeatureSensor:
         if self.backend == "numba" and cfg.flow_noise == 0:
             tracked = np.empty(self._run.shape, dtype=bool)
             order, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
-
-            def rows(ws):                                                     # worlds ws: a slice, views
-                kn.assemble_rows(self._run[ws], self.frames[ws], self._priority[ws], self._point_hash[ws],
-                                 self.last_step[ws], self._hist[ws], self._head[ws], order, dt, K, out[ws], tracked[ws])
+            # per-world arrays, cut into blocks of worlds (views) when there are several threads
+            arrays = (self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist, self._head,
+                      out, tracked)
             n = -(-W // self.threads)
-            run_in_threads(rows, [slice(lo, min(lo + n, W)) for lo in range(0, W, n)], self.threads)
+            blocks = [arrays] if self.threads == 1 else [[a[lo:lo + n] for a in arrays] for lo in range(0, W, n)]
+            run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]), blocks, self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
