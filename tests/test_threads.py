@@ -12,14 +12,17 @@ from omniform_env.sim.scenario import load_scenario
 pytest.importorskip("numba")
 
 
-def _rollout(monkeypatch, threads, mode, sensor=None, W=7, steps=36, backend="numba"):
+def _rollout(monkeypatch, threads, mode, sensor=None, W=20, steps=30, backend="numba"):
     monkeypatch.setenv(THREADS_VARIABLE, str(threads))
     monkeypatch.setenv(BACKEND_VARIABLE, backend)
     data = copy.deepcopy(load_scenario("random_leader").raw)
     data["termination"] = {"lost": False, "collision": False}
     data["sensor"] = {**data.get("sensor", {}), **(sensor or {})}
     batch = FormationBatch(data, W, mode)
-    assert batch.obs_model.tracker.threads == (threads if backend == "numba" else 1)   # NumPy: one thread
+    tracker = batch.obs_model.tracker
+    assert tracker.threads == (threads if backend == "numba" else 1)                  # NumPy: one thread
+    blocks = len(list(tracker._chunks(np.arange(W), tracker.threads)))
+    assert blocks == (1 if tracker.threads == 1 else min(threads, 3))                 # really cut: 10 + 10, 8 + 8 + 4
     rng = np.random.default_rng(5)
     out = [batch.reset(seed=3)]
     for t in range(steps):
@@ -34,7 +37,7 @@ def _rollout(monkeypatch, threads, mode, sensor=None, W=7, steps=36, backend="nu
                                           ("features", {"dropout": 0.1, "outlier_fraction": 0.1})])
 def test_threads_give_the_same_observations(monkeypatch, mode, sensor):
     one, counts_one = _rollout(monkeypatch, 1, mode, sensor)
-    for threads in (2, 3):                                         # 7 worlds: blocks of 4 + 3 and 3 + 3 + 1
+    for threads in (2, 3):                                         # 20 worlds, 40 cameras: blocks of unequal sizes
         many, counts_many = _rollout(monkeypatch, threads, mode, sensor)
         np.testing.assert_array_equal(one, many)
         assert counts_one == counts_many                           # the consensus paths, summed over blocks

@@ -53,6 +53,8 @@ CHUNK_CAMERAS = 128
 """Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
 
+MIN_BLOCK_CAMERAS = 16
+"""With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
 _COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): extras.kernel_module
 _COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
                        float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
@@ -224,11 +226,8 @@ class VisionPipeline:
             counts = np.zeros(3, np.int64)
             compiled.pipeline_update(*r[:4], self.warm_hypotheses or 0, *r[4:13], *scalars, *r[13:], counts)
             return counts
-        if self.threads == 1:
-            blocks = [rows]
-        else:
-            n = -(-B // self.threads)
-            blocks = [[a[lo:lo + n] for a in rows] for lo in range(0, B, n)]
+        n = max(MIN_BLOCK_CAMERAS, -(-B // self.threads))
+        blocks = [rows] if n >= B else [[a[lo:lo + n] for a in rows] for lo in range(0, B, n)]
         for counts in run_in_threads(block, blocks, self.threads):
             for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
                 self.counts[key] += k

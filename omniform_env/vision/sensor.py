@@ -43,6 +43,7 @@ __all__ = ["FeatureSensor"]
 
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 65536
+_MIN_BLOCK_WORLDS = 8      # with threads, blocks of at least this many worlds: smaller ones cost more than they save
 _KERNELS = "omniform_env.vision.kernels"      # the per-frame work compiled (numba): extras.kernel_module
 
 
@@ -203,8 +204,8 @@ class FeatureSensor:
     def _chunks(self, idx: np.ndarray, threads: int = 1):
         """``idx`` in blocks of worlds holding about ``_CHUNK_POINTS`` points each (at least ``threads`` blocks)."""
         n = max(1, _CHUNK_POINTS // (self.world.num_followers * self._hist.shape[3]))
-        if threads > 1:
-            n = max(1, min(n, -(-idx.size // threads)))
+        if threads > 1:                                  # but not blocks too small to pay for a thread
+            n = max(_MIN_BLOCK_WORLDS, min(n, -(-idx.size // threads)))
         for start in range(0, idx.size, n):
             yield idx[start:start + n]
 
@@ -460,8 +461,8 @@ class FeatureSensor:
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
             arrays = (self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist, self._head,
                       out, tracked)
-            n = -(-W // self.threads)
-            blocks = [arrays] if self.threads == 1 else [[a[lo:lo + n] for a in arrays] for lo in range(0, W, n)]
+            n = max(_MIN_BLOCK_WORLDS, -(-W // self.threads))
+            blocks = [arrays] if n >= W else [[a[lo:lo + n] for a in arrays] for lo in range(0, W, n)]
             run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]), blocks, self.threads)
             self.last_tracked = tracked
             return out
