@@ -4,8 +4,9 @@ import importlib.util
 
 import numpy as np
 import pytest
+from vision_fixtures import pipeline_stream
 
-from omniform_env import FeedbackLinearizationPolicy, FormationBatch, make
+from omniform_env import FeedbackLinearizationPolicy, make
 from omniform_env.env.layouts import SUMMARY_FIELDS
 from omniform_env.perception.flow import (CALIBRATED_FLOW_NOISE_PX, FB_MAX_PX, MARKER_TIME_CONSTANT,
                                           PIXEL_TIME_CONSTANT, FollowedPixelFilter, calibrated_flow_noise)
@@ -158,26 +159,8 @@ def test_pixel_estimate_key_is_validated():
         make("v_formation", obs_mode="image_segmented", sensor={"image_pixel_estimate": 3})
 
 
-def _segmented_stream(steps=12):
-    """The segmented mode's pipeline inputs on the V-formation (1 world, 2 followers): update() arguments."""
-    b = FormationBatch("v_formation", 1, "segmented")
-    stream, update = [], b.obs_model.pipeline.update
-
-    def record(*args):
-        stream.append(tuple(np.array(a) for a in args))
-        return update(*args)
-
-    b.obs_model.pipeline.update = record
-    b.reset(seed=0)
-    for t in range(steps):
-        a = np.zeros((1, b.num_followers, 2))
-        a[..., 0], a[..., 1] = 0.3, 0.1 * np.sin(0.2 * t)
-        b.step(a)
-    return stream, b.scenario
-
-
 def test_pipeline_hands_the_given_noise_to_the_consensus():
-    stream, sc = _segmented_stream()
+    stream, sc = pipeline_stream(1, 12)
     cfg = SensorConfig.from_dict({})
     shares = {}
     for noise in (None, 0.004, 0.04):

@@ -9,8 +9,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from vision_fixtures import pipeline_stream
 
-from omniform_env.env import FormationBatch
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.numerics import connected_components, masked_quantile
 from omniform_env.perception import ego_motion, static_ground_consensus
@@ -113,20 +113,7 @@ FLOW_NOISE = 0.01                      # about sqrt(2) x PIXEL_NOISE / dt: its f
 @pytest.fixture(scope="module")
 def sensor_stream():
     """The default sensor's output on the V-formation (2 worlds, 2 followers each, 40 steps): update() inputs."""
-    b = FormationBatch("v_formation", 2, "segmented")
-    stream, update = [], b.obs_model.pipeline.update
-
-    def record(*args):
-        stream.append(tuple(np.array(a) for a in args))
-        return update(*args)
-
-    b.obs_model.pipeline.update = record
-    b.reset(seed=0)
-    for t in range(40):
-        a = np.zeros((2, b.num_followers, 2))
-        a[..., 0], a[..., 1] = 0.3, 0.1 * np.sin(0.2 * t)            # driving and turning: the flows change
-        b.step(a)
-    return stream, b.scenario
+    return pipeline_stream(2, 40)
 
 
 def _run(stream, sc, **options):

@@ -1,4 +1,6 @@
-"""Shared helpers of the vision tests (test_sensor.py, test_vision_modes.py)."""
+"""Shared helpers of the vision tests (test_sensor.py, test_vision_modes.py, test_tracker.py, test_image_pixel.py)."""
+
+import numpy as np
 
 from omniform_env.env import FormationBatch
 from omniform_env.vision import point_size
@@ -66,3 +68,21 @@ def reference_image_errors(env, seed, steps):
         assert not any(term.values())
         errors.append([i["image_error"] for i in infos.values()])
     return np.array(errors)
+
+
+def pipeline_stream(num_worlds, steps):
+    """The ``segmented`` mode's pipeline inputs on the V-formation, driving and turning: ``(update() args, scenario)``."""
+    b = FormationBatch("v_formation", num_worlds, "segmented")
+    stream, update = [], b.obs_model.pipeline.update
+
+    def record(*args):
+        stream.append(tuple(np.array(a) for a in args))
+        return update(*args)
+
+    b.obs_model.pipeline.update = record
+    b.reset(seed=0)
+    for t in range(steps):
+        a = np.zeros((num_worlds, b.num_followers, 2))
+        a[..., 0], a[..., 1] = 0.3, 0.1 * np.sin(0.2 * t)            # driving and turning: the flows change
+        b.step(a)
+    return stream, b.scenario
