@@ -183,6 +183,10 @@ def test_pipeline_hands_the_given_noise_to_the_consensus():
 def test_calibrated_flow_noise_scales_with_the_pixel():
     assert calibrated_flow_noise(512, 0.05) == pytest.approx(CALIBRATED_FLOW_NOISE_PX * (2 / 512) / 0.05)
     assert calibrated_flow_noise(1024, 0.05) == pytest.approx(0.5 * calibrated_flow_noise(512, 0.05))
+
+
+@needs_cv2
+def test_image_segmented_hands_its_pipeline_the_calibrated_noise():
     env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64})
     assert env.batch.obs_model.pipeline.noise_std == pytest.approx(calibrated_flow_noise(64, 0.05))
     env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64, "image_flow_noise": 0})
