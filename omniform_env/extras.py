@@ -9,7 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 __all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend", "THREADS_VARIABLE",
-           "resolve_threads", "run_in_threads", "kernel_module"]
+           "resolve_threads", "run_in_threads", "row_blocks", "kernel_module"]
 
 BACKENDS = ("auto", "numpy", "numba")
 BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
@@ -103,3 +103,13 @@ def run_in_threads(fn, blocks, threads: int) -> list:
     if pool is None:
         pool = _POOLS[key] = ThreadPoolExecutor(threads, thread_name_prefix="omniform_env")
     return list(pool.map(fn, blocks))
+
+
+def row_blocks(arrays, threads: int, min_rows: int) -> list:
+    """``arrays`` (sharing a first axis) as one block per thread, each ``>= min_rows`` rows: lists of views.
+
+    One block, the arrays themselves, when a thread would get fewer rows than ``min_rows``.
+    """
+    rows = len(arrays[0])
+    n = max(min_rows, -(-rows // threads))
+    return [arrays] if n >= rows else [[a[lo:lo + n] for a in arrays] for lo in range(0, rows, n)]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from omniform_env.env.batch import FormationBatch
-from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE, resolve_threads, run_in_threads
+from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE, resolve_threads, row_blocks, run_in_threads
 from omniform_env.sim.scenario import load_scenario
 
 pytest.importorskip("numba")
@@ -63,6 +63,11 @@ def test_resolve_threads_names_the_bad_value(monkeypatch):
 def test_run_in_threads_keeps_the_blocks_order():
     assert run_in_threads(lambda b: b * b, range(7), 3) == [b * b for b in range(7)]
     assert run_in_threads(lambda b: -b, [4], 2) == [-4]
+    a, b = np.arange(40), np.arange(80).reshape(40, 2)
+    blocks = row_blocks((a, b), 3, 10)                               # 14 + 14 + 12 rows, views
+    assert [len(x) for x, _ in blocks] == [14, 14, 12] and np.shares_memory(blocks[1][1], b)
+    assert np.array_equal(np.concatenate([y for _, y in blocks]), b)
+    assert row_blocks((a, b), 3, 16)[0][0] is a and len(row_blocks((a, b), 3, 16)) == 1   # 14 < 16: one block
 
 
 def test_a_forked_worker_gets_its_own_pool():

@@ -23,9 +23,9 @@ from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .layouts import layout_table
 from .modes import OBSERVATION_MODES, make_observation_model
 
-_KERNELS = "omniform_env.env.kernels"           # actions and rewards compiled (numba): extras.kernel_module
-
 __all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS", "ACTION_BOUND"]
+
+_KERNELS = "omniform_env.env.kernels"           # actions and rewards compiled (numba): extras.kernel_module
 
 ACTION_BOUND = 1e3
 """Without actuator limits, normalised actions are clipped to ``[-ACTION_BOUND, ACTION_BOUND]``.

@@ -24,7 +24,7 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from ..extras import kernel_module, require, resolve_threads, run_in_threads
+from ..extras import kernel_module, require, resolve_threads, row_blocks, run_in_threads
 from ..numerics import RIDGE, TINY
 from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
                          consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
@@ -226,9 +226,7 @@ class VisionPipeline:
             counts = np.zeros(3, np.int64)
             compiled.pipeline_update(*r[:4], self.warm_hypotheses or 0, *r[4:13], *scalars, *r[13:], counts)
             return counts
-        n = max(MIN_BLOCK_CAMERAS, -(-B // self.threads))
-        blocks = [rows] if n >= B else [[a[lo:lo + n] for a in rows] for lo in range(0, B, n)]
-        for counts in run_in_threads(block, blocks, self.threads):
+        for counts in run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads):
             for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
                 self.counts[key] += k
         return out

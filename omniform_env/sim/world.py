@@ -221,15 +221,15 @@ class FormationWorld:
             ul = self.leader_inputs(self.time + k * h)
             self.inputs[:, : self.num_leaders] = ul
             self.inputs[:, self.num_leaders:] = u
-            if self.backend != "numba":
-                self.poses = integrate_unicycle(self.poses, self.inputs, h)
-            else:
+            if self.backend == "numba":
                 cos_t, sin_t = self.pose_trig()
                 wh = self.inputs[..., 1] * h
                 poses = self.poses.copy()
                 kernel_module(_KERNELS).advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t,
                                                       sin_t)
                 self.poses = poses
+            else:
+                self.poses = integrate_unicycle(self.poses, self.inputs, h)
         self.step_count += 1
         self.time = self.step_count * sc.dt
         self._refresh()
@@ -253,15 +253,15 @@ class FormationWorld:
 
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
-        if self.backend != "numba":
-            self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
-            self._followed_pixel = project(self.followed_point())
-        else:
+        if self.backend == "numba":
             cos_t, sin_t = self.pose_trig()
             self._followed_xy = np.empty((self.num_worlds, self.num_followers, 2))
             self._followed_pixel = np.empty((self.num_worlds, self.num_followers, 2))
             kernel_module(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
                                                   float(self.z_ground), self._followed_xy, self._followed_pixel)
+        else:
+            self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+            self._followed_pixel = project(self.followed_point())
         self._followed_xy.flags.writeable = False  # shared with callers: read-only
         self._followed_pixel.flags.writeable = False
 

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ..extras import kernel_module, resolve_backend, resolve_threads, run_in_threads
+from ..extras import kernel_module, resolve_backend, resolve_threads, row_blocks, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -461,9 +461,8 @@ class FeatureSensor:
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
             arrays = (self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist, self._head,
                       out, tracked)
-            n = max(_MIN_BLOCK_WORLDS, -(-W // self.threads))
-            blocks = [arrays] if n >= W else [[a[lo:lo + n] for a in arrays] for lo in range(0, W, n)]
-            run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]), blocks, self.threads)
+            run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]),
+                           row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
