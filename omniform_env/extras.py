@@ -106,9 +106,10 @@ def run_in_threads(fn, blocks, threads: int) -> list:
 
 
 def row_blocks(arrays, threads: int, min_rows: int) -> list:
-    """``arrays`` (sharing a first axis) as one block per thread, each ``>= min_rows`` rows: lists of views.
+    """``arrays`` (sharing a first axis) cut into one block per thread, lists of views.
 
-    One block, the arrays themselves, when a thread would get fewer rows than ``min_rows``.
+    Blocks hold at least ``min_rows`` rows (the last may hold fewer), so there may be fewer
+    blocks than threads; a single block is ``arrays`` itself.
     """
     rows = len(arrays[0])
     n = max(min_rows, -(-rows // threads))

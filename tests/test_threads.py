@@ -67,7 +67,9 @@ def test_run_in_threads_keeps_the_blocks_order():
     blocks = row_blocks((a, b), 3, 10)                               # 14 + 14 + 12 rows, views
     assert [len(x) for x, _ in blocks] == [14, 14, 12] and np.shares_memory(blocks[1][1], b)
     assert np.array_equal(np.concatenate([y for _, y in blocks]), b)
-    assert row_blocks((a, b), 3, 16)[0][0] is a and len(row_blocks((a, b), 3, 16)) == 1   # 14 < 16: one block
+    assert [len(x) for x, _ in row_blocks((a, b), 3, 16)] == [16, 16, 8]        # 14 < 16: blocks of 16
+    arrays = (a, b)
+    assert len(row_blocks(arrays, 3, 40)) == 1 and row_blocks(arrays, 3, 40)[0] is arrays   # one block: themselves
 
 
 def test_a_forked_worker_gets_its_own_pool():
