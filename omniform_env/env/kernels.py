@@ -27,6 +27,19 @@ SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
                           dtype=np.int64)
 
 
+@numba.njit(cache=True, inline="always")
+def _write_summary(o, starts, x, y, f0, f1, m0, m1, xd, yd, g0, g1, valid, c0, c1):  # pragma: no cover - compiled
+    """One follower's summary row ``o (15,)`` float32 (:func:`~.layouts.summary_vector`'s fields, each cast once)."""
+    o[starts[0]], o[starts[0] + 1] = x, y
+    o[starts[1]], o[starts[1] + 1] = f0, f1
+    o[starts[2]], o[starts[2] + 1] = m0, m1
+    o[starts[3]], o[starts[3] + 1] = xd, yd
+    o[starts[4]], o[starts[4] + 1] = x - xd, y - yd
+    o[starts[5]], o[starts[5] + 1] = g0, g1
+    o[starts[6]] = 1.0 if valid else 0.0
+    o[starts[7]], o[starts[7] + 1] = c0, c1
+
+
 @numba.njit(cache=True)
 def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r_max, starts, out):  # pragma: no cover
     """The oracle's summary ``out (W, F, 15)`` float32 of pixels ``(W, F, 2)``, inputs ``(W, N, 2)``, d_lf ``(W, F, 3)``.
@@ -49,22 +62,8 @@ def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r
             gd0 = a * d0 + b * d1 - y * d2
             gd1 = b * d0 + c * d1 + x * d2
             r = math.sqrt(x * x + y * y)
-            o = out[i, k]
-            o[starts[0]] = x
-            o[starts[0] + 1] = y
-            o[starts[1]] = hu0 + gd0
-            o[starts[1] + 1] = hu1 + gd1
-            o[starts[2]] = u0
-            o[starts[2] + 1] = u1
-            o[starts[3]] = desired[k, 0]
-            o[starts[3] + 1] = desired[k, 1]
-            o[starts[4]] = x - desired[k, 0]
-            o[starts[4] + 1] = y - desired[k, 1]
-            o[starts[5]] = gd0
-            o[starts[5] + 1] = gd1
-            o[starts[6]] = 1.0 if (r >= r_min) and (r < r_max) else 0.0
-            o[starts[7]] = u0
-            o[starts[7] + 1] = u1
+            _write_summary(out[i, k], starts, x, y, hu0 + gd0, hu1 + gd1, u0, u1, desired[k, 0], desired[k, 1], gd0,
+                           gd1, (r >= r_min) and (r < r_max), u0, u1)
 
 
 @numba.njit(cache=True)
@@ -119,14 +118,7 @@ def estimates_summary(pixel, flow, own, leader_term, valid, desired, inputs, fol
     W, F = out.shape[0], out.shape[1]
     for i in range(W):
         for k in range(F):
-            b = i * F + k
-            o = out[i, k]
-            for d in range(2):
-                o[starts[0] + d] = pixel[b, d]
-                o[starts[1] + d] = flow[b, d]
-                o[starts[2] + d] = own[b, d]
-                o[starts[3] + d] = desired[k, d]
-                o[starts[4] + d] = pixel[b, d] - desired[k, d]
-                o[starts[5] + d] = leader_term[b, d]
-                o[starts[7] + d] = inputs[i, follower_index[k], d]
-            o[starts[6]] = 1.0 if valid[b] else 0.0
+            b, j = i * F + k, follower_index[k]
+            _write_summary(out[i, k], starts, pixel[b, 0], pixel[b, 1], flow[b, 0], flow[b, 1], own[b, 0], own[b, 1],
+                           desired[k, 0], desired[k, 1], leader_term[b, 0], leader_term[b, 1], valid[b],
+                           inputs[i, j, 0], inputs[i, j, 1])

@@ -21,7 +21,6 @@ so a policy written against it runs on either.
 
 from __future__ import annotations
 
-
 import numpy as np
 from gymnasium import spaces
 
