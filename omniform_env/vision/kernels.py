@@ -45,31 +45,63 @@ def mix_word(x):  # pragma: no cover - compiled
     return z
 
 
-@numba.njit(cache=True)
-def _argsort_uniform(key):  # pragma: no cover - compiled
-    """``np.argsort(key)`` for distinct keys in [0, 1), in linear expected time (a bucket sort)."""
-    n = key.shape[0]
-    start = np.zeros(n + 1, np.int64)
-    bucket = np.empty(n, np.int64)
+@numba.njit(cache=True, inline="always")
+def _bucket_counts(key, n, bucket, start):  # pragma: no cover - compiled
+    """Bucket ``floor(key n)`` of each of the ``n`` first keys (in [0, 1)) into ``bucket``; ``start`` their offsets."""
+    start[:n + 1] = 0
     for i in range(n):
         b = min(int(key[i] * n), n - 1)
         bucket[i] = b
         start[b + 1] += 1
     for b in range(n):
         start[b + 1] += start[b]
-    fill = start[:n].copy()
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[fill[bucket[i]]] = i
-        fill[bucket[i]] += 1
+
+
+@numba.njit(cache=True)
+def _argsort_uniform(key, n, bucket, start, order):  # pragma: no cover - compiled
+    """``order[:n] = np.argsort(key[:n])`` for distinct keys in [0, 1), in linear expected time (a bucket sort).
+
+    ``bucket (>= n,)``, ``start (>= n + 1,)``: work arrays.
+    """
+    _bucket_counts(key, n, bucket, start)
+    for i in range(n):                                 # start[b] ends as bucket b's end, i.e. start[b + 1]'s old value
+        b = bucket[i]
+        order[start[b]] = i
+        start[b] += 1
+    lo = 0
     for b in range(n):                                 # insertion sort inside each (short) bucket
-        for i in range(start[b] + 1, start[b + 1]):
+        hi = start[b]
+        for i in range(lo + 1, hi):
             j, v = i, order[i]
-            while j > start[b] and key[order[j - 1]] > key[v]:
+            while j > lo and key[order[j - 1]] > key[v]:
                 order[j] = order[j - 1]
                 j -= 1
             order[j] = v
-    return order
+        lo = hi
+
+
+@numba.njit(cache=True)
+def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
+    """``np.partition(key[:n], k)[k]`` (the k-th smallest, from 0) for keys in [0, 1), in linear expected time.
+
+    Counts the keys per bucket, then sorts only the bucket that holds rank k.
+    ``bucket (>= n,)``, ``start (>= n + 1,)``, ``buf (>= n,)``: work arrays.
+    """
+    _bucket_counts(key, n, bucket, start)
+    b = 0
+    while start[b + 1] <= k:                           # the bucket holding rank k
+        b += 1
+    c = 0
+    for i in range(n):
+        if bucket[i] == b:
+            v = key[i]
+            j = c
+            while j > 0 and buf[j - 1] > v:
+                buf[j] = buf[j - 1]
+                j -= 1
+            buf[j] = v
+            c += 1
+    return buf[k - start[b]]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -264,57 +296,56 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
     m = S - 1
     D = out.shape[3]
     Kc = min(K, P)
+    idx = np.empty(P, np.int64)                       # work arrays, shared by the cameras
+    pri = np.empty(P)
+    bucket = np.empty(P, np.int64)
+    start = np.empty(P + 1, np.int64)
+    key = np.empty(P)
+    order = np.empty(P, np.int64)
+    window = np.empty((P, 2 * S), np.float32)        # the camera's window: per point x, y of each frame, oldest first
+    keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
+    row = np.empty(D)
     for cam in range(W * F):
         w = cam // F
         f = cam % F
         need = frames[w] + 1
-        idx = np.empty(P, np.int64)
         nt = 0
         for p in range(P):
             t = run[w, f, p] >= need
             tracked[w, f, p] = t
-            if t:
-                idx[nt] = p
-                nt += 1
+            idx[nt] = p
+            nt += t
         if nt > Kc:                                   # the Kc tracked points of lowest priority
-            pri = np.empty(nt)
             for i in range(nt):
                 pri[i] = priority[w, f, idx[i]]
-            threshold = np.partition(pri, Kc - 1)[Kc - 1]
+            threshold = _kth_uniform(pri, nt, Kc - 1, bucket, start, key)
             kept = 0
             for i in range(nt):
                 if pri[i] <= threshold and kept < Kc:
                     idx[kept] = idx[i]
                     kept += 1
             nt = kept
-        idx = idx[:nt]                                # in point order
-        key = np.empty(nt)
-        step = np.uint64(last_step[w])
+        step = np.uint64(last_step[w])                # kept points in point order; their order keys
         for i in range(nt):
             h = mix_word(point_hash[w, f, idx[i]] ^ step)
             key[i] = np.float64(mix_word(h + order_offset) >> _S11) * 2.0 ** -53
-        order = _argsort_uniform(key)
-        row_of = np.empty(nt, np.int64)               # output row of the i-th kept point
-        for i in range(nt):
-            row_of[order[i]] = i
+        _argsort_uniform(key, nt, bucket, start, order)
         first = m - frames[w]                         # first flow slot whose two frames are in the window
-        slot = np.empty(S, np.int64)                  # ring slot of frame k, oldest first
-        for k in range(S):
-            slot[k] = (head[w] - m + k + S) % S
-        # rows written in point order (the ring is read in memory order; the camera's rows fit in cache)
-        for k in range(nt):
-            p = idx[k]
-            i = row_of[k]
-            out[w, f, i, 0] = hist[w, slot[m], f, p, 0]
-            out[w, f, i, 1] = hist[w, slot[m], f, p, 1]
-            for j in range(m):                        # flow j: frames j and j + 1
-                a, b = slot[j], slot[j + 1]
-                for d in range(2):
-                    v = np.float64(hist[w, b, f, p, d] - hist[w, a, f, p, d]) / dt   # a float32 difference
-                    if j < first:
-                        v = v * 0.0
-                    out[w, f, i, 2 + 2 * j + d] = v
-            out[w, f, i, D - 1] = 1.0
+        for c in range(2 * m):
+            keep[c] = 0.0 if c // 2 < first else 1.0
+        for k in range(S):                            # copied in memory order (the ring's rows are far apart),
+            s = (head[w] - m + k + S) % S             # then read in the rows' order from cache
+            for p in range(P):
+                window[p, 2 * k] = hist[w, s, f, p, 0]
+                window[p, 2 * k + 1] = hist[w, s, f, p, 1]
+        row[D - 1] = 1.0
+        for i in range(nt):                           # row i: the kept point of rank i
+            p = idx[order[i]]
+            row[0], row[1] = window[p, 2 * m], window[p, 2 * m + 1]
+            for c in range(2 * m):                    # flow c // 2 (frames c // 2 and c // 2 + 1), coordinate c % 2
+                row[2 + c] = np.float64(window[p, c + 2] - window[p, c]) / dt * keep[c]   # a float32 difference
+            for d in range(D):
+                out[w, f, i, d] = row[d]
         for i in range(nt, K):
             for d in range(D):
                 out[w, f, i, d] = 0.0
