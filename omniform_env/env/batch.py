@@ -311,12 +311,26 @@ class FormationBatch:
         if unknown:
             raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")
         w, F = self.world, self.num_followers
-        column = {  # each a list of W * F values, built only when asked for
-            "image_error": lambda: norm2(self.image_error()).ravel().tolist(),
-            "world_error": lambda: w.world_error().ravel().tolist(),
-            "pose": lambda: list(w.poses[:, w.follower_index].reshape(-1, 3)),
-            "command": lambda: list(w.follower_inputs().reshape(-1, 2)),
-            "time": lambda: np.repeat(w.time, F).tolist(),
-            "termination_reason": lambda: [_REASON_NAMES[r] for r in w.reason.ravel().tolist()],
-        }
+        if w.backend == "numba":
+            # the numeric fields in one compiled pass: a (W F, 8) table whose rows the records view
+            table = np.empty((self.num_worlds * F, 8))
+            a = w.poses[:, w.parent, 2] + w.alpha_d
+            kernel_module(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index, w.parent,
+                                               w.rho_d, np.cos(a), np.sin(a), w.inputs, w.time, table)
+            column = {
+                "image_error": lambda: table[:, 0].tolist(),
+                "world_error": lambda: table[:, 1].tolist(),
+                "pose": lambda: list(table[:, 2:5]),
+                "command": lambda: list(table[:, 5:7]),
+                "time": lambda: table[:, 7].tolist(),
+            }
+        else:
+            column = {  # each a list of W * F values, built only when asked for
+                "image_error": lambda: norm2(self.image_error()).ravel().tolist(),
+                "world_error": lambda: w.world_error().ravel().tolist(),
+                "pose": lambda: list(w.poses[:, w.follower_index].reshape(-1, 3)),
+                "command": lambda: list(w.follower_inputs().reshape(-1, 2)),
+                "time": lambda: np.repeat(w.time, F).tolist(),
+            }
+        column["termination_reason"] = lambda: [_REASON_NAMES[r] for r in w.reason.ravel().tolist()]
         return [dict(zip(keys, values)) for values in zip(*(column[k]() for k in keys))]

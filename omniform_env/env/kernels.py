@@ -19,7 +19,7 @@ from .layouts import SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
-__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward"]
+__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward", "info_table"]
 
 # where each summary field starts, in the order oracle_summary writes them
 SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
@@ -105,6 +105,32 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
             a0, a1 = actions[i, k, 0], actions[i, k, 1]
             penalty = termination_penalty * (1.0 if ended[i, k] else 0.0)
             out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
+
+
+@numba.njit(cache=True)
+def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a, inputs, time,
+               out):  # pragma: no cover - compiled
+    """The numeric infos of every follower (``FormationBatch.infos``), into ``out (W F, 8)`` world-major.
+
+    Columns: ``|pixel - desired|`` (the image error's norm, as :func:`~omniform_env.numerics.norm2`),
+    the distance to the slot (as ``sim.kernels.slot_distance``: ``rho (F,)``, ``cos_a, sin_a
+    (W, F)`` of theta_parent + alpha_d), the follower's pose (x, y, theta), its last command
+    (v, omega) and the world's time.
+    """
+    W, F = pixel.shape[0], pixel.shape[1]
+    for i in range(W):
+        for k in range(F):
+            r = i * F + k
+            f, p = follower_index[k], parent[k]
+            e0 = pixel[i, k, 0] - desired[k, 0]
+            e1 = pixel[i, k, 1] - desired[k, 1]
+            out[r, 0] = math.sqrt(e0 * e0 + e1 * e1)
+            dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
+            dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
+            out[r, 1] = math.sqrt(dx * dx + dy * dy)
+            out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
+            out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
+            out[r, 7] = time[i]
 
 
 @numba.njit(cache=True)

@@ -141,25 +141,29 @@ class FormationEnv(ParallelEnv):
         return {a: obs[self._index[a]] for a in self.agents}, infos
 
     def step(self, actions: dict[str, Any]):
-        self.batch.check_running()
+        batch, index = self.batch, self._index
+        batch.check_running()
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict of agent name -> action, got {shown(actions)}")
-        unknown = [a for a in actions if a not in self._index]
+        unknown = [a for a in actions if a not in index]
         if unknown:
             raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
-        missing = [a for a in self.agents if a not in actions]
+        live = self.agents
+        missing = [a for a in live if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent {missing[0]!r}")
-        full = np.zeros((1, self.batch.num_followers, 2))
-        for agent in self.agents:  # actions for already finished agents are ignored
-            full[0, self._index[agent]] = check_real_array(actions[agent], (2,), f"action of {agent}")
-        obs, reward, ended, truncated = self.batch.step(full)
-        obs, reward, ended = obs[0], reward[0], ended[0]
-        live = self.agents
-        observations = {a: obs[self._index[a]] for a in live}
-        rewards = {a: float(reward[self._index[a]]) for a in live}
-        terminations = {a: bool(ended[self._index[a]]) for a in live}
-        truncations = {a: bool(truncated[0]) for a in live}
+        full = np.zeros((1, batch.num_followers, 2))
+        for agent in live:  # actions for already finished agents are ignored
+            v = actions[agent]
+            if type(v) is not np.ndarray or v.shape != (2,) or v.dtype.kind not in "iuf":   # else checked as is
+                v = check_real_array(v, (2,), f"action of {agent}")
+            full[0, index[agent]] = v
+        obs, reward, ended, truncated = batch.step(full)
+        obs, reward, ended, cut = obs[0], reward[0].tolist(), ended[0].tolist(), bool(truncated[0])
+        observations = {a: obs[index[a]] for a in live}
+        rewards = {a: reward[index[a]] for a in live}
+        terminations = {a: ended[index[a]] for a in live}
+        truncations = dict.fromkeys(live, cut)
         infos = self._infos(live)
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
         self._last_obs = obs

@@ -17,13 +17,15 @@ threads (``OMNIFORM_ENV_THREADS``) with the same result bit for bit.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["project_and_occlude", "draw_measurements", "store_frame", "assemble_rows", "mix_word"]
+__all__ = ["camera_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -104,18 +106,54 @@ def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
     return buf[k - start[b]]
 
 
+@numba.njit(cache=True, inline="always")
+def _box_muller_inputs(word):
+    """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
+    return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
+
+
 @numba.njit(cache=True, nogil=True)
-def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
-                        own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
-                        px, py, seen):  # pragma: no cover - compiled; tested against the NumPy path
-    """Eq. (1) images of every point of every camera, and which are seen (in the annulus, not hidden).
+def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base, head):  # pragma: no cover - compiled
+    """Each camera's floor cell and each world's new ring slot (``FeatureSensor._record_block``).
+
+    ``poses (n, N, 3)``; ``old_base (n, F, 2)`` the cells of the last frame, ``old_head (n,)``
+    its slots. Writes ``base (n, F, 2)`` = ``floor(xy / cell)`` and ``head (n,)``: 0 when
+    ``fresh``, else the next slot of a ring of ``S``. Returns how many cameras changed cell.
+    """
+    n, F = base.shape[0], base.shape[1]
+    moved = 0
+    for w in range(n):
+        head[w] = 0 if fresh else (old_head[w] + 1) % S
+        for f in range(F):
+            j = follower_index[f]
+            bx = np.int64(math.floor(poses[w, j, 0] / cell))
+            by = np.int64(math.floor(poses[w, j, 1] / cell))
+            base[w, f, 0], base[w, f, 1] = bx, by
+            if bx != old_base[w, f, 0] or by != old_base[w, f, 1]:
+                moved += 1
+    return moved
+
+
+@numba.njit(cache=True, nogil=True)
+def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
+                  own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
+                  point_hash, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
+                  off_error):  # pragma: no cover - compiled; tested against the NumPy path
+    """One frame of every camera up to the noise's transcendental functions: eq. (1) images and the draws.
 
     ``floor_xy (n, F, 2, Pf)``; ``poses (n, N, 3)`` with ``cos_t, sin_t (n, N)`` their headings'
     cosines and sines; ``body_x, body_y, robot_of_point (N R,)``; ``owner (P,)`` the robot a point
     is on (-1: floor); ``own (F, P)``, ``not_self (F, N)``. ``range_limit2``: squared detection
     range of floor points (inf: none). ``cand_low, cand_high``: squared centre distances between
     which a robot can hide a visible point; ``low``: the visible share of a point's distance
-    behind a short body (0: a tall one). Writes ``px, py (n, F, P)`` float64 and ``seen`` bool.
+    behind a short body (0: a tall one). A point is seen when it is in the annulus and not
+    hidden; it is measured when seen and not dropped. ``point_hash (n, F, P)``, ``step (n,)``,
+    ``off_*``: the streams' word offsets.
+
+    Returns ``px, py (n, F, P)`` the images; ``where (M,)`` the flat indices of the measured
+    points; the Box-Muller inputs ``1 - u`` and ``angle`` (float32) of their pixel noise
+    (entries ``:M``) and of the mismatches' position error (entries ``M:``); and ``bad (B,)``,
+    the mismatches (indices into ``where``).
     """
     n, F = floor_xy.shape[0], floor_xy.shape[1]
     Pf = floor_xy.shape[3]
@@ -124,6 +162,21 @@ def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, b
     P = Pf + NR
     zz = z * z
     RR = radius * radius
+    px = np.empty((n, F, P))
+    py = np.empty((n, F, P))
+    seen = np.empty(P, np.bool_)
+    where = np.empty(n * F * P, np.int64)
+    one_minus_u = np.empty(2 * n * F * P)
+    angle = np.empty(2 * n * F * P, np.float32)
+    bad = np.empty(n * F * P, np.int64)
+    error_u = np.empty(n * F * P)
+    error_angle = np.empty(n * F * P, np.float32)
+    ccx = np.empty(N)
+    ccy = np.empty(N)
+    cc2 = np.empty(N)
+    crobot = np.empty(N, np.int64)
+    M = 0
+    B = 0
     for cam in range(n * F):
         w = cam // F
         f = cam % F
@@ -131,10 +184,6 @@ def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, b
         cx, cy = poses[w, j, 0], poses[w, j, 1]
         c, s = cos_t[w, j], sin_t[w, j]
         # the robots that can hide a visible point from this camera, in its frame
-        ccx = np.empty(N)
-        ccy = np.empty(N)
-        cc2 = np.empty(N)
-        crobot = np.empty(N, np.int64)
         nc = 0
         for k in range(N):
             if not not_self[f, k]:
@@ -180,61 +229,35 @@ def project_and_occlude(floor_xy, poses, cos_t, sin_t, follower_index, body_x, b
                             and (low <= 0.0 or along + radius > rho * low) and owner[p] != crobot[i]):
                         ok = False
                         break
-            seen[w, f, p] = ok
-
-
-@numba.njit(cache=True, inline="always")
-def _box_muller_inputs(word):
-    """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
-    return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
-
-
-@numba.njit(cache=True, nogil=True)
-def draw_measurements(point_hash, seen, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
-                      off_error):  # pragma: no cover - compiled; tested against the NumPy path
-    """The random draws of one frame (``FeatureSensor._measurements`` up to the transcendental functions).
-
-    ``point_hash, seen (n, F, P)``; ``step (n,)``; ``off_*``: the streams' word offsets. Returns,
-    for the measured points (seen and not dropped; flat indices ``where (M,)``), the pixel
-    noise's Box-Muller inputs ``(1 - u (M,), angle (M,) float32)``, the mismatches ``bad (B,)``
-    (indices into ``where``) and their position error's inputs ``(1 - u (B,), angle (B,))``.
-    """
-    n, F, P = seen.shape
-    where = np.empty(n * F * P, np.int64)
-    one_minus_u = np.empty(n * F * P)
-    angle = np.empty(n * F * P, np.float32)
-    bad = np.empty(n * F * P, np.int64)
-    error_u = np.empty(n * F * P)
-    error_angle = np.empty(n * F * P, np.float32)
-    M = 0
-    B = 0
-    for w in range(n):
-        s = np.uint64(step[w])
-        for f in range(F):
-            for p in range(P):
-                if not seen[w, f, p]:
-                    continue
-                h = mix_word(point_hash[w, f, p] ^ s)
-                if np.float64(mix_word(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
-                    continue
-                where[M] = (w * F + f) * P + p
-                one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h + off_noise))
-                if np.float64(mix_word(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
-                    bad[B] = M
-                    error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h + off_error))
-                    B += 1
-                M += 1
-    return where[:M], one_minus_u[:M], angle[:M], bad[:B], error_u[:B], error_angle[:B]
+            seen[p] = ok
+        # the frame's random draws for the points seen (FeatureSensor._measurements)
+        sw = np.uint64(step[w])
+        for p in range(P):
+            if not seen[p]:
+                continue
+            h = mix_word(point_hash[w, f, p] ^ sw)
+            if np.float64(mix_word(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
+                continue
+            where[M] = cam * P + p
+            one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h + off_noise))
+            if np.float64(mix_word(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
+                bad[B] = M
+                error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h + off_error))
+                B += 1
+            M += 1
+    one_minus_u[M:M + B] = error_u[:B]
+    angle[M:M + B] = error_angle[:B]
+    return px, py, where[:M], one_minus_u[:M + B], angle[:M + B], bad[:B]
 
 
 @numba.njit(cache=True, nogil=True)
-def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos, error_sin, noise_scale,
-                error_scale, qstep, worlds, head, fresh, hist, run):  # pragma: no cover - compiled; tested
+def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scale, qstep, worlds, head, step, base,
+                fresh, hist, run, ring_head, slot_step, ring_base):  # pragma: no cover - compiled; tested
     """Noisy, quantised measurements of the points ``where`` into the track window, and the run counts.
 
     ``px, py (n, F, P)`` the frame's images; ``where`` flat indices into them (from
-    :func:`draw_measurements`); ``log_u, cos_a, sin_a`` (and ``error_*`` for the mismatches
-    ``bad``): the logs, cosines and sines of its outputs, taken by NumPy; ``noise_scale,
+    :func:`measure_frame`); ``log_u, cos_a, sin_a``: the logs, cosines and sines of its
+    Box-Muller inputs, taken by NumPy (the pixel noise's, then the mismatches' ``bad``); ``noise_scale,
     error_scale``: standard deviations in image units; ``qstep``: the quantisation step (0:
     none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, S, F, P, 2)``
     (zero where not measured) and ``run (W, F, P)``: 1 / 0 when ``fresh``, else the run so far
@@ -251,9 +274,9 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos,
         y[i] = py.flat[where[i]] + r * np.float64(sin_a[i]) * noise_scale
     for k in range(bad.shape[0]):
         i = bad[k]
-        r = np.sqrt(-2.0 * error_log_u[k])
-        x[i] += r * np.float64(error_cos[k]) * error_scale
-        y[i] += r * np.float64(error_sin[k]) * error_scale
+        r = np.sqrt(-2.0 * log_u[M + k])
+        x[i] += r * np.float64(cos_a[M + k]) * error_scale
+        y[i] += r * np.float64(sin_a[M + k]) * error_scale
     seen = np.zeros(n * F * P, np.bool_)
     for i in range(n):
         hist[worlds[i], head[i]] = 0.0
@@ -277,6 +300,12 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, error_log_u, error_cos,
                     run[w, f, p] = 1 if ok else 0
                 else:
                     run[w, f, p] = min(run[w, f, p], cap) + 1 if ok else 0
+    for i in range(n):
+        w = worlds[i]
+        ring_head[w] = head[i]
+        slot_step[w, head[i]] = step[i]
+        for f in range(F):
+            ring_base[w, f, 0], ring_base[w, f, 1] = base[i, f, 0], base[i, f, 1]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -221,6 +221,9 @@ class FeatureSensor:
 
     def _record_block(self, ws: np.ndarray, fresh: bool) -> None:
         """:meth:`_record` of one block of worlds ``ws``."""
+        if self.backend == "numba":
+            self._record_compiled(ws, fresh)
+            return
         S = self.m + 1
         sel = _span(ws)                                                  # a slice when contiguous: views
         poses = self.world.poses[sel]                                     # (n, N, 3)
@@ -238,22 +241,19 @@ class FeatureSensor:
                 self._shift_tracks(ws, shift, moved_cell)
 
         step = self.world.step_count[sel]
-        if self.backend == "numba":
-            self._frame_compiled(ws, sel, poses, step, head, fresh)
+        qx, qy = self._scene_points(sel, cams, poses)                    # (n, F, P) each
+        px, py, rho, seen = self._visible(qx, qy)
+        self._hide_occluded(cams, poses, qx, qy, rho, seen)
+        frame, seen = self._measurements(sel, px, py, seen, step)
+        if fresh:
+            self._run[sel] = seen
         else:
-            qx, qy = self._scene_points(sel, cams, poses)                # (n, F, P) each
-            px, py, rho, seen = self._visible(qx, qy)
-            self._hide_occluded(cams, poses, qx, qy, rho, seen)
-            frame, seen = self._measurements(sel, px, py, seen, step)
-            if fresh:
-                self._run[sel] = seen
-            else:
-                prev_run = self._run[sel]
-                np.minimum(prev_run, self.m, out=prev_run)
-                prev_run += 1
-                prev_run *= seen
-                self._run[sel] = prev_run
-            self._hist[ws, head] = frame
+            prev_run = self._run[sel]
+            np.minimum(prev_run, self.m, out=prev_run)
+            prev_run += 1
+            prev_run *= seen
+            self._run[sel] = prev_run
+        self._hist[ws, head] = frame
         self._base[sel] = base
         self._slot_step[ws, head] = step
         self._head[sel] = head
@@ -420,28 +420,37 @@ class FeatureSensor:
         seen[where] = True
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
-    def _frame_compiled(self, ws: np.ndarray, sel, poses: np.ndarray, step: np.ndarray, head: np.ndarray,
-                        fresh: bool) -> None:
-        """The NumPy path's frame (:meth:`_scene_points` ... the window and run updates) in three compiled passes.
+    def _record_compiled(self, ws: np.ndarray, fresh: bool) -> None:
+        """:meth:`_record_block` of the NumPy path in three compiled passes (``vision/kernels.py``).
 
-        Between them NumPy takes the poses' cosines and sines and the noise's logs,
-        cosines and sines (as :func:`.noise.normal_pair`), so the values are the same.
+        Between the last two NumPy takes the noise's logs, cosines and sines (as
+        :func:`.noise.normal_pair`), and the poses' cosines and sines are the world's
+        (:meth:`~omniform_env.sim.world.FormationWorld.pose_trig`), so the values are the same.
         """
         kn = kernel_module(_KERNELS)
         k = self._kernel_constants
-        floor = self._floor_xy[sel]
-        n, F, P = floor.shape[0], floor.shape[1], self._hist.shape[3]
-        px, py = np.empty((n, F, P)), np.empty((n, F, P))
-        seen = np.empty((n, F, P), dtype=bool)
-        poses = np.ascontiguousarray(poses)
+        sel = _span(ws)                                                  # a slice when contiguous: views
+        poses = np.ascontiguousarray(self.world.poses[sel])
+        n, F = poses.shape[0], self.world.num_followers
+        base = np.empty((n, F, 2), dtype=np.int64)
+        head = np.empty(n, dtype=np.int64)
+        moved = kn.camera_cells(poses, self._follower_index, self.cell, self._base[sel], self._head[sel], self.m + 1,
+                                fresh, base, head)
+        if fresh:
+            self._refresh_floor(ws, base, np.ones((n, F), bool), fresh=True)
+        elif moved:
+            shift = base - self._base[sel]
+            moved_cell = (shift[..., 0] != 0) | (shift[..., 1] != 0)
+            self._refresh_floor(ws, base, moved_cell, fresh=False)
+            self._shift_tracks(ws, shift, moved_cell)
+        step = self.world.step_count[sel]
         cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
-        kn.project_and_occlude(floor, poses, cos_t[sel], sin_t[sel], self._follower_index,
-                               self._body_x, self._body_y, self.robot_of_point, self._owner, self._own,
-                               self._not_self, *k["projection"], px, py, seen)
-        where, u, angle, bad, error_u, error_angle = kn.draw_measurements(self._point_hash[sel], seen, step,
-                                                                          *k["draws"])
-        kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, np.log(error_u),
-                       np.cos(error_angle), np.sin(error_angle), *k["noise"], ws, head, fresh, self._hist, self._run)
+        px, py, where, u, angle, bad = kn.measure_frame(self._floor_xy[sel], poses, cos_t[sel], sin_t[sel],
+                                                        self._follower_index, self._body_x, self._body_y,
+                                                        self.robot_of_point, self._owner, self._own, self._not_self,
+                                                        *k["projection"], self._point_hash[sel], step, *k["draws"])
+        kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, *k["noise"], ws, head, step, base,
+                       fresh, self._hist, self._run, self._head, self._slot_step, self._base)
 
     # ------------------------------------------------------------------ the output
 
