@@ -25,7 +25,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["camera_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
+__all__ = ["next_frames", "camera_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -110,6 +110,24 @@ def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
 def _box_muller_inputs(word):
     """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
     return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
+
+
+@numba.njit(cache=True)
+def next_frames(step_count, last_step, frames, m, moved):  # pragma: no cover - compiled
+    """Which worlds stepped since the last frame (``moved (W,)``), counted; their frames and steps advanced.
+
+    ``frames[w]`` becomes ``min(frames[w] + 1, m)`` and ``last_step[w]`` the world's
+    ``step_count[w]`` where it moved (``FeatureSensor.measure``).
+    """
+    n = 0
+    for w in range(step_count.shape[0]):
+        mv = step_count[w] != last_step[w]
+        moved[w] = mv
+        if mv:
+            frames[w] = min(frames[w] + 1, m)
+            last_step[w] = step_count[w]
+            n += 1
+    return n
 
 
 @numba.njit(cache=True, nogil=True)

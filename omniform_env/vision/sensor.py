@@ -142,6 +142,8 @@ class FeatureSensor:
         self.frames = np.zeros(W, dtype=np.int64)         # valid frames - 1 = valid flow frames
         self.last_step = np.full(W, -1, dtype=np.int64)
         self._started = np.zeros(W, dtype=bool)
+        self._all_started = False
+        self._every = np.arange(W)                        # every world's index (read only)
         self._head = np.zeros(W, dtype=np.int64)          # ring slot of the newest frame
         self._slot_step = np.zeros((W, S), dtype=np.int64)
         self._base = np.zeros((W, F, 2), dtype=np.int64)  # each camera's floor cell in the newest frame
@@ -173,6 +175,7 @@ class FeatureSensor:
         self.frames[idx] = 0
         self.last_step[idx] = w.step_count[idx]
         self._started[idx] = True
+        self._all_started = bool(self._started.all())
         self._record(idx, fresh=True)
 
     def measure(self, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -184,9 +187,15 @@ class FeatureSensor:
         instead of a new float64 one; float32 holds the float64 values rounded
         once (flows are computed in float64 first).
         """
-        if not self._started.all():
+        if not self._all_started:
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
         w = self.world
+        if self.backend == "numba":                                          # the bookkeeping in one pass
+            moved = np.empty(w.num_worlds, dtype=bool)
+            n = kernel_module(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
+            if n:
+                self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
+            return self._assemble(out), self.frames.copy()
         moved = w.step_count != self.last_step
         if moved.any():
             every = moved.all()                                              # the common case: no fancy indexing
@@ -217,7 +226,10 @@ class FeatureSensor:
         """
         if self.backend == "numba":
             self.world.pose_trig()                                           # taken here once, read by every block
-        run_in_threads(lambda ws: self._record_block(ws, fresh), self._chunks(idx, self.threads), self.threads)
+        if self.threads == 1 and idx.size * self.world.num_followers * self._hist.shape[3] <= _CHUNK_POINTS:
+            self._record_block(idx, fresh)                                   # one block (a small batch)
+        else:
+            run_in_threads(lambda ws: self._record_block(ws, fresh), self._chunks(idx, self.threads), self.threads)
 
     def _record_block(self, ws: np.ndarray, fresh: bool) -> None:
         """:meth:`_record` of one block of worlds ``ws``."""
@@ -470,8 +482,11 @@ class FeatureSensor:
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
             arrays = (self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist, self._head,
                       out, tracked)
-            run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]),
-                           row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
+            if self.threads == 1:
+                kn.assemble_rows(*arrays[:7], order, dt, K, *arrays[7:])
+            else:
+                run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]),
+                               row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
