@@ -6,6 +6,9 @@
 :meth:`~.batch.FormationBatch.step` does to the actions and for the (default) linear
 reward. Each in the same floating-point operations in the same order, so observations
 and rewards are the same bit for bit (``tests/test_world_kernels.py``).
+
+Compiled with NumPy's error model (``error_model="numpy"``): a division by zero gives inf
+or NaN, as in NumPy, instead of raising.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
                           dtype=np.int64)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _write_summary(o, starts, x, y, f0, f1, m0, m1, xd, yd, g0, g1, valid, c0, c1):  # pragma: no cover - compiled
     """One follower's summary row ``o (15,)`` float32 (:func:`~.layouts.summary_vector`'s fields, each cast once)."""
     o[starts[0]], o[starts[0] + 1] = x, y
@@ -40,7 +43,7 @@ def _write_summary(o, starts, x, y, f0, f1, m0, m1, xd, yd, g0, g1, valid, c0, c
     o[starts[7]], o[starts[7] + 1] = c0, c1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r_max, starts, out):  # pragma: no cover
     """The oracle's summary ``out (W, F, 15)`` float32 of pixels ``(W, F, 2)``, inputs ``(W, N, 2)``, d_lf ``(W, F, 3)``.
 
@@ -66,7 +69,7 @@ def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r
                            gd1, (r >= r_min) and (r < r_max), u0, u1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def applied_actions(actions, alive, bound, out):  # pragma: no cover - compiled
     """``FormationBatch.step``'s checked actions clipped to +-``bound``, zero for ended followers, into ``out``.
 
@@ -87,7 +90,7 @@ def applied_actions(actions, alive, bound, out):  # pragma: no cover - compiled
     return -1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, out):  # pragma: no cover
     """The reward of a ``linear`` error shape without precision bonus (``FormationBatch.step``), into ``out (W, F)``.
 
@@ -107,7 +110,7 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
             out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a, inputs, time,
                out):  # pragma: no cover - compiled
     """The numeric infos of every follower (``FormationBatch.infos``), into ``out (W F, 8)`` world-major.
@@ -133,7 +136,7 @@ def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a,
             out[r, 7] = time[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def estimates_summary(pixel, flow, own, leader_term, valid, desired, inputs, follower_index, starts,
                       out):  # pragma: no cover - compiled
     """:func:`~.layouts.summary_vector` of the pipeline's estimates (``(W F, 2)`` each, ``valid (W F,)``), into ``out``.

@@ -8,6 +8,9 @@ and passed in, as in :mod:`omniform_env.vision.kernels`: NumPy's and the C libra
 round differently in the last bit on some machines. A kernel replaces a few dozen small
 NumPy calls (at one world: call overhead) or as many passes over the batch (at a thousand
 worlds: memory traffic) with one loop.
+
+Compiled with NumPy's error model (``error_model="numpy"``): a division by zero gives inf
+or NaN, as in NumPy, instead of raising.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ _PI = np.pi
 _TWO_PI = 2.0 * np.pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t):  # pragma: no cover - compiled
     """One exact arc of :func:`~omniform_env.geometry.kinematics.integrate_unicycle` (``substeps=1``), in place.
 
@@ -51,7 +54,7 @@ def advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t):  # pragma: no
             poses[i, j, 2] = (poses[i, j, 2] + wh + _PI) % _TWO_PI - _PI
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, xy, pixel):  # pragma: no cover - compiled
     """Each follower's followed robot in its frame (eq. 5) and its eq. (1) pixel, written to ``xy`` and ``pixel``.
 
@@ -75,7 +78,7 @@ def followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, xy, pix
             pixel[i, k, 1] = y / lam
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def leader_inputs_of(inputs, parent, xy, cos_dth, sin_dth, out):  # pragma: no cover - compiled
     """d_lf = (F_lf, omega_l) of eq. (12) (``leader_input`` with ``relative=xy``), written to ``out (W, F, 3)``.
 
@@ -92,7 +95,7 @@ def leader_inputs_of(inputs, parent, xy, cos_dth, sin_dth, out):  # pragma: no c
             out[i, k, 2] = w_l
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pragma: no cover - compiled
     """Distance of each follower to its slot (``world_error``), written to ``out (W, F)``.
 
@@ -107,7 +110,7 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
             out[i, k] = math.sqrt(dx * dx + dy * dy)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - compiled
     """Each leader's scheduled (v, omega) at ``t (W,)`` (``FormationWorld.leader_inputs``), written to ``out (W, L, 2)``.
 
@@ -134,7 +137,7 @@ def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - comp
             out[i, j, 1] = inputs[i, j, s, 1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def end_followers(pixel, r_min, r_max, lost, collided, alive, reason, new):  # pragma: no cover - compiled
     """``FormationWorld.update_terminations`` after its collision test: flags, in place, who ends now.
 

@@ -10,6 +10,11 @@ last bit. The kernels exist because at one world a frame is about a hundred smal
 NumPy calls (call overhead), and at a thousand worlds several passes over
 arrays of millions of points (memory traffic); a kernel makes one pass.
 
+The kernels use NumPy's error model (``error_model="numpy"``): a division by zero gives
+inf or NaN, as NumPy does, instead of raising. That also lets the compiler run the
+branch-free passes over a camera's points several points at once (SIMD), which changes
+no bit: +, -, *, / and sqrt are correctly rounded whatever the vector width.
+
 Loops run over cameras; each camera writes only its own rows, and the per-frame kernels
 release the GIL, so :class:`~.sensor.FeatureSensor` may run blocks of worlds on several
 threads (``OMNIFORM_ENV_THREADS``) with the same result bit for bit.
@@ -35,7 +40,7 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 _TURN32 = np.float32(2.0 * np.pi * 2.0 ** -32)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def mix_word(x):  # pragma: no cover - compiled
     """:func:`.noise.mix` (splitmix64's finaliser on ``x + golden``) of one uint64, compiled (the same bits)."""
     z = x + _GOLDEN
@@ -47,7 +52,7 @@ def mix_word(x):  # pragma: no cover - compiled
     return z
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _bucket_counts(key, n, bucket, start):  # pragma: no cover - compiled
     """Bucket ``floor(key n)`` of each of the ``n`` first keys (in [0, 1)) into ``bucket``; ``start`` their offsets."""
     start[:n + 1] = 0
@@ -59,7 +64,7 @@ def _bucket_counts(key, n, bucket, start):  # pragma: no cover - compiled
         start[b + 1] += start[b]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _argsort_uniform(key, n, bucket, start, order):  # pragma: no cover - compiled
     """``order[:n] = np.argsort(key[:n])`` for distinct keys in [0, 1), in linear expected time (a bucket sort).
 
@@ -82,7 +87,7 @@ def _argsort_uniform(key, n, bucket, start, order):  # pragma: no cover - compil
         lo = hi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
     """``np.partition(key[:n], k)[k]`` (the k-th smallest, from 0) for keys in [0, 1), in linear expected time.
 
@@ -106,13 +111,13 @@ def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
     return buf[k - start[b]]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _box_muller_inputs(word):
     """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
     return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def next_frames(step_count, last_step, frames, m, moved):  # pragma: no cover - compiled
     """Which worlds stepped since the last frame (``moved (W,)``), counted; their frames and steps advanced.
 
@@ -130,7 +135,7 @@ def next_frames(step_count, last_step, frames, m, moved):  # pragma: no cover - 
     return n
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base, head):  # pragma: no cover - compiled
     """Each camera's floor cell and each world's new ring slot (``FeatureSensor._record_block``).
 
@@ -152,7 +157,7 @@ def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base
     return moved
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
                   own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
                   point_hash, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
@@ -182,13 +187,19 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     RR = radius * radius
     px = np.empty((n, F, P))
     py = np.empty((n, F, P))
-    seen = np.empty(P, np.bool_)
     where = np.empty(n * F * P, np.int64)
     one_minus_u = np.empty(2 * n * F * P)
     angle = np.empty(2 * n * F * P, np.float32)
     bad = np.empty(n * F * P, np.int64)
     error_u = np.empty(n * F * P)
     error_angle = np.empty(n * F * P, np.float32)
+    # per camera, in passes without branches (the compiler runs them on several points at once)
+    qx = np.empty(P)
+    qy = np.empty(P)
+    rho2 = np.empty(P)
+    annulus = np.empty(P, np.bool_)
+    h = np.empty(P, np.uint64)
+    drop_word = np.empty(P, np.uint64)
     ccx = np.empty(N)
     ccy = np.empty(N)
     cc2 = np.empty(N)
@@ -214,53 +225,59 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             if d2 >= cand_low and d2 < cand_high:
                 ccx[nc], ccy[nc], cc2[nc], crobot[nc] = ex, ey, d2, k
                 nc += 1
+        # every point in the camera frame (eq. 5): the floor's, then the robots'
+        for p in range(Pf):
+            dx = floor_xy[w, f, 0, p] - cx
+            dy = floor_xy[w, f, 1, p] - cy
+            qx[p] = c * dx + s * dy
+            qy[p] = -s * dx + c * dy
+        for q in range(NR):
+            k = robot_of_point[q]
+            ck, sk = cos_t[w, k], sin_t[w, k]
+            dx = (poses[w, k, 0] + ck * body_x[q] - sk * body_y[q]) - cx
+            dy = (poses[w, k, 1] + sk * body_x[q] + ck * body_y[q]) - cy
+            qx[Pf + q] = c * dx + s * dy
+            qy[Pf + q] = -s * dx + c * dy
+        # eq. (1) images and the annulus test
         for p in range(P):
-            if p < Pf:
-                X, Y = floor_xy[w, f, 0, p], floor_xy[w, f, 1, p]
-            else:
-                q = p - Pf
-                k = robot_of_point[q]
-                ck, sk = cos_t[w, k], sin_t[w, k]
-                X = poses[w, k, 0] + ck * body_x[q] - sk * body_y[q]
-                Y = poses[w, k, 1] + sk * body_x[q] + ck * body_y[q]
-            dx = X - cx
-            dy = Y - cy
-            qx = c * dx + s * dy
-            qy = -s * dx + c * dy
-            rho2 = qx * qx + qy * qy
-            lam = -z + np.sqrt(rho2 + zz)
-            x = qx / lam
-            y = qy / lam
+            a, b = qx[p], qy[p]
+            d2 = a * a + b * b
+            lam = -z + np.sqrt(d2 + zz)
+            x = a / lam
+            y = b / lam
             px[w, f, p] = x
             py[w, f, p] = y
             r = np.sqrt(x * x + y * y)
-            ok = r >= r_min and r < r_max and not own[f, p]
-            if ok and p < Pf and not rho2 < range_limit2:
+            rho2[p] = d2
+            annulus[p] = (r >= r_min) & (r < r_max)
+        # the frame's hash of each point and its drop-out word (FeatureSensor._measurements)
+        sw = np.uint64(step[w])
+        for p in range(P):
+            hp = mix_word(point_hash[w, f, p] ^ sw)
+            h[p] = hp
+            drop_word[p] = mix_word(hp + off_dropout)
+        # seen (in the annulus, not the camera's own body, in range, not hidden) and measured (not dropped)
+        for p in range(P):
+            ok = annulus[p] and not own[f, p]
+            if ok and p < Pf and not rho2[p] < range_limit2:
                 ok = False
             if ok and nc > 0:
-                rho = np.sqrt(rho2)
+                rho = np.sqrt(rho2[p])
                 scale = max(rho, 1e-12)
-                ux, uy = qx / scale, qy / scale
+                ux, uy = qx[p] / scale, qy[p] / scale
                 for i in range(nc):
                     along = ux * ccx[i] + uy * ccy[i]
                     if (cc2[i] - along * along < RR and along - radius < rho and along > -radius
                             and (low <= 0.0 or along + radius > rho * low) and owner[p] != crobot[i]):
                         ok = False
                         break
-            seen[p] = ok
-        # the frame's random draws for the points seen (FeatureSensor._measurements)
-        sw = np.uint64(step[w])
-        for p in range(P):
-            if not seen[p]:
-                continue
-            h = mix_word(point_hash[w, f, p] ^ sw)
-            if np.float64(mix_word(h + off_dropout) >> _S11) * 2.0 ** -53 < dropout:
+            if not ok or np.float64(drop_word[p] >> _S11) * 2.0 ** -53 < dropout:
                 continue
             where[M] = cam * P + p
-            one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h + off_noise))
-            if np.float64(mix_word(h + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
+            one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h[p] + off_noise))
+            if np.float64(mix_word(h[p] + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
                 bad[B] = M
-                error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h + off_error))
+                error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h[p] + off_error))
                 B += 1
             M += 1
     one_minus_u[M:M + B] = error_u[:B]
@@ -268,7 +285,7 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     return px, py, where[:M], one_minus_u[:M + B], angle[:M + B], bad[:B]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scale, qstep, worlds, head, step, base,
                 fresh, hist, run, ring_head, slot_step, ring_base):  # pragma: no cover - compiled; tested
     """Noisy, quantised measurements of the points ``where`` into the track window, and the run counts.
@@ -326,7 +343,7 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
             ring_base[w, f, 0], ring_base[w, f, 1] = base[i, f, 0], base[i, f, 1]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, order_offset, dt, K,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
