@@ -301,40 +301,48 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
     n, F, P = px.shape
     S = hist.shape[1]
     M = where.shape[0]
+    pxf, pyf = px.reshape(n * F * P), py.reshape(n * F * P)
     x = np.empty(M)
     y = np.empty(M)
     for i in range(M):
         r = np.sqrt(-2.0 * log_u[i])
-        x[i] = px.flat[where[i]] + r * np.float64(cos_a[i]) * noise_scale
-        y[i] = py.flat[where[i]] + r * np.float64(sin_a[i]) * noise_scale
+        x[i] = pxf[where[i]] + r * np.float64(cos_a[i]) * noise_scale
+        y[i] = pyf[where[i]] + r * np.float64(sin_a[i]) * noise_scale
     for k in range(bad.shape[0]):
         i = bad[k]
         r = np.sqrt(-2.0 * log_u[M + k])
         x[i] += r * np.float64(cos_a[M + k]) * error_scale
         y[i] += r * np.float64(sin_a[M + k]) * error_scale
-    seen = np.zeros(n * F * P, np.bool_)
-    for i in range(n):
-        hist[worlds[i], head[i]] = 0.0
-    for i in range(M):
-        if qstep > 0:
+    if qstep > 0:
+        for i in range(M):
             x[i] = np.rint(x[i] / qstep) * qstep
             y[i] = np.rint(y[i] / qstep) * qstep
-        c = where[i] // P                                 # camera (world of the block, follower)
-        p = where[i] - c * P
-        w, f = c // F, c % F
-        hist[worlds[w], head[w], f, p, 0] = x[i]
-        hist[worlds[w], head[w], f, p, 1] = y[i]
-        seen[where[i]] = True
     cap = S - 1
-    for i in range(n):
-        w = worlds[i]
-        for f in range(F):
+    slot = np.zeros((P, 2), np.float32)               # one camera's slot, then copied into the ring
+    seen = np.zeros(P, np.bool_)
+    i = 0                                             # the measured points, camera by camera (where is sorted)
+    for cam in range(n * F):
+        wb, f = cam // F, cam % F
+        w = worlds[wb]
+        end = (cam + 1) * P
+        slot[:] = 0.0
+        seen[:] = False
+        while i < M and where[i] < end:
+            p = where[i] - cam * P
+            slot[p, 0] = x[i]
+            slot[p, 1] = y[i]
+            seen[p] = True
+            i += 1
+        h = head[wb]
+        for p in range(P):
+            hist[w, h, f, p, 0] = slot[p, 0]
+            hist[w, h, f, p, 1] = slot[p, 1]
+        if fresh:
             for p in range(P):
-                ok = seen[(i * F + f) * P + p]
-                if fresh:
-                    run[w, f, p] = 1 if ok else 0
-                else:
-                    run[w, f, p] = min(run[w, f, p], cap) + 1 if ok else 0
+                run[w, f, p] = 1 if seen[p] else 0
+        else:
+            for p in range(P):
+                run[w, f, p] = min(run[w, f, p], cap) + 1 if seen[p] else 0
     for i in range(n):
         w = worlds[i]
         ring_head[w] = head[i]
@@ -366,9 +374,8 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
     start = np.empty(P + 1, np.int64)
     key = np.empty(P)
     order = np.empty(P, np.int64)
-    window = np.empty((P, 2 * S), np.float32)        # the camera's window: per point x, y of each frame, oldest first
+    window = np.empty((P, 2 * S), np.float32)        # the kept points' window: x, y of each frame, oldest first
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
-    row = np.empty(D)
     for cam in range(W * F):
         w = cam // F
         f = cam % F
@@ -399,17 +406,17 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
             keep[c] = 0.0 if c // 2 < first else 1.0
         for k in range(S):                            # copied in memory order (the ring's rows are far apart),
             s = (head[w] - m + k + S) % S             # then read in the rows' order from cache
-            for p in range(P):
-                window[p, 2 * k] = hist[w, s, f, p, 0]
-                window[p, 2 * k + 1] = hist[w, s, f, p, 1]
-        row[D - 1] = 1.0
+            for i in range(nt):
+                p = idx[i]
+                window[i, 2 * k] = hist[w, s, f, p, 0]
+                window[i, 2 * k + 1] = hist[w, s, f, p, 1]
+        o = out[w, f]
         for i in range(nt):                           # row i: the kept point of rank i
-            p = idx[order[i]]
-            row[0], row[1] = window[p, 2 * m], window[p, 2 * m + 1]
+            p = order[i]
+            o[i, 0], o[i, 1] = window[p, 2 * m], window[p, 2 * m + 1]
             for c in range(2 * m):                    # flow c // 2 (frames c // 2 and c // 2 + 1), coordinate c % 2
-                row[2 + c] = np.float64(window[p, c + 2] - window[p, c]) / dt * keep[c]   # a float32 difference
-            for d in range(D):
-                out[w, f, i, d] = row[d]
+                o[i, 2 + c] = np.float64(window[p, c + 2] - window[p, c]) / dt * keep[c]   # a float32 difference
+            o[i, D - 1] = 1.0
         for i in range(nt, K):
             for d in range(D):
                 out[w, f, i, d] = 0.0
