@@ -352,14 +352,15 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, order_offset, dt, K,
+def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offset, order_offset, dt, K,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
 
     ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
-    frames; ``priority (W, F, P)``; ``point_hash (W, F, P)`` uint64; ``last_step (W,)``;
-    ``hist (W, S, F, P, 2)`` float32 ring of measurements, ``head (W,)`` its newest slot;
-    ``order_offset``: the ``order`` stream's word offset. Writes ``out (W, F, K, 2 + 2m + 1)``
+    frames; ``point_hash (W, F, P)`` uint64; ``last_step (W,)``; ``hist (W, S, F, P, 2)``
+    float32 ring of measurements, ``head (W,)`` its newest slot; ``priority_offset``,
+    ``order_offset``: the ``priority`` and ``order`` streams' word offsets (a point's
+    priority is taken again from its hash: cheaper than reading it from memory). Writes ``out (W, F, K, 2 + 2m + 1)``
     (the K points of lowest priority among the tracked ones, in the order of this step's
     order key, then zero padding) and ``tracked (W, F, P)``.
     """
@@ -388,7 +389,7 @@ def assemble_rows(run, frames, priority, point_hash, last_step, hist, head, orde
             nt += t
         if nt > Kc:                                   # the Kc tracked points of lowest priority
             for i in range(nt):
-                pri[i] = priority[w, f, idx[i]]
+                pri[i] = np.float64(mix_word(point_hash[w, f, idx[i]] + priority_offset) >> _S11) * 2.0 ** -53
             threshold = _kth_uniform(pri, nt, Kc - 1, bucket, start, key)
             kept = 0
             for i in range(nt):

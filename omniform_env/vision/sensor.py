@@ -134,7 +134,7 @@ class FeatureSensor:
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
                       float(cfg.quantization_px * cfg.pixel) if cfg.quantization_px > 0 else 0.0),
-            "order": st.offset("order"),
+            "order": (st.offset("priority"), st.offset("order")),
         }
 
         # per-world state
@@ -478,14 +478,13 @@ class FeatureSensor:
                              f"got {out.dtype} {out.shape}")
         if self.backend == "numba" and cfg.flow_noise == 0:
             tracked = np.empty(self._run.shape, dtype=bool)
-            order, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
+            offsets, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
-            arrays = (self._run, self.frames, self._priority, self._point_hash, self.last_step, self._hist, self._head,
-                      out, tracked)
+            arrays = (self._run, self.frames, self._point_hash, self.last_step, self._hist, self._head, out, tracked)
             if self.threads == 1:
-                kn.assemble_rows(*arrays[:7], order, dt, K, *arrays[7:])
+                kn.assemble_rows(*arrays[:6], *offsets, dt, K, *arrays[6:])
             else:
-                run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, *b[7:]),
+                run_in_threads(lambda b: kn.assemble_rows(*b[:6], *offsets, dt, K, *b[6:]),
                                row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
