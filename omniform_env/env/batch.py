@@ -238,8 +238,9 @@ class FormationBatch:
         compiled = self.world.backend == "numba"
         if compiled:                            # the same checks, clip and zeroing in one pass (env/kernels.py)
             a = check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")
-            applied = np.empty(a.shape)
-            bad = kernel_module(_KERNELS).applied_actions(a, self.world.alive, float(self.action_bound), applied)
+            applied, commands = np.empty(a.shape), np.empty(a.shape)
+            bad = kernel_module(_KERNELS).applied_actions(a, self.world.alive, float(self.action_bound),
+                                                          self.action_scale, applied, commands)
             if bad >= 0:
                 self.check_actions(a)                                     # raises, naming the follower
             a = applied
@@ -247,9 +248,10 @@ class FormationBatch:
             a = self.check_actions(actions)
             a = np.clip(a, -self.action_bound, self.action_bound)
             a = np.where(self.world.alive[..., None], a, 0.0)
+            commands = a * self.action_scale
         was_alive = self.world.alive.copy()
         self.last_action = a
-        self.world.step(a * self.action_scale)
+        self.world.step(commands)
         ended = self.world.update_terminations()
         obs = self.obs_model.observe()
         sc = self.scenario
@@ -266,8 +268,13 @@ class FormationBatch:
             if sc.precision_bonus > 0.0:
                 reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
             reward = np.where(was_alive, reward, 0.0)
-        truncated = self.world.step_count >= sc.num_steps
-        self.running &= ~truncated & self.world.alive.any(axis=1)
+        if compiled:
+            truncated = np.empty(self.num_worlds, dtype=bool)
+            kernel_module(_KERNELS).episode_ends(self.world.step_count, sc.num_steps, self.world.alive, self.running,
+                                                 truncated)
+        else:
+            truncated = self.world.step_count >= sc.num_steps
+            self.running &= ~truncated & self.world.alive.any(axis=1)
         return obs, reward, ended, truncated
 
     def state(self) -> np.ndarray:
@@ -317,6 +324,11 @@ class FormationBatch:
             a = w.poses[:, w.parent, 2] + w.alpha_d
             kernel_module(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index, w.parent,
                                                w.rho_d, np.cos(a), np.sin(a), w.inputs, w.time, table)
+            if keys == INFO_KEYS:                                              # the default: rows straight
+                pose, command, names = table[:, 2:5], table[:, 5:7], _REASON_NAMES
+                return [{"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],
+                         "termination_reason": names[q]}
+                        for i, (r, q) in enumerate(zip(table.tolist(), w.reason.ravel().tolist()))]
             column = {
                 "image_error": lambda: table[:, 0].tolist(),
                 "world_error": lambda: table[:, 1].tolist(),

@@ -22,7 +22,8 @@ from .layouts import SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
-__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward", "info_table"]
+__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward", "episode_ends",
+           "info_table"]
 
 # where each summary field starts, in the order oracle_summary writes them
 SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
@@ -70,11 +71,12 @@ def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r
 
 
 @numba.njit(cache=True, error_model="numpy")
-def applied_actions(actions, alive, bound, out):  # pragma: no cover - compiled
+def applied_actions(actions, alive, bound, scale, out, scaled):  # pragma: no cover - compiled
     """``FormationBatch.step``'s checked actions clipped to +-``bound``, zero for ended followers, into ``out``.
 
-    ``actions``, ``out``: ``(W, F, 2)`` float64; ``alive (W, F)``. Returns the flat index of
-    the first live entry that is not finite (the caller raises), or -1.
+    ``actions``, ``out``, ``scaled``: ``(W, F, 2)`` float64; ``alive (W, F)``; ``scaled`` = ``out``
+    times ``scale (2,)`` (the commands). Returns the flat index of the first live entry that is
+    not finite (the caller raises), or -1.
     """
     W, F = alive.shape
     for i in range(W):
@@ -87,6 +89,7 @@ def applied_actions(actions, alive, bound, out):  # pragma: no cover - compiled
                     out[i, k, d] = min(max(v, -bound), bound)
                 else:
                     out[i, k, d] = 0.0
+                scaled[i, k, d] = out[i, k, d] * scale[d]
     return -1
 
 
@@ -108,6 +111,19 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
             a0, a1 = actions[i, k, 0], actions[i, k, 1]
             penalty = termination_penalty * (1.0 if ended[i, k] else 0.0)
             out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
+
+
+@numba.njit(cache=True, error_model="numpy")
+def episode_ends(step_count, num_steps, alive, running, truncated):  # pragma: no cover - compiled
+    """``truncated (W,)`` = the step limit reached; ``running`` cleared where truncated or no follower is alive."""
+    W, F = alive.shape
+    for i in range(W):
+        t = step_count[i] >= num_steps
+        truncated[i] = t
+        any_alive = False
+        for k in range(F):
+            any_alive = any_alive or alive[i, k]
+        running[i] = running[i] and not t and any_alive
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -23,7 +23,8 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs", "end_followers"]
+__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs", "robot_inputs",
+           "end_followers"]
 
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi
@@ -135,6 +136,25 @@ def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - comp
             segment[i, j] = s
             out[i, j, 0] = inputs[i, j, s, 0]
             out[i, j, 1] = inputs[i, j, s, 1]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def robot_inputs(starts, schedule, t, segment, commands, alive, h, inputs, wh):  # pragma: no cover - compiled
+    """Every robot's (v, omega) for a substep (``FormationWorld.step``), into ``inputs (W, N, 2)``.
+
+    Leaders first (:func:`schedule_inputs` at ``t (W,)``), then the followers' ``commands (W, F, 2)``,
+    zero where not ``alive (W, F)``. Also writes ``wh (W, N)`` = omega h.
+    """
+    W, L = starts.shape[0], starts.shape[1]
+    F = commands.shape[1]
+    schedule_inputs(starts, schedule, t, segment, inputs[:, :L])
+    for i in range(W):
+        for k in range(F):
+            live = alive[i, k]
+            inputs[i, L + k, 0] = commands[i, k, 0] if live else 0.0
+            inputs[i, L + k, 1] = commands[i, k, 1] if live else 0.0
+        for j in range(L + F):
+            wh[i, j] = inputs[i, j, 1] * h
 
 
 @numba.njit(cache=True, error_model="numpy")

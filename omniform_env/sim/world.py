@@ -215,21 +215,29 @@ class FormationWorld:
         the start of each substep.
         """
         sc = self.scenario
-        u = np.where(self.alive[..., None], commands, 0.0)
         h = sc.dt / sc.substeps
+        if self.backend == "numba":                  # the same arithmetic in two compiled passes per substep
+            kn = kernel_module(_KERNELS)
+            if self._segment is None:
+                self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
+            wh = np.empty(self.poses.shape[:2])
+            for k in range(sc.substeps):
+                kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time, self._segment,
+                                commands, self.alive, h, self.inputs, wh)
+                cos_t, sin_t = self.pose_trig()
+                poses = self.poses.copy()
+                kn.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
+                self.poses = poses
+            self.step_count += 1
+            self.time = self.step_count * sc.dt
+            self._refresh()
+            return
+        u = np.where(self.alive[..., None], commands, 0.0)
         for k in range(sc.substeps):
             ul = self.leader_inputs(self.time + k * h)
             self.inputs[:, : self.num_leaders] = ul
             self.inputs[:, self.num_leaders:] = u
-            if self.backend == "numba":
-                cos_t, sin_t = self.pose_trig()
-                wh = self.inputs[..., 1] * h
-                poses = self.poses.copy()
-                kernel_module(_KERNELS).advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t,
-                                                      sin_t)
-                self.poses = poses
-            else:
-                self.poses = integrate_unicycle(self.poses, self.inputs, h)
+            self.poses = integrate_unicycle(self.poses, self.inputs, h)
         self.step_count += 1
         self.time = self.step_count * sc.dt
         self._refresh()
