@@ -6,6 +6,7 @@ import copy
 import numpy as np
 import pytest
 
+from omniform_env.env.batch import INFO_KEYS
 from omniform_env.env.modes import OracleObservation
 from omniform_env.extras import BACKEND_VARIABLE
 from omniform_env.sim.scenario import load_scenario
@@ -129,9 +130,20 @@ def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor):
                 np.testing.assert_array_equal(got[agent], want[agent])
 
 
+def _info_record(records):
+    """Infos as one comparable array: each value's type name and its bits (floats, arrays) or its text."""
+    flat = []
+    for record in records:
+        for key, value in record.items():
+            bits = np.asarray(value, dtype=np.float64).tobytes().hex() if not isinstance(value, str | None) else value
+            flat.append(f"{key}:{type(value).__name__}:{np.shape(value)}:{bits}")
+    return np.array(flat)
+
+
 @pytest.mark.parametrize("reward", [{}, {"error_shape": "log"}, {"precision_bonus": 0.5}])
 @pytest.mark.parametrize("limits", [True, False])
 def test_compiled_actions_and_rewards_are_the_numpy_ones(monkeypatch, reward, limits):
+    """Actions, rewards, truncations, the running flags, the poses and every info, step by step."""
     from omniform_env.env.batch import FormationBatch
 
     data = copy.deepcopy(load_scenario("random_leader").raw)
@@ -149,8 +161,11 @@ def test_compiled_actions_and_rewards_are_the_numpy_ones(monkeypatch, reward, li
             a = rng.uniform(-3.0, 3.0, (5, batch.num_followers, 2))           # beyond the bound with limits
             a[~batch.world.alive] = np.nan                                     # ended followers' actions are ignored
             obs, rew, ended, trunc = batch.step(a)
-            out += [obs, rew, ended, batch.last_action]
+            out += [obs, rew, ended, batch.last_action, trunc, batch.running.copy(), batch.world.poses.copy()]
             n_ended += int(ended.sum())
+            if t % 9 == 0:                                                     # the infos, every key and a subset
+                for keys in (INFO_KEYS, ("termination_reason", "image_error"), ("pose", "time")):
+                    out.append(_info_record(batch.infos(keys)))
             if not batch.running.all():
                 out.append(batch.reset(mask=~batch.running))
         bad = rng.uniform(-1.0, 1.0, (5, batch.num_followers, 2))
