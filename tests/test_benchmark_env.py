@@ -200,6 +200,37 @@ def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatc
     assert "compiled_pipeline" not in scenario.get("sensor", {})      # the spec's scenario is left as it was
 
 
+def test_a_parts_cell_times_each_kernel_and_puts_the_kernels_back(monkeypatch):
+    pytest.importorskip("numba")
+    from omniform_env.extras import kernel_module
+
+    monkeypatch.setenv(BACKEND_VARIABLE, "numba")
+    kernels = {(m, n): getattr(kernel_module(m), n) for m, names in bench.PART_KERNELS.items() for n in names}
+    spec = {"group": "parts", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 1,
+            "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numba",
+            "pipeline": "compiled", "parts": True}
+    out = bench.measure(spec)
+    parts, calls = out["parts_us_per_step"], out["parts_calls_per_step"]
+    for key in ("vision.measure_frame", "vision.store_frame", "vision.assemble_rows", "perception.pipeline_update",
+                "sim.advance_poses", "env.estimates_summary"):
+        assert parts[key] > 0 and calls[key] == 1, key                   # one world: one call per step each
+    assert "env.oracle_summary" not in parts                               # kernels the step did not call
+    assert all(v >= 0 for v in parts.values())
+    assert sum(parts.values()) == pytest.approx(1e6 / out["batch_steps_per_s"])    # the rest makes up the step
+    assert all(getattr(kernel_module(m), n) is fn for (m, n), fn in kernels.items())   # the kernels put back
+    text = bench.format_parts([{**spec, **out}])
+    assert "perception.pipeline_update" in text and "us/camera" in text
+
+
+def test_parts_cells_are_the_vision_cells_of_the_ratios():
+    specs, _ = bench.cell_specs(worlds=(1, 8), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"))
+    parts = bench.parts_specs(specs)
+    assert [(p["kind"], p["obs_mode"], p.get("pipeline"), p["num_worlds"]) for p in parts] == [
+        ("formation_env", "features", None, 1), ("formation_env", "segmented", "compiled", 1),
+        ("formation_batch", "features", None, 8), ("formation_batch", "segmented", "compiled", 8)]
+    assert all(p["parts"] and p["group"] == "parts" and p["backend"] == "numba" for p in parts)
+
+
 def test_threads_reach_our_cells_and_the_peers_torch(monkeypatch):
     pytest.importorskip("numba")
     specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba",),

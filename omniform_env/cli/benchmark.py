@@ -76,6 +76,15 @@ BACKENDS = ("numba", "numpy")   # the kernels of omniform_env.extras.resolve_bac
 VMAS_SCENARIOS = ("navigation", "simple_spread")
 MPE2_ENV = "simple_spread_v3"
 BENCH_EXTRA = "pip install 'omniform_env[bench]'"
+# the compiled kernels that the environment calls from Python, by module: what a parts cell times
+PART_KERNELS = {
+    "omniform_env.sim.kernels": ("robot_inputs", "advance_poses", "followed_view", "schedule_inputs",
+                                 "leader_inputs_of", "slot_distance", "end_followers"),
+    "omniform_env.env.kernels": ("applied_actions", "oracle_summary", "estimates_summary", "linear_reward",
+                                 "episode_ends", "info_table"),
+    "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assemble_rows"),
+    "omniform_env.perception.compiled": ("keyed_draws", "pipeline_update"),
+}
 _RESULT_MARK = "BENCHMARK_CELL "
 
 
@@ -228,6 +237,59 @@ def _build(spec: dict):
     raise ValueError(f"unknown cell kind {kind!r} (formation_env, formation_batch, sb3_vec_env, mpe2, vmas)")
 
 
+class _KernelTimers:
+    """Wall time spent inside each kernel of :data:`PART_KERNELS` during the steps (a parts cell).
+
+    Installed after the warm-up, when every kernel of the step is compiled (a kernel compiled
+    later would see a timer where it calls another kernel); counts only while :meth:`step` runs,
+    not during the resets between episodes.
+    """
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._on = False
+        self._saved = []
+
+    def install(self) -> None:
+        from ..extras import kernel_module
+
+        for module_name, names in PART_KERNELS.items():
+            module = kernel_module(module_name)
+            for name in names:
+                key = f"{module_name.split('.')[1]}.{name}"
+                self.seconds[key], self.calls[key] = 0.0, 0
+                self._saved.append((module, name, getattr(module, name)))
+                setattr(module, name, self._timed(getattr(module, name), key))
+
+    def _timed(self, fn, key):
+        def timed(*args):
+            if not self._on:
+                return fn(*args)
+            t = time.perf_counter()
+            try:
+                return fn(*args)
+            finally:
+                self.seconds[key] += time.perf_counter() - t
+                self.calls[key] += 1
+        return timed
+
+    def remove(self) -> None:
+        for module, name, fn in self._saved:
+            setattr(module, name, fn)
+        self._saved = []
+
+    def step(self, step):
+        """``step`` with the timers counting."""
+        def timed_step():
+            self._on = True
+            try:
+                return step()
+            finally:
+                self._on = False
+        return timed_step
+
+
 def measure(spec: dict) -> dict:
     """Run one cell in this process and return its figures (``spec``: see :func:`cell_specs`).
 
@@ -249,7 +311,15 @@ def measure(spec: dict) -> dict:
         t2 = time.perf_counter()
         episodes = _Episodes(reset, step, budget.episode_steps)
         warm, _ = episodes.run(budget.warmup_steps, budget.warmup_seconds)
-        steps, seconds = episodes.run(budget.max_steps, budget.max_seconds)
+        timers = _KernelTimers() if spec.get("parts") else None
+        if timers is not None:
+            timers.install()
+            episodes.step = timers.step(step)
+        try:
+            steps, seconds = episodes.run(budget.max_steps, budget.max_seconds)
+        finally:
+            if timers is not None:
+                timers.remove()
     peak = _peak_rss_mb()
     rate = steps / seconds
     out = {
@@ -259,6 +329,11 @@ def measure(spec: dict) -> dict:
         "peak_rss_mb": peak, "import_rss_mb": import_rss, "net_rss_mb": max(peak - import_rss, 0.0),
     }
     out["net_rss_per_world_mb"] = out["net_rss_mb"] / W
+    if timers is not None:                         # microseconds per step in each kernel, the rest outside them
+        used = {k: v for k, v in timers.seconds.items() if timers.calls[k]}
+        out["parts_us_per_step"] = {k: v / steps * 1e6 for k, v in used.items()}
+        out["parts_calls_per_step"] = {k: timers.calls[k] / steps for k in used}
+        out["parts_us_per_step"]["rest (Python, NumPy)"] = (seconds - sum(used.values())) / steps * 1e6
     if world is not None:
         out["in_view"] = _in_view(world)
     return out
@@ -375,6 +450,43 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
                        **k)
                   for m in obs_modes for k in per_backend(m, all_backends=False)]
     return specs, skipped
+
+
+def parts_specs(specs: list[dict]) -> list[dict]:
+    """The cells that the ratios' vision figures come from, again with timers around each kernel (``--parts``).
+
+    The single env and the largest batch, in ``features`` (numba) and ``segmented`` (numba, the
+    compiled pipeline), where the run has them; each is a separate run of the same cell, so the
+    timers do not touch the figures of the table.
+    """
+    ours = [s for s in specs if s["group"] in ("single", "batch") and s.get("backend") == "numba"
+            and (s["obs_mode"] == "features" or (s["obs_mode"] == "segmented" and s.get("pipeline") == "compiled"))]
+    big = max((s["num_worlds"] for s in ours if s["kind"] == "formation_batch"), default=None)
+    return [dict(s, group="parts", parts=True) for s in ours
+            if s["kind"] == "formation_env" or s["num_worlds"] == big]
+
+
+def format_parts(cells: list[dict]) -> str:
+    """Where a step's time goes in each parts cell: per step and per camera, largest first."""
+    lines = ["", "where a step's time goes (--parts: each cell run again with timers around every compiled "
+             "kernel; us per step, and per camera = per step / (W x followers)):"]
+    for c in cells:
+        head = f"  {c['kind']} {c['obs_mode']} [{cell_label(c)}] W={c['num_worlds']}"
+        if "error" in c:
+            lines.append(f"{head}: {c['error']}")
+            continue
+        cameras = c["num_worlds"] * c["agents_per_world"]
+        step_us = 1e6 / c["batch_steps_per_s"]
+        lines.append(f"{head}: {step_us:,.1f} us per step, {step_us / cameras:.2f} us per camera "
+                     f"(timers included)")
+        parts = sorted(c["parts_us_per_step"].items(), key=lambda kv: -kv[1])
+        small = [(k, us) for k, us in parts if us < 0.02 * step_us and not k.startswith("rest")]
+        if len(small) > 1:                      # the kernels under 2 % of the step, in one line
+            parts = [kv for kv in parts if kv not in small] + [(f"{len(small)} other kernels",
+                                                                sum(us for _, us in small))]
+        for key, us in parts:
+            lines.append(f"    {key:<34} {us:12,.1f} us  {us / cameras:9.2f} us/camera")
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- ratios and the table
@@ -528,13 +640,16 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                   torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
-                  backends=None, threads: int = 1, progress=print) -> dict:
-    """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios."""
+                  backends=None, threads: int = 1, parts: bool = False, progress=print) -> dict:
+    """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios.
+
+    ``parts``: also run the cells of :func:`parts_specs` (``results["parts"]``).
+    """
     settings = dict(scenario=scenario, obs_modes=list(obs_modes), worlds=[int(w) for w in worlds],
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
                     vec_env=vec_env, torch_threads=int(torch_threads), threads=int(threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
-                    policy="zero actions", terminations="off",
+                    policy="zero actions", terminations="off", parts=parts,
                     backends=list(backends) if backends is not None else list(available_backends()))
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
@@ -542,17 +657,20 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                                 threads=threads)
     settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
     machine = machine_info()
-    cells = []
-    for i, spec in enumerate(specs):
+    cells, part_specs = [], parts_specs(specs) if parts else []
+    for i, spec in enumerate(specs + part_specs):
         cell = run_cell(spec, timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb)
         cells.append(cell)
         if progress:
             what = (f"{spec['group']} {spec['kind']} {spec['name']} {spec.get('obs_mode') or ''} "
                     f"{spec.get('backend') or ''} W={spec['num_worlds']}")
             figure = cell.get("error") or f"{cell['env_steps_per_s']:,.0f} env-steps/s, {cell['peak_rss_mb']:.0f} MB"
-            progress(f"[{i + 1}/{len(specs)}] {what}: {figure}")
+            progress(f"[{i + 1}/{len(specs) + len(part_specs)}] {what}: {figure}")
+    cells, part_cells = cells[:len(specs)], cells[len(specs):]
     results = {"settings": settings, "machine": machine, "cells": cells, "skipped": skipped,
                "ratios": ratios(cells, load_scenario(scenario).name, max(int(w) for w in worlds))}
+    if parts:
+        results["parts"] = part_cells
     if ppo_timesteps:
         results["ppo"] = {f"threads_{t}": time_ppo(scenario, t, ppo_timesteps) for t in (1, 2)}
     return results
@@ -642,6 +760,8 @@ def main(argv: list[str] | None = None) -> dict:
                         help="address-space limit of each cell's process (0: none)")
     parser.add_argument("--backends", nargs="+", default=None, choices=BACKENDS,
                         help="sensor backends of the vision cells (default: every installed one)")
+    parser.add_argument("--parts", action="store_true",
+                        help="also run the vision cells of the ratios again with timers around each compiled kernel")
     parser.add_argument("--ppo", action="store_true", help="also time PPO end to end")
     parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
     parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
@@ -674,13 +794,16 @@ def main(argv: list[str] | None = None) -> dict:
                             peers=not args.no_peers, vec_env=args.vec_env,
                             torch_threads=args.torch_threads or args.threads, threads=args.threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
-                            cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends)
+                            cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends,
+                            parts=args.parts)
     results["settings"].update(quick=args.quick, command=" ".join(
         ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)]))
     table = format_table(results)
     if "ppo" in results:
         table += "\n" + "\n".join(f"PPO end to end, {k.split('_')[1]} torch thread(s): {v:,.0f} follower-steps/s"
                                   for k, v in results["ppo"].items())
+    if "parts" in results:
+        table += "\n" + format_parts(results["parts"])
     if args.images:
         results["images"] = image_cells(args.scenario)
         table += "\n" + format_image_cells(results["images"])
