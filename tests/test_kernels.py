@@ -114,6 +114,25 @@ def _segmented_run(monkeypatch, backend, scenario, steps=15, num_worlds=3):
     return np.stack(obs)
 
 
+def test_features_observations_are_the_same_with_either_backend(monkeypatch):
+    # the header (desired pixel, last command, cue at reset, frames) and the points, partial resets included
+    from omniform_env.env import FormationBatch
+
+    runs = []
+    for backend in ("numpy", "numba"):
+        monkeypatch.setenv(BACKEND_VARIABLE, backend)
+        b = FormationBatch("wedge", 4, "features")
+        obs, rng = [b.reset(seed=3)], np.random.default_rng(0)
+        for t in range(12):
+            obs.append(b.step(rng.uniform(-1.0, 1.0, (4, b.num_followers, 2)))[0])
+            if t == 5:
+                obs.append(b.reset(mask=np.array([True, False, True, False])))
+        runs.append(np.stack(obs))
+    np.testing.assert_array_equal(*runs)
+    cue_valid = runs[0][..., 6]
+    assert cue_valid[0].all() and cue_valid[7][[0, 2]].all() and not cue_valid[7][[1, 3]].any()
+
+
 @pytest.mark.parametrize("scenario", ["v_formation", "wedge"])
 def test_segmented_observations_are_the_same_with_either_backend(monkeypatch, scenario):
     # the whole pipeline on the compiled sensor and moments, against NumPy everywhere

@@ -18,13 +18,17 @@ import math
 import numpy as np
 
 from ..extras import require
-from .layouts import SUMMARY_FIELDS
+from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
 __all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward", "episode_ends",
-           "info_table"]
+           "info_table", "features_header",
+           "HEADER_STARTS"]
 
+# where each header field of the features observation starts, in the order features_header writes them
+HEADER_STARTS = np.array([HEADER_FIELDS[k].start for k in ("desired", "last_command", "cue", "cue_valid", "frames")],
+                         dtype=np.int64)
 # where each summary field starts, in the order oracle_summary writes them
 SUMMARY_STARTS = np.array([SUMMARY_FIELDS[k].start for k in
                            ("pixel", "flow", "own_motion", "desired", "error", "leader_term", "valid", "last_command")],
@@ -124,6 +128,27 @@ def episode_ends(step_count, num_steps, alive, running, truncated):  # pragma: n
         for k in range(F):
             any_alive = any_alive or alive[i, k]
         running[i] = running[i] and not t and any_alive
+
+
+@numba.njit(cache=True, error_model="numpy")
+def features_header(desired, inputs, follower_index, pixel, cue, frames, starts, obs):  # pragma: no cover - compiled
+    """The ``features`` observation's header (``FeaturesObservation.observe``) into ``obs (W, F, D)`` float32.
+
+    The desired pixel, the last command, the cue (the followed robot's ``pixel (W, F, 2)`` where
+    ``cue (W, F)``, else 0), the cue flag and the valid flow frames ``frames (W,)``, each cast once.
+    """
+    W, F = cue.shape
+    for i in range(W):
+        for k in range(F):
+            o = obs[i, k]
+            f = follower_index[k]
+            o[starts[0]], o[starts[0] + 1] = desired[k, 0], desired[k, 1]
+            o[starts[1]], o[starts[1] + 1] = inputs[i, f, 0], inputs[i, f, 1]
+            given = cue[i, k]
+            o[starts[2]] = pixel[i, k, 0] if given else 0.0
+            o[starts[2] + 1] = pixel[i, k, 1] if given else 0.0
+            o[starts[3]] = 1.0 if given else 0.0
+            o[starts[4]] = frames[i]
 
 
 @numba.njit(cache=True, error_model="numpy")

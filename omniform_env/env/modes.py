@@ -196,6 +196,12 @@ class FeaturesObservation(_VisionObservation):
         # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
         points = reshape_view(obs[..., HEADER_SIZE:], (n_worlds, n_followers, self.config.max_features, -1))
         _, frames = self.tracker.measure(out=points)
+        if w.backend == "numba":                       # the same header in one compiled pass
+            kernels = kernel_module(_KERNELS)
+            kernels.features_header(w.desired, w.inputs, w.follower_index, w.followed_pixel(), self._cue, frames,
+                                    kernels.HEADER_STARTS, obs)
+            self._cue[:] = False
+            return obs
         header = np.zeros((n_worlds, n_followers, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired
         header[..., HEADER_FIELDS["last_command"]] = w.follower_inputs()
