@@ -135,7 +135,8 @@ def features_header(desired, inputs, follower_index, pixel, cue, frames, starts,
     """The ``features`` observation's header (``FeaturesObservation.observe``) into ``obs (W, F, D)`` float32.
 
     The desired pixel, the last command, the cue (the followed robot's ``pixel (W, F, 2)`` where
-    ``cue (W, F)``, else 0), the cue flag and the valid flow frames ``frames (W,)``, each cast once.
+    ``cue (W, F)``, else 0; ``pixel`` is read only there), the cue flag and the valid flow frames
+    ``frames (W,)``, each cast once.
     """
     W, F = cue.shape
     for i in range(W):

@@ -198,7 +198,8 @@ class FeaturesObservation(_VisionObservation):
         _, frames = self.tracker.measure(out=points)
         if w.backend == "numba":                       # the same header in one compiled pass
             kernels = kernel_module(_KERNELS)
-            kernels.features_header(w.desired, w.inputs, w.follower_index, w.followed_pixel(), self._cue, frames,
+            cue = w.followed_pixel() if self._cue.any() else w.desired[None]   # the association, at reset only
+            kernels.features_header(w.desired, w.inputs, w.follower_index, cue, self._cue, frames,
                                     kernels.HEADER_STARTS, obs)
             self._cue[:] = False
             return obs
