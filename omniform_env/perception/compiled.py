@@ -155,17 +155,17 @@ def _weighted_solve(Mp, n, m, w, ridge, u, ok):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_inlier, chi_quantile, chi_median,
-               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, inlier, u_out):  # pragma: no cover
-    """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2."""
-    count = 0
-    for i in range(n):
-        if ok[i]:
-            count += 1
+def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_inlier, chi_quantile, chi_median,
+               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef,
+               scores, inlier, u_out):  # pragma: no cover
+    """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2.
+
+    ``count``: the valid points ``ok[:n].sum()``. Working arrays (reused across cameras):
+    ``scratch (2 + T, >= n)``, ``hyp (>= T, m, 2)``, ``work_m (3, m, 2)``, ``work_b (3, >= n)`` bool,
+    ``order (>= n,)``, ``coef (6 m,)``, ``scores (>= T,)``.
+    """
     T = draws.shape[0] + (1 if use_warm else 0)
-    hyp = np.zeros((T, m, 2))
-    order = np.empty(n, np.int64)                      # valid points first, in index order
-    k = 0
+    k = 0                                              # valid points first, in index order
     for i in range(n):
         if ok[i]:
             order[k] = i
@@ -177,10 +177,11 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
     c = max(count, 2)
     e = scratch[0]
     buf = scratch[1]
-    coef = np.empty(6 * m)
-    allf = np.ones(m, np.bool_)
+    fill, u_ref, u_new = work_m[0], work_m[1], work_m[2]
+    best, new = work_b[0], work_b[1]
+    known, allf, fok = work_b[2, :m], work_b[2, m:2 * m], work_b[2, 2 * m:3 * m]
+    allf[:] = True
     if use_warm:                                       # the warm start, its unknown (NaN) frames by eq. (14)
-        known = np.empty(m, np.bool_)
         all_known = True
         for j in range(m):
             known[j] = np.isfinite(warm[j, 0]) and np.isfinite(warm[j, 1])
@@ -192,11 +193,8 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
             _coefficients(hyp[0], known, coef)
             _residuals(Mt, n, coef, e)
             qv = _masked_quantile(e[:n], ok, quantile, np.inf, buf)
-            best = np.empty(n, np.bool_)
             for i in range(n):
                 best[i] = ok[i] and e[i] <= qv
-            fill = np.empty((m, 2))
-            fok = np.empty(m, np.bool_)
             _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok)
             for j in range(m):
                 if not known[j]:
@@ -239,20 +237,19 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
         qmin = min(qmin, qv)
     sigma2 = qmin / chi_quantile
     tau2 = max(sigma2 * chi_inlier, floor)
+    for t in range(T):                                 # every hypothesis' score summed over the points in order
+        scores[t] = 0.0
+    for i in range(n):
+        if ok[i]:
+            for t in range(T):
+                scores[t] += min(E[t, i], tau2)
     best_t, best_score = 0, np.inf
     for t in range(T):
-        score = 0.0
-        for i in range(n):
-            if ok[i]:
-                score += min(E[t, i], tau2)
-        if score < best_score:
-            best_t, best_score = t, score
+        if scores[t] < best_score:
+            best_t, best_score = t, scores[t]
     for i in range(n):
         inlier[i] = ok[i] and E[best_t, i] < tau2
-    u_ref = hyp[best_t].copy()
-    u_new = np.empty((m, 2))
-    fok = np.empty(m, np.bool_)
-    new = np.empty(n, np.bool_)
+    u_ref[:] = hyp[best_t]
     for _ in range(n_refits):                          # least-squares refits on the inliers
         _weighted_solve(Mp, n, m, inlier, refit_ridge, u_new, fok)
         size = 0
@@ -272,7 +269,7 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
             if new[i]:
                 kept += 1
         if kept < 2:
-            new[:] = inlier
+            new[:n] = inlier[:n]
         same = True
         for i in range(n):
             if new[i] != inlier[i]:
@@ -280,9 +277,9 @@ def _consensus(Mt, Mp, ok, n, m, fmask, D, draws, warm, use_warm, quantile, chi_
                 break
         if same:
             break
-        inlier[:] = new
+        inlier[:n] = new[:n]
     if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
-        inlier[:] = ok[:n]
+        inlier[:n] = ok[:n]
         u_ref[:] = 0.0
     u_out[:] = u_ref
     return tau2
@@ -297,8 +294,8 @@ def _interaction(x, y, zg):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _solve3(A, rhs):  # pragma: no cover - compiled
-    """``A x = rhs`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting (A, rhs overwritten)."""
+def _solve3(A, rhs, x):  # pragma: no cover - compiled
+    """``A x = rhs`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting into ``x (3,)`` (A, rhs overwritten)."""
     for col in range(3):
         piv = col
         for r in range(col + 1, 3):
@@ -313,13 +310,76 @@ def _solve3(A, rhs):  # pragma: no cover - compiled
             for q in range(col, 3):
                 A[r, q] -= f * A[col, q]
             rhs[r] -= f * rhs[col]
-    x = np.empty(3)
     for r in range(2, -1, -1):
         acc = rhs[r]
         for q in range(r + 1, 3):
             acc -= A[r, q] * x[q]
         x[r] = acc / A[r, r]
-    return x
+
+
+@numba.njit(cache=True, error_model="numpy")          # IEEE division, no zero check: 1 + z >= 1/2 here
+def _frame_moments(x, y, f0s, f1s, keep, fj, m0, m1, m2, m3, m4, m5, halfz, one, inv_z):  # pragma: no cover
+    """``estimators._moments`` of one frame over the points: six rows ``(K,)`` from ``x, y, f0s, f1s (K,)``.
+
+    H in the points' precision, the moments in float64 from its rounded entries;
+    ``keep (K,)`` 1.0 or 0.0 times ``fj`` (the frame's 1.0 or 0.0) masks them. One
+    contiguous row per quantity, so that the loop vectorises (the same operations per point).
+    """
+    for i in range(x.shape[0]):
+        xx, yy = x[i], y[i]
+        z = halfz * (xx * xx + yy * yy - one)
+        qz = z * inv_z
+        sz = qz / (one + z)
+        a, c = np.float64(sz * xx * xx - qz), np.float64(sz * xx * yy)
+        f0, f1 = np.float64(f0s[i]), np.float64(f1s[i])
+        yv, xv = np.float64(yy), np.float64(xx)
+        k = keep[i] * fj
+        m0[i] = (f0 * f0 + f1 * f1) * k
+        m1[i] = (a * f0 + c * f1) * k
+        m2[i] = (yv * f0 - xv * f1) * k
+        m3[i] = (a * a + c * c) * k
+        m4[i] = (a * yv - c * xv) * k
+        m5[i] = (yv * yv + xv * xv) * k
+
+
+@numba.njit(cache=True)
+def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by, fx, fy, midx, midy, Mt,
+             Mp):  # pragma: no cover - compiled
+    """The frames' geometry (``tracker.track_geometry``) and the moments (``estimators._moments``) of camera ``cam``.
+
+    Frame-major, so that each loop runs over the points: ``fx, fy, midx, midy (m, K)``
+    the flows and the mid-interval pixels in the points' precision, ``Mt (6 m, K)`` the
+    moments moment-major and ``Mp (K, 6 m)`` point-major; ``ok, keep, px, py (K,)``;
+    ``bx, by (K,)`` scratch.
+    """
+    K, Dp = pts.shape[1], pts.shape[2]
+    m = midx.shape[0]
+    for i in range(K):
+        ok[i] = pts[cam, i, Dp - 1] > 0.5
+        keep[i] = 1.0 if ok[i] else 0.0
+        px[i], py[i] = pts[cam, i, 0], pts[cam, i, 1]
+        bx[i], by[i] = pts[cam, i, 0], pts[cam, i, 1]
+    for j in range(m - 1, -1, -1):                     # back along the track, half a step to each mid-point
+        for i in range(K):
+            f0, f1 = pts[cam, i, 2 + 2 * j], pts[cam, i, 3 + 2 * j]
+            fx[j, i], fy[j, i] = f0, f1
+            hx, hy = half * f0, half * f1
+            midx[j, i], midy[j, i] = bx[i] - hx, by[i] - hy
+            bx[i] -= hx + hx
+            by[i] -= hy + hy
+    for j in range(m):
+        o = 6 * j
+        _frame_moments(midx[j], midy[j], fx[j], fy[j], keep, 1.0 if fmask[j] else 0.0, Mt[o], Mt[o + 1], Mt[o + 2],
+                       Mt[o + 3], Mt[o + 4], Mt[o + 5], halfz, one, inv_z)
+    for i in range(K):                                 # and point-major for the weighted sums
+        for c6 in range(6 * m):
+            Mp[i, c6] = Mt[c6, i]
+
+
+@numba.njit(cache=True, inline="always")
+def _float_lt(a, b):  # pragma: no cover - compiled
+    """NumPy's sort order of floats: NaN after everything."""
+    return a < b or (b != b and a == a)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -341,11 +401,25 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
      widening, cap, rigid_factor, warm_keep, scale_growth) = consts
     n_refits_i, neighbour = int(n_refits), int(link_neighbour)
     T_all = draws.shape[1]
+    # working arrays, allocated once per call and reused by every camera
     scratch = np.empty((2 + T_all + 1, K))
+    hyp = np.empty((T_all + 1, m, 2))
+    work_m = np.empty((3, m, 2))
+    work_b = np.empty((3, max(K, 3 * m)), np.bool_)
+    order = np.empty(K, np.int64)
+    coef = np.empty(6 * m)
+    scores = np.empty(T_all + 1)
     Mt = np.empty((6 * m, K))                                  # moments, moment-major (residuals)
     Mp = np.empty((K, 6 * m))                                  # and point-major (weighted sums)
-    p = np.empty((K, 2), pts.dtype)
-    mid = np.empty((K, m, 2), pts.dtype)
+    px = np.empty(K, pts.dtype)
+    py = np.empty(K, pts.dtype)
+    bx = np.empty(K, pts.dtype)
+    by = np.empty(K, pts.dtype)
+    keep = np.empty(K)
+    flx = np.empty((m, K), pts.dtype)
+    fly = np.empty((m, K), pts.dtype)
+    midx = np.empty((m, K), pts.dtype)
+    midy = np.empty((m, K), pts.dtype)
     ok = np.empty(K, np.bool_)
     fmask = np.empty(m, np.bool_)
     inlier = np.empty(K, np.bool_)
@@ -353,10 +427,24 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     u = np.empty((m, 2))
     warm = np.empty((m, 2))
     C = min(n_candidates, K)
-    dist = np.empty(K)
-    fin = np.empty(K, np.int64)
+    cand = np.empty(max(C, 1), np.int64)                      # the C nearest eligible points, nearest first
+    cand_d = np.empty(max(C, 1))
+    group = np.empty(max(C, 1), np.bool_)
+    dcc = np.empty((max(C, 1), max(C, 1)), pts.dtype)
+    kk = min(neighbour - 1, max(C - 1, 0))
+    kth = np.empty(max(C, 1))
+    row_buf = np.empty(max(C, 1))
+    all_c = np.ones(max(C, 1), np.bool_)
+    low = np.empty(kk + 1)                                     # the kk + 1 smallest of a row, ascending
+    seen = np.empty(max(C, 1), np.bool_)
+    stack = np.empty(max(C, 1), np.int64)
+    theta = np.zeros((m, 3))
+    A = np.empty((3, 3))
+    rhs = np.empty(3)
+    inter = np.empty((max(C, 1), m, 3))                       # eq. (12)'s a, b, c at each group point's mid-points
     gm = np.empty((2, 3))
     fv = np.empty(2)
+    sums = np.empty(6)
     half = pts.dtype.type(0.5 * dt)
     one, halfz = pts.dtype.type(1.0), pts.dtype.type(0.5)
     inv_z = pts.dtype.type(1.0 / zg)
@@ -368,36 +456,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             fmask[j] = j >= m - fr
             if fmask[j]:
                 D += 2
-        # the frames' geometry (tracker.track_geometry) and the moments (estimators._moments), point-major
-        for i in range(K):
-            okk = pts[cam, i, Dp - 1] > 0.5
-            ok[i] = okk
-            p[i, 0], p[i, 1] = pts[cam, i, 0], pts[cam, i, 1]
-            bx, by = pts[cam, i, 0], pts[cam, i, 1]
-            for j in range(m - 1, -1, -1):
-                hx, hy = half * pts[cam, i, 2 + 2 * j], half * pts[cam, i, 3 + 2 * j]
-                mid[i, j, 0], mid[i, j, 1] = bx - hx, by - hy
-                bx -= hx + hx
-                by -= hy + hy
-            for j in range(m):
-                xx, yy = mid[i, j, 0], mid[i, j, 1]
-                z = halfz * (xx * xx + yy * yy - one)
-                qz = z * inv_z
-                sz = qz / (one + z)
-                a, c = np.float64(sz * xx * xx - qz), np.float64(sz * xx * yy)
-                f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
-                yv, xv = np.float64(yy), np.float64(xx)
-                k = 1.0 if (okk and fmask[j]) else 0.0
-                o = 6 * j
-                Mp[i, o] = (f0 * f0 + f1 * f1) * k
-                Mp[i, o + 1] = (a * f0 + c * f1) * k
-                Mp[i, o + 2] = (yv * f0 - xv * f1) * k
-                Mp[i, o + 3] = (a * a + c * c) * k
-                Mp[i, o + 4] = (a * yv - c * xv) * k
-                Mp[i, o + 5] = (yv * yv + xv * xv) * k
-        for c6 in range(6 * m):                                # and moment-major for the residuals
-            for i in range(K):
-                Mt[c6, i] = Mp[i, c6]
+        _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by, flx, fly, midx, midy, Mt, Mp)
         n_ok = 0
         for i in range(K):
             if ok[i]:
@@ -413,9 +472,9 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             for j in range(m - 1):
                 warm[j] = u_last[cam, j + 1]
             warm[m - 1] = np.nan
-            tau2 = _consensus(Mt, Mp, ok, K, m, fmask, D, draws[cam, :warm_hypotheses], warm, True, quantile,
+            tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, :warm_hypotheses], warm, True, quantile,
                               chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, inlier, u)
+                              ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef, scores, inlier, u)
             n_in = 0
             for i in range(K):
                 if inlier[i]:
@@ -428,9 +487,9 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                 counts[2] += 1
                 cold = True
         if cold:
-            tau2 = _consensus(Mt, Mp, ok, K, m, fmask, D, draws[cam, warm_hypotheses:], warm, False, quantile,
+            tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, warm_hypotheses:], warm, False, quantile,
                               chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, inlier, u)
+                              ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef, scores, inlier, u)
             if not use_warm:
                 counts[1] += 1
         u_last[cam] = u
@@ -457,47 +516,51 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
         # the followed robot's group among the C points nearest it (tracker._local_group)
         pxd, pyd = pts.dtype.type(px_), pts.dtype.type(py_)
         best_j, best_d = 0, np.inf
-        for i in range(K):
-            if ok[i] and not inlier[i] and not fresh:
-                dx, dy = p[i, 0] - pxd, p[i, 1] - pyd
-                d = np.float64(np.sqrt(dx * dx + dy * dy))
-                if d < best_d:
-                    best_j, best_d = i, d
+        if not fresh:
+            for i in range(K):
+                if ok[i] and not inlier[i]:
+                    dx, dy = px[i] - pxd, py[i] - pyd
+                    d = np.float64(np.sqrt(dx * dx + dy * dy))
+                    if d < best_d:
+                        best_j, best_d = i, d
         near = best_d < gate
         if fresh:
             ax, ay = pxd, pyd
         else:
-            ax, ay = p[best_j, 0], p[best_j, 1]
-        n_fin = 0
+            ax, ay = px[best_j], py[best_j]
+        n_real = 0                                             # the C nearest eligible points, ties by index
         for i in range(K):
-            eligible = ok[i] if fresh else (ok[i] and not inlier[i])
-            if eligible:
-                dx, dy = p[i, 0] - ax, p[i, 1] - ay
-                dist[i] = np.float64(np.sqrt(dx * dx + dy * dy))
-                fin[n_fin] = i
-                n_fin += 1
-            else:
-                dist[i] = np.inf
-        fin_idx = fin[:n_fin]
-        cand = fin_idx[np.argsort(dist[fin_idx], kind="mergesort")]   # nearest first, ties by index
-        n_real = min(n_fin, C)
+            if ok[i] if fresh else (ok[i] and not inlier[i]):
+                dx, dy = px[i] - ax, py[i] - ay
+                v = np.float64(np.sqrt(dx * dx + dy * dy))
+                if n_real < C:
+                    pos = n_real
+                    n_real += 1
+                elif _float_lt(v, cand_d[C - 1]):
+                    pos = C - 1
+                else:
+                    continue
+                while pos > 0 and _float_lt(v, cand_d[pos - 1]):
+                    cand_d[pos] = cand_d[pos - 1]
+                    cand[pos] = cand[pos - 1]
+                    pos -= 1
+                cand_d[pos] = v
+                cand[pos] = i
         radius = gate if fresh else np.float64(pts.dtype.type(gate0))
-        group = np.zeros(C, np.bool_)
+        group[:] = False
         if n_real > 0 and (fresh or near):
             if fresh:
                 for r in range(n_real):
-                    group[r] = dist[cand[r]] < radius
+                    group[r] = cand_d[r] < radius
             else:
                 # link length: LINK_FACTOR x the median distance to the LINK_NEIGHBOUR-th nearest candidate
-                dcc = np.empty((n_real, n_real), pts.dtype)
-                for r in range(n_real):
-                    for s_ in range(n_real):
-                        dx, dy = p[cand[r], 0] - p[cand[s_], 0], p[cand[r], 1] - p[cand[s_], 1]
-                        dcc[r, s_] = np.sqrt(dx * dx + dy * dy)
-                kk = min(neighbour - 1, max(C - 1, 0))
-                kth = np.empty(n_real)
-                row_buf = np.empty(max(n_real, 1))
-                low = np.empty(kk + 1)                          # the kk + 1 smallest of a row, ascending
+                for r in range(n_real):                        # symmetric: (-dx)^2 is dx^2 exactly
+                    i = cand[r]
+                    for s_ in range(r, n_real):
+                        dx, dy = px[i] - px[cand[s_]], py[i] - py[cand[s_]]
+                        d = np.sqrt(dx * dx + dy * dy)
+                        dcc[r, s_] = d
+                        dcc[s_, r] = d
                 for r in range(n_real):
                     cnt = 0
                     for s_ in range(n_real):
@@ -515,10 +578,9 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                                 pos -= 1
                             low[pos] = v
                     kth[r] = low[kk] if cnt > kk else np.inf
-                link = link_factor * _masked_quantile(kth, np.ones(n_real, np.bool_), 0.5, 0.0, row_buf)
+                link = link_factor * _masked_quantile(kth[:n_real], all_c, 0.5, 0.0, row_buf)
                 link_t = pts.dtype.type(link)
-                seen = np.zeros(n_real, np.bool_)               # the anchor's component (candidate 0)
-                stack = np.empty(n_real, np.int64)
+                seen[:n_real] = False                          # the anchor's component (candidate 0)
                 seen[0] = True
                 stack[0] = 0
                 top = 1
@@ -531,18 +593,20 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                             stack[top] = s_
                             top += 1
                 for r in range(n_real):
-                    group[r] = seen[r] and dist[cand[r]] < radius
+                    group[r] = seen[r] and cand_d[r] < radius
         # drop the group's points one rigid planar motion per frame does not explain (tracker._rigid_check)
         if not fresh:
-            theta = np.zeros((m, 3))
             for j in range(m):
-                A = np.zeros((3, 3))
-                rhs = np.zeros(3)
+                if not fmask[j]:                               # the residual below reads valid frames only
+                    continue
+                A[:] = 0.0
+                rhs[:] = 0.0
                 for r in range(n_real):
                     if group[r]:
                         i = cand[r]
-                        x, y = np.float64(mid[i, j, 0]), np.float64(mid[i, j, 1])
+                        x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
                         a, b, c = _interaction(x, y, zg)
+                        inter[r, j, 0], inter[r, j, 1], inter[r, j, 2] = a, b, c
                         gm[0, 0], gm[0, 1], gm[0, 2] = a, b, -y
                         gm[1, 0], gm[1, 1], gm[1, 2] = b, c, x
                         fv[0], fv[1] = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
@@ -555,8 +619,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                 ridge = ridge_floor * trace + tiny
                 for q1 in range(3):
                     A[q1, q1] += ridge
-                th = _solve3(A, rhs)
-                theta[j] = th
+                _solve3(A, rhs, theta[j])
             limit = rigid_factor * tau2
             for r in range(n_real):
                 if group[r]:
@@ -564,8 +627,8 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                     res = 0.0
                     for j in range(m):
                         if fmask[j]:
-                            x, y = np.float64(mid[i, j, 0]), np.float64(mid[i, j, 1])
-                            a, b, c = _interaction(x, y, zg)
+                            x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
+                            a, b, c = inter[r, j, 0], inter[r, j, 1], inter[r, j, 2]
                             t0, t1, t2 = theta[j, 0], theta[j, 1], theta[j, 2]
                             r0 = np.float64(pts[cam, i, 2 + 2 * j]) - (a * t0 + b * t1 - y * t2)
                             r1 = np.float64(pts[cam, i, 3 + 2 * j]) - (b * t0 + c * t1 + x * t2)
@@ -580,8 +643,8 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             if group[r]:
                 i = cand[r]
                 size += 1
-                sx += np.float64(p[i, 0])
-                sy += np.float64(p[i, 1])
+                sx += np.float64(px[i])
+                sy += np.float64(py[i])
                 fx += np.float64(pts[cam, i, 2 + 2 * (m - 1)])
                 fy += np.float64(pts[cam, i, 3 + 2 * (m - 1)])
                 inlier_w[i] = False
@@ -591,7 +654,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
         nn = max(size, 1)
         pix0, pix1 = (px_, py_) if given else (sx / nn, sy / nn)
         fl0, fl1 = fx / nn, fy / nn
-        sums = np.zeros(6)
+        sums[:] = 0.0
         for i in range(K):
             if inlier_w[i]:
                 for c6 in range(6):
