@@ -50,28 +50,35 @@ def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested agains
 
 
 @numba.njit(cache=True)
-def _select(buf, n, k):  # pragma: no cover - compiled
-    """The ``k``-th smallest of ``buf[:n]`` (0-based; reorders ``buf[:n]``): quickselect."""
-    lo, hi = 0, n - 1
-    while lo < hi:
-        pivot = buf[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while buf[i] < pivot:
-                i += 1
-            while buf[j] > pivot:
-                j -= 1
-            if i <= j:
-                buf[i], buf[j] = buf[j], buf[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
+def _select_value(buf, n, k):  # pragma: no cover - compiled
+    """The ``k``-th smallest of ``buf[:n]`` (0-based; no NaN), as :func:`_select` but without data-dependent branches.
+
+    Each round copies the values below a pivot and those above it to two other blocks
+    (conditional cursors: the hot loop has no unpredictable branch) and keeps the block
+    holding rank ``k``. A value is a value, so any exact selection returns the same one.
+    ``buf`` holds ``3 n`` values: ``buf[:n]`` the input, the rest scratch (all overwritten).
+    """
+    src, low, high = 0, n, 2 * n                      # three blocks of n: the values, those below, those above
+    while n > 1:
+        a, b, c = buf[src], buf[src + n // 2], buf[src + n - 1]
+        pivot = max(min(a, b), min(max(a, b), c))     # median of three
+        lt, gt = 0, 0
+        for i in range(n):
+            v = buf[src + i]
+            buf[low + lt] = v
+            lt += v < pivot
+            buf[high + gt] = v
+            gt += v > pivot
+        if k < lt:
+            n = lt
+            src, low = low, src
+        elif k < n - gt:
+            return pivot
         else:
-            return buf[k]
-    return buf[k]
+            k -= n - gt
+            n = gt
+            src, high = high, src
+    return buf[src]
 
 
 @numba.njit(cache=True, inline="always")
@@ -91,7 +98,7 @@ def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compile
             count += 1
     if count == 0:
         return empty
-    return _select(buf, count, _quantile_rank(q, count))
+    return _select_value(buf, count, _quantile_rank(q, count))
 
 
 @numba.njit(cache=True)
@@ -122,6 +129,33 @@ def _residuals(Mt, n, coef, out):  # pragma: no cover - compiled
     for i in range(n):
         if out[i] < 0.0:
             out[i] = 0.0
+
+
+@numba.njit(cache=True)
+def _accumulate(Mt, n, coef, c0, out):  # pragma: no cover - compiled
+    """``out[:n] += coef[c] Mt[c]`` for ``c >= c0`` in order, skipping zero coefficients: :func:`_residuals` unclipped."""
+    for c in range(c0, Mt.shape[0]):
+        a = coef[c]
+        if a != 0.0:
+            for i in range(n):
+                out[i] += a * Mt[c, i]
+
+
+@numba.njit(cache=True)
+def _clip_quantile(raw, out, n, mask, q, buf):  # pragma: no cover - compiled
+    """``out = max(raw, 0)`` (:func:`_residuals`' clip) and its :func:`_masked_quantile` over ``mask``, in one pass."""
+    count = 0
+    for i in range(n):
+        v = raw[i]
+        if v < 0.0:
+            v = 0.0
+        out[i] = v
+        if mask[i] and np.isfinite(v):
+            buf[count] = v
+            count += 1
+    if count == 0:
+        return np.inf
+    return _select_value(buf, count, _quantile_rank(q, count))
 
 
 @numba.njit(cache=True)
@@ -156,12 +190,12 @@ def _weighted_solve(Mp, n, m, w, ridge, u, ok):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_inlier, chi_quantile, chi_median,
-               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef,
-               scores, inlier, u_out):  # pragma: no cover
+               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, buf, hyp, work_m, work_b, order,
+               coef, scores, inlier, u_out):  # pragma: no cover
     """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2.
 
     ``count``: the valid points ``ok[:n].sum()``. Working arrays (reused across cameras):
-    ``scratch (2 + T, >= n)``, ``hyp (>= T, m, 2)``, ``work_m (3, m, 2)``, ``work_b (3, >= n)`` bool,
+    ``scratch (2 + T, >= n)``, ``buf (3 n,)``, ``hyp (>= T, m, 2)``, ``work_m (3, m, 2)``, ``work_b (3, >= n)`` bool,
     ``order (>= n,)``, ``coef (6 m,)``, ``scores (>= T,)``.
     """
     T = draws.shape[0] + (1 if use_warm else 0)
@@ -176,11 +210,13 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
             k += 1
     c = max(count, 2)
     e = scratch[0]
-    buf = scratch[1]
     fill, u_ref, u_new = work_m[0], work_m[1], work_m[2]
     best, new = work_b[0], work_b[1]
     known, allf, fok = work_b[2, :m], work_b[2, m:2 * m], work_b[2, 2 * m:3 * m]
     allf[:] = True
+    part = scratch[2 + T]
+    reuse = False
+    first_unknown = 0
     if use_warm:                                       # the warm start, its unknown (NaN) frames by eq. (14)
         all_known = True
         for j in range(m):
@@ -191,8 +227,16 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
             hyp[0, j, 1] = warm[j, 1] if known[j] else 0.0
         if not all_known:
             _coefficients(hyp[0], known, coef)
-            _residuals(Mt, n, coef, e)
-            qv = _masked_quantile(e[:n], ok, quantile, np.inf, buf)
+            for i in range(n):
+                part[i] = 0.0
+            _accumulate(Mt, n, coef, 0, part)
+            qv = _clip_quantile(part, e, n, ok, quantile, buf)
+            first_unknown = 0                          # the frames before it hold the same coefficients in E[0]
+            while known[first_unknown]:
+                first_unknown += 1
+            reuse = True
+            for j in range(first_unknown, m):
+                reuse = reuse and not known[j]
             for i in range(n):
                 best[i] = ok[i] and e[i] <= qv
             _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok)
@@ -223,17 +267,27 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
     qmin = np.inf
     for t in range(T):
         _coefficients(hyp[t], allf, coef)
-        _residuals(Mt, n, coef, E[t])
+        Et = E[t]
+        if t == 0 and reuse:                           # the warm start's known frames are summed already
+            Et[:n] = part[:n]
+            _accumulate(Mt, n, coef, 6 * first_unknown, Et)
+        else:
+            for i in range(n):
+                Et[i] = 0.0
+            _accumulate(Mt, n, coef, 0, Et)
+        for i in range(n):
+            if Et[i] < 0.0:
+                Et[i] = 0.0
         if qmin < np.inf:                              # a quantile below qmin needs k + 1 values below it
             valid = 0
             below = 0
             for i in range(n):
-                v = E[t, i]
+                v = Et[i]
                 valid += ok[i] and np.isfinite(v)
                 below += ok[i] and v < qmin
             if valid == 0 or below < _quantile_rank(quantile, valid) + 1:
                 continue                               # this hypothesis' quantile is not lower: skip the selection
-        qv = _masked_quantile(E[t, :n], ok, quantile, np.inf, buf)
+        qv = _masked_quantile(Et[:n], ok, quantile, np.inf, buf)
         qmin = min(qmin, qv)
     sigma2 = qmin / chi_quantile
     tau2 = max(sigma2 * chi_inlier, floor)
@@ -259,9 +313,12 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
         if size >= 2:
             u_ref[:] = u_new
         _coefficients(u_ref, allf, coef)
-        _residuals(Mt, n, coef, e)
+        for i in range(n):
+            e[i] = 0.0
+        _accumulate(Mt, n, coef, 0, e)
+        qv = _clip_quantile(e, e, n, inlier, 0.5, buf)
         if size > 2:
-            sigma2 = _masked_quantile(e[:n], inlier, 0.5, np.inf, buf) / chi_median
+            sigma2 = qv / chi_median
             tau2 = max(sigma2 * chi_inlier, floor)
         kept = 0
         for i in range(n):
@@ -402,7 +459,8 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     n_refits_i, neighbour = int(n_refits), int(link_neighbour)
     T_all = draws.shape[1]
     # working arrays, allocated once per call and reused by every camera
-    scratch = np.empty((2 + T_all + 1, K))
+    scratch = np.empty((2 + T_all + 2, K))
+    sel_buf = np.empty(3 * K)
     hyp = np.empty((T_all + 1, m, 2))
     work_m = np.empty((3, m, 2))
     work_b = np.empty((3, max(K, 3 * m)), np.bool_)
@@ -433,7 +491,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     dcc = np.empty((max(C, 1), max(C, 1)), pts.dtype)
     kk = min(neighbour - 1, max(C - 1, 0))
     kth = np.empty(max(C, 1))
-    row_buf = np.empty(max(C, 1))
+    row_buf = np.empty(3 * max(C, 1))                        # selections need three blocks
     all_c = np.ones(max(C, 1), np.bool_)
     low = np.empty(kk + 1)                                     # the kk + 1 smallest of a row, ascending
     seen = np.empty(max(C, 1), np.bool_)
@@ -474,7 +532,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             warm[m - 1] = np.nan
             tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, :warm_hypotheses], warm, True, quantile,
                               chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef, scores, inlier, u)
+                              ridge_floor, tiny, scratch, sel_buf, hyp, work_m, work_b, order, coef, scores, inlier, u)
             n_in = 0
             for i in range(K):
                 if inlier[i]:
@@ -489,7 +547,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
         if cold:
             tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, warm_hypotheses:], warm, False, quantile,
                               chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, hyp, work_m, work_b, order, coef, scores, inlier, u)
+                              ridge_floor, tiny, scratch, sel_buf, hyp, work_m, work_b, order, coef, scores, inlier, u)
             if not use_warm:
                 counts[1] += 1
         u_last[cam] = u
