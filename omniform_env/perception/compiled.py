@@ -91,11 +91,10 @@ def _quantile_rank(q, count):  # pragma: no cover - compiled
 def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compiled
     """:func:`~omniform_env.numerics.masked_quantile` of one row: the lower ``q``-quantile of the finite masked values."""
     count = 0
-    for i in range(values.shape[0]):
+    for i in range(values.shape[0]):                   # compacted with a conditional cursor, not a branch
         v = values[i]
-        if mask[i] and np.isfinite(v):
-            buf[count] = v
-            count += 1
+        buf[count] = v
+        count += mask[i] and np.isfinite(v)
     if count == 0:
         return empty
     return _select_value(buf, count, _quantile_rank(q, count))
@@ -150,9 +149,8 @@ def _clip_quantile(raw, out, n, mask, q, buf):  # pragma: no cover - compiled
         if v < 0.0:
             v = 0.0
         out[i] = v
-        if mask[i] and np.isfinite(v):
-            buf[count] = v
-            count += 1
+        buf[count] = v
+        count += mask[i] and np.isfinite(v)
     if count == 0:
         return np.inf
     return _select_value(buf, count, _quantile_rank(q, count))
