@@ -618,6 +618,19 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                         dcc[r, s_] = d
                         dcc[s_, r] = d
                 for r in range(n_real):
+                    if kk == 2:                                 # the 3rd smallest by a min/max network, no branch
+                        l0 = l1 = l2 = np.inf
+                        nan = False
+                        for s_ in range(n_real):
+                            v = np.float64(dcc[r, s_])
+                            v = np.inf if s_ == r else v
+                            nan = nan or v != v
+                            l2 = max(l1, min(l2, v))
+                            l1 = max(l0, min(l1, v))
+                            l0 = min(l0, v)
+                        if not nan:                             # (a NaN distance: the insertion below decides)
+                            kth[r] = l2
+                            continue
                     cnt = 0
                     for s_ in range(n_real):
                         if s_ != r:
