@@ -434,7 +434,7 @@ def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by,
 @numba.njit(cache=True, inline="always")
 def _float_lt(a, b):  # pragma: no cover - compiled
     """NumPy's sort order of floats: NaN after everything."""
-    return a < b or (b != b and a == a)
+    return a < b or (np.isnan(b) and not np.isnan(a))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -450,7 +450,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     refit ridge, refits, RIDGE, TINY, link factor, link neighbour, gate widening, gate cap,
     rigid factor, warm keep, warm scale growth. ``counts (3,)``: warm, cold, refit_cold.
     """
-    B, K, Dp = pts.shape
+    B, K = pts.shape[0], pts.shape[1]
     m = u_last.shape[1]
     (quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor, link_neighbour,
      widening, cap, rigid_factor, warm_keep, scale_growth) = consts
@@ -624,7 +624,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                         for s_ in range(n_real):
                             v = np.float64(dcc[r, s_])
                             v = np.inf if s_ == r else v
-                            nan = nan or v != v
+                            nan = nan or np.isnan(v)
                             l2 = max(l1, min(l2, v))
                             l1 = max(l0, min(l1, v))
                             l0 = min(l0, v)
