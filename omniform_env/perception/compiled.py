@@ -176,10 +176,15 @@ def _coefficients(u, frames, coef):  # pragma: no cover - compiled
 def _weighted_solve(Mp, n, m, w, ridge, u, ok):  # pragma: no cover - compiled
     """Eq. (14) per frame on the points of ``w`` (bool, n) from point-major ``Mp (n, m 6)``: ``u (m, 2)``, ``ok (m,)``."""
     sums = np.zeros(6 * m)
-    for i in range(n):
-        if w[i]:
-            for c in range(6 * m):
-                sums[c] += Mp[i, c]
+    idx = np.empty(n, np.int64)
+    count = 0
+    for i in range(n):                                 # the points first, with a conditional cursor (no branch)
+        idx[count] = i
+        count += w[i]
+    for q in range(count):
+        r = Mp[idx[q]]
+        for c in range(6 * m):
+            sums[c] += r[c]
     for j in range(m):
         k = 6 * j
         u[j, 0], u[j, 1], ok[j] = _solve_sums(sums[k], sums[k + 1], sums[k + 2], sums[k + 3], sums[k + 4],
