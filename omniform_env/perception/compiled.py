@@ -436,6 +436,49 @@ def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by,
             Mp[i, c6] = Mt[c6, i]
 
 
+@numba.njit(cache=True)
+def _pair_distances(cx, cy, n, dcc):  # pragma: no cover - compiled
+    """``dcc[r, s] = |p_r - p_s|`` in the points' precision for ``r, s < n``: symmetric bit for bit ((-d)^2 is d^2)."""
+    for r in range(n):
+        xr, yr = cx[r], cy[r]
+        row = dcc[r]
+        for s in range(n):
+            dx, dy = xr - cx[s], yr - cy[s]
+            row[s] = np.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
+def _third_nearest(dcc, n, low, out):  # pragma: no cover - compiled
+    """Each row's 3rd smallest distance to the others (inf when fewer): ``out[:n]``; False (nothing written) on a NaN.
+
+    A min/max network over the sorted three, updated for all rows at once per column
+    (``dcc`` is symmetric), so the loop vectorises and has no branch. ``low (3, >= n)`` scratch.
+    """
+    l0, l1, l2 = low[0], low[1], low[2]
+    for r in range(n):
+        l0[r] = np.inf
+        l1[r] = np.inf
+        l2[r] = np.inf
+    nan = False
+    for s in range(n):
+        col = dcc[s]                                   # dcc[s, r] is dcc[r, s]
+        for r in range(n):
+            v = np.float64(col[r])
+            nan = nan | np.isnan(v)
+            v = np.inf if r == s else v
+            a0, a1, a2 = l0[r], l1[r], l2[r]
+            b2 = a2 if a2 < v else v
+            b1 = a1 if a1 < v else v
+            l2[r] = a1 if a1 > b2 else b2
+            l1[r] = a0 if a0 > b1 else b1
+            l0[r] = a0 if a0 < v else v
+    if nan:
+        return False
+    for r in range(n):
+        out[r] = l2[r]
+    return True
+
+
 @numba.njit(cache=True, inline="always")
 def _float_lt(a, b):  # pragma: no cover - compiled
     """NumPy's sort order of floats: NaN after everything."""
@@ -494,6 +537,9 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     dcc = np.empty((max(C, 1), max(C, 1)), pts.dtype)
     kk = min(neighbour - 1, max(C - 1, 0))
     kth = np.empty(max(C, 1))
+    l012 = np.empty((3, max(C, 1)))
+    cx = np.empty(max(C, 1), pts.dtype)
+    cy = np.empty(max(C, 1), pts.dtype)
     row_buf = np.empty(3 * max(C, 1))                        # selections need three blocks
     all_c = np.ones(max(C, 1), np.bool_)
     low = np.empty(kk + 1)                                     # the kk + 1 smallest of a row, ascending
@@ -615,43 +661,28 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
                     group[r] = cand_d[r] < radius
             else:
                 # link length: LINK_FACTOR x the median distance to the LINK_NEIGHBOUR-th nearest candidate
-                for r in range(n_real):                        # symmetric: (-dx)^2 is dx^2 exactly
-                    i = cand[r]
-                    for s_ in range(r, n_real):
-                        dx, dy = px[i] - px[cand[s_]], py[i] - py[cand[s_]]
-                        d = np.sqrt(dx * dx + dy * dy)
-                        dcc[r, s_] = d
-                        dcc[s_, r] = d
                 for r in range(n_real):
-                    if kk == 2:                                 # the 3rd smallest by a min/max network, no branch
-                        l0 = l1 = l2 = np.inf
-                        nan = False
+                    cx[r], cy[r] = px[cand[r]], py[cand[r]]
+                _pair_distances(cx, cy, n_real, dcc)
+                exact = kk == 2 and _third_nearest(dcc, n_real, l012, kth)
+                if not exact:                                   # a NaN distance: insertion into a sorted list
+                    for r in range(n_real):
+                        cnt = 0
                         for s_ in range(n_real):
-                            v = np.float64(dcc[r, s_])
-                            v = np.inf if s_ == r else v
-                            nan = nan or np.isnan(v)
-                            l2 = max(l1, min(l2, v))
-                            l1 = max(l0, min(l1, v))
-                            l0 = min(l0, v)
-                        if not nan:                             # (a NaN distance: the insertion below decides)
-                            kth[r] = l2
-                            continue
-                    cnt = 0
-                    for s_ in range(n_real):
-                        if s_ != r:
-                            v = np.float64(dcc[r, s_])
-                            if cnt <= kk:                       # insert into the short sorted list
-                                pos = cnt
-                                cnt += 1
-                            elif v < low[kk]:
-                                pos = kk
-                            else:
-                                continue
-                            while pos > 0 and low[pos - 1] > v:
-                                low[pos] = low[pos - 1]
-                                pos -= 1
-                            low[pos] = v
-                    kth[r] = low[kk] if cnt > kk else np.inf
+                            if s_ != r:
+                                v = np.float64(dcc[r, s_])
+                                if cnt <= kk:                       # insert into the short sorted list
+                                    pos = cnt
+                                    cnt += 1
+                                elif v < low[kk]:
+                                    pos = kk
+                                else:
+                                    continue
+                                while pos > 0 and low[pos - 1] > v:
+                                    low[pos] = low[pos - 1]
+                                    pos -= 1
+                                low[pos] = v
+                        kth[r] = low[kk] if cnt > kk else np.inf
                 link = link_factor * _masked_quantile(kth[:n_real], all_c, 0.5, 0.0, row_buf)
                 link_t = pts.dtype.type(link)
                 seen[:n_real] = False                          # the anchor's component (candidate 0)
