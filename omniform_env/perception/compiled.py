@@ -437,6 +437,14 @@ def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by,
 
 
 @numba.njit(cache=True)
+def _distances(px, py, x0, y0, out):  # pragma: no cover - compiled
+    """``out[i] = |p_i - (x0, y0)|`` in the points' precision, every point (vectorised; callers read the ones they need)."""
+    for i in range(px.shape[0]):
+        dx, dy = px[i] - x0, py[i] - y0
+        out[i] = np.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
 def _pair_distances(cx, cy, n, dcc):  # pragma: no cover - compiled
     """``dcc[r, s] = |p_r - p_s|`` in the points' precision for ``r, s < n``: symmetric bit for bit ((-d)^2 is d^2)."""
     for r in range(n):
@@ -533,6 +541,8 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     C = min(n_candidates, K)
     cand = np.empty(max(C, 1), np.int64)                      # the C nearest eligible points, nearest first
     cand_d = np.empty(max(C, 1))
+    elig = np.empty(K, np.int64)
+    dist_p = np.empty(K, pts.dtype)
     group = np.empty(max(C, 1), np.bool_)
     dcc = np.empty((max(C, 1), max(C, 1)), pts.dtype)
     kk = min(neighbour - 1, max(C - 1, 0))
@@ -622,37 +632,41 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
         gate = np.float64(pts.dtype.type(gate0 * min(1.0 + widening * lost[cam], cap)))   # compared in dtype
         # the followed robot's group among the C points nearest it (tracker._local_group)
         pxd, pyd = pts.dtype.type(px_), pts.dtype.type(py_)
+        n_el = 0                                               # the eligible points, in index order
+        for i in range(K):
+            elig[n_el] = i
+            n_el += ok[i] if fresh else (ok[i] & (not inlier[i]))
         best_j, best_d = 0, np.inf
         if not fresh:
-            for i in range(K):
-                if ok[i] and not inlier[i]:
-                    dx, dy = px[i] - pxd, py[i] - pyd
-                    d = np.float64(np.sqrt(dx * dx + dy * dy))
-                    if d < best_d:
-                        best_j, best_d = i, d
+            _distances(px, py, pxd, pyd, dist_p)
+            for q in range(n_el):
+                i = elig[q]
+                d = np.float64(dist_p[i])
+                if d < best_d:
+                    best_j, best_d = i, d
         near = best_d < gate
         if fresh:
             ax, ay = pxd, pyd
         else:
             ax, ay = px[best_j], py[best_j]
+        _distances(px, py, ax, ay, dist_p)
         n_real = 0                                             # the C nearest eligible points, ties by index
-        for i in range(K):
-            if ok[i] if fresh else (ok[i] and not inlier[i]):
-                dx, dy = px[i] - ax, py[i] - ay
-                v = np.float64(np.sqrt(dx * dx + dy * dy))
-                if n_real < C:
-                    pos = n_real
-                    n_real += 1
-                elif _float_lt(v, cand_d[C - 1]):
-                    pos = C - 1
-                else:
-                    continue
-                while pos > 0 and _float_lt(v, cand_d[pos - 1]):
-                    cand_d[pos] = cand_d[pos - 1]
-                    cand[pos] = cand[pos - 1]
-                    pos -= 1
-                cand_d[pos] = v
-                cand[pos] = i
+        for q in range(n_el):
+            i = elig[q]
+            v = np.float64(dist_p[i])
+            if n_real < C:
+                pos = n_real
+                n_real += 1
+            elif _float_lt(v, cand_d[C - 1]):
+                pos = C - 1
+            else:
+                continue
+            while pos > 0 and _float_lt(v, cand_d[pos - 1]):
+                cand_d[pos] = cand_d[pos - 1]
+                cand[pos] = cand[pos - 1]
+                pos -= 1
+            cand_d[pos] = v
+            cand[pos] = i
         radius = gate if fresh else np.float64(pts.dtype.type(gate0))
         group[:] = False
         if n_real > 0 and (fresh or near):
