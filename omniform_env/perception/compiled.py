@@ -559,8 +559,6 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     A = np.empty((3, 3))
     rhs = np.empty(3)
     inter = np.empty((max(C, 1), m, 3))                       # eq. (12)'s a, b, c at each group point's mid-points
-    gm = np.empty((2, 3))
-    fv = np.empty(2)
     sums = np.empty(6)
     half = pts.dtype.type(0.5 * dt)
     one, halfz = pts.dtype.type(1.0), pts.dtype.type(0.5)
@@ -718,22 +716,39 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             for j in range(m):
                 if not fmask[j]:                               # the residual below reads valid frames only
                     continue
-                A[:] = 0.0
-                rhs[:] = 0.0
+                s00 = s01 = s02 = s11 = s12 = s22 = 0.0            # G^T G (symmetric: x y is y x) and G^T f,
+                h0 = h1 = h2 = 0.0                                  # summed in registers, rows in order
                 for r in range(n_real):
                     if group[r]:
                         i = cand[r]
                         x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
                         a, b, c = _interaction(x, y, zg)
                         inter[r, j, 0], inter[r, j, 1], inter[r, j, 2] = a, b, c
-                        gm[0, 0], gm[0, 1], gm[0, 2] = a, b, -y
-                        gm[1, 0], gm[1, 1], gm[1, 2] = b, c, x
-                        fv[0], fv[1] = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
-                        for rr in range(2):
-                            for q1 in range(3):
-                                rhs[q1] += gm[rr, q1] * fv[rr]
-                                for q2 in range(3):
-                                    A[q1, q2] += gm[rr, q1] * gm[rr, q2]
+                        f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
+                        g0, g1, g2 = a, b, -y                           # first row of the 2 x 3 G
+                        h0 += g0 * f0
+                        h1 += g1 * f0
+                        h2 += g2 * f0
+                        s00 += g0 * g0
+                        s01 += g0 * g1
+                        s02 += g0 * g2
+                        s11 += g1 * g1
+                        s12 += g1 * g2
+                        s22 += g2 * g2
+                        g0, g1, g2 = b, c, x                            # second row
+                        h0 += g0 * f1
+                        h1 += g1 * f1
+                        h2 += g2 * f1
+                        s00 += g0 * g0
+                        s01 += g0 * g1
+                        s02 += g0 * g2
+                        s11 += g1 * g1
+                        s12 += g1 * g2
+                        s22 += g2 * g2
+                A[0, 0], A[0, 1], A[0, 2] = s00, s01, s02
+                A[1, 0], A[1, 1], A[1, 2] = s01, s11, s12
+                A[2, 0], A[2, 1], A[2, 2] = s02, s12, s22
+                rhs[0], rhs[1], rhs[2] = h0, h1, h2
                 trace = A[0, 0] + A[1, 1] + A[2, 2]
                 ridge = ridge_floor * trace + tiny
                 for q1 in range(3):
