@@ -278,19 +278,20 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
             for i in range(n):
                 Et[i] = 0.0
             _accumulate(Mt, n, coef, 0, Et)
-        for i in range(n):
-            if Et[i] < 0.0:
-                Et[i] = 0.0
         if qmin < np.inf:                              # a quantile below qmin needs k + 1 values below it
             valid = 0
             below = 0
-            for i in range(n):
+            for i in range(n):                         # clipped and counted in one pass
                 v = Et[i]
+                v = 0.0 if v < 0.0 else v
+                Et[i] = v
                 valid += ok[i] and np.isfinite(v)
                 below += ok[i] and v < qmin
             if valid == 0 or below < _quantile_rank(quantile, valid) + 1:
                 continue                               # this hypothesis' quantile is not lower: skip the selection
-        qv = _masked_quantile(Et[:n], ok, quantile, np.inf, buf)
+            qv = _masked_quantile(Et[:n], ok, quantile, np.inf, buf)
+        else:
+            qv = _clip_quantile(Et, Et, n, ok, quantile, buf)
         qmin = min(qmin, qv)
     sigma2 = qmin / chi_quantile
     tau2 = max(sigma2 * chi_inlier, floor)
