@@ -173,10 +173,12 @@ def _coefficients(u, frames, coef):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _weighted_solve(Mp, n, m, w, ridge, u, ok):  # pragma: no cover - compiled
-    """Eq. (14) per frame on the points of ``w`` (bool, n) from point-major ``Mp (n, m 6)``: ``u (m, 2)``, ``ok (m,)``."""
-    sums = np.zeros(6 * m)
-    idx = np.empty(n, np.int64)
+def _weighted_solve(Mp, n, m, w, ridge, u, ok, sums, idx):  # pragma: no cover - compiled
+    """Eq. (14) per frame on the points of ``w`` (bool, n) from point-major ``Mp (n, m 6)``: ``u (m, 2)``, ``ok (m,)``.
+
+    ``sums (6 m,)``, ``idx (>= n,)`` int: scratch.
+    """
+    sums[:] = 0.0
     count = 0
     for i in range(n):                                 # the points first, with a conditional cursor (no branch)
         idx[count] = i
@@ -202,6 +204,7 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
     ``order (>= n,)``, ``coef (6 m,)``, ``scores (>= T,)``.
     """
     T = draws.shape[0] + (1 if use_warm else 0)
+    wsums, widx = np.empty(6 * m), np.empty(n, np.int64)   # the weighted sums' scratch
     k = 0                                              # valid points first, in index order
     for i in range(n):
         if ok[i]:
@@ -242,7 +245,7 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
                 reuse = reuse and not known[j]
             for i in range(n):
                 best[i] = ok[i] and e[i] <= qv
-            _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok)
+            _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok, wsums, widx)
             for j in range(m):
                 if not known[j]:
                     hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
@@ -309,7 +312,7 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
         inlier[i] = ok[i] and E[best_t, i] < tau2
     u_ref[:] = hyp[best_t]
     for _ in range(n_refits):                          # least-squares refits on the inliers
-        _weighted_solve(Mp, n, m, inlier, refit_ridge, u_new, fok)
+        _weighted_solve(Mp, n, m, inlier, refit_ridge, u_new, fok, wsums, widx)
         size = 0
         for i in range(n):
             if inlier[i]:
