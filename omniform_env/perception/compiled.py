@@ -20,6 +20,14 @@ default: a run with it is not bit for bit a run without.
 
 Why it exists: at one world a pipeline update is about 1,400 small NumPy calls
 (call overhead, about 0.6 ms per camera); here a camera costs tens of microseconds.
+
+How it is fast without changing a bit: the loops run over the points along contiguous
+rows (the moments frame by frame, the distances, the 3rd-nearest network over all
+candidates at once) so that they vectorise, the selections and the masked gathers use
+conditional cursors rather than data-dependent branches, and working arrays are
+allocated once per call. Every floating-point operation that reaches a result is the one
+of the plain per-point loop, in the same order: the results are those of that loop bit
+for bit (sums are never reassociated, and no ``fastmath``).
 """
 
 from __future__ import annotations
@@ -51,7 +59,7 @@ def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested agains
 
 @numba.njit(cache=True)
 def _select_value(buf, n, k):  # pragma: no cover - compiled
-    """The ``k``-th smallest of ``buf[:n]`` (0-based; no NaN), as :func:`_select` but without data-dependent branches.
+    """The ``k``-th smallest of ``buf[:n]`` (0-based; no NaN): a quickselect without data-dependent branches.
 
     Each round copies the values below a pivot and those above it to two other blocks
     (conditional cursors: the hot loop has no unpredictable branch) and keeps the block
@@ -116,23 +124,11 @@ def _solve_sums(s0, s1, s2, s3, s4, s5, ridge):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _residuals(Mt, n, coef, out):  # pragma: no cover - compiled
-    """``|f - H u|^2`` over the frames of every point from moment-major ``Mt (m 6, n)`` and ``coef (m 6,)``, clipped at 0."""
-    for i in range(n):
-        out[i] = 0.0
-    for c in range(Mt.shape[0]):
-        a = coef[c]
-        if a != 0.0:
-            for i in range(n):
-                out[i] += a * Mt[c, i]
-    for i in range(n):
-        if out[i] < 0.0:
-            out[i] = 0.0
-
-
-@numba.njit(cache=True)
 def _accumulate(Mt, n, coef, c0, out):  # pragma: no cover - compiled
-    """``out[:n] += coef[c] Mt[c]`` for ``c >= c0`` in order, skipping zero coefficients: :func:`_residuals` unclipped."""
+    """The residual ``|f - H u|^2`` over the frames before its clip at 0: ``out[:n] += coef[c] Mt[c]`` for ``c >= c0``.
+
+    In order of ``c``, zero coefficients skipped; ``Mt (m 6, n)`` the moments moment-major.
+    """
     for c in range(c0, Mt.shape[0]):
         a = coef[c]
         if a != 0.0:
@@ -142,7 +138,7 @@ def _accumulate(Mt, n, coef, c0, out):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _clip_quantile(raw, out, n, mask, q, buf):  # pragma: no cover - compiled
-    """``out = max(raw, 0)`` (:func:`_residuals`' clip) and its :func:`_masked_quantile` over ``mask``, in one pass."""
+    """``out = raw`` clipped at 0 (the residual's clip) and its :func:`_masked_quantile` over ``mask``, in one pass."""
     count = 0
     for i in range(n):
         v = raw[i]
