@@ -493,6 +493,14 @@ def _float_lt(a, b):  # pragma: no cover - compiled
     return a < b or (np.isnan(b) and not np.isnan(a))
 
 
+@numba.njit(cache=True, inline="always")
+def _add_row(normal, g0, g1, g2, f):  # pragma: no cover - compiled
+    """``normal`` = (G^T f, upper G^T G) plus one row ``(g0, g1, g2)`` of G and its flow ``f`` (the rigid check)."""
+    h0, h1, h2, s00, s01, s02, s11, s12, s22 = normal
+    return (h0 + g0 * f, h1 + g1 * f, h2 + g2 * f, s00 + g0 * g0, s01 + g0 * g1, s02 + g0 * g2,
+            s11 + g1 * g1, s12 + g1 * g2, s22 + g2 * g2)
+
+
 @numba.njit(cache=True, nogil=True)
 def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_state, own_state, gd_state, lost,
                     u_last, frames_last, inlier_share, noise_var, zg, dt, gate0, min_group, n_candidates,
@@ -716,35 +724,17 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             for j in range(m):
                 if not fmask[j]:                               # the residual below reads valid frames only
                     continue
-                s00 = s01 = s02 = s11 = s12 = s22 = 0.0            # G^T G (symmetric: x y is y x) and G^T f,
-                h0 = h1 = h2 = 0.0                                  # summed in registers, rows in order
-                for r in range(n_real):
+                normal = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # G^T f and G^T G (symmetric: x y is
+                for r in range(n_real):                                # y x), summed in registers, rows in order
                     if group[r]:
                         i = cand[r]
                         x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
                         a, b, c = _interaction(x, y, zg)
                         inter[r, j, 0], inter[r, j, 1], inter[r, j, 2] = a, b, c
                         f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
-                        g0, g1, g2 = a, b, -y                           # first row of the 2 x 3 G
-                        h0 += g0 * f0
-                        h1 += g1 * f0
-                        h2 += g2 * f0
-                        s00 += g0 * g0
-                        s01 += g0 * g1
-                        s02 += g0 * g2
-                        s11 += g1 * g1
-                        s12 += g1 * g2
-                        s22 += g2 * g2
-                        g0, g1, g2 = b, c, x                            # second row
-                        h0 += g0 * f1
-                        h1 += g1 * f1
-                        h2 += g2 * f1
-                        s00 += g0 * g0
-                        s01 += g0 * g1
-                        s02 += g0 * g2
-                        s11 += g1 * g1
-                        s12 += g1 * g2
-                        s22 += g2 * g2
+                        normal = _add_row(normal, a, b, -y, f0)         # the two rows of the 2 x 3 G
+                        normal = _add_row(normal, b, c, x, f1)
+                h0, h1, h2, s00, s01, s02, s11, s12, s22 = normal
                 A[0, 0], A[0, 1], A[0, 2] = s00, s01, s02
                 A[1, 0], A[1, 1], A[1, 2] = s01, s11, s12
                 A[2, 0], A[2, 1], A[2, 2] = s02, s12, s22
