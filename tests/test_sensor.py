@@ -7,6 +7,7 @@ from vision_fixtures import EXACT, drive_sensors, features_layout, vision_batch
 from omniform_env import make
 from omniform_env.env import FormationBatch
 from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
+from omniform_env.extras import BACKEND_VARIABLE
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.vision import SENSOR_DEFAULTS, FeatureSensor, SensorConfig
 
@@ -258,3 +259,29 @@ def test_measure_into_a_float32_buffer_is_the_float64_output_rounded_once(steps,
         b.measure(out=np.zeros(ref.shape[:-1] + (ref.shape[-1] + 1,)))
     with pytest.raises(ValueError, match="out must be"):
         b.measure(out=np.zeros(ref.shape, np.int32))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("steps", [2, 7])                                         # window part full / full
+def test_measure_with_start_writes_the_rows_into_a_larger_array(monkeypatch, backend, steps):
+    # the features observation's way: the rows go straight after its header, the rest untouched
+    if backend == "numba":
+        pytest.importorskip("numba")
+    monkeypatch.setenv(BACKEND_VARIABLE, backend)
+    a, b, c = (_measure_after(steps, pixel_noise_px=0.3, max_features=64) for _ in range(3))
+    ref, frames = a.measure()
+    W, F, K, D = ref.shape
+    obs = np.full((W, F, 5 + K * D + 3), -7.0, np.float32)
+    points, frames_b = b.measure(out=obs, start=5)
+    assert np.array_equal(frames, frames_b) and np.shares_memory(points, obs)
+    assert np.array_equal(points, ref.astype(np.float32))
+    assert np.array_equal(obs[..., 5:5 + K * D].reshape(ref.shape), ref.astype(np.float32))
+    assert (obs[..., :5] == -7.0).all() and (obs[..., 5 + K * D:] == -7.0).all()
+    # a view whose rows do not follow each other (every other row of a larger array): the same values
+    big = np.full((W, F, 2 * K, D), -7.0)
+    out, _ = c.measure(out=big[:, :, ::2])
+    assert np.array_equal(out, ref) and (big[:, :, 1::2] == -7.0).all()
+    for bad in ({"out": obs, "start": obs.shape[-1] - K * D + 1}, {"out": obs, "start": -1},
+                {"out": obs[..., 0], "start": 0}, {"out": None, "start": 0}):
+        with pytest.raises(ValueError, match="with start, out must be"):
+            b.measure(**bad)

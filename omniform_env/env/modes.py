@@ -26,7 +26,6 @@ from gymnasium import spaces
 
 from ..extras import kernel_module
 from ..geometry.camera import image_velocity_terms, interaction_matrices
-from ..numerics import reshape_view
 from ..perception.flow import PIXEL_ESTIMATES, FollowedPixelFilter, ImageFlowTracker, calibrated_flow_noise
 from ..perception.tracker import VisionPipeline
 from ..sim.world import FormationWorld
@@ -194,8 +193,7 @@ class FeaturesObservation(_VisionObservation):
         n_worlds, n_followers = w.num_worlds, w.num_followers
         obs = np.empty((n_worlds, n_followers, self.observation_size), np.float32)
         # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
-        points = reshape_view(obs[..., HEADER_SIZE:], (n_worlds, n_followers, self.config.max_features, -1))
-        _, frames = self.tracker.measure(out=points)
+        _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE)
         if w.backend == "numba":                       # the same header in one compiled pass
             kernels = kernel_module(_KERNELS)
             cue = w.followed_pixel() if self._cue.any() else w.desired[None]   # the association, at reset only

@@ -352,7 +352,7 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offset, order_offset, dt, K,
+def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offset, order_offset, dt, K, first_row,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
 
@@ -360,14 +360,15 @@ def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offse
     frames; ``point_hash (W, F, P)`` uint64; ``last_step (W,)``; ``hist (W, S, F, P, 2)``
     float32 ring of measurements, ``head (W,)`` its newest slot; ``priority_offset``,
     ``order_offset``: the ``priority`` and ``order`` streams' word offsets (a point's
-    priority is taken again from its hash: cheaper than reading it from memory). Writes ``out (W, F, K, 2 + 2m + 1)``
-    (the K points of lowest priority among the tracked ones, in the order of this step's
-    order key, then zero padding) and ``tracked (W, F, P)``.
+    priority is taken again from its hash: cheaper than reading it from memory). Writes the
+    rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from ``first_row`` on (row i of a camera
+    at ``first_row + i (2m + 3)``: the K points of lowest priority among the tracked ones, in the
+    order of this step's order key, then zero padding) and ``tracked (W, F, P)``.
     """
     W, F, P = run.shape
     S = hist.shape[1]
     m = S - 1
-    D = out.shape[3]
+    D = 2 * m + 3
     Kc = min(K, P)
     idx = np.empty(P, np.int64)                       # work arrays, shared by the cameras
     pri = np.empty(P)
@@ -411,7 +412,7 @@ def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offse
                 p = idx[i]
                 window[i, 2 * k] = hist[w, s, f, p, 0]
                 window[i, 2 * k + 1] = hist[w, s, f, p, 1]
-        o = out[w, f]
+        o = out[w, f, first_row:first_row + K * D].reshape((K, D))      # the camera's rows
         for i in range(nt):                           # row i: the kept point of rank i
             p = order[i]
             o[i, 0], o[i, 1] = window[p, 2 * m], window[p, 2 * m + 1]
@@ -420,4 +421,4 @@ def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offse
             o[i, D - 1] = 1.0
         for i in range(nt, K):
             for d in range(D):
-                out[w, f, i, d] = 0.0
+                o[i, d] = 0.0

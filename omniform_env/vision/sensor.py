@@ -178,14 +178,17 @@ class FeatureSensor:
         self._all_started = bool(self._started.all())
         self._record(idx, fresh=True)
 
-    def measure(self, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, out: np.ndarray | None = None, start: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Measure a new frame in the worlds that stepped; return ``(points (W, F, K, 2 + 2m + 1), frames (W,))``.
 
         See the class docstring for the layout. Calling it twice without a step
         returns the same values. ``out``: an array of that shape (float64 or
         float32, e.g. a view into an observation) to write the points into
         instead of a new float64 one; float32 holds the float64 values rounded
-        once (flows are computed in float64 first).
+        once (flows are computed in float64 first). With ``start``, ``out`` is a
+        ``(W, F, L)`` array (e.g. the whole observation) and the points, row after
+        row, go to ``out[..., start:start + K (2m + 3)]``; the points returned are
+        a view of them. The compiled kernels write a C-contiguous ``out`` fastest.
         """
         if not self._all_started:
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
@@ -195,7 +198,7 @@ class FeatureSensor:
             n = kernel_module(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
-            return self._assemble(out), self.frames.copy()
+            return self._assemble(out, start), self.frames.copy()
         moved = w.step_count != self.last_step
         if moved.any():
             every = moved.all()                                              # the common case: no fancy indexing
@@ -206,7 +209,7 @@ class FeatureSensor:
             else:
                 self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
             self.last_step = w.step_count.copy()
-        return self._assemble(out), self.frames.copy()
+        return self._assemble(out, start), self.frames.copy()
 
     # ------------------------------------------------------------------ one new frame
 
@@ -466,25 +469,49 @@ class FeatureSensor:
 
     # ------------------------------------------------------------------ the output
 
-    def _assemble(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
-        w, cfg = self.world, self.config
-        W, F, m, K = w.num_worlds, w.num_followers, self.m, cfg.max_features
-        shape = (W, F, K, 2 + 2 * m + 1)
+    def _rows(self, out: np.ndarray | None, start: int | None) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(points (W, F, K, D), rows (W, F, L), start)``: the points' array and where its rows lie in ``rows``.
+
+        ``rows[w, f, start + i D + d]`` is ``points[w, f, i, d]`` (``measure``'s ``out`` and ``start``).
+        """
+        w = self.world
+        W, F, K, D = w.num_worlds, w.num_followers, self.config.max_features, 2 + 2 * self.m + 1
+        shape = (W, F, K, D)
+        if start is not None:
+            ok = (out is not None and out.ndim == 3 and out.shape[:2] == (W, F) and 0 <= start
+                  and start + K * D <= out.shape[2] and out.dtype in (np.float32, np.float64))
+            if not ok:
+                raise ValueError(f"with start, out must be a float32 or float64 array of shape ({W}, {F}, L) with "
+                                 f"start + {K * D} <= L, got {getattr(out, 'dtype', None)} "
+                                 f"{getattr(out, 'shape', None)} and start {start!r}")
+            return reshape_view(out[..., start:start + K * D], shape), out, int(start)
         if out is None:
-            out = np.empty(shape)                                             # every row is written below
+            out = np.empty(shape)                                             # every row is written
         elif out.shape != shape or out.dtype not in (np.float32, np.float64):
             raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
                              f"got {out.dtype} {out.shape}")
+        try:
+            return out, reshape_view(out, (W, F, K * D)), 0
+        except ValueError:                           # a view whose rows do not follow each other: written after
+            return out, None, 0
+
+    def _assemble(self, out: np.ndarray | None = None, start: int | None = None) -> np.ndarray:
+        """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
+        w, cfg = self.world, self.config
+        W, K = w.num_worlds, cfg.max_features
+        out, rows, first = self._rows(out, start)
         if self.backend == "numba" and cfg.flow_noise == 0:
+            if rows is None:                         # into a C-contiguous array, then copied
+                out[...] = self._assemble(np.empty(out.shape, out.dtype))
+                return out
             tracked = np.empty(self._run.shape, dtype=bool)
             offsets, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
-            arrays = (self._run, self.frames, self._point_hash, self.last_step, self._hist, self._head, out, tracked)
+            arrays = (self._run, self.frames, self._point_hash, self.last_step, self._hist, self._head, rows, tracked)
             if self.threads == 1:
-                kn.assemble_rows(*arrays[:6], *offsets, dt, K, *arrays[6:])
+                kn.assemble_rows(*arrays[:6], *offsets, dt, K, first, *arrays[6:])
             else:
-                run_in_threads(lambda b: kn.assemble_rows(*b[:6], *offsets, dt, K, *b[6:]),
+                run_in_threads(lambda b: kn.assemble_rows(*b[:6], *offsets, dt, K, first, *b[6:]),
                                row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
