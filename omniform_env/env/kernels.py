@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ..extras import require
+from ..sim.kernels import slot_gap
 from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
@@ -97,6 +98,14 @@ def applied_actions(actions, alive, bound, scale, out, scaled):  # pragma: no co
     return -1
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _image_error(pixel, desired, i, k):  # pragma: no cover - compiled
+    """``|pixel[i, k] - desired[k]|``, as :func:`~omniform_env.numerics.norm2` (the reward's and the infos')."""
+    e0 = pixel[i, k, 0] - desired[k, 0]
+    e1 = pixel[i, k, 1] - desired[k, 1]
+    return math.sqrt(e0 * e0 + e1 * e1)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, out):  # pragma: no cover
     """The reward of a ``linear`` error shape without precision bonus (``FormationBatch.step``), into ``out (W, F)``.
@@ -110,11 +119,9 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
             if not was_alive[i, k]:
                 out[i, k] = 0.0
                 continue
-            e0 = pixel[i, k, 0] - desired[k, 0]
-            e1 = pixel[i, k, 1] - desired[k, 1]
             a0, a1 = actions[i, k, 0], actions[i, k, 1]
             penalty = termination_penalty * (1.0 if ended[i, k] else 0.0)
-            out[i, k] = -math.sqrt(e0 * e0 + e1 * e1) - effort_weight * (a0 * a0 + a1 * a1) - penalty
+            out[i, k] = -_image_error(pixel, desired, i, k) - effort_weight * (a0 * a0 + a1 * a1) - penalty
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -166,13 +173,9 @@ def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a,
     for i in range(W):
         for k in range(F):
             r = i * F + k
-            f, p = follower_index[k], parent[k]
-            e0 = pixel[i, k, 0] - desired[k, 0]
-            e1 = pixel[i, k, 1] - desired[k, 1]
-            out[r, 0] = math.sqrt(e0 * e0 + e1 * e1)
-            dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
-            dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
-            out[r, 1] = math.sqrt(dx * dx + dy * dy)
+            f = follower_index[k]
+            out[r, 0] = _image_error(pixel, desired, i, k)
+            out[r, 1] = slot_gap(poses, i, f, parent[k], rho[k], cos_a[i, k], sin_a[i, k])
             out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
             out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
             out[r, 7] = time[i]

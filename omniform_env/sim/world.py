@@ -186,11 +186,9 @@ class FormationWorld:
         the same index as a full search, without comparing every segment on every step.
         """
         if self.backend == "numba":
-            if self._segment is None:
-                self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
             out = np.empty((self.num_worlds, self.num_leaders, 2))
             t = self.time if time is None else np.asarray(time, dtype=np.float64)
-            kernel_module(_KERNELS).schedule_inputs(self.seg_start, self.seg_input, t, self._segment, out)
+            kernel_module(_KERNELS).schedule_inputs(self.seg_start, self.seg_input, t, self._segments(), out)
             return out
         t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
         starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
@@ -208,6 +206,12 @@ class FormationWorld:
         self._segment = seg
         return self.seg_input[wi, li, seg]
 
+    def _segments(self) -> np.ndarray:
+        """The compiled schedule's segments in force at its last reading, ``(W, L)`` (zeros at first)."""
+        if self._segment is None:
+            self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
+        return self._segment
+
     def step(self, commands: np.ndarray) -> None:
         """Advance every world by ``dt`` with follower ``commands`` ``(W, F, 2)`` held constant.
 
@@ -218,26 +222,21 @@ class FormationWorld:
         h = sc.dt / sc.substeps
         if self.backend == "numba":                  # the same arithmetic in two compiled passes per substep
             kn = kernel_module(_KERNELS)
-            if self._segment is None:
-                self._segment = np.zeros((self.num_worlds, self.num_leaders), dtype=np.int64)
             wh = np.empty(self.poses.shape[:2])
             for k in range(sc.substeps):
-                kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time, self._segment,
-                                commands, self.alive, h, self.inputs, wh)
+                kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time,
+                                self._segments(), commands, self.alive, h, self.inputs, wh)
                 cos_t, sin_t = self.pose_trig()
                 poses = self.poses.copy()
                 kn.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
                 self.poses = poses
-            self.step_count += 1
-            self.time = self.step_count * sc.dt
-            self._refresh()
-            return
-        u = np.where(self.alive[..., None], commands, 0.0)
-        for k in range(sc.substeps):
-            ul = self.leader_inputs(self.time + k * h)
-            self.inputs[:, : self.num_leaders] = ul
-            self.inputs[:, self.num_leaders:] = u
-            self.poses = integrate_unicycle(self.poses, self.inputs, h)
+        else:
+            u = np.where(self.alive[..., None], commands, 0.0)
+            for k in range(sc.substeps):
+                ul = self.leader_inputs(self.time + k * h)
+                self.inputs[:, : self.num_leaders] = ul
+                self.inputs[:, self.num_leaders:] = u
+                self.poses = integrate_unicycle(self.poses, self.inputs, h)
         self.step_count += 1
         self.time = self.step_count * sc.dt
         self._refresh()
