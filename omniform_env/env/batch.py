@@ -321,9 +321,8 @@ class FormationBatch:
         if w.backend == "numba":
             # the numeric fields in one compiled pass: a (W F, 8) table whose rows the records view
             table = np.empty((self.num_worlds * F, 8))
-            a = w.poses[:, w.parent, 2] + w.alpha_d
-            kernel_module(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index, w.parent,
-                                               w.rho_d, np.cos(a), np.sin(a), w.inputs, w.time, table)
+            kernel_module(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
+                                               w.world_error(), w.inputs, w.time, table)
             if keys == INFO_KEYS:                                              # the default: rows straight
                 pose, command, names = table[:, 2:5], table[:, 5:7], _REASON_NAMES
                 return [{"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],

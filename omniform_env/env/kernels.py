@@ -18,7 +18,6 @@ import math
 import numpy as np
 
 from ..extras import require
-from ..sim.kernels import slot_gap
 from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
@@ -160,14 +159,12 @@ def features_header(desired, inputs, follower_index, pixel, cue, frames, starts,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a, inputs, time,
-               out):  # pragma: no cover - compiled
+def info_table(pixel, desired, poses, follower_index, world_error, inputs, time, out):  # pragma: no cover - compiled
     """The numeric infos of every follower (``FormationBatch.infos``), into ``out (W F, 8)`` world-major.
 
     Columns: ``|pixel - desired|`` (the image error's norm, as :func:`~omniform_env.numerics.norm2`),
-    the distance to the slot (as ``sim.kernels.slot_distance``: ``rho (F,)``, ``cos_a, sin_a
-    (W, F)`` of theta_parent + alpha_d), the follower's pose (x, y, theta), its last command
-    (v, omega) and the world's time.
+    the distance to the slot (``world_error (W, F)``, from ``FormationWorld.world_error``), the
+    follower's pose (x, y, theta), its last command (v, omega) and the world's time.
     """
     W, F = pixel.shape[0], pixel.shape[1]
     for i in range(W):
@@ -175,7 +172,7 @@ def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a,
             r = i * F + k
             f = follower_index[k]
             out[r, 0] = _image_error(pixel, desired, i, k)
-            out[r, 1] = slot_gap(poses, i, f, parent[k], rho[k], cos_a[i, k], sin_a[i, k])
+            out[r, 1] = world_error[i, k]
             out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
             out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
             out[r, 7] = time[i]

@@ -154,10 +154,7 @@ class FormationEnv(ParallelEnv):
             raise ValueError(f"no action for live agent {missing[0]!r}")
         full = np.zeros((1, batch.num_followers, 2))
         for agent in live:  # actions for already finished agents are ignored
-            v = actions[agent]
-            if type(v) is not np.ndarray or v.shape != (2,) or v.dtype.kind not in "iuf":   # else checked as is
-                v = check_real_array(v, (2,), f"action of {agent}")
-            full[0, index[agent]] = v
+            full[0, index[agent]] = check_real_array(actions[agent], (2,), f"action of {agent}")
         obs, reward, ended, truncated = batch.step(full)
         obs, reward, ended, cut = obs[0], reward[0].tolist(), ended[0].tolist(), bool(truncated[0])
         observations = {a: obs[index[a]] for a in live}

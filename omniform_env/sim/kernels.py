@@ -96,14 +96,6 @@ def leader_inputs_of(inputs, parent, xy, cos_dth, sin_dth, out):  # pragma: no c
             out[i, k, 2] = w_l
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def slot_gap(poses, i, f, p, rho, cos_a, sin_a):  # pragma: no cover - compiled
-    """Distance of robot ``f`` (world ``i``) to its slot, ``rho`` back from robot ``p`` at angle (cos_a, sin_a)."""
-    dx = poses[i, f, 0] - (poses[i, p, 0] - rho * cos_a)
-    dy = poses[i, f, 1] - (poses[i, p, 1] - rho * sin_a)
-    return math.sqrt(dx * dx + dy * dy)
-
-
 @numba.njit(cache=True, error_model="numpy")
 def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pragma: no cover - compiled
     """Distance of each follower to its slot (``world_error``), written to ``out (W, F)``.
@@ -113,7 +105,10 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
     W, F = out.shape[0], out.shape[1]
     for i in range(W):
         for k in range(F):
-            out[i, k] = slot_gap(poses, i, follower_index[k], parent[k], rho[k], cos_a[i, k], sin_a[i, k])
+            p, f = parent[k], follower_index[k]
+            dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
+            dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
+            out[i, k] = math.sqrt(dx * dx + dy * dy)
 
 
 @numba.njit(cache=True, error_model="numpy")
