@@ -52,63 +52,39 @@ def mix_word(x):  # pragma: no cover - compiled
     return z
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _bucket_counts(key, n, bucket, start):  # pragma: no cover - compiled
-    """Bucket ``floor(key n)`` of each of the ``n`` first keys (in [0, 1)) into ``bucket``; ``start`` their offsets."""
-    start[:n + 1] = 0
-    for i in range(n):
-        b = min(int(key[i] * n), n - 1)
-        bucket[i] = b
-        start[b + 1] += 1
-    for b in range(n):
-        start[b + 1] += start[b]
-
-
 @numba.njit(cache=True, error_model="numpy")
-def _argsort_uniform(key, n, bucket, start, order):  # pragma: no cover - compiled
+def _argsort_uniform(key, n, bucket, start, order, sorted_key):  # pragma: no cover - compiled
     """``order[:n] = np.argsort(key[:n])`` for distinct keys in [0, 1), in linear expected time (a bucket sort).
 
-    ``bucket (>= n,)``, ``start (>= n + 1,)``: work arrays.
+    The keys go into 4 n buckets, then one insertion pass puts the few that share a
+    bucket in order (its inner loop rarely runs, so its branch is predictable).
+    ``bucket (>= n,)``, ``start (>= 4 n + 1,)``, ``sorted_key (>= n,)``: work arrays.
     """
-    _bucket_counts(key, n, bucket, start)
-    for i in range(n):                                 # start[b] ends as bucket b's end, i.e. start[b + 1]'s old value
-        b = bucket[i]
-        order[start[b]] = i
-        start[b] += 1
-    lo = 0
-    for b in range(n):                                 # insertion sort inside each (short) bucket
-        hi = start[b]
-        for i in range(lo + 1, hi):
-            j, v = i, order[i]
-            while j > lo and key[order[j - 1]] > key[v]:
-                order[j] = order[j - 1]
-                j -= 1
-            order[j] = v
-        lo = hi
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _kth_uniform(key, n, k, bucket, start, buf):  # pragma: no cover - compiled
-    """``np.partition(key[:n], k)[k]`` (the k-th smallest, from 0) for keys in [0, 1), in linear expected time.
-
-    Counts the keys per bucket, then sorts only the bucket that holds rank k.
-    ``bucket (>= n,)``, ``start (>= n + 1,)``, ``buf (>= n,)``: work arrays.
-    """
-    _bucket_counts(key, n, bucket, start)
-    b = 0
-    while start[b + 1] <= k:                           # the bucket holding rank k
-        b += 1
-    c = 0
+    nb = 4 * n
+    start[:nb + 1] = 0
     for i in range(n):
-        if bucket[i] == b:
-            v = key[i]
-            j = c
-            while j > 0 and buf[j - 1] > v:
-                buf[j] = buf[j - 1]
+        b = min(int(key[i] * nb), nb - 1)
+        bucket[i] = b
+        start[b + 1] += 1
+    for b in range(nb):
+        start[b + 1] += start[b]
+    for i in range(n):
+        b = bucket[i]
+        q = start[b]
+        order[q] = i
+        sorted_key[q] = key[i]
+        start[b] = q + 1
+    for i in range(1, n):
+        v = sorted_key[i]
+        if sorted_key[i - 1] > v:
+            o = order[i]
+            j = i
+            while j > 0 and sorted_key[j - 1] > v:
+                order[j] = order[j - 1]
+                sorted_key[j] = sorted_key[j - 1]
                 j -= 1
-            buf[j] = v
-            c += 1
-    return buf[k - start[b]]
+            order[j] = o
+            sorted_key[j] = v
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -352,18 +328,18 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offset, order_offset, dt, K, first_row,
+def assemble_rows(run, frames, point_hash, by_priority, last_step, hist, head, order_offset, dt, K, first_row,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
 
     ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
-    frames; ``point_hash (W, F, P)`` uint64; ``last_step (W,)``; ``hist (W, S, F, P, 2)``
-    float32 ring of measurements, ``head (W,)`` its newest slot; ``priority_offset``,
-    ``order_offset``: the ``priority`` and ``order`` streams' word offsets (a point's
-    priority is taken again from its hash: cheaper than reading it from memory). Writes the
-    rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from ``first_row`` on (row i of a camera
-    at ``first_row + i (2m + 3)``: the K points of lowest priority among the tracked ones, in the
-    order of this step's order key, then zero padding) and ``tracked (W, F, P)``.
+    frames; ``point_hash (W, F, P)`` uint64; ``by_priority (W, F, P)`` each camera's points
+    by increasing priority; ``last_step (W,)``; ``hist (W, S, F, P, 2)`` float32 ring of
+    measurements, ``head (W,)`` its newest slot; ``order_offset``: the ``order`` stream's
+    word offset. Writes the rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from
+    ``first_row`` on (row i of a camera at ``first_row + i (2m + 3)``: the K points of lowest
+    priority among the tracked ones, in the order of this step's order key, then zero
+    padding) and ``tracked (W, F, P)``.
     """
     W, F, P = run.shape
     S = hist.shape[1]
@@ -371,11 +347,12 @@ def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offse
     D = 2 * m + 3
     Kc = min(K, P)
     idx = np.empty(P, np.int64)                       # work arrays, shared by the cameras
-    pri = np.empty(P)
     bucket = np.empty(P, np.int64)
-    start = np.empty(P + 1, np.int64)
+    start = np.empty(4 * P + 1, np.int64)
     key = np.empty(P)
+    sorted_key = np.empty(P)
     order = np.empty(P, np.int64)
+    kept = np.empty(P, np.bool_)
     window = np.empty((P, 2 * S), np.float32)        # the kept points' window: x, y of each frame, oldest first
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
     for cam in range(W * F):
@@ -386,23 +363,24 @@ def assemble_rows(run, frames, point_hash, last_step, hist, head, priority_offse
         for p in range(P):
             t = run[w, f, p] >= need
             tracked[w, f, p] = t
-            idx[nt] = p
+            kept[p] = t
             nt += t
-        if nt > Kc:                                   # the Kc tracked points of lowest priority
-            for i in range(nt):
-                pri[i] = np.float64(mix_word(point_hash[w, f, idx[i]] + priority_offset) >> _S11) * 2.0 ** -53
-            threshold = _kth_uniform(pri, nt, Kc - 1, bucket, start, key)
-            kept = 0
-            for i in range(nt):
-                if pri[i] <= threshold and kept < Kc:
-                    idx[kept] = idx[i]
-                    kept += 1
-            nt = kept
+        if nt > Kc:                                   # the Kc tracked points of lowest priority (branch free:
+            c = 0                                     # about half the points are tracked)
+            for j in range(P):
+                p = by_priority[w, f, j]
+                t = tracked[w, f, p] and c < Kc
+                kept[p] = t
+                c += t
+        nt = 0                                        # the kept points, in point order
+        for p in range(P):
+            idx[nt] = p
+            nt += kept[p]
         step = np.uint64(last_step[w])                # kept points in point order; their order keys
         for i in range(nt):
             h = mix_word(point_hash[w, f, idx[i]] ^ step)
             key[i] = np.float64(mix_word(h + order_offset) >> _S11) * 2.0 ** -53
-        _argsort_uniform(key, nt, bucket, start, order)
+        _argsort_uniform(key, nt, bucket, start, order, sorted_key)
         first = m - frames[w]                         # first flow slot whose two frames are in the window
         for c in range(2 * m):
             keep[c] = 0.0 if c // 2 < first else 1.0

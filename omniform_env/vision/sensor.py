@@ -67,8 +67,9 @@ class FeatureSensor:
 
     State per world, O(S F P): the track window ``(S, F, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
-    hash and priority (``(F, P)`` each): about 74 kB with the defaults and two
-    followers (P = 461). Work is done in blocks of worlds of about
+    hash and priority (``(F, P)`` each; with the compiled kernels also the
+    points in priority order): about 78 kB with the defaults and two followers
+    (P = 469). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
     :func:`~omniform_env.extras.resolve_threads`) blocks are measured at once; each
@@ -134,7 +135,7 @@ class FeatureSensor:
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
                       float(cfg.quantization_px * cfg.pixel) if cfg.quantization_px > 0 else 0.0),
-            "order": (st.offset("priority"), st.offset("order")),
+            "order": st.offset("order"),
         }
 
         # per-world state
@@ -157,6 +158,8 @@ class FeatureSensor:
         self._floor_xy = np.zeros((W, F, 2, Pf))         # x row, y row
         self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
         self._priority = np.zeros((W, F, P))
+        # the compiled path's points of each camera by increasing priority (refreshed with the priorities)
+        self._by_priority = np.zeros((W, F, P) if self.backend == "numba" else (0, F, P), dtype=np.int32)
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
 
     # ------------------------------------------------------------------ public
@@ -295,6 +298,8 @@ class FeatureSensor:
         h = hash_keys(key, fi[:, None], ids)
         self._point_hash[w_idx, fi, part] = h
         self._priority[w_idx, fi, part] = uniform(SENSOR_STREAMS.word(h, "priority"))
+        if self.backend == "numba":
+            self._by_priority[w_idx, fi] = np.argsort(self._priority[w_idx, fi], axis=-1)
 
     def _lookup(self, offsets: np.ndarray) -> np.ndarray:
         """Index of each integer cell offset ``(..., 2)`` in :attr:`offsets`, -1 where it is not kept."""
@@ -505,13 +510,14 @@ class FeatureSensor:
                 out[...] = self._assemble(np.empty(out.shape, out.dtype))
                 return out
             tracked = np.empty(self._run.shape, dtype=bool)
-            offsets, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
+            order, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
-            arrays = (self._run, self.frames, self._point_hash, self.last_step, self._hist, self._head, rows, tracked)
+            arrays = (self._run, self.frames, self._point_hash, self._by_priority, self.last_step, self._hist,
+                      self._head, rows, tracked)
             if self.threads == 1:
-                kn.assemble_rows(*arrays[:6], *offsets, dt, K, first, *arrays[6:])
+                kn.assemble_rows(*arrays[:7], order, dt, K, first, *arrays[7:])
             else:
-                run_in_threads(lambda b: kn.assemble_rows(*b[:6], *offsets, dt, K, first, *b[6:]),
+                run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, first, *b[7:]),
                                row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
