@@ -59,7 +59,7 @@ class ReferenceSensor:
         g = int(math.ceil(reach / self.cell)) + 2
         gx, gy = np.meshgrid(np.arange(-g, g + 1), np.arange(-g, g + 1), indexing="ij")
         offsets = np.stack([gx.ravel(), gy.ravel()], -1)
-        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + 2 * self.cell]
+        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + math.sqrt(2.0) * self.cell]
         self.body = sunflower(cfg.robot_points, 0.9 * sc.robot_radius)
         R = cfg.robot_points
         self.robot_of_point = np.repeat(np.arange(N), R)                     # (N R,)

@@ -175,7 +175,12 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     rho2 = np.empty(P)
     annulus = np.empty(P, np.bool_)
     h = np.empty(P, np.uint64)
-    drop_word = np.empty(P, np.uint64)
+    ok = np.empty(P, np.bool_)
+    noise_u = np.empty(P)
+    noise_angle = np.empty(P, np.float32)
+    error_u1 = np.empty(P)
+    error_angle1 = np.empty(P, np.float32)
+    mismatch = np.empty(P, np.bool_)
     ccx = np.empty(N)
     ccy = np.empty(N)
     cc2 = np.empty(N)
@@ -226,36 +231,37 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             r = np.sqrt(x * x + y * y)
             rho2[p] = d2
             annulus[p] = (r >= r_min) & (r < r_max)
-        # the frame's hash of each point and its drop-out word (FeatureSensor._measurements)
+        # seen (in the annulus, not the camera's own body, in range) and not dropped, from this frame's hash
         sw = np.uint64(step[w])
         for p in range(P):
             hp = mix_word(point_hash[w, f, p] ^ sw)
             h[p] = hp
-            drop_word[p] = mix_word(hp + off_dropout)
-        # seen (in the annulus, not the camera's own body, in range, not hidden) and measured (not dropped)
-        for p in range(P):
-            ok = annulus[p] and not own[f, p]
-            if ok and p < Pf and not rho2[p] < range_limit2:
-                ok = False
-            if ok and nc > 0:
+            drop = np.float64(mix_word(hp + off_dropout) >> _S11) * 2.0 ** -53
+            ok[p] = annulus[p] & (not own[f, p]) & ((p >= Pf) | (rho2[p] < range_limit2)) & (drop >= dropout)
+        # not hidden by a robot: its body is within a radius of the ray, nearer than the point, and the point
+        # not its own (evaluated for every point, used for the ones still seen)
+        for i in range(nc):
+            ax, ay, a2, ar = ccx[i], ccy[i], cc2[i], crobot[i]
+            for p in range(P):
                 rho = np.sqrt(rho2[p])
                 scale = max(rho, 1e-12)
-                ux, uy = qx[p] / scale, qy[p] / scale
-                for i in range(nc):
-                    along = ux * ccx[i] + uy * ccy[i]
-                    if (cc2[i] - along * along < RR and along - radius < rho and along > -radius
-                            and (low <= 0.0 or along + radius > rho * low) and owner[p] != crobot[i]):
-                        ok = False
-                        break
-            if not ok or np.float64(drop_word[p] >> _S11) * 2.0 ** -53 < dropout:
-                continue
+                along = (qx[p] / scale) * ax + (qy[p] / scale) * ay
+                hides = ((a2 - along * along < RR) & (along - radius < rho) & (along > -radius)
+                         & ((low <= 0.0) | (along + radius > rho * low)) & (owner[p] != ar))
+                ok[p] = ok[p] & (not hides)
+        # the measured points' draws: pixel noise, mismatch flag and mismatch error (every point, then kept)
+        for p in range(P):
+            noise_u[p], noise_angle[p] = _box_muller_inputs(mix_word(h[p] + off_noise))
+            error_u1[p], error_angle1[p] = _box_muller_inputs(mix_word(h[p] + off_error))
+            mismatch[p] = np.float64(mix_word(h[p] + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction
+        for p in range(P):                            # written every time, counted when kept: no branch
+            t = ok[p]
             where[M] = cam * P + p
-            one_minus_u[M], angle[M] = _box_muller_inputs(mix_word(h[p] + off_noise))
-            if np.float64(mix_word(h[p] + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction:
-                bad[B] = M
-                error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h[p] + off_error))
-                B += 1
-            M += 1
+            one_minus_u[M], angle[M] = noise_u[p], noise_angle[p]
+            bad[B] = M
+            error_u[B], error_angle[B] = error_u1[p], error_angle1[p]
+            B += t & mismatch[p]
+            M += t
     one_minus_u[M:M + B] = error_u[:B]
     angle[M:M + B] = error_angle[:B]
     return px, py, where[:M], one_minus_u[:M + B], angle[:M + B], bad[:B]

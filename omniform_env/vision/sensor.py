@@ -68,8 +68,8 @@ class FeatureSensor:
     State per world, O(S F P): the track window ``(S, F, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
     hash and priority (``(F, P)`` each; with the compiled kernels also the
-    points in priority order): about 78 kB with the defaults and two followers
-    (P = 469). Work is done in blocks of worlds of about
+    points in priority order): about 70 kB with the defaults and two followers
+    (P = 421). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
     :func:`~omniform_env.extras.resolve_threads`) blocks are measured at once; each
@@ -97,7 +97,9 @@ class FeatureSensor:
         g = int(math.ceil(reach / self.cell)) + 2
         gx, gy = np.meshgrid(np.arange(-g, g + 1), np.arange(-g, g + 1), indexing="ij")
         offsets = np.stack([gx.ravel(), gy.ravel()], -1)
-        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + 2 * self.cell]
+        # a feature of the cell at offset o lies within |o| - sqrt(2) cells of the camera (both inside their
+        # cells): farther offsets are never within reach
+        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + math.sqrt(2.0) * self.cell]
         self._box = g
         self._offset_index = np.full((2 * g + 1, 2 * g + 1), -1, dtype=np.int64)   # cell offset -> index
         self._offset_index[self.offsets[:, 0] + g, self.offsets[:, 1] + g] = np.arange(len(self.offsets))
