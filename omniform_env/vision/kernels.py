@@ -178,8 +178,9 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     ok = np.empty(P, np.bool_)
     noise_u = np.empty(P)
     noise_angle = np.empty(P, np.float32)
-    error_u1 = np.empty(P)
-    error_angle1 = np.empty(P, np.float32)
+    ray_x = np.empty(P)
+    ray_y = np.empty(P)
+    dist = np.empty(P)
     mismatch = np.empty(P, np.bool_)
     ccx = np.empty(N)
     ccy = np.empty(N)
@@ -240,27 +241,31 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             ok[p] = annulus[p] & (not own[f, p]) & ((p >= Pf) | (rho2[p] < range_limit2)) & (drop >= dropout)
         # not hidden by a robot: its body is within a radius of the ray, nearer than the point, and the point
         # not its own (evaluated for every point, used for the ones still seen)
+        if nc > 0:
+            for p in range(P):                        # the ray's direction and the point's ground distance
+                rho = np.sqrt(rho2[p])
+                scale = max(rho, 1e-12)
+                ray_x[p], ray_y[p], dist[p] = qx[p] / scale, qy[p] / scale, rho
         for i in range(nc):
             ax, ay, a2, ar = ccx[i], ccy[i], cc2[i], crobot[i]
             for p in range(P):
-                rho = np.sqrt(rho2[p])
-                scale = max(rho, 1e-12)
-                along = (qx[p] / scale) * ax + (qy[p] / scale) * ay
+                rho = dist[p]
+                along = ray_x[p] * ax + ray_y[p] * ay
                 hides = ((a2 - along * along < RR) & (along - radius < rho) & (along > -radius)
                          & ((low <= 0.0) | (along + radius > rho * low)) & (owner[p] != ar))
                 ok[p] = ok[p] & (not hides)
-        # the measured points' draws: pixel noise, mismatch flag and mismatch error (every point, then kept)
+        # the measured points' draws: pixel noise and mismatch flag (every point, then kept)
         for p in range(P):
             noise_u[p], noise_angle[p] = _box_muller_inputs(mix_word(h[p] + off_noise))
-            error_u1[p], error_angle1[p] = _box_muller_inputs(mix_word(h[p] + off_error))
             mismatch[p] = np.float64(mix_word(h[p] + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction
         for p in range(P):                            # written every time, counted when kept: no branch
             t = ok[p]
             where[M] = cam * P + p
             one_minus_u[M], angle[M] = noise_u[p], noise_angle[p]
-            bad[B] = M
-            error_u[B], error_angle[B] = error_u1[p], error_angle1[p]
-            B += t & mismatch[p]
+            if t and mismatch[p]:                     # a mismatch's position error (rare: a predictable branch)
+                bad[B] = M
+                error_u[B], error_angle[B] = _box_muller_inputs(mix_word(h[p] + off_error))
+                B += 1
             M += t
     one_minus_u[M:M + B] = error_u[:B]
     angle[M:M + B] = error_angle[:B]
