@@ -137,7 +137,7 @@ def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base
 def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
                   own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
                   point_hash, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
-                  off_error):  # pragma: no cover - compiled; tested against the NumPy path
+                  off_error, off_order, worlds, order_key):  # pragma: no cover - compiled; tested against the NumPy path
     """One frame of every camera up to the noise's transcendental functions: eq. (1) images and the draws.
 
     ``floor_xy (n, F, 2, Pf)``; ``poses (n, N, 3)`` with ``cos_t, sin_t (n, N)`` their headings'
@@ -147,7 +147,8 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     which a robot can hide a visible point; ``low``: the visible share of a point's distance
     behind a short body (0: a tall one). A point is seen when it is in the annulus and not
     hidden; it is measured when seen and not dropped. ``point_hash (n, F, P)``, ``step (n,)``,
-    ``off_*``: the streams' word offsets.
+    ``off_*``: the streams' word offsets. Writes each point's order key of this frame
+    (:func:`assemble_rows`) into ``order_key[worlds[i]]`` of ``order_key (W, F, P)``.
 
     Returns ``px, py (n, F, P)`` the images; ``where (M,)`` the flat indices of the measured
     points; the Box-Muller inputs ``1 - u`` and ``angle`` (float32) of their pixel noise
@@ -234,9 +235,11 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             annulus[p] = (r >= r_min) & (r < r_max)
         # seen (in the annulus, not the camera's own body, in range) and not dropped, from this frame's hash
         sw = np.uint64(step[w])
+        keys = order_key[worlds[w], f]
         for p in range(P):
             hp = mix_word(point_hash[w, f, p] ^ sw)
             h[p] = hp
+            keys[p] = np.float64(mix_word(hp + off_order) >> _S11) * 2.0 ** -53
             drop = np.float64(mix_word(hp + off_dropout) >> _S11) * 2.0 ** -53
             ok[p] = annulus[p] & (not own[f, p]) & ((p >= Pf) | (rho2[p] < range_limit2)) & (drop >= dropout)
         # not hidden by a robot: its body is within a radius of the ray, nearer than the point, and the point
@@ -339,18 +342,17 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assemble_rows(run, frames, point_hash, by_priority, last_step, hist, head, order_offset, dt, K, first_row,
+def assemble_rows(run, frames, order_key, by_priority, hist, head, dt, K, first_row,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
     """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
 
     ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
-    frames; ``point_hash (W, F, P)`` uint64; ``by_priority (W, F, P)`` each camera's points
-    by increasing priority; ``last_step (W,)``; ``hist (W, S, F, P, 2)`` float32 ring of
-    measurements, ``head (W,)`` its newest slot; ``order_offset``: the ``order`` stream's
-    word offset. Writes the rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from
-    ``first_row`` on (row i of a camera at ``first_row + i (2m + 3)``: the K points of lowest
-    priority among the tracked ones, in the order of this step's order key, then zero
-    padding) and ``tracked (W, F, P)``.
+    frames; ``order_key (W, F, P)`` the points' order keys of the newest frame (from
+    :func:`measure_frame`); ``by_priority (W, F, P)`` each camera's points by increasing
+    priority; ``hist (W, S, F, P, 2)`` float32 ring of measurements, ``head (W,)`` its newest
+    slot. Writes the rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from ``first_row`` on
+    (row i of a camera at ``first_row + i (2m + 3)``: the K points of lowest priority among
+    the tracked ones, in the order of their order keys, then zero padding) and ``tracked (W, F, P)``.
     """
     W, F, P = run.shape
     S = hist.shape[1]
@@ -387,10 +389,8 @@ def assemble_rows(run, frames, point_hash, by_priority, last_step, hist, head, o
         for p in range(P):
             idx[nt] = p
             nt += kept[p]
-        step = np.uint64(last_step[w])                # kept points in point order; their order keys
-        for i in range(nt):
-            h = mix_word(point_hash[w, f, idx[i]] ^ step)
-            key[i] = np.float64(mix_word(h + order_offset) >> _S11) * 2.0 ** -53
+        for i in range(nt):                           # kept points in point order; their order keys
+            key[i] = order_key[w, f, idx[i]]
         _argsort_uniform(key, nt, bucket, start, order, sorted_key)
         first = m - frames[w]                         # first flow slot whose two frames are in the window
         for c in range(2 * m):

@@ -134,10 +134,9 @@ class FeatureSensor:
                            math.inf if self._range_limit is None else self._range_limit ** 2, radius,
                            self._visible_behind, *self._hider_d2),
             "draws": (float(cfg.dropout), float(cfg.outlier_fraction), st.offset("dropout"),
-                      st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error")),
+                      st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error"), st.offset("order")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
                       float(cfg.quantization_px * cfg.pixel) if cfg.quantization_px > 0 else 0.0),
-            "order": st.offset("order"),
         }
 
         # per-world state
@@ -161,7 +160,9 @@ class FeatureSensor:
         self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
         self._priority = np.zeros((W, F, P))
         # the compiled path's points of each camera by increasing priority (refreshed with the priorities)
-        self._by_priority = np.zeros((W, F, P) if self.backend == "numba" else (0, F, P), dtype=np.int32)
+        compiled = (W, F, P) if self.backend == "numba" else (0, F, P)
+        self._by_priority = np.zeros(compiled, dtype=np.int32)
+        self._order_key = np.zeros(compiled)              # and the points' order keys of the newest frame
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
 
     # ------------------------------------------------------------------ public
@@ -470,7 +471,8 @@ class FeatureSensor:
         px, py, where, u, angle, bad = kn.measure_frame(self._floor_xy[sel], poses, cos_t[sel], sin_t[sel],
                                                         self._follower_index, self._body_x, self._body_y,
                                                         self.robot_of_point, self._owner, self._own, self._not_self,
-                                                        *k["projection"], self._point_hash[sel], step, *k["draws"])
+                                                        *k["projection"], self._point_hash[sel], step, *k["draws"],
+                                                        ws, self._order_key)
         kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, *k["noise"], ws, head, step, base,
                        fresh, self._hist, self._run, self._head, self._slot_step, self._base)
 
@@ -512,14 +514,13 @@ class FeatureSensor:
                 out[...] = self._assemble(np.empty(out.shape, out.dtype))
                 return out
             tracked = np.empty(self._run.shape, dtype=bool)
-            order, dt, kn = self._kernel_constants["order"], float(w.scenario.dt), kernel_module(_KERNELS)
+            dt, kn = float(w.scenario.dt), kernel_module(_KERNELS)
             # per-world arrays, cut into blocks of worlds (views) when there are several threads
-            arrays = (self._run, self.frames, self._point_hash, self._by_priority, self.last_step, self._hist,
-                      self._head, rows, tracked)
+            arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head, rows, tracked)
             if self.threads == 1:
-                kn.assemble_rows(*arrays[:7], order, dt, K, first, *arrays[7:])
+                kn.assemble_rows(*arrays[:6], dt, K, first, *arrays[6:])
             else:
-                run_in_threads(lambda b: kn.assemble_rows(*b[:7], order, dt, K, first, *b[7:]),
+                run_in_threads(lambda b: kn.assemble_rows(*b[:6], dt, K, first, *b[6:]),
                                row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
             self.last_tracked = tracked
             return out
