@@ -68,7 +68,7 @@ class FeatureSensor:
     State per world, O(S F P): the track window ``(S, F, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
     hash and priority (``(F, P)`` each; with the compiled kernels also the
-    points in priority order): about 70 kB with the defaults and two followers
+    points in priority order and their order keys): about 77 kB with the defaults and two followers
     (P = 421). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
