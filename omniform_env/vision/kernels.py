@@ -294,10 +294,13 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
     pxf, pyf = px.reshape(n * F * P), py.reshape(n * F * P)
     x = np.empty(M)
     y = np.empty(M)
+    for i in range(M):                                # the images, gathered; then the noise in a pass that
+        x[i] = pxf[where[i]]                          # runs on several points at once
+        y[i] = pyf[where[i]]
     for i in range(M):
         r = np.sqrt(-2.0 * log_u[i])
-        x[i] = pxf[where[i]] + r * np.float64(cos_a[i]) * noise_scale
-        y[i] = pyf[where[i]] + r * np.float64(sin_a[i]) * noise_scale
+        x[i] = x[i] + r * np.float64(cos_a[i]) * noise_scale
+        y[i] = y[i] + r * np.float64(sin_a[i]) * noise_scale
     for k in range(bad.shape[0]):
         i = bad[k]
         r = np.sqrt(-2.0 * log_u[M + k])
@@ -308,25 +311,24 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
             x[i] = np.rint(x[i] / qstep) * qstep
             y[i] = np.rint(y[i] / qstep) * qstep
     cap = S - 1
-    slot = np.zeros((P, 2), np.float32)               # one camera's slot, then copied into the ring
     seen = np.zeros(P, np.bool_)
     i = 0                                             # the measured points, camera by camera (where is sorted)
     for cam in range(n * F):
         wb, f = cam // F, cam % F
         w = worlds[wb]
         end = (cam + 1) * P
-        slot[:] = 0.0
-        seen[:] = False
+        h = head[wb]
+        slot = hist[w, h, f]
+        for p in range(P):
+            slot[p, 0] = 0.0
+            slot[p, 1] = 0.0
+            seen[p] = False
         while i < M and where[i] < end:
             p = where[i] - cam * P
             slot[p, 0] = x[i]
             slot[p, 1] = y[i]
             seen[p] = True
             i += 1
-        h = head[wb]
-        for p in range(P):
-            hist[w, h, f, p, 0] = slot[p, 0]
-            hist[w, h, f, p, 1] = slot[p, 1]
         if fresh:
             for p in range(P):
                 run[w, f, p] = 1 if seen[p] else 0
