@@ -284,12 +284,12 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
     :func:`measure_frame`); ``log_u, cos_a, sin_a``: the logs, cosines and sines of its
     Box-Muller inputs, taken by NumPy (the pixel noise's, then the mismatches' ``bad``); ``noise_scale,
     error_scale``: standard deviations in image units; ``qstep``: the quantisation step (0:
-    none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, S, F, P, 2)``
+    none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, F, S, P, 2)``
     (zero where not measured) and ``run (W, F, P)``: 1 / 0 when ``fresh``, else the run so far
     (capped at m = S - 1) plus one where measured, 0 where not.
     """
     n, F, P = px.shape
-    S = hist.shape[1]
+    S = hist.shape[2]
     M = where.shape[0]
     pxf, pyf = px.reshape(n * F * P), py.reshape(n * F * P)
     x = np.empty(M)
@@ -318,7 +318,7 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
         w = worlds[wb]
         end = (cam + 1) * P
         h = head[wb]
-        slot = hist[w, h, f]
+        slot = hist[w, f, h]
         for p in range(P):
             slot[p, 0] = 0.0
             slot[p, 1] = 0.0
@@ -351,13 +351,13 @@ def assemble_rows(run, frames, order_key, by_priority, hist, head, dt, K, first_
     ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
     frames; ``order_key (W, F, P)`` the points' order keys of the newest frame (from
     :func:`measure_frame`); ``by_priority (W, F, P)`` each camera's points by increasing
-    priority; ``hist (W, S, F, P, 2)`` float32 ring of measurements, ``head (W,)`` its newest
+    priority; ``hist (W, F, S, P, 2)`` float32 ring of measurements, ``head (W,)`` its newest
     slot. Writes the rows of 2 + 2m + 1 numbers into ``out (W, F, L)`` from ``first_row`` on
     (row i of a camera at ``first_row + i (2m + 3)``: the K points of lowest priority among
     the tracked ones, in the order of their order keys, then zero padding) and ``tracked (W, F, P)``.
     """
     W, F, P = run.shape
-    S = hist.shape[1]
+    S = hist.shape[2]
     m = S - 1
     D = 2 * m + 3
     Kc = min(K, P)
@@ -401,8 +401,8 @@ def assemble_rows(run, frames, order_key, by_priority, hist, head, dt, K, first_
             s = (head[w] - m + k + S) % S             # then read in the rows' order from cache
             for i in range(nt):
                 p = idx[i]
-                window[i, 2 * k] = hist[w, s, f, p, 0]
-                window[i, 2 * k + 1] = hist[w, s, f, p, 1]
+                window[i, 2 * k] = hist[w, f, s, p, 0]
+                window[i, 2 * k + 1] = hist[w, f, s, p, 1]
         o = out[w, f, first_row:first_row + K * D].reshape((K, D))      # the camera's rows
         for i in range(nt):                           # row i: the kept point of rank i
             p = order[i]

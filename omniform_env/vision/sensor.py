@@ -65,7 +65,7 @@ class FeatureSensor:
     says which points had a usable track (before the K budget), floor
     features first, then the robots' points in robot order.
 
-    State per world, O(S F P): the track window ``(S, F, P, 2)`` float32, the
+    State per world, O(S F P): the track window ``(F, S, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
     hash and priority (``(F, P)`` each; with the compiled kernels also the
     points in priority order and their order keys): about 77 kB with the defaults and two followers
@@ -149,10 +149,11 @@ class FeatureSensor:
         self._head = np.zeros(W, dtype=np.int64)          # ring slot of the newest frame
         self._slot_step = np.zeros((W, S), dtype=np.int64)
         self._base = np.zeros((W, F, 2), dtype=np.int64)  # each camera's floor cell in the newest frame
-        # the track window: measured pixels of the current points in each ring slot, (W, S, F, P, 2).
+        # the track window: measured pixels of the current points in each ring slot, (W, F, S, P, 2),
+        # a camera's frames side by side (the rows read them together).
         # float32 is exact when the quantisation step is a power of two of the image units (the
         # default 1/8 px = 2^-11); otherwise it adds < 6e-8 image units, 1.5e-4 of the 0.1 px noise
-        self._hist = np.zeros((W, S, F, P, 2), dtype=np.float32)
+        self._hist = np.zeros((W, F, S, P, 2), dtype=np.float32)
         # frames in a row (ending now) in which each point was measured, capped at S
         self._run = np.zeros((W, F, P), dtype=np.int8 if S < 127 else np.int32)
         # the current floor features and every point's hash, refreshed when a camera changes cell
@@ -274,7 +275,7 @@ class FeatureSensor:
             prev_run += 1
             prev_run *= seen
             self._run[sel] = prev_run
-        self._hist[ws, head] = frame
+        self._hist[ws, :, head] = frame
         self._base[sel] = base
         self._slot_step[ws, head] = step
         self._head[sel] = head
@@ -324,7 +325,7 @@ class FeatureSensor:
         old = np.maximum(old, 0)
         run = np.take_along_axis(self._run[w_idx, fi, :Pf], old, -1)
         self._run[w_idx, fi, :Pf] = np.where(kept, run, 0)
-        self._hist[w_idx, :, fi, :Pf] = np.take_along_axis(self._hist[w_idx, :, fi, :Pf], old[:, None, :, None], 2)
+        self._hist[w_idx, fi, :, :Pf] = np.take_along_axis(self._hist[w_idx, fi, :, :Pf], old[:, None, :, None], 2)
 
     def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
@@ -563,7 +564,7 @@ class FeatureSensor:
         P = self._hist.shape[3]
         # the chosen tracks' frames, oldest first: one gather of (x, y) pairs from the ring
         slots = (self._head[ws][:, None] - np.arange(m, -1, -1)[None, :]) % S          # (n, S)
-        frame = ((ws[:, None] * S + slots)[:, None, None, :] * F + np.arange(F)[None, :, None, None]) * P
+        frame = ((ws[:, None, None, None] * F + np.arange(F)[None, :, None, None]) * S + slots[:, None, None, :]) * P
         pairs = self._hist.view(np.complex64).reshape(-1)
         meas = np.take(pairs, frame + chosen[..., None])                                # (n, F, K', S)
         meas = meas.view(np.float32).reshape(n, F, Kc, S, 2)
