@@ -285,3 +285,37 @@ def test_measure_with_start_writes_the_rows_into_a_larger_array(monkeypatch, bac
                 {"out": obs[..., 0], "start": 0}, {"out": None, "start": 0}):
         with pytest.raises(ValueError, match="with start, out must be"):
             b.measure(**bad)
+
+
+@pytest.mark.parametrize("sensor", [{}, {"max_range": 3.0}])
+def test_floor_disk_holds_every_feature_a_camera_can_see(sensor):
+    """The sensor tracks the cells within reach + sqrt(2) cells: a sensor tracking a wider disk sees the same.
+
+    Its extra features are never measured and its observations are the same bit for bit, through
+    random drives, jumps of several cells and partial resets.
+    """
+    from omniform_env.sim.scenario import load_scenario
+    from omniform_env.sim.world import FormationWorld
+
+    class WideDisk(FeatureSensor):
+        floor_margin = 4.0
+
+    sc = load_scenario("random_leader")
+    cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
+    world = FormationWorld(sc, 4)
+    exact, wide = FeatureSensor(world, cfg, backend="numpy"), WideDisk(world, cfg, backend="numpy")
+    assert wide.num_floor > exact.num_floor + 50
+    extra = np.ones(wide.num_floor, bool)                             # the wide disk's features beyond the exact one
+    extra[[wide._offset_index[tuple(o + wide._box)] for o in exact.offsets]] = False
+    events = {"resets": 0, "tracked": 0}
+
+    def check():
+        (a, fa), (b, fb) = exact.measure(), wide.measure()
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(fa, fb)
+        assert not wide._run[..., :wide.num_floor][..., extra].any()     # never measured
+        events["tracked"] += int(exact.last_tracked.sum())
+
+    drive_sensors(world, (exact, wide), (np.random.default_rng(1), np.random.default_rng(1)),
+                  np.random.default_rng(0), 30, check, events)
+    assert events["tracked"] > 10000 and events["resets"] >= 3

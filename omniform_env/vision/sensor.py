@@ -76,6 +76,10 @@ class FeatureSensor:
     writes only its own worlds' rows, so the results do not depend on it.
     """
 
+    floor_margin = math.sqrt(2.0)
+    """Cells beyond reach whose features are tracked: a feature of the cell at offset o is at least
+    |o| - sqrt(2) cells from the camera (both lie inside their cells), so farther ones are never in reach."""
+
     def __init__(self, world, config: SensorConfig, backend: str | None = None, threads: int | str | None = None):
         self.world = world
         self.backend = resolve_backend(backend)
@@ -97,9 +101,7 @@ class FeatureSensor:
         g = int(math.ceil(reach / self.cell)) + 2
         gx, gy = np.meshgrid(np.arange(-g, g + 1), np.arange(-g, g + 1), indexing="ij")
         offsets = np.stack([gx.ravel(), gy.ravel()], -1)
-        # a feature of the cell at offset o lies within |o| - sqrt(2) cells of the camera (both inside their
-        # cells): farther offsets are never within reach
-        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + math.sqrt(2.0) * self.cell]
+        self.offsets = offsets[np.linalg.norm(offsets, axis=1) * self.cell <= reach + self.floor_margin * self.cell]
         self._box = g
         self._offset_index = np.full((2 * g + 1, 2 * g + 1), -1, dtype=np.int64)   # cell offset -> index
         self._offset_index[self.offsets[:, 0] + g, self.offsets[:, 1] + g] = np.arange(len(self.offsets))
