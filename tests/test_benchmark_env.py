@@ -14,6 +14,7 @@ import pytest
 from omniform_env import FormationBatch
 from omniform_env.cli import benchmark as bench
 from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE
+from omniform_env.env.layouts import HEADER_SIZE
 
 from baseline_scripts import load_baseline
 
@@ -229,6 +230,30 @@ def test_parts_cells_are_the_vision_cells_of_the_ratios():
         ("formation_env", "features", None, 1), ("formation_env", "segmented", "compiled", 1),
         ("formation_batch", "features", None, 8), ("formation_batch", "segmented", "compiled", 8)]
     assert all(p["parts"] and p["group"] == "parts" and p["backend"] == "numba" for p in parts)
+
+
+def test_points_cells_rerun_the_largest_batch_with_fewer_points_per_camera(monkeypatch):
+    pytest.importorskip("numba")
+    specs, _ = bench.cell_specs(worlds=(1, 8), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"),
+                                points=(32,))
+    fewer = [s for s in specs if s["group"] == "points"]
+    assert [(s["obs_mode"], s.get("pipeline"), s["backend"], s["num_worlds"]) for s in fewer] == [
+        ("features", None, "numba", 8), ("segmented", "compiled", "numba", 8)]
+    assert all(s["scenario"]["sensor"]["max_features"] == 32 for s in fewer)
+    assert all(s["scenario"].get("sensor", {}).get("max_features") is None for s in specs if s["group"] != "points")
+    built = _spy_batches(monkeypatch, lambda b: b.obs_model.space().shape)
+    out = bench.measure(fewer[0])
+    assert built == [(HEADER_SIZE + 32 * 13,)]                         # the header and 32 rows of 2 + 2m + 1
+    results = {"settings": {"budget": vars(TINY), "torch_threads": 1}, "machine": {"cpus": 2}, "skipped": [],
+               "ratios": {}, "cells": [{**fewer[0], **out},
+                                       {"group": "peer", "kind": "vmas", "name": "navigation", "num_worlds": 8,
+                                        "agents_per_world": 4, "env_steps_per_s": out["env_steps_per_s"] / 4,
+                                        "agent_steps_per_s": 1.0, "peak_rss_mb": 1.0, "net_rss_mb": 1.0,
+                                        "net_rss_per_world_mb": 1.0, "reset_s": 0.0, "steps": 1}]}
+    table = bench.format_table(results)
+    assert "random_leader K=32: " in table and ": 4 x VMAS navigation" in table
+    with pytest.raises(ValueError, match="points"):
+        bench.cell_specs(peers=False, budget=TINY, points=(0,))
 
 
 def test_threads_reach_our_cells_and_the_peers_torch(monkeypatch):

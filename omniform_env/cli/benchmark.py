@@ -391,13 +391,16 @@ def peers_available() -> dict[str, bool]:
 def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
                followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                torch_threads: int = 1, budget: Budget = Budget(),
-               backends=None, threads: int = 1) -> tuple[list[dict], list[str]]:
+               backends=None, threads: int = 1, points=()) -> tuple[list[dict], list[str]]:
     """The cells of one run, in run order, and the lines saying what was skipped.
 
     Peers run right after the omniform_env cells they are compared with, so that
     both see the same load on a shared machine. Vision-mode cells of the single
     env and the batch run once per sensor backend in ``backends`` (default: every
     available one, fastest first); the follower-count cells with the first.
+    ``points``: K values (``sensor.max_features``) at which the largest batch's
+    ``features`` and ``segmented`` cells run again (group ``points``, first backend,
+    the compiled pipeline where there is numba): what fewer points per camera buy.
     """
     for mode in obs_modes:
         if mode not in OBS_MODES:
@@ -419,6 +422,8 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
     for name, values in (("worlds", worlds), ("followers", followers), ("follower_worlds", [follower_worlds])):
         if not values or any(int(v) < 1 for v in values):
             raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
+    if any(int(k) < 1 for k in points):
+        raise ValueError(f"points must be integers >= 1, got {list(points)!r}")
     b = asdict(budget)
     ours = {"threads": int(threads)}          # the compiled kernels' threads (OMNIFORM_ENV_THREADS) of our cells
     base = benchmark_scenario(scenario, budget)
@@ -443,6 +448,12 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
         if have["vmas"]:
             specs += [dict(group="peer", kind="vmas", name=s, obs_mode=None, num_worlds=int(W), budget=b,
                            torch_threads=torch_threads) for s in VMAS_SCENARIOS]
+    for K in points:
+        fewer = copy.deepcopy(base)
+        fewer.setdefault("sensor", {})["max_features"] = int(K)
+        specs += [dict(group="points", kind="formation_batch", name=f"{name} K={int(K)}", obs_mode=m,
+                       num_worlds=int(max(worlds)), scenario=fewer, budget=b, **ours, **per_backend(m)[0])
+                  for m in obs_modes if m in ("features", "segmented")]
     for F in followers:
         column = benchmark_scenario(column_scenario(int(F)), budget)
         specs += [dict(group="followers", kind="formation_batch", name=column["name"], obs_mode=m,
@@ -573,11 +584,11 @@ def format_table(results: dict) -> str:
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"kernel threads {s.get('threads', 1)}, torch threads {s['torch_threads']}; "
              f"{results['machine']['cpus']} CPUs",
-             f"{'group':<9} {'environment':<30} {'mode':<9} {'sensor':<8} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
+             f"{'group':<9} {'environment':<34} {'mode':<9} {'sensor':<8} {'W':>5} {'agents':>6} {'env-steps/s':>12} "
              f"{'agent-steps/s':>14} {'peak MB':>8} {'net MB':>8} {'MB/world':>9} {'reset s':>8} {'steps':>6} "
              f"{'in view':>7}"]
     for c in results["cells"]:
-        head = (f"{c['group']:<9} {_FRONTS[c['kind']] + ' ' + c['name']:<30} {c.get('obs_mode') or '-':<9} "
+        head = (f"{c['group']:<9} {_FRONTS[c['kind']] + ' ' + c['name']:<34} {c.get('obs_mode') or '-':<9} "
                 f"{cell_label(c):<8} {c['num_worlds']:>5} ")
         if "error" in c:
             lines.append(head + f"{c.get('num_followers', '-'):>6} error: {c['error']}")
@@ -592,6 +603,14 @@ def format_table(results: dict) -> str:
         verdict = "n/a" if r["value"] is None else ("met" if r["met"] else "not met")
         value = "n/a" if r["value"] is None else f"{r['value']:.4g}"
         lines.append(f"  {r['what']}: {value} (target {r['op']} {r['target']:g}: {verdict})")
+    fewer = [c for c in results["cells"] if c["group"] == "points" and "error" not in c]
+    if fewer:
+        lines.append("fewer points per camera (sensor.max_features K; the observation changes, so not a target):")
+        for c in fewer:
+            nav = _find(results["cells"], kind="vmas", name="navigation", num_worlds=c["num_worlds"])
+            versus = f": {c['env_steps_per_s'] / nav['env_steps_per_s']:.3g} x VMAS navigation" if nav else ""
+            lines.append(f"  FormationBatch W={c['num_worlds']} {c['obs_mode']} [{cell_label(c)}] {c['name']}: "
+                         f"{c['env_steps_per_s']:,.0f} env-steps/s{versus}")
     return "\n".join(lines)
 
 
@@ -640,7 +659,7 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                   torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
-                  backends=None, threads: int = 1, parts: bool = False, progress=print) -> dict:
+                  backends=None, threads: int = 1, parts: bool = False, points=(), progress=print) -> dict:
     """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios.
 
     ``parts``: also run the cells of :func:`parts_specs` (``results["parts"]``).
@@ -649,12 +668,12 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
                     vec_env=vec_env, torch_threads=int(torch_threads), threads=int(threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
-                    policy="zero actions", terminations="off", parts=parts,
+                    policy="zero actions", terminations="off", parts=parts, points=[int(k) for k in points],
                     backends=list(backends) if backends is not None else list(available_backends()))
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
                                 torch_threads=torch_threads, budget=budget, backends=settings["backends"],
-                                threads=threads)
+                                threads=threads, points=points)
     settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
     machine = machine_info()
     cells, part_specs = [], parts_specs(specs) if parts else []
@@ -743,6 +762,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--worlds", type=positive_int, nargs="+", default=[1, 32, 1024], help="batch sizes W")
     parser.add_argument("--followers", type=positive_int, nargs="+", default=[2, 8, 32], help="column follower counts")
     parser.add_argument("--follower-worlds", type=positive_int, default=1, help="W of the follower-count cells")
+    parser.add_argument("--points", type=positive_int, nargs="*", default=[64, 128],
+                        help="K (sensor.max_features) of extra features/segmented cells at the largest W "
+                             "(none: skip them)")
     parser.add_argument("--quick", action="store_true", help=f"shorter time boxes ({asdict(QUICK)})")
     parser.add_argument("--steps", type=positive_int, default=None, help="most timed steps per cell")
     parser.add_argument("--seconds", type=positive_float, default=None, help="most timed seconds per cell")
@@ -795,7 +817,7 @@ def main(argv: list[str] | None = None) -> dict:
                             torch_threads=args.torch_threads or args.threads, threads=args.threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
                             cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends,
-                            parts=args.parts)
+                            parts=args.parts, points=args.points)
     results["settings"].update(quick=args.quick, command=" ".join(
         ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)]))
     table = format_table(results)
