@@ -32,7 +32,7 @@ def _positive(x) -> bool:
 def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
     returned = bench.main(["--worlds", "1", "2", "--followers", "3", "--steps", "3", "--seconds", "5",
                            "--warmup-steps", "1", "--warmup-seconds", "1", "--episode-steps", "2", "--no-peers",
-                           "--backends", "numpy", "--out", str(tmp_path)])
+                           "--backends", "numpy", "--points", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved == json.loads(json.dumps(returned))
     assert saved["settings"]["worlds"] == [1, 2] and saved["settings"]["followers"] == [3]
