@@ -30,7 +30,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["next_frames", "camera_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
+__all__ = ["next_frames", "camera_cells", "change_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -131,6 +131,74 @@ def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base
             if bx != old_base[w, f, 0] or by != old_base[w, f, 1]:
                 moved += 1
     return moved
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box, cell, robot_ids, off_jitter,
+                 off_priority, run, hist, floor_xy, point_hash, priority, by_priority):  # pragma: no cover - compiled
+    """The cameras that moved to another floor cell: their tracks re-indexed and their new floor features.
+
+    ``FeatureSensor._shift_tracks`` and ``_refresh_floor`` for the cameras of worlds ``worlds (n,)``
+    whose cell ``base (n, F, 2)`` differs from ``old_base (n, F, 2)``, or for every camera when
+    ``fresh`` (after a reset: the robots' points are hashed too and no track is kept). Track j of
+    the new cell is the one at offset ``offsets[j] + shift`` of the old cell (``offset_index``,
+    ``box``: the dense table from cell offset to index), a zero run where that offset is not kept.
+    Each floor feature's position, hash and priority are :func:`.scene.floor_features` and
+    :func:`.noise.hash_keys` of (world ``key``, cell) and (key, camera, feature); ``by_priority``
+    holds each moved camera's points by increasing priority. Returns how many cameras moved.
+    """
+    n, F = base.shape[0], base.shape[1]
+    Pf = offsets.shape[0]
+    P = point_hash.shape[2]
+    S = hist.shape[2]
+    old_run = np.empty(Pf, run.dtype)
+    old_hist = np.empty((S, Pf, 2), np.float32)
+    bucket = np.empty(P, np.int64)
+    start = np.empty(4 * P + 1, np.int64)
+    order = np.empty(P, np.int64)
+    sorted_key = np.empty(P)
+    changed = 0
+    for cam in range(n * F):
+        i, f = cam // F, cam % F
+        sx, sy = base[i, f, 0] - old_base[i, f, 0], base[i, f, 1] - old_base[i, f, 1]
+        if not fresh and sx == 0 and sy == 0:
+            continue
+        changed += 1
+        w = worlds[i]
+        if not fresh:                                 # track j of the new cell: the old one at offset j + shift
+            for j in range(Pf):
+                old_run[j] = run[w, f, j]
+            for s in range(S):
+                for j in range(Pf):
+                    old_hist[s, j, 0], old_hist[s, j, 1] = hist[w, f, s, j, 0], hist[w, f, s, j, 1]
+            for j in range(Pf):
+                ox, oy = offsets[j, 0] + sx, offsets[j, 1] + sy
+                o = offset_index[ox + box, oy + box] if abs(ox) <= box and abs(oy) <= box else -1
+                src = max(o, 0)
+                run[w, f, j] = old_run[src] if o >= 0 else 0
+                for s in range(S):
+                    hist[w, f, s, j, 0], hist[w, f, s, j, 1] = old_hist[s, src, 0], old_hist[s, src, 1]
+        hk = mix_word(np.uint64(key[w]))              # hash_keys(key, ...): its first step
+        hkf = mix_word(hk ^ np.uint64(f))             # hash_keys(key, camera, ...)
+        bx, by = base[i, f, 0], base[i, f, 1]
+        for j in range(Pf):                           # the floor feature of each cell within reach
+            cx, cy = bx + offsets[j, 0], by + offsets[j, 1]
+            cell_hash = mix_word(mix_word(hk ^ np.uint64(cx)) ^ np.uint64(cy))
+            word = mix_word(cell_hash + off_jitter)
+            floor_xy[w, f, 0, j] = (np.float64(cx) + np.float64(word >> _S32) * 2.0 ** -32) * cell
+            floor_xy[w, f, 1, j] = (np.float64(cy) + np.float64(word & _LOW32) * 2.0 ** -32) * cell
+            h = mix_word(hkf ^ cell_hash)
+            point_hash[w, f, j] = h
+            priority[w, f, j] = np.float64(mix_word(h + off_priority) >> _S11) * 2.0 ** -53
+        if fresh:
+            for q in range(P - Pf):                   # the robots' points
+                h = mix_word(hkf ^ robot_ids[q])
+                point_hash[w, f, Pf + q] = h
+                priority[w, f, Pf + q] = np.float64(mix_word(h + off_priority) >> _S11) * 2.0 ** -53
+        _argsort_uniform(priority[w, f], P, bucket, start, order, sorted_key)
+        for j in range(P):
+            by_priority[w, f, j] = order[j]
+    return changed
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)

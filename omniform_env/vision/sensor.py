@@ -135,6 +135,7 @@ class FeatureSensor:
             "projection": (z, float(sc.r_min), float(sc.r_max),
                            math.inf if self._range_limit is None else self._range_limit ** 2, radius,
                            self._visible_behind, *self._hider_d2),
+            "cells": (st.offset("floor_jitter"), st.offset("priority")),
             "draws": (float(cfg.dropout), float(cfg.outlier_fraction), st.offset("dropout"),
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error"), st.offset("order")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
@@ -304,8 +305,6 @@ class FeatureSensor:
         h = hash_keys(key, fi[:, None], ids)
         self._point_hash[w_idx, fi, part] = h
         self._priority[w_idx, fi, part] = uniform(SENSOR_STREAMS.word(h, "priority"))
-        if self.backend == "numba":
-            self._by_priority[w_idx, fi] = np.argsort(self._priority[w_idx, fi], axis=-1)
 
     def _lookup(self, offsets: np.ndarray) -> np.ndarray:
         """Index of each integer cell offset ``(..., 2)`` in :attr:`offsets`, -1 where it is not kept."""
@@ -462,13 +461,10 @@ class FeatureSensor:
         head = np.empty(n, dtype=np.int64)
         moved = kn.camera_cells(poses, self._follower_index, self.cell, self._base[sel], self._head[sel], self.m + 1,
                                 fresh, base, head)
-        if fresh:
-            self._refresh_floor(ws, base, np.ones((n, F), bool), fresh=True)
-        elif moved:
-            shift = base - self._base[sel]
-            moved_cell = (shift[..., 0] != 0) | (shift[..., 1] != 0)
-            self._refresh_floor(ws, base, moved_cell, fresh=False)
-            self._shift_tracks(ws, shift, moved_cell)
+        if fresh or moved:
+            kn.change_cells(ws, base, self._base[sel], fresh, self.key, self.offsets, self._offset_index, self._box,
+                            self.cell, self.robot_ids, *k["cells"], self._run, self._hist, self._floor_xy,
+                            self._point_hash, self._priority, self._by_priority)
         step = self.world.step_count[sel]
         cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
         px, py, where, u, angle, bad = kn.measure_frame(self._floor_xy[sel], poses, cos_t[sel], sin_t[sel],
