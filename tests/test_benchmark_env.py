@@ -256,6 +256,36 @@ def test_points_cells_rerun_the_largest_batch_with_fewer_points_per_camera(monke
         bench.cell_specs(peers=False, budget=TINY, points=(0,))
 
 
+def test_random_actions_are_drawn_once_in_each_space_and_cycled():
+    random = bench._policy("random", [(-1.0, 1.0, (3, 2)), (np.zeros(2), np.array([1.0, 2.0]), (2,))])
+    sets = [random() for _ in range(2 * bench.RANDOM_SETS)]
+    assert sets[0] is sets[bench.RANDOM_SETS] and sets[0] is not sets[1]
+    first, second = np.stack([s[0] for s in sets]), np.stack([s[1] for s in sets])
+    assert first.shape == (32, 3, 2) and first.min() >= -1.0 and first.max() <= 1.0 and first.std() > 0.4
+    assert second.min() >= 0.0 and second[:, 1].max() > 1.0 and second[:, 0].max() <= 1.0
+    zero = bench._policy("zero", [(-1.0, 1.0, (3, 2))], lambda x: x[0])
+    assert zero() is zero() and not zero().any()
+    with pytest.raises(ValueError, match="sideways"):
+        bench._policy("sideways", [])
+    specs, _ = bench.cell_specs(worlds=(2,), followers=(2,), peers=False, budget=TINY, backends=("numpy",),
+                                actions="random")
+    assert {s["actions"] for s in specs} == {"random"}
+    with pytest.raises(ValueError, match="sideways"):
+        bench.cell_specs(peers=False, budget=TINY, actions="sideways")
+
+
+def test_random_actions_drive_the_followers(monkeypatch):
+    built = _spy_batches(monkeypatch, lambda b: b)
+    spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "oracle", "num_worlds": 2,
+            "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numpy"}
+    moved = {}
+    for actions in ("zero", "random"):
+        bench.measure({**spec, "actions": actions})
+        batch = built.pop()
+        moved[actions] = float(np.abs(batch.world.follower_inputs()).max())      # the followers' last commands
+    assert moved["zero"] == 0.0 and moved["random"] > 0.1
+
+
 def test_threads_reach_our_cells_and_the_peers_torch(monkeypatch):
     pytest.importorskip("numba")
     specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba",),

@@ -17,7 +17,9 @@ peak memory does not accumulate:
   (lidar) and ``simple_spread`` on the CPU at every W;
 - ``vec_env`` (``--vec-env``): the SB3 adapter at every W.
 
-Every environment gets the same policy: zero actions for every agent. One env-step
+Every environment gets the same policy: zero actions for every agent (``--actions
+random``: uniform draws in each action space, 16 sets drawn once and cycled, so that
+the followers drive and their cameras change floor cells as in training). One env-step
 is one step of one world (all its agents); agent-steps (follower-steps for
 omniform_env) are env-steps times agents per world. Terminations are switched off, so
 every step steps every agent. With zero actions the followers stand still and their
@@ -189,9 +191,31 @@ def _import(kind: str) -> None:
         import torch  # noqa: F401
 
 
+ACTIONS = ("zero", "random")
+"""The benchmark's action policies: zeros, or uniform draws in each action space (``RANDOM_SETS`` of them, cycled)."""
+RANDOM_SETS = 16
+
+
+def _policy(kind: str, boxes: list[tuple], wrap=None):
+    """The step's actions: ``RANDOM_SETS`` draws (``kind`` random, seed 0) or one set of zeros, cycled.
+
+    ``boxes``: ``(low, high, shape)`` of each action array of a step; ``wrap`` turns the list of
+    arrays into what the environment's ``step`` takes (default: the list).
+    """
+    if kind not in ACTIONS:
+        raise ValueError(f"unknown actions {kind!r} (available: {', '.join(ACTIONS)})")
+    rng = np.random.default_rng(0)
+    sets = [[np.zeros(shape, np.float32) for _, _, shape in boxes]] if kind == "zero" else [
+        [rng.uniform(low, high, shape).astype(np.float32) for low, high, shape in boxes] for _ in range(RANDOM_SETS)]
+    sets = [(wrap or list)(arrays) for arrays in sets]
+    count = iter(range(2 ** 62))
+    return lambda: sets[next(count) % len(sets)]
+
+
 def _build(spec: dict):
     """``(reset, step, num_worlds, agents_per_world, world_or_None, context)`` for one cell."""
     kind, W = spec["kind"], int(spec["num_worlds"])
+    policy = spec.get("actions", "zero")
     if spec.get("pipeline") == "compiled":
         spec = dict(spec, scenario=copy.deepcopy(spec["scenario"]))
         spec["scenario"].setdefault("sensor", {})["compiled_pipeline"] = 1
@@ -199,13 +223,15 @@ def _build(spec: dict):
         if W != 1:
             raise ValueError(f"formation_env is one world, got num_worlds={W}")
         env = FormationEnv(spec["scenario"], obs_mode=spec["obs_mode"])
-        actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
-        return (lambda: env.reset(seed=0)), (lambda: env.step(actions)), 1, len(env.possible_agents), \
+        agents = env.possible_agents
+        spaces = [env.action_space(a) for a in agents]
+        actions = _policy(policy, [(b.low, b.high, b.shape) for b in spaces], lambda x: dict(zip(agents, x)))
+        return (lambda: env.reset(seed=0)), (lambda: env.step(actions())), 1, len(agents), \
             env.world, contextlib.nullcontext()
     if kind == "formation_batch":
         batch = FormationBatch(spec["scenario"], W, spec["obs_mode"])
-        actions = np.zeros((W, batch.num_followers, 2))
-        return (lambda: batch.reset(seed=0)), (lambda: batch.step(actions)), W, batch.num_followers, \
+        actions = _policy(policy, [(-1.0, 1.0, (W, batch.num_followers, 2))], lambda x: x[0].astype(np.float64))
+        return (lambda: batch.reset(seed=0)), (lambda: batch.step(actions())), W, batch.num_followers, \
             batch.world, contextlib.nullcontext()
     if kind == "sb3_vec_env":
         import torch
@@ -214,17 +240,21 @@ def _build(spec: dict):
 
         torch.set_num_threads(int(spec["torch_threads"]))
         venv = make_sb3_vec_env(spec["scenario"], W, obs_mode=spec["obs_mode"])
-        actions = np.zeros((venv.num_envs, 2), np.float32)
+        box = venv.action_space
+        actions = _policy(policy, [(box.low, box.high, (venv.num_envs, *box.shape))], lambda x: x[0])
         F = venv.num_envs // W
-        return (lambda: venv.reset(seed=0)), (lambda: venv.step(actions)), W, F, None, contextlib.nullcontext()
+        return (lambda: venv.reset(seed=0)), (lambda: venv.step(actions())), W, F, None, contextlib.nullcontext()
     if kind == "mpe2":
         from mpe2 import simple_spread_v3
 
         if W != 1 or spec["name"] != MPE2_ENV:
             raise ValueError(f"mpe2 cells are one {MPE2_ENV} env, got {spec['name']!r} at num_worlds={W}")
         env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=int(spec["max_cycles"]))
-        actions = {a: np.zeros(env.action_space(a).shape, env.action_space(a).dtype) for a in env.possible_agents}
-        return (lambda: env.reset(seed=0)), (lambda: env.step(actions)), 1, len(env.possible_agents), None, \
+        agents = env.possible_agents
+        spaces = [env.action_space(a) for a in agents]
+        actions = _policy(policy, [(b.low, b.high, b.shape) for b in spaces],
+                          lambda x: {a: v.astype(b.dtype) for a, v, b in zip(agents, x, spaces)})
+        return (lambda: env.reset(seed=0)), (lambda: env.step(actions())), 1, len(agents), None, \
             contextlib.nullcontext()
     if kind == "vmas":
         import torch
@@ -232,8 +262,10 @@ def _build(spec: dict):
 
         torch.set_num_threads(int(spec["torch_threads"]))
         env = vmas.make_env(scenario=spec["name"], num_envs=W, device="cpu", continuous_actions=True, seed=0)
-        actions = [torch.zeros((W, env.get_agent_action_size(a))) for a in env.agents]
-        return env.reset, (lambda: env.step(actions)), W, env.n_agents, None, torch.no_grad()
+        spaces = list(env.action_space)
+        actions = _policy(policy, [(b.low, b.high, (W, *b.shape)) for b in spaces],
+                          lambda x: [torch.from_numpy(v) for v in x])
+        return env.reset, (lambda: env.step(actions())), W, env.n_agents, None, torch.no_grad()
     raise ValueError(f"unknown cell kind {kind!r} (formation_env, formation_batch, sb3_vec_env, mpe2, vmas)")
 
 
@@ -391,7 +423,7 @@ def peers_available() -> dict[str, bool]:
 def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(1, 32, 1024),
                followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                torch_threads: int = 1, budget: Budget = Budget(),
-               backends=None, threads: int = 1, points=()) -> tuple[list[dict], list[str]]:
+               backends=None, threads: int = 1, points=(), actions: str = "zero") -> tuple[list[dict], list[str]]:
     """The cells of one run, in run order, and the lines saying what was skipped.
 
     Peers run right after the omniform_env cells they are compared with, so that
@@ -401,6 +433,7 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
     ``points``: K values (``sensor.max_features``) at which the largest batch's
     ``features`` and ``segmented`` cells run again (group ``points``, first backend,
     the compiled pipeline where there is numba): what fewer points per camera buy.
+    ``actions``: every cell's policy (:data:`ACTIONS`).
     """
     for mode in obs_modes:
         if mode not in OBS_MODES:
@@ -424,6 +457,8 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
             raise ValueError(f"{name} must be integers >= 1, got {list(values)!r}")
     if any(int(k) < 1 for k in points):
         raise ValueError(f"points must be integers >= 1, got {list(points)!r}")
+    if actions not in ACTIONS:
+        raise ValueError(f"unknown actions {actions!r} (available: {', '.join(ACTIONS)})")
     b = asdict(budget)
     ours = {"threads": int(threads)}          # the compiled kernels' threads (OMNIFORM_ENV_THREADS) of our cells
     base = benchmark_scenario(scenario, budget)
@@ -460,6 +495,8 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
                        num_worlds=int(follower_worlds), num_followers=int(F), scenario=column, budget=b, **ours,
                        **k)
                   for m in obs_modes for k in per_backend(m, all_backends=False)]
+    for spec in specs:
+        spec["actions"] = actions
     return specs, skipped
 
 
@@ -579,7 +616,7 @@ def format_table(results: dict) -> str:
     """The printed report: settings line, one row per cell, skipped lines, ratios."""
     s = results["settings"]
     b = s["budget"]
-    lines = [f"zero actions, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
+    lines = [f"{s.get('policy', 'zero actions')}, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
              f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"kernel threads {s.get('threads', 1)}, torch threads {s['torch_threads']}; "
@@ -659,7 +696,8 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                   followers=(2, 8, 32), follower_worlds: int = 1, peers: bool = True, vec_env: bool = False,
                   torch_threads: int = 1, budget: Budget = Budget(), ppo_timesteps: int = 0,
                   cell_timeout_s: float = 900.0, memory_limit_gb: float | None = 16.0,
-                  backends=None, threads: int = 1, parts: bool = False, points=(), progress=print) -> dict:
+                  backends=None, threads: int = 1, parts: bool = False, points=(), actions: str = "zero",
+                  progress=print) -> dict:
     """Measure every cell of :func:`cell_specs` in its own process; returns settings, machine, cells, ratios.
 
     ``parts``: also run the cells of :func:`parts_specs` (``results["parts"]``).
@@ -668,12 +706,12 @@ def run_benchmark(*, scenario: str = "random_leader", obs_modes=OBS_MODES, world
                     followers=[int(f) for f in followers], follower_worlds=int(follower_worlds), peers=peers,
                     vec_env=vec_env, torch_threads=int(torch_threads), threads=int(threads), budget=asdict(budget),
                     ppo_timesteps=ppo_timesteps, cell_timeout_s=cell_timeout_s, memory_limit_gb=memory_limit_gb,
-                    policy="zero actions", terminations="off", parts=parts, points=[int(k) for k in points],
+                    policy=f"{actions} actions", terminations="off", parts=parts, points=[int(k) for k in points],
                     backends=list(backends) if backends is not None else list(available_backends()))
     specs, skipped = cell_specs(scenario=scenario, obs_modes=obs_modes, worlds=worlds, followers=followers,
                                 follower_worlds=follower_worlds, peers=peers, vec_env=vec_env,
                                 torch_threads=torch_threads, budget=budget, backends=settings["backends"],
-                                threads=threads, points=points)
+                                threads=threads, points=points, actions=actions)
     settings["scenarios"] = {s["name"]: s["scenario"] for s in specs if "scenario" in s}
     machine = machine_info()
     cells, part_specs = [], parts_specs(specs) if parts else []
@@ -762,6 +800,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--worlds", type=positive_int, nargs="+", default=[1, 32, 1024], help="batch sizes W")
     parser.add_argument("--followers", type=positive_int, nargs="+", default=[2, 8, 32], help="column follower counts")
     parser.add_argument("--follower-worlds", type=positive_int, default=1, help="W of the follower-count cells")
+    parser.add_argument("--actions", choices=ACTIONS, default="zero",
+                        help="every cell's actions: zeros (the targets' policy) or uniform random draws")
     parser.add_argument("--points", type=positive_int, nargs="*", default=[64, 128],
                         help="K (sensor.max_features) of extra features/segmented cells at the largest W "
                              "(none: skip them)")
@@ -817,7 +857,7 @@ def main(argv: list[str] | None = None) -> dict:
                             torch_threads=args.torch_threads or args.threads, threads=args.threads,
                             budget=budget, ppo_timesteps=args.ppo_timesteps if args.ppo else 0,
                             cell_timeout_s=args.cell_timeout, memory_limit_gb=limit, backends=args.backends,
-                            parts=args.parts, points=args.points)
+                            parts=args.parts, points=args.points, actions=args.actions)
     results["settings"].update(quick=args.quick, command=" ".join(
         ["python", "-m", "omniform_env", "benchmark", *(sys.argv[1:] if argv is None else argv)]))
     table = format_table(results)
