@@ -46,6 +46,9 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
         assert np.array_equal(np.signbit(a), np.signbit(b))                 # the zeros too
         np.testing.assert_array_equal(fa, fb)
         np.testing.assert_array_equal(ref.last_tracked, fast.last_tracked)
+        for state in ("_floor_xy", "_point_hash", "_priority", "_run", "_hist", "_base", "_head"):   # cell changes too
+            np.testing.assert_array_equal(getattr(ref, state), getattr(fast, state), err_msg=state)
+        np.testing.assert_array_equal(fast._by_priority, np.argsort(fast._priority, axis=-1))
         buffer = np.full(a.shape, np.nan, np.float32)
         fast.measure(out=buffer)
         np.testing.assert_array_equal(buffer, a.astype(np.float32))

@@ -68,8 +68,8 @@ class FeatureSensor:
     State per world, O(S F P): the track window ``(F, S, P, 2)`` float32, the
     run counts ``(F, P)`` and a cache of the current points' floor position,
     hash and priority (``(F, P)`` each; with the compiled kernels also the
-    points in priority order and their order keys): about 77 kB with the defaults and two followers
-    (P = 421). Work is done in blocks of worlds of about
+    points in priority order and their order keys): about 77 kB with the
+    defaults and two followers (P = 421). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
     :func:`~omniform_env.extras.resolve_threads`) blocks are measured at once; each
@@ -446,7 +446,8 @@ class FeatureSensor:
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
     def _record_compiled(self, ws: np.ndarray, fresh: bool) -> None:
-        """:meth:`_record_block` of the NumPy path in three compiled passes (``vision/kernels.py``).
+        """:meth:`_record_block` of the NumPy path in compiled passes (``vision/kernels.py``): the cells, the
+        cell changes (:meth:`_refresh_floor` and :meth:`_shift_tracks`), the frame and its storage.
 
         Between the last two NumPy takes the noise's logs, cosines and sines (as
         :func:`.noise.normal_pair`), and the poses' cosines and sines are the world's
