@@ -296,3 +296,34 @@ def test_pipeline_rejects_bad_options_and_shapes():
         VisionPipeline(-1.0, 0.05, cfg, dtype=np.int32)
     with pytest.raises(ValueError, match="points"):
         VisionPipeline(-1.0, 0.05, cfg).update(np.zeros((1, 5, 4)), [0], np.zeros((1, 2)), [True])
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_pipeline_update_of_some_rows_gives_them_the_full_updates_estimates(sensor_stream, compiled):
+    """update(rows=...) of seeded cameras: those rows get what a full update gives them, the others are untouched."""
+    if compiled:
+        pytest.importorskip("numba")
+    stream, sc = sensor_stream
+
+    def pipeline():
+        pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4, compiled=compiled)
+        pipe.seed_rows(np.arange(4), np.arange(4, dtype=np.uint64) + 11)
+        return pipe
+
+    full, part = pipeline(), pipeline()
+    rows, others = np.array([3, 1]), np.array([0, 2])
+    for step in stream[:12]:
+        a = full.update(*step)
+        before = {name: np.copy(getattr(part, name)) for name in ("pred", "own", "u_last", "draw_count", "lost")}
+        b = part.update(*(np.asarray(x)[rows] for x in step), rows=rows)
+        for key in a:
+            np.testing.assert_array_equal(a[key][rows], b[key])
+        for name, value in before.items():                       # the other cameras' state is as it was
+            np.testing.assert_array_equal(getattr(part, name)[others], value[others])
+        for name in ("pred", "own", "u_last", "draw_count", "lost"):
+            np.testing.assert_array_equal(getattr(part, name)[rows], getattr(full, name)[rows])
+    assert full.counts["warm"] > 0 and part.counts["warm"] > 0
+    with pytest.raises(ValueError, match="rows"):
+        part.update(*(np.asarray(x)[[1, 1]] for x in stream[3]), rows=np.array([1, 1]))
+    with pytest.raises(ValueError, match="rows"):
+        part.update(*(np.asarray(x)[[1]] for x in stream[3]), rows=np.array([4]))

@@ -82,6 +82,30 @@ def test_segmented_mode_partial_reset_in_avision_batch():
     assert b.obs_model.tracker.frames.tolist() == [5, 0]
 
 
+@pytest.mark.parametrize("mode, sensor", [("segmented", {}), ("segmented", {"compiled_pipeline": 1}),
+                                          ("features", {}), ("oracle", {})])
+def test_a_partial_reset_leaves_the_other_worlds_observations_alone(mode, sensor):
+    """Worlds 1 and 2 see the same, bit for bit, whether or not world 0 is reset now and then.
+
+    The pipeline sees each frame once: an observe after a partial reset updates only the
+    reset worlds' cameras (before, it updated every camera again, which moved the others'
+    state on). A reset of no world gives the others the same again.
+    """
+    if sensor.get("compiled_pipeline"):
+        pytest.importorskip("numba")
+    kept, resetting = vision_batch(mode, num_worlds=3, **sensor), vision_batch(mode, num_worlds=3, **sensor)
+    rng = np.random.default_rng(0)
+    scale = np.array([0.3, 0.2])
+    for t in range(24):
+        actions = rng.uniform(-1.0, 1.0, (3, 2, 2)) * scale
+        a, b = kept.step(actions)[0], resetting.step(actions)[0]
+        np.testing.assert_array_equal(a[1:], b[1:])
+        if t % 6 == 3:
+            again = resetting.reset(mask=np.array([True, False, False]))
+            np.testing.assert_array_equal(again[1:], b[1:])
+            np.testing.assert_array_equal(resetting.reset(mask=np.zeros(3, bool))[1:], again[1:])
+
+
 class _NoAssociation:
     """World view for the observation model that refuses the followed robot's true image/motion."""
 

@@ -21,6 +21,8 @@ so a policy written against it runs on either.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from gymnasium import spaces
 
@@ -234,6 +236,11 @@ class SegmentedObservation(_VisionObservation):
                                        compiled=bool(self.config.compiled_pipeline))
         m = self.config.window
         self._points_shape = (world.num_worlds, world.num_followers, self.config.max_features, 2 + 2 * m + 1)
+        # the worlds with a frame the pipeline has not seen (reset, or stepped since the last observe) and the
+        # last estimates: an observe after a partial reset updates only the reset worlds' cameras
+        self._due = np.ones(world.num_worlds, dtype=bool)
+        self._observed_step = np.full(world.num_worlds, -1, dtype=np.int64)
+        self._estimates = None
 
     @property
     def observation_size(self) -> int:
@@ -244,6 +251,7 @@ class SegmentedObservation(_VisionObservation):
         # each camera's hypotheses keyed by its world's sensor key and its follower index: a world's
         # estimates do not depend on the batch it is in
         _seed_pipeline(self.pipeline, self.tracker.key, mask, self.world.num_followers)
+        self._due[slice(None) if mask is None else np.asarray(mask, dtype=bool)] = True
 
     def observe(self) -> np.ndarray:
         w = self.world
@@ -251,8 +259,16 @@ class SegmentedObservation(_VisionObservation):
         # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
         points = np.empty(self._points_shape, self.pipeline.dtype)
         pts, frames = self.tracker.measure(out=points)
-        summary, _ = _pipeline_summary(w, self.pipeline, pts.reshape(n_worlds * n_followers, *pts.shape[2:]),
-                                       np.repeat(frames, n_followers), self._cue)
+        due = self._due | (w.step_count != self._observed_step)
+        # the pipeline sees each frame once: the cameras of worlds without a new frame keep their estimates
+        rows = None if self._estimates is None or due.all() else (
+            np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel()
+        summary, self._estimates = _pipeline_summary(w, self.pipeline,
+                                                     pts.reshape(n_worlds * n_followers, *pts.shape[2:]),
+                                                     np.repeat(frames, n_followers), self._cue, rows=rows,
+                                                     previous=self._estimates)
+        self._due[:] = False
+        self._observed_step = w.step_count.copy()
         return summary
 
 
@@ -269,21 +285,33 @@ def _seed_pipeline(pipeline: VisionPipeline, keys: np.ndarray, mask: np.ndarray 
 
 
 def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: np.ndarray, frames: np.ndarray,
-                      cue_flags: np.ndarray, refine=None) -> tuple[np.ndarray, dict]:
+                      cue_flags: np.ndarray, refine=None, rows=None, previous=None) -> tuple[np.ndarray, dict]:
     """The summary layout ``(W, F, 15)`` estimated by ``pipeline`` from ``points (W F, K, D)``, ``frames (W F,)``.
 
     The association cue (the followed robot's pixel) is given to the cameras flagged
     in ``cue_flags (W, F)`` only, right after their reset, and the flags are then
     cleared: the pipeline never reads the world state afterwards. ``refine``: None, or a
-    function of the estimates that returns them with another pixel (and G d, eq. 15, at
-    it). Returns the summary and the (refined) estimates.
+    function of the estimates (and of ``rows``, when given) that returns them with another
+    pixel (and G d, eq. 15, at it). ``rows``: update only these cameras (each flagged camera
+    among them); the others keep their estimates in ``previous`` (the estimates this returned
+    last). Returns the summary and the (refined) estimates.
     """
     W, F = world.num_worlds, world.num_followers
     cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if cue_flags.any() else np.zeros((W, F, 2))
-    est = pipeline.update(points, frames, cue.reshape(W * F, 2), cue_flags.reshape(W * F))
+    cue, flags = cue.reshape(W * F, 2), cue_flags.reshape(W * F)
+    if rows is None:
+        est = pipeline.update(points, frames, cue, flags)
+        if refine is not None:
+            est = refine(est)
+    else:
+        est = {key: value.copy() for key, value in previous.items()}
+        if len(rows):
+            part = pipeline.update(points[rows], frames[rows], cue[rows], flags[rows], rows=rows)
+            if refine is not None:
+                part = refine(part, rows)
+            for key, value in part.items():
+                est[key][rows] = value
     cue_flags[:] = False
-    if refine is not None:
-        est = refine(est)
     if world.backend == "numba":                   # the same layout in one compiled pass
         kernels = kernel_module(_KERNELS)
         summary = np.empty((W, F, SUMMARY_SIZE), dtype=np.float32)
@@ -469,9 +497,11 @@ class ImageSegmentedObservation(ObservationModel):
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)
         self._cue = np.zeros((world.num_worlds, world.num_followers), dtype=bool)
         self._last_step = np.full(world.num_worlds, -1, dtype=np.int64)
+        self._due = np.ones(world.num_worlds, dtype=bool)    # reset since the last observe (see SegmentedObservation)
         self._images = None                                   # the frames the newest flows were measured in
         self.last_images = None
         self.last_points = None
+        self.last_estimates = None
 
     @property
     def observation_size(self) -> int:
@@ -490,11 +520,13 @@ class ImageSegmentedObservation(ObservationModel):
         self.pixel_filter.reset(restart)
         self._images = images.reshape(-1, *images.shape[2:])
         self._last_step[idx] = w.step_count[idx]
+        self._due[idx] = True
 
     def observe(self) -> np.ndarray:
         w = self.world
         n_followers = w.num_followers
         moved = w.step_count != self._last_step
+        due = self._due | moved
         if moved.any():
             images = self.source.render()
             self.last_images = images
@@ -506,18 +538,35 @@ class ImageSegmentedObservation(ObservationModel):
         else:
             pts, frames = self.flow.points(), self.flow.frames.copy()
         self.last_points = pts
+        # the pipeline and the pixel filter see each frame once: after a partial reset, the reset worlds' cameras
+        rows = None if self.last_estimates is None or due.all() else (
+            np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel()
         summary, self.last_estimates = _pipeline_summary(w, self.pipeline, pts.astype(self.pipeline.dtype), frames,
-                                                         self._cue, refine=self._refine)
+                                                         self._cue, refine=self._refine, rows=rows,
+                                                         previous=self.last_estimates)
+        self._due[:] = False
         return summary
 
-    def _refine(self, est: dict) -> dict:
-        """The estimates with :class:`FollowedPixelFilter`'s pixel, and G d (eq. 15) at it."""
+    def _refine(self, est: dict, rows=None) -> dict:
+        """The estimates with :class:`FollowedPixelFilter`'s pixel, and G d (eq. 15) at it (of cameras ``rows``)."""
         if self.pixel_filter.estimate == "centroid":
             return est
         est = dict(est, centroid=est["pixel"])
-        est["pixel"] = self.pixel_filter.update(est["pixel"], est["flow"], est["valid"], self._images)
+        every = rows is None
+        filt = self.pixel_filter if every else copy.copy(self.pixel_filter)   # the rows' own state, put back below
+        images = self._images if every else self._images[rows]
+        if not every:
+            filt.pixel, filt.ready = self.pixel_filter.pixel[rows], self.pixel_filter.ready[rows]
+        est["pixel"] = filt.update(est["pixel"], est["flow"], est["valid"], images)
         # the pipeline's next search is centred on the robot, not on its corners' mean (nor, while lost, on dead reckoning)
-        self.pipeline.pred = self.pixel_filter.search_centre(self.pipeline.pred, est["valid"], self._images)
+        pred = self.pipeline.pred if every else self.pipeline.pred[rows]
+        centre = filt.search_centre(pred, est["valid"], images)
+        if every:
+            self.pipeline.pred = centre
+        else:
+            self.pipeline.pred[rows] = centre
+            for name in ("pixel", "ready", "marker_used"):
+                getattr(self.pixel_filter, name)[rows] = getattr(filt, name)
         H, _ = interaction_matrices(est["pixel"], self.world.scenario.z_ground)
         gd = est["flow"] - np.einsum("bij,bj->bi", H, est["own_motion"])
         est["leader_term"] = np.where(est["valid"][:, None], gd, est["leader_term"])

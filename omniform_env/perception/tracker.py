@@ -17,6 +17,7 @@ chunks of :data:`CHUNK_CAMERAS` cameras.
 
 from __future__ import annotations
 
+import copy
 
 import numpy as np
 
@@ -52,6 +53,10 @@ WARM_SCALE_GROWTH = 4.0
 CHUNK_CAMERAS = 128
 """Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
+
+_ROW_STATE = ("pred", "flow", "own", "gd", "lost", "u_last", "frames_last", "inlier_share", "noise_var", "keys",
+              "draw_count")
+"""Every per-camera array of :class:`VisionPipeline`'s state (:meth:`~VisionPipeline.resize`)."""
 
 MIN_BLOCK_CAMERAS = 16
 """With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
@@ -185,7 +190,15 @@ class VisionPipeline:
         self.draw_count += np.uint64(1)
         return np.stack([first, second], -1)
 
-    def update(self, points, frames, cue, cue_valid) -> dict[str, np.ndarray]:
+    def update(self, points, frames, cue, cue_valid, rows=None) -> dict[str, np.ndarray]:
+        """One step of every camera (``points (B, K, 2 + 2m + 1)``, ``frames``, ``cue``, ``cue_valid`` per camera).
+
+        ``rows``: update only these cameras of the batch (distinct indices; the arguments then
+        hold their rows, in that order); the others' state is left as it is. A seeded camera
+        (:meth:`seed_rows`) gets the same estimates either way.
+        """
+        if rows is not None:
+            return self._update_rows(rows, points, frames, cue, cue_valid)
         pts = np.asarray(points)
         if pts.ndim != 3 or pts.shape[-1] != 2 + 2 * self.m + 1:
             raise ValueError(f"points must have shape (B, K, {2 + 2 * self.m + 1}), got {pts.shape}")
@@ -206,6 +219,25 @@ class VisionPipeline:
             chunk = self._update_chunk(c, pts[c].astype(self.dtype, copy=False), frames[c], cue_valid[c], draws[c])
             for key, value in chunk.items():
                 out[key][c] = value
+        return out
+
+    def _update_rows(self, rows, points, frames, cue, cue_valid) -> dict[str, np.ndarray]:
+        """:meth:`update` of cameras ``rows``: their state taken out, updated as a batch of its own, put back."""
+        rows = np.asarray(rows)
+        if (rows.ndim != 1 or not np.issubdtype(rows.dtype, np.integer) or np.any(rows < 0)
+                or np.any(rows >= self.batch) or np.unique(rows).size != rows.size):
+            raise ValueError(f"rows must be distinct camera indices in [0, {self.batch}), got {rows!r}")
+        if len(np.asarray(points)) != rows.size:
+            raise ValueError(f"points must hold one row per camera of rows ({rows.size}), got {len(points)}")
+        part = copy.copy(self)                       # the same settings and counts, the rows' own state
+        for name in _ROW_STATE:
+            value = getattr(self, name)
+            setattr(part, name, None if value is None else value[rows])
+        part.batch = rows.size
+        out = part.update(points, frames, cue, cue_valid)
+        for name in _ROW_STATE:
+            if getattr(self, name) is not None:
+                getattr(self, name)[rows] = getattr(part, name)
         return out
 
     def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
