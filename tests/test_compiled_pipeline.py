@@ -30,9 +30,9 @@ def _record(scenario, num_worlds, steps, seed, actions):
     pipe, calls = b.obs_model.pipeline, []
     update, seed_rows = pipe.update, pipe.seed_rows
 
-    def rec_update(*args):
-        calls.append(("update", tuple(np.array(a) for a in args)))
-        return update(*args)
+    def rec_update(*args, rows=None):
+        calls.append(("update", tuple(np.array(a) for a in args) + ((None if rows is None else np.array(rows)),)))
+        return update(*args, rows=rows)
 
     def rec_seed(rows, keys):
         calls.append(("seed", (np.array(rows), np.array(keys))))
@@ -57,7 +57,7 @@ def _replay(calls, sc, cameras, **options):
         if kind == "seed":
             pipe.seed_rows(*args)
         else:
-            out.append(pipe.update(*args))
+            out.append(pipe.update(*args[:-1], rows=args[-1]))
     return out, pipe
 
 

@@ -234,7 +234,7 @@ class VisionPipeline:
             value = getattr(self, name)
             setattr(part, name, None if value is None else value[rows])
         part.batch = rows.size
-        out = part.update(points, frames, cue, cue_valid)
+        out = type(self).update(part, points, frames, cue, cue_valid)      # the class's (not a wrapper of self's)
         for name in _ROW_STATE:
             if getattr(self, name) is not None:
                 getattr(self, name)[rows] = getattr(part, name)
