@@ -14,7 +14,7 @@ def test_select_value_is_the_kth_smallest_with_ties(n):
     for values in (rng.random(n), np.round(rng.random(n) * 4) / 4, np.full(n, 0.5),
                    np.concatenate([rng.random(n - 1), [np.inf]])[:n]):
         for k in sorted({0, n // 4, n // 2, n - 1}):
-            buf = np.empty(3 * n)
+            buf = np.empty(4 * n)                      # the selection's input and scratch
             buf[:n] = values
             assert compiled._select_value(buf, n, k) == np.sort(values)[k]
 
@@ -27,6 +27,6 @@ def test_masked_quantile_skips_masked_and_non_finite_values():
     mask = rng.random(200) < 0.7
     keep = np.sort(values[mask & np.isfinite(values)])
     for q in (0.0, 0.25, 0.5, 1.0):
-        got = compiled._masked_quantile(values, mask, q, -1.0, np.empty(600))
+        got = compiled._masked_quantile(values, mask, q, -1.0, np.empty(800))
         assert got == keep[max(int(np.floor(q * (keep.size - 1))), 0)]
-    assert compiled._masked_quantile(values, np.zeros(200, bool), 0.5, -1.0, np.empty(600)) == -1.0
+    assert compiled._masked_quantile(values, np.zeros(200, bool), 0.5, -1.0, np.empty(800)) == -1.0

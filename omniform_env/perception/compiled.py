@@ -58,15 +58,13 @@ def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested agains
 
 
 @numba.njit(cache=True)
-def _select_value(buf, n, k):  # pragma: no cover - compiled
-    """The ``k``-th smallest of ``buf[:n]`` (0-based; no NaN): a quickselect without data-dependent branches.
+def _select_block(buf, src, n, k, low, high):  # pragma: no cover - compiled
+    """The ``k``-th smallest of ``buf[src:src + n]`` (0-based; no NaN): a quickselect without data-dependent branches.
 
     Each round copies the values below a pivot and those above it to two other blocks
-    (conditional cursors: the hot loop has no unpredictable branch) and keeps the block
-    holding rank ``k``. A value is a value, so any exact selection returns the same one.
-    ``buf`` holds ``3 n`` values: ``buf[:n]`` the input, the rest scratch (all overwritten).
+    (``buf[low:low + n]``, ``buf[high:high + n]``; conditional cursors: the hot loop has no
+    unpredictable branch) and keeps the block holding rank ``k``.
     """
-    src, low, high = 0, n, 2 * n                      # three blocks of n: the values, those below, those above
     while n > 1:
         a, b, c = buf[src], buf[src + n // 2], buf[src + n - 1]
         pivot = max(min(a, b), min(max(a, b), c))     # median of three
@@ -87,6 +85,45 @@ def _select_value(buf, n, k):  # pragma: no cover - compiled
             n = gt
             src, high = high, src
     return buf[src]
+
+
+_SAMPLES = 15
+"""Values sampled to bracket the wanted rank before the selection proper (:func:`_select_value`)."""
+
+
+@numba.njit(cache=True)
+def _select_value(buf, n, k):  # pragma: no cover - compiled
+    """The ``k``-th smallest of ``buf[:n]`` (0-based; no NaN): an exact selection; ``buf`` holds ``4 n`` values.
+
+    ``_SAMPLES`` values at evenly spaced places, sorted, give two values bracketing rank ``k``
+    with high odds; one pass counts the values below the bracket and gathers those in it
+    (conditional cursors), and a :func:`_select_block` over the few gathered finds the value.
+    Where rank ``k`` falls outside the bracket, the quickselect runs over all ``n`` instead.
+    A value is a value, so any exact selection returns the same one. ``buf[:n]`` is the
+    input, the rest scratch (all overwritten).
+    """
+    if n <= 4 * _SAMPLES:
+        return _select_block(buf, 0, n, k, n, 2 * n)
+    smp = 3 * n                                        # the sorted sample, by insertion
+    for s in range(_SAMPLES):
+        v = buf[((s + 1) * n) // (_SAMPLES + 1)]
+        p = s
+        while p > 0 and buf[smp + p - 1] > v:
+            buf[smp + p] = buf[smp + p - 1]
+            p -= 1
+        buf[smp + p] = v
+    r = ((_SAMPLES + 1) * (k + 1)) // n - 1           # the sample nearest rank k, and two either side
+    lo = buf[smp + r - 2] if r - 2 >= 0 else -np.inf
+    hi = buf[smp + r + 2] if r + 2 < _SAMPLES else np.inf
+    below, cnt = 0, 0
+    for i in range(n):
+        v = buf[i]
+        below += v < lo
+        buf[n + cnt] = v
+        cnt += (v >= lo) & (v <= hi)
+    if below <= k < below + cnt:
+        return _select_block(buf, n, cnt, k - below, n + cnt, n + 2 * cnt)
+    return _select_block(buf, 0, n, k, n, 2 * n)
 
 
 @numba.njit(cache=True, inline="always")
@@ -521,15 +558,16 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     n_refits_i, neighbour = int(n_refits), int(link_neighbour)
     T_all = draws.shape[1]
     # working arrays, allocated once per call and reused by every camera
-    scratch = np.empty((2 + T_all + 2, K))
-    sel_buf = np.empty(3 * K)
+    Kp = K + 8                                                 # rows 64 bytes apart mod 4 KiB: a column's walk down them
+    scratch = np.empty((2 + T_all + 2, Kp))                    # meets no L1 set conflicts (2 KiB apart: it thrashes)
+    sel_buf = np.empty(4 * K)
     hyp = np.empty((T_all + 1, m, 2))
     work_m = np.empty((3, m, 2))
     work_b = np.empty((3, max(K, 3 * m)), np.bool_)
     order = np.empty(K, np.int64)
     coef = np.empty(6 * m)
     scores = np.empty(T_all + 1)
-    Mt = np.empty((6 * m, K))                                  # moments, moment-major (residuals)
+    Mt = np.empty((6 * m, Kp))                                 # moments, moment-major (residuals; K of Kp columns)
     Mp = np.empty((K, 6 * m))                                  # and point-major (weighted sums)
     px = np.empty(K, pts.dtype)
     py = np.empty(K, pts.dtype)
@@ -558,7 +596,7 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     l012 = np.empty((3, max(C, 1)))
     cx = np.empty(max(C, 1), pts.dtype)
     cy = np.empty(max(C, 1), pts.dtype)
-    row_buf = np.empty(3 * max(C, 1))                        # selections need three blocks
+    row_buf = np.empty(4 * max(C, 1))                        # selections need four blocks
     all_c = np.ones(max(C, 1), np.bool_)
     low = np.empty(kk + 1)                                     # the kk + 1 smallest of a row, ascending
     seen = np.empty(max(C, 1), np.bool_)
