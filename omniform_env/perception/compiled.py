@@ -558,8 +558,8 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     n_refits_i, neighbour = int(n_refits), int(link_neighbour)
     T_all = draws.shape[1]
     # working arrays, allocated once per call and reused by every camera
-    Kp = K + 8                                                 # rows 64 bytes apart mod 4 KiB: a column's walk down them
-    scratch = np.empty((2 + T_all + 2, Kp))                    # meets no L1 set conflicts (2 KiB apart: it thrashes)
+    Kp = K + 8                                 # rows 64 bytes apart mod 4 KiB: a walk down a column of them meets
+    scratch = np.empty((2 + T_all + 2, Kp))    # no L1 set conflicts (2 KiB apart, K = 256, it thrashes one set)
     sel_buf = np.empty(4 * K)
     hyp = np.empty((T_all + 1, m, 2))
     work_m = np.empty((3, m, 2))
