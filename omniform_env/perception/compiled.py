@@ -24,10 +24,12 @@ Why it exists: at one world a pipeline update is about 1,400 small NumPy calls
 How it is fast without changing a bit: the loops run over the points along contiguous
 rows (the moments frame by frame, the distances, the 3rd-nearest network over all
 candidates at once) so that they vectorise, the selections and the masked gathers use
-conditional cursors rather than data-dependent branches, and working arrays are
-allocated once per call. Every floating-point operation that reaches a result is the one
-of the plain per-point loop, in the same order: the results are those of that loop bit
-for bit (sums are never reassociated, and no ``fastmath``).
+conditional cursors rather than data-dependent branches, a selection first brackets
+its rank from a few sorted samples, and working arrays are allocated once per call, the
+row-major ones with rows padded past K (rows 2 KiB apart all map to one L1 set). Every
+floating-point operation that reaches a result is the one of the plain per-point loop,
+in the same order: the results are those of that loop bit for bit (sums are never
+reassociated, and no ``fastmath``).
 """
 
 from __future__ import annotations
