@@ -88,6 +88,12 @@ def _argsort_uniform(key, n, bucket, start, order, sorted_key):  # pragma: no co
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
+def _uniform(word):
+    """:func:`.noise.uniform` of one word: U[0, 1) from its top 53 bits."""
+    return np.float64(word >> _S11) * 2.0 ** -53
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _box_muller_inputs(word):
     """What :func:`.noise.normal_pair` takes the log and the cosine and sine of: ``(1 - u, angle)``."""
     return 1.0 - np.float64(word >> _S32) * 2.0 ** -32, np.float32(word & _LOW32) * _TURN32
@@ -189,12 +195,12 @@ def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box,
             floor_xy[w, f, 1, j] = (np.float64(cy) + np.float64(word & _LOW32) * 2.0 ** -32) * cell
             h = mix_word(hkf ^ cell_hash)
             point_hash[w, f, j] = h
-            priority[w, f, j] = np.float64(mix_word(h + off_priority) >> _S11) * 2.0 ** -53
+            priority[w, f, j] = _uniform(mix_word(h + off_priority))
         if fresh:
             for q in range(P - Pf):                   # the robots' points
                 h = mix_word(hkf ^ robot_ids[q])
                 point_hash[w, f, Pf + q] = h
-                priority[w, f, Pf + q] = np.float64(mix_word(h + off_priority) >> _S11) * 2.0 ** -53
+                priority[w, f, Pf + q] = _uniform(mix_word(h + off_priority))
         _argsort_uniform(priority[w, f], P, bucket, start, order, sorted_key)
         for j in range(P):
             by_priority[w, f, j] = order[j]
@@ -307,8 +313,8 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
         for p in range(P):
             hp = mix_word(point_hash[w, f, p] ^ sw)
             h[p] = hp
-            keys[p] = np.float64(mix_word(hp + off_order) >> _S11) * 2.0 ** -53
-            drop = np.float64(mix_word(hp + off_dropout) >> _S11) * 2.0 ** -53
+            keys[p] = _uniform(mix_word(hp + off_order))
+            drop = _uniform(mix_word(hp + off_dropout))
             ok[p] = annulus[p] & (not own[f, p]) & ((p >= Pf) | (rho2[p] < range_limit2)) & (drop >= dropout)
         # not hidden by a robot: its body is within a radius of the ray, nearer than the point, and the point
         # not its own (evaluated for every point, used for the ones still seen)
@@ -328,7 +334,7 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
         # the measured points' draws: pixel noise and mismatch flag (every point, then kept)
         for p in range(P):
             noise_u[p], noise_angle[p] = _box_muller_inputs(mix_word(h[p] + off_noise))
-            mismatch[p] = np.float64(mix_word(h[p] + off_outlier) >> _S11) * 2.0 ** -53 < outlier_fraction
+            mismatch[p] = _uniform(mix_word(h[p] + off_outlier)) < outlier_fraction
         for p in range(P):                            # written every time, counted when kept: no branch
             t = ok[p]
             where[M] = cam * P + p
