@@ -411,3 +411,34 @@ def test_leader_inputs_incremental_segment_equals_a_full_search(scenario):
         b.step(actions)
         if k % 500 == 499:
             b.reset(mask=np.arange(16) % 3 == 0)
+
+
+@pytest.mark.parametrize("mode, options", [("oracle", {}), ("features", {}), ("features", {"backend": "numpy"}),
+                                           ("segmented", {}), ("image", {})])
+def test_reset_into_the_latest_observation_gives_the_new_observation(monkeypatch, mode, options):
+    """``reset(mask, out=obs)`` updates the last step's observation in place to what ``reset(mask)`` returns."""
+    if options.get("backend"):
+        monkeypatch.setenv("OMNIFORM_ENV_BACKEND", options["backend"])
+    kept, into = FormationBatch("random_leader", 4, mode), FormationBatch("random_leader", 4, mode)
+    kept.reset(seed=0), into.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(9):
+        actions = rng.uniform(-1.0, 1.0, (4, 2, 2))
+        a, b = kept.step(actions)[0], into.step(actions)[0]
+        if t % 3 == 1:
+            mask = np.array([t % 2 == 0, True, False, False])
+            a, b2 = kept.reset(mask=mask), into.reset(mask=mask, out=b)
+            assert b2 is b
+        for key in (a if isinstance(a, dict) else [None]):
+            np.testing.assert_array_equal(a if key is None else a[key], b if key is None else b[key])
+
+
+def test_reset_into_a_wrong_array_names_it_and_changes_nothing():
+    b = FormationBatch("random_leader", 3, "features")
+    obs = b.reset(seed=0)
+    steps = b.world.step_count.copy()
+    b.step(np.zeros((3, 2, 2)))
+    for bad in (obs[:2], obs.astype(np.float64), obs.tolist()):
+        with pytest.raises(ValueError, match="out must be this batch's latest observation"):
+            b.reset(mask=np.array([True, False, False]), out=bad)
+    assert np.array_equal(b.world.step_count, steps + 1)              # no world was reset

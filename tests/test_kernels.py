@@ -161,3 +161,28 @@ def test_compiled_moments_match_numpy_in_both_precisions(monkeypatch):
         out = estimators._moments(x, y, fx, fy, -1.0, keep)
         np.testing.assert_array_equal(out, ref)
         assert np.array_equal(np.signbit(out), np.signbit(ref))
+
+
+def test_measure_of_some_worlds_writes_theirs_and_the_stepped_ones():
+    """``measure(out, worlds=...)``: the compiled rows of those worlds (and of every world that stepped) only."""
+    sc = load_scenario("random_leader")
+    world = FormationWorld(sc, 3)
+    ref, fast = (FeatureSensor(world, SensorConfig.from_dict(sc.sensor), backend=k) for k in ("numpy", "numba"))
+    rng = np.random.default_rng(0)
+    world.reset(rng)
+    ref.reset(np.random.default_rng(1)), fast.reset(np.random.default_rng(1))
+    for _ in range(3):
+        world.step(rng.uniform(-0.5, 0.5, (3, 2, 2)))
+        every = ref.measure()[0]
+        stepped = np.full(every.shape, np.nan, np.float32)
+        fast.measure(out=stepped, worlds=np.array([1]))               # every world stepped: all written
+        np.testing.assert_array_equal(stepped, every.astype(np.float32))
+    mask = np.array([False, True, False])
+    world.reset(rng, mask)
+    ref.reset(np.random.default_rng(2), mask), fast.reset(np.random.default_rng(2), mask)
+    after = ref.measure()[0].astype(np.float32)
+    some = np.full(after.shape, np.nan, np.float32)
+    fast.measure(out=some, worlds=np.array([1]))
+    np.testing.assert_array_equal(some[1], after[1])
+    assert np.isnan(some[[0, 2]]).all()                                # the others' rows are left as they were
+    np.testing.assert_array_equal(fast.last_tracked, ref.last_tracked)

@@ -202,14 +202,19 @@ class FormationBatch:
 
     # ------------------------------------------------------------------ episodes
 
-    def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, mask: np.ndarray | None = None, out=None) -> np.ndarray:
         """Reset the worlds in ``mask`` (a ``(W,)`` bool array; all when None); returns observations ``(W, F, D)``.
 
         ``seed`` (None or an integer >= 0) reseeds every world first (world ``i``: ``seed + i``).
-        Both are checked before anything changes.
+        ``out``: the latest observation (what the last :meth:`step` or reset returned), updated
+        in place and returned instead of a new one; the ``features`` mode then computes only the
+        reset worlds' points again (a partial reset of a few worlds costs a few worlds' work).
+        All three are checked before anything changes.
         """
         seed = check_seed(seed)
         m = None if mask is None else check_mask(mask, self.num_worlds)
+        if out is not None:
+            self._check_out(out)
         if seed is not None:
             self.seed(seed)
         self.world.reset(self.world_rngs, m)
@@ -218,7 +223,23 @@ class FormationBatch:
         self.running[sel] = True
         # a mode that declares per_world_rngs gets every world's generator, like the world; others the batch's
         self.obs_model.reset(self.world_rngs if getattr(self.obs_model, "per_world_rngs", False) else self.rng, m)
-        return self.obs_model.observe()
+        if out is None:
+            return self.obs_model.observe()
+        self.obs_model.observe_into(out, np.arange(self.num_worlds) if m is None else np.flatnonzero(m))
+        return out
+
+    def _check_out(self, out) -> None:
+        """``reset``'s ``out`` must be an observation of this batch (its layout, dtype and shape)."""
+        space = self.obs_model.space()
+        boxes = space.spaces if isinstance(space, spaces.Dict) else {None: space}
+        for key, box in boxes.items():
+            value = out.get(key) if key is not None and isinstance(out, dict) else (out if key is None else None)
+            shape = (self.num_worlds, self.num_followers) + box.shape
+            if not isinstance(value, np.ndarray) or value.shape != shape or value.dtype != box.dtype:
+                where = "out" if key is None else f"out[{key!r}]"
+                raise ValueError(f"{where} must be this batch's latest observation, a {box.dtype} array of shape "
+                                 f"{shape}; got {type(value).__name__} {getattr(value, 'dtype', '')} "
+                                 f"{getattr(value, 'shape', '')}")
 
     def check_actions(self, actions) -> np.ndarray:
         """Return ``actions`` as ``(W, F, 2)`` float64; non-real, NaN/inf or a wrong shape raise ``ValueError``.

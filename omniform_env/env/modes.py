@@ -92,6 +92,19 @@ class ObservationModel:
     def observe(self) -> np.ndarray:
         raise NotImplementedError
 
+    def observe_into(self, out, worlds: np.ndarray) -> None:
+        """Bring ``out``, the latest observation (what :meth:`observe` returned last), up to date in place.
+
+        ``worlds`` (sorted indices): the worlds reset since; the others have not changed. By
+        default the whole observation is observed again; a mode may compute only theirs.
+        """
+        new = self.observe()
+        if isinstance(new, dict):
+            for key, value in new.items():
+                out[key][...] = value
+        else:
+            out[...] = new
+
 
 class OracleObservation(ObservationModel):
     """A perfect camera: exact image quantities of the followed robot (summary layout).
@@ -192,10 +205,20 @@ class FeaturesObservation(_VisionObservation):
 
     def observe(self) -> np.ndarray:
         w = self.world
+        obs = np.empty((w.num_worlds, w.num_followers, self.observation_size), np.float32)
+        self._write(obs)
+        return obs
+
+    def observe_into(self, out, worlds: np.ndarray) -> None:
+        """:meth:`ObservationModel.observe_into`: the points of ``worlds`` only, every header."""
+        self._write(out, worlds)
+
+    def _write(self, obs: np.ndarray, worlds: np.ndarray | None = None) -> np.ndarray:
+        """The observation into ``obs``; ``worlds``: only their points (the others' are already there)."""
+        w = self.world
         n_worlds, n_followers = w.num_worlds, w.num_followers
-        obs = np.empty((n_worlds, n_followers, self.observation_size), np.float32)
         # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
-        _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE)
+        _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE, worlds=worlds)
         if w.backend == "numba":                       # the same header in one compiled pass
             kernels = kernel_module(_KERNELS)
             cue = w.followed_pixel() if self._cue.any() else w.desired[None]   # the association, at reset only

@@ -144,8 +144,8 @@ class _SB3VecEnvBody:
             infos[k]["episode"] = {"r": float(returns[k]), "l": int(self._ep_length[k // self.num_followers]),
                                    "t": 0.0}
         self._obs = obs
-        if world_done.any():
-            self._obs = b.reset(mask=world_done)
+        if world_done.any():                        # the terminal observations are copies: obs is updated in place
+            self._obs = b.reset(mask=world_done, out=obs)
             flat_obs = self._flat(self._obs)
             self._ep_return[world_done] = 0.0
             self._ep_length[world_done] = 0

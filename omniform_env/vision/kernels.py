@@ -418,9 +418,9 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assemble_rows(run, frames, order_key, by_priority, hist, head, dt, K, first_row,
+def assemble_rows(worlds, run, frames, order_key, by_priority, hist, head, dt, K, first_row,
                   out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
-    """The features rows of every camera (``FeatureSensor._assemble`` without flow noise).
+    """The features rows of the cameras of worlds ``worlds (n,)`` (``FeatureSensor._assemble`` without flow noise).
 
     ``run (W, F, P)`` frames in a row each point was measured; ``frames (W,)`` valid flow
     frames; ``order_key (W, F, P)`` the points' order keys of the newest frame (from
@@ -444,8 +444,8 @@ def assemble_rows(run, frames, order_key, by_priority, hist, head, dt, K, first_
     kept = np.empty(P, np.bool_)
     window = np.empty((P, 2 * S), np.float32)        # the kept points' window: x, y of each frame, oldest first
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
-    for cam in range(W * F):
-        w = cam // F
+    for cam in range(worlds.shape[0] * F):
+        w = worlds[cam // F]
         f = cam % F
         need = frames[w] + 1
         nt = 0

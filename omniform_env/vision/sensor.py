@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ..extras import kernel_module, resolve_backend, resolve_threads, row_blocks, run_in_threads
+from ..extras import kernel_module, resolve_backend, resolve_threads, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -188,7 +188,8 @@ class FeatureSensor:
         self._all_started = bool(self._started.all())
         self._record(idx, fresh=True)
 
-    def measure(self, out: np.ndarray | None = None, start: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, out: np.ndarray | None = None, start: int | None = None,
+                worlds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Measure a new frame in the worlds that stepped; return ``(points (W, F, K, 2 + 2m + 1), frames (W,))``.
 
         See the class docstring for the layout. Calling it twice without a step
@@ -199,6 +200,9 @@ class FeatureSensor:
         ``(W, F, L)`` array (e.g. the whole observation) and the points, row after
         row, go to ``out[..., start:start + K (2m + 3)]``; the points returned are
         a view of them. The compiled kernels write a C-contiguous ``out`` fastest.
+        ``worlds``: with ``out``, the worlds (sorted indices) whose points may differ from
+        what ``out`` holds, e.g. the worlds just reset when ``out`` holds the last call's
+        points; the compiled kernels then write only theirs (None: every world).
         """
         if not self._all_started:
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
@@ -208,7 +212,9 @@ class FeatureSensor:
             n = kernel_module(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
-            return self._assemble(out, start), self.frames.copy()
+            some = None if worlds is None or out is None else np.union1d(worlds, np.flatnonzero(moved)) if n else \
+                np.asarray(worlds, dtype=np.int64)
+            return self._assemble(out, start, some), self.frames.copy()
         moved = w.step_count != self.last_step
         if moved.any():
             every = moved.all()                                              # the common case: no fancy indexing
@@ -504,8 +510,12 @@ class FeatureSensor:
         except ValueError:                           # a view whose rows do not follow each other: written after
             return out, None, 0
 
-    def _assemble(self, out: np.ndarray | None = None, start: int | None = None) -> np.ndarray:
-        """Keep K tracked points per camera and write them out with their window's flows (class docstring)."""
+    def _assemble(self, out: np.ndarray | None = None, start: int | None = None,
+                  worlds: np.ndarray | None = None) -> np.ndarray:
+        """Keep K tracked points per camera and write them out with their window's flows (class docstring).
+
+        ``worlds``: only these worlds' rows of ``out`` are written (compiled kernels; see :meth:`measure`).
+        """
         w, cfg = self.world, self.config
         W, K = w.num_worlds, cfg.max_features
         out, rows, first = self._rows(out, start)
@@ -513,15 +523,17 @@ class FeatureSensor:
             if rows is None:                         # into a C-contiguous array, then copied
                 out[...] = self._assemble(np.empty(out.shape, out.dtype))
                 return out
-            tracked = np.empty(self._run.shape, dtype=bool)
+            some = worlds is not None and len(worlds) < W
+            worlds = worlds if some else self._every
+            # the worlds not written keep their tracked points
+            tracked = self.last_tracked.copy() if some else np.empty(self._run.shape, dtype=bool)
             dt, kn = float(w.scenario.dt), kernel_module(_KERNELS)
-            # per-world arrays, cut into blocks of worlds (views) when there are several threads
-            arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head, rows, tracked)
-            if self.threads == 1:
-                kn.assemble_rows(*arrays[:6], dt, K, first, *arrays[6:])
-            else:
-                run_in_threads(lambda b: kn.assemble_rows(*b[:6], dt, K, first, *b[6:]),
-                               row_blocks(arrays, self.threads, _MIN_BLOCK_WORLDS), self.threads)
+            arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head)
+            # blocks of worlds on several threads, each writing only its worlds' rows
+            blocks = [worlds] if self.threads == 1 else np.array_split(
+                worlds, max(1, min(self.threads, len(worlds) // _MIN_BLOCK_WORLDS)))
+            run_in_threads(lambda ws: kn.assemble_rows(ws, *arrays, dt, K, first, rows, tracked), blocks,
+                           self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
