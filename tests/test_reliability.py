@@ -125,6 +125,12 @@ def _config_without_scenario(folder: Path) -> None:
     (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
 
 
+def _batch_reset_into(out):
+    batch = FormationBatch("random_leader", 3)
+    obs = batch.reset(seed=0)
+    return batch.reset(mask=np.array([True, False, False]), out=out(obs))
+
+
 def _batch_reset_with_mask(mask):
     batch = FormationBatch("random_leader", 3)
     batch.reset(seed=0)
@@ -264,6 +270,9 @@ CASES = [
     ("sensor.compiled_pipeline=2", None,
      lambda t: FormationEnv("v_formation", obs_mode="segmented", sensor={"compiled_pipeline": 2}),
      r"sensor\.compiled_pipeline must be 0 or 1, got 2"),
+    ("reset(mask, out=) of another shape", None, lambda t: _batch_reset_into(lambda obs: obs[:2]),
+     r"out must be this batch's latest observation, a float32 array of shape \(3, 2, 15\); got ndarray float32 "
+     r"\(2, 2, 15\)"),
 ]
 
 
