@@ -106,6 +106,23 @@ def test_a_partial_reset_leaves_the_other_worlds_observations_alone(mode, sensor
             np.testing.assert_array_equal(resetting.reset(mask=np.zeros(3, bool))[1:], again[1:])
 
 
+@pytest.mark.parametrize("sensor", [{}, {"compiled_pipeline": 1}])
+def test_segmented_partial_reset_measures_only_the_reset_worlds_and_sees_the_same(sensor):
+    """After a partial reset the sensor writes only the reset worlds' points (the pipeline reads no others):
+    the observations equal those of a batch whose sensor writes every world's."""
+    pytest.importorskip("numba")
+    fast, full = vision_batch("segmented", num_worlds=3, **sensor), vision_batch("segmented", num_worlds=3, **sensor)
+    measure = full.obs_model.tracker.measure
+    full.obs_model.tracker.measure = lambda out=None, start=None, worlds=None: measure(out, start)
+    rng = np.random.default_rng(1)
+    for t in range(16):
+        actions = rng.uniform(-1.0, 1.0, (3, 2, 2)) * np.array([0.3, 0.2])
+        np.testing.assert_array_equal(fast.step(actions)[0], full.step(actions)[0])
+        if t % 5 == 2:
+            mask = np.array([True, False, t % 2 == 0])
+            np.testing.assert_array_equal(fast.reset(mask=mask), full.reset(mask=mask))
+
+
 class _NoAssociation:
     """World view for the observation model that refuses the followed robot's true image/motion."""
 

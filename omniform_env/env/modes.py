@@ -279,13 +279,14 @@ class SegmentedObservation(_VisionObservation):
     def observe(self) -> np.ndarray:
         w = self.world
         n_worlds, n_followers = w.num_worlds, w.num_followers
-        # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
-        points = np.empty(self._points_shape, self.pipeline.dtype)
-        pts, frames = self.tracker.measure(out=points)
         due = self._due | (w.step_count != self._observed_step)
         # the pipeline sees each frame once: the cameras of worlds without a new frame keep their estimates
-        rows = None if self._estimates is None or due.all() else (
-            np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel()
+        # (and their points are not needed)
+        some = self._estimates is not None and not due.all()
+        rows = (np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel() if some else None
+        # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
+        points = np.empty(self._points_shape, self.pipeline.dtype)
+        pts, frames = self.tracker.measure(out=points, worlds=np.flatnonzero(due) if some else None)
         summary, self._estimates = _pipeline_summary(w, self.pipeline,
                                                      pts.reshape(n_worlds * n_followers, *pts.shape[2:]),
                                                      np.repeat(frames, n_followers), self._cue, rows=rows,
