@@ -233,7 +233,7 @@ class FormationBatch:
         space = self.obs_model.space()
         boxes = space.spaces if isinstance(space, spaces.Dict) else {None: space}
         for key, box in boxes.items():
-            value = out.get(key) if key is not None and isinstance(out, dict) else (out if key is None else None)
+            value = out if key is None else (out.get(key) if isinstance(out, dict) else None)
             shape = (self.num_worlds, self.num_followers) + box.shape
             if not isinstance(value, np.ndarray) or value.shape != shape or value.dtype != box.dtype:
                 where = "out" if key is None else f"out[{key!r}]"

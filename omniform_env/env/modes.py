@@ -283,7 +283,7 @@ class SegmentedObservation(_VisionObservation):
         # the pipeline sees each frame once: the cameras of worlds without a new frame keep their estimates
         # (and their points are not needed)
         some = self._estimates is not None and not due.all()
-        rows = (np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel() if some else None
+        rows = _cameras(np.flatnonzero(due), n_followers) if some else None
         # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
         points = np.empty(self._points_shape, self.pipeline.dtype)
         pts, frames = self.tracker.measure(out=points, worlds=np.flatnonzero(due) if some else None)
@@ -304,8 +304,12 @@ def _seed_pipeline(pipeline: VisionPipeline, keys: np.ndarray, mask: np.ndarray 
     """
     idx = np.arange(len(keys)) if mask is None else np.flatnonzero(mask)
     F = num_followers
-    rows = (idx[:, None] * F + np.arange(F)[None]).ravel()
-    pipeline.seed_rows(rows, hash_keys(keys[idx][:, None], np.arange(F)[None]).ravel())
+    pipeline.seed_rows(_cameras(idx, F), hash_keys(keys[idx][:, None], np.arange(F)[None]).ravel())
+
+
+def _cameras(worlds: np.ndarray, num_followers: int) -> np.ndarray:
+    """The pipeline rows (cameras, world-major) of ``worlds``: ``(len(worlds) F,)``."""
+    return (np.asarray(worlds)[:, None] * num_followers + np.arange(num_followers)).ravel()
 
 
 def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: np.ndarray, frames: np.ndarray,
@@ -563,8 +567,7 @@ class ImageSegmentedObservation(ObservationModel):
             pts, frames = self.flow.points(), self.flow.frames.copy()
         self.last_points = pts
         # the pipeline and the pixel filter see each frame once: after a partial reset, the reset worlds' cameras
-        rows = None if self.last_estimates is None or due.all() else (
-            np.flatnonzero(due)[:, None] * n_followers + np.arange(n_followers)).ravel()
+        rows = None if self.last_estimates is None or due.all() else _cameras(np.flatnonzero(due), n_followers)
         summary, self.last_estimates = _pipeline_summary(w, self.pipeline, pts.astype(self.pipeline.dtype), frames,
                                                          self._cue, refine=self._refine, rows=rows,
                                                          previous=self.last_estimates)
