@@ -52,6 +52,7 @@ import argparse
 import contextlib
 import copy
 import importlib.util
+import itertools
 import json
 import os
 import platform
@@ -207,9 +208,8 @@ def _policy(kind: str, boxes: list[tuple], wrap=None):
     rng = np.random.default_rng(0)
     sets = [[np.zeros(shape, np.float32) for _, _, shape in boxes]] if kind == "zero" else [
         [rng.uniform(low, high, shape).astype(np.float32) for low, high, shape in boxes] for _ in range(RANDOM_SETS)]
-    sets = [(wrap or list)(arrays) for arrays in sets]
-    count = iter(range(2 ** 62))
-    return lambda: sets[next(count) % len(sets)]
+    cycle = itertools.cycle([(wrap or list)(arrays) for arrays in sets])
+    return lambda: next(cycle)
 
 
 def _build(spec: dict):

@@ -212,9 +212,11 @@ class FeatureSensor:
             n = kernel_module(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
-            some = None if worlds is None or out is None else np.union1d(worlds, np.flatnonzero(moved)) if n else \
-                np.asarray(worlds, dtype=np.int64)
-            return self._assemble(out, start, some), self.frames.copy()
+            if worlds is not None and out is not None:                       # those, and every world that stepped
+                worlds = np.union1d(np.asarray(worlds, dtype=np.int64), np.flatnonzero(moved))
+            else:
+                worlds = None
+            return self._assemble(out, start, worlds), self.frames.copy()
         moved = w.step_count != self.last_step
         if moved.any():
             every = moved.all()                                              # the common case: no fancy indexing
