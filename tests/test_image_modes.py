@@ -115,6 +115,28 @@ def test_image_segmented_estimates_follow_the_truth():
     assert np.median(own) < 0.05
 
 
+@needs_cv2
+def test_an_image_segmented_world_sees_the_same_in_any_batch():
+    """World 1 of a batch of two (seed 0) and a batch of one seeded 1 see the same, bit for bit.
+
+    Each camera's images go to OpenCV alone. A mosaic of every camera's images (what the
+    tracker did before) gave other tracks: the corner threshold was the whole mosaic's,
+    and a point's float32 coordinates in a tall image round differently (up to 9e-3 in
+    the summary at 512 pixels).
+    """
+    sensor = {"flow_image_size": 128}
+    two, one = FormationBatch("v_formation", 2, "image_segmented", sensor=sensor), \
+        FormationBatch("v_formation", 1, "image_segmented", sensor=sensor)
+    np.testing.assert_array_equal(two.reset(seed=0)[1:], one.reset(seed=1))
+    rng = np.random.default_rng(0)
+    for t in range(10):
+        actions = rng.uniform(-1.0, 1.0, (2, 2, 2)) * np.array([0.3, 0.2])
+        last = one.step(actions[1:])[0]
+        np.testing.assert_array_equal(two.step(actions)[0][1:], last)
+        if t == 5:                                        # world 0 reset: world 1 keeps what it saw
+            np.testing.assert_array_equal(two.reset(mask=np.array([True, False]))[1:], last)
+
+
 def test_image_segmented_needs_the_vision_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "cv2", None)
     with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):

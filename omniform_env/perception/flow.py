@@ -17,9 +17,11 @@ while it stays in the sensor annulus ``r_min <= r < r_max``; the free track slot
 are refilled with Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) away from the
 live tracks. A track is usable, as in the feature sensor, when it has been
 followed through every frame of the window. OpenCV works on one image at a
-time: the batch's images are stacked into one tall mosaic (dark bands between
-them), so a step is one corner search and two Lucas-Kanade calls whatever the
-number of cameras. Needs the ``vision`` extra (``opencv-python-headless``).
+time, and each camera's images go to it alone (the NumPy work around the calls is
+batched): a camera's tracks are then the same whatever batch it is in. (Images
+stacked into one mosaic were not: a point's float32 coordinates in a tall image
+round differently, so Lucas-Kanade's iterations stop elsewhere, and the corner
+search's threshold was the whole mosaic's.) Needs the ``vision`` extra (``opencv-python-headless``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from ..vision.render import image_to_pixel, pixel_to_image
 
 __all__ = ["ImageFlowTracker", "FollowedPixelFilter", "CALIBRATED_FLOW_NOISE_PX", "calibrated_flow_noise", "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT",
            "MARKER_TIME_CONSTANT", "MARKER_WINDOW", "MARKER_GATE_PX", "MARKER_CENTROID_GATE_PX", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
-           "BAND_PX", "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
+           "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
 
 FB_MAX_PX = 0.5
 """A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
@@ -42,11 +44,9 @@ LK_WINDOW = 15
 LK_LEVELS = 3
 """Pyramid levels above the image (motions up to about 2^3 windows)."""
 CORNER_QUALITY = 0.01
-"""Shi-Tomasi threshold relative to the best corner of the mosaic."""
+"""Shi-Tomasi threshold relative to the camera's best corner in the ring searched."""
 CORNER_DISTANCE_PX = 1.0
-"""Fewest pixels between two corners (and between a new corner and a live track)."""
-BAND_PX = 32
-"""Dark rows between two cameras' images in the mosaic (more than the window at every pyramid level used)."""
+"""Fewest pixels between a new corner and a live track."""
 TRACK_RADIUS = 0.8
 """Tracks are kept inside this image radius at most (beyond, a pixel sees over a mirror height of floor:
 Lucas-Kanade's flows there are twice as noisy, with long tails)."""
@@ -107,7 +107,8 @@ class ImageFlowTracker:
         margin = 0.5 * LK_WINDOW * self.pixel
         inner, outer = self.r_min + margin, self.r_max
         edges = np.sqrt(np.linspace(inner ** 2, outer ** 2, DETECTION_RINGS + 1))     # equal areas
-        self._rings = [((r >= lo) & (r < hi)).astype(np.uint8) * 255 for lo, hi in zip(edges[:-1], edges[1:])]
+        # each ring's pixels, as flat indices into an image (ascending)
+        self._rings = [np.flatnonzero((r >= lo) & (r < hi)) for lo, hi in zip(edges[:-1], edges[1:])]
 
     # ------------------------------------------------------------------ public
 
@@ -136,7 +137,6 @@ class ImageFlowTracker:
         within the Lucas-Kanade basin. It only seeds the search: the flows are
         what the images say.
         """
-        cv2 = self.cv2
         imgs = self._check(images)
         if self.prev is None:
             raise RuntimeError("ImageFlowTracker.update() called before reset()")
@@ -145,41 +145,29 @@ class ImageFlowTracker:
         if cams.size == 0:
             return self.points(), self.frames.copy()
         n = cams.size
-        prev_m, cur_m = self._mosaic(self.prev[cams]), self._mosaic(imgs[cams])
         head = self.head[cams]
         run = self.run[cams]
-        i, k = np.nonzero(run > 0)                                         # i: index into cams
+        i, k = np.nonzero(run > 0)                                         # i: index into cams (ascending)
         new_pos = np.zeros((n, self.K, 2))
         ok = np.zeros((n, self.K), dtype=bool)
         if i.size:
             start = self.hist[head[i], cams[i], k]
-            p0 = self._to_mosaic(start, i)
-            params = dict(winSize=(LK_WINDOW, LK_WINDOW), maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                          criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
             if motion is None:
-                ref, q0 = prev_m, p0
+                q0 = image_to_pixel(start, self.size)
             else:
                 # the last image warped by the static floor's predicted motion (q <- prev(q - d(q))): what is
                 # left for Lucas-Kanade is the small residual, on patches the camera's turn no longer deforms
                 u = np.asarray(motion, dtype=np.float64).reshape(self.batch, 2)[cams]
-                ref = self._warp(prev_m, u)
-                q0 = self._to_mosaic(self._warped_position(start, u[i]), i)
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, q0.copy(), **params)
-            if REFINE_WINDOW:
-                # a second pass in a small window, from the first's answer: a floor point next to a robot no
-                # longer has the robot's high-contrast target in its window (and is no longer dragged along)
-                p1r, str_, _ = cv2.calcOpticalFlowPyrLK(ref, cur_m, q0, p1.copy(),
-                                                        **dict(params, winSize=(REFINE_WINDOW, REFINE_WINDOW),
-                                                               maxLevel=0))
-                refined = str_.reshape(-1) == 1
-                p1[refined] = p1r[refined]
-            # the check starts at the answer it should find: one pyramid level above the image is enough, and
-            # coarser ones let the floor around a small robot pull the window away
-            back, st2, _ = cv2.calcOpticalFlowPyrLK(cur_m, ref, p1, q0.copy(), **dict(params, maxLevel=1))
-            p0 = q0
-            fb = np.sqrt(((back - p0) ** 2).sum(-1)).reshape(-1)
-            good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < self.fb_max_px)
-            pos = self._from_mosaic(p1, i)
+                q0 = image_to_pixel(self._warped_position(start, u[i]), self.size)
+            q0 = q0.astype(np.float32)
+            p1 = np.empty_like(q0)
+            good = np.empty(i.size, dtype=bool)
+            bounds = np.searchsorted(i, np.arange(n + 1))
+            for c in np.flatnonzero(np.diff(bounds)):                    # OpenCV: one camera's images at a time
+                lo, hi = bounds[c], bounds[c + 1]
+                prev = self.prev[cams[c]] if motion is None else self._warp(self.prev[cams[c]], u[c])
+                p1[lo:hi], good[lo:hi] = self._follow(prev, imgs[cams[c]], q0[lo:hi])
+            pos = pixel_to_image(p1.astype(np.float64), self.size)
             r = np.sqrt((pos ** 2).sum(-1))
             good &= (r >= self.r_min) & (r < self.r_max)
             new_pos[i, k] = pos
@@ -189,7 +177,7 @@ class ImageFlowTracker:
         self.hist[head, cams] = np.where(ok[..., None], new_pos, 0.0)
         self.run[cams] = np.where(ok, np.minimum(run, self.m) + 1, 0)
         self.frames[cams] = np.minimum(self.frames[cams] + 1, self.m)
-        self._detect(cams, imgs[cams], cur_m)
+        self._detect(cams, imgs[cams])
         self.prev[cams] = imgs[cams]
         return self.points(), self.frames.copy()
 
@@ -224,11 +212,34 @@ class ImageFlowTracker:
             q = q + (p - (q - self._static_displacement(q, u)))
         return q
 
-    def _warp(self, mosaic: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The mosaic's images, camera c's warped by the static floor's motion under ``u[c]``: ``prev(q - d(q))``."""
+    def _follow(self, prev: np.ndarray, cur: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One camera's tracks from pixels ``q0 (M, 2)`` of ``prev`` into ``cur``: their pixels ``(M, 2)`` and ``good (M,)``.
+
+        A :data:`LK_WINDOW` pyramidal pass, a :data:`REFINE_WINDOW` refinement from its
+        answer, and the forward-backward check (good: both found, back within ``fb_max_px``).
+        """
         cv2 = self.cv2
-        n = u.shape[0]
-        band = self.size + BAND_PX
+        p0 = q0.reshape(-1, 1, 2)
+        params = dict(winSize=(LK_WINDOW, LK_WINDOW), maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                      criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, p0.copy(), **params)
+        if REFINE_WINDOW:
+            # a second pass in a small window, from the first's answer: a floor point next to a robot no
+            # longer has the robot's high-contrast target in its window (and is no longer dragged along)
+            p1r, st_r, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, p1.copy(),
+                                                    **dict(params, winSize=(REFINE_WINDOW, REFINE_WINDOW), maxLevel=0))
+            refined = st_r.reshape(-1) == 1
+            p1[refined] = p1r[refined]
+        # the check starts at the answer it should find: one pyramid level above the image is enough, and
+        # coarser ones let the floor around a small robot pull the window away
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, p0.copy(), **dict(params, maxLevel=1))
+        fb = np.sqrt(((back - p0) ** 2).sum(-1)).reshape(-1)
+        good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < self.fb_max_px)
+        return p1.reshape(-1, 2), good
+
+    def _warp(self, image: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One camera's image warped by the static floor's motion under its command ``u (2,)``: ``prev(q - d(q))``."""
+        cv2 = self.cv2
         if self._h_fields is None:
             grid = pixel_to_image(np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1)
                                   .reshape(-1, 2).astype(np.float64), self.size)
@@ -239,18 +250,8 @@ class ImageFlowTracker:
             self._h_fields = np.stack([H[:, 0, :], -H[:, 1, :]], 1).reshape(self.size, self.size, 2, 2).astype(np.float32)
             base = np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1).astype(np.float32)
             self._base = base
-        d = self.dt * np.einsum("hwij,nj->nhwi", self._h_fields, u.astype(np.float32))   # (n, S, S, 2) pixels
-        maps = np.zeros((n, band, self.size, 2), np.float32)
-        maps[:, :self.size] = self._base[None] - d
-        maps[:, :self.size, :, 1] += (np.arange(n) * band)[:, None, None]
-        maps[:, self.size:] = -1.0                                              # the dark bands stay dark
-        maps = maps.reshape(n * band, self.size, 2)
-        out = np.zeros_like(mosaic)
-        rows = max(1, 32000 // band) * band
-        for lo in range(0, n * band, rows):                                     # OpenCV's maps: < 32767 rows
-            out[lo:lo + rows] = cv2.remap(mosaic, maps[lo:lo + rows], None, cv2.INTER_LINEAR,
-                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        return out
+        maps = self._base - self.dt * np.einsum("hwij,j->hwi", self._h_fields, u.astype(np.float32))   # pixels
+        return cv2.remap(image, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
     def _check(self, images) -> np.ndarray:
         imgs = np.asarray(images)
@@ -259,77 +260,61 @@ class ImageFlowTracker:
             raise ValueError(f"images must be uint8 of shape {shape}, got {imgs.dtype} {imgs.shape}")
         return imgs
 
-    def _mosaic(self, imgs: np.ndarray) -> np.ndarray:
-        """Images ``(n, size, size)`` stacked into one tall image, :data:`BAND_PX` dark rows between them."""
-        n = imgs.shape[0]
-        mosaic = np.zeros((n * (self.size + BAND_PX), self.size), np.uint8)
-        mosaic.reshape(n, self.size + BAND_PX, self.size)[:, :self.size] = imgs
-        return mosaic
-
-    def _to_mosaic(self, points: np.ndarray, cam: np.ndarray) -> np.ndarray:
-        uv = image_to_pixel(points, self.size)
-        uv[:, 1] += cam * (self.size + BAND_PX)
-        return uv.astype(np.float32).reshape(-1, 1, 2)
-
-    def _from_mosaic(self, uv: np.ndarray, cam: np.ndarray) -> np.ndarray:
-        q = uv.reshape(-1, 2).astype(np.float64)
-        q[:, 1] -= cam * (self.size + BAND_PX)
-        return pixel_to_image(q, self.size)
-
-    def _detect(self, cams: np.ndarray, imgs: np.ndarray, mosaic: np.ndarray | None = None) -> None:
+    def _detect(self, cams: np.ndarray, imgs: np.ndarray) -> None:
         """Fill the free track slots of cameras ``cams`` with new corners of their ``imgs`` (``run`` 1: a new track).
 
+        Shi-Tomasi corners, each camera's as ``cv2.goodFeaturesToTrack`` finds them in its
+        image alone: the pixels whose response (the smaller eigenvalue of the 3 x 3
+        gradient structure tensor, ``cv2.cornerMinEigenVal``) is a 3 x 3 maximum and above
+        :data:`CORNER_QUALITY` of the camera's best in the ring searched, strongest first
+        (ties: the later pixel), not within :data:`CORNER_DISTANCE_PX` of a live track.
         Slot k seeds in ring ``k % DETECTION_RINGS`` of the annulus (rings of equal image
-        area): the strongest corners of an image cluster where the texture is finest,
-        and an even spread over the radii is what eq. (14) needs (near points carry
-        the translation, far ones the rotation).
+        area): the strongest corners of an image cluster where the texture is finest, and
+        an even spread over the radii is what eq. (14) needs (near points carry the
+        translation, far ones the rotation).
         """
         cv2 = self.cv2
         free_all = self.run[cams] == 0
         if not free_all.any():
             return
-        n = cams.size
-        band = self.size + BAND_PX
-        mosaic = self._mosaic(imgs) if mosaic is None else mosaic
-        blocked = np.zeros(mosaic.shape, bool)
+        n, S = cams.size, self.size
+        response = np.empty((n, S, S), np.float32)
+        peak = np.empty((n, S, S), bool)
+        for c in range(n):                                                 # OpenCV: one image at a time
+            response[c] = cv2.cornerMinEigenVal(imgs[c], 3, ksize=3)
+            peak[c] = response[c] == cv2.dilate(response[c], None)
+        response, peak = response.reshape(n, S * S), peak.reshape(n, S * S)
+        blocked = np.zeros((n, S * S), bool)
         i, k = np.nonzero(~free_all)
         if i.size:                                                         # not on top of a live track
-            head = self.head[cams[i]]
-            uv = np.rint(self._to_mosaic(self.hist[head, cams[i], k], i).reshape(-1, 2)).astype(np.int64)
+            uv = np.rint(image_to_pixel(self.hist[self.head[cams[i]], cams[i], k], S)).astype(np.int64)
             d = int(np.ceil(CORNER_DISTANCE_PX))
             off = np.arange(-d, d + 1)
-            cols = np.clip(uv[:, 0, None, None] + off[None, None, :], 0, self.size - 1)
-            rows = np.clip(uv[:, 1, None, None] + off[None, :, None], 0, mosaic.shape[0] - 1)
-            blocked[rows, cols] = True
+            cols = np.clip(uv[:, 0, None, None] + off[None, None, :], 0, S - 1)
+            rows = np.clip(uv[:, 1, None, None] + off[None, :, None], 0, S - 1)
+            blocked[i[:, None, None], rows * S + cols] = True
         slot_ring = np.arange(self.K) % DETECTION_RINGS
-        for ring in range(DETECTION_RINGS):
+        for ring, pixels in enumerate(self._rings):
             free = free_all & (slot_ring == ring)[None, :]
             need = free.sum(1)
             if not need.any():
                 continue
-            mask = np.zeros(mosaic.shape, np.uint8)
-            mask.reshape(n, band, self.size)[:, :self.size] = self._rings[ring]
-            mask[blocked] = 0
-            corners = cv2.goodFeaturesToTrack(mosaic, maxCorners=int(need.sum()) * 2, qualityLevel=CORNER_QUALITY,
-                                              minDistance=CORNER_DISTANCE_PX, mask=mask, blockSize=3)
-            if corners is None:
-                continue
-            c = corners.reshape(-1, 2).astype(np.float64)                  # strongest first
-            cam = np.clip((c[:, 1] // band).astype(np.int64), 0, n - 1)
+            open_ = ~blocked[:, pixels]
+            value = response[:, pixels]
+            best = np.max(np.where(open_, value, 0.0), axis=1)
+            cam, j = np.nonzero(open_ & peak[:, pixels] & (value > (best * CORNER_QUALITY)[:, None]))
             # each camera takes its strongest corners, as many as it has free slots in this ring
-            order = np.argsort(cam, kind="stable")
-            cam, c = cam[order], c[order]
+            order = np.lexsort((-j, -value[cam, j], cam))
+            cam, j = cam[order], j[order]
             rank = np.arange(cam.size) - np.searchsorted(cam, cam)
             take = rank < need[cam]
-            cam, c, rank = cam[take], c[take], rank[take]
+            cam, flat, rank = cam[take], pixels[j[take]], rank[take]
             slot_order = np.argsort(~free, axis=1, kind="stable")          # this ring's free slots first
             slots = slot_order[cam, rank]
-            c[:, 1] -= cam * band
             g = cams[cam]
-            self.hist[self.head[g], g, slots] = pixel_to_image(c, self.size)
+            corner = np.stack([flat % S, flat // S], -1).astype(np.float64)   # (column, row)
+            self.hist[self.head[g], g, slots] = pixel_to_image(corner, S)
             self.run[g, slots] = 1
-            uv = np.rint(c).astype(np.int64)
-            blocked[np.clip(uv[:, 1] + cam * band, 0, mosaic.shape[0] - 1), np.clip(uv[:, 0], 0, self.size - 1)] = True
 
 
 # ---------------------------------------------------------------------- the followed robot's pixel
@@ -447,24 +432,16 @@ class FollowedPixelFilter:
         """The footprint target's centre nearest ``start (B, 2)`` in each camera's image ``(B, size, size)``: ``(B, 2)``.
 
         ``cv2.cornerSubPix`` (the saddle point where the image gradients are orthogonal to
-        the lines to it) in a window of half-side :data:`MARKER_WINDOW`, all cameras in one
-        call on their images stacked into a mosaic. A start within a window of the image
-        edge is returned unchanged.
+        the lines to it) in a window of half-side :data:`MARKER_WINDOW`, in each camera's
+        image. A start within a window of the image edge is returned unchanged.
         """
         cv2 = self.cv2
         imgs = np.asarray(images)
-        B, S = imgs.shape[0], self.size
-        band = S + BAND_PX
-        mosaic = np.zeros((B * band, S), np.uint8)
-        mosaic.reshape(B, band, S)[:, :S] = imgs
+        S = self.size
         uv = image_to_pixel(np.asarray(start, dtype=np.float64), S)
         inside = np.all((uv > MARKER_WINDOW + 1) & (uv < S - MARKER_WINDOW - 2), -1)
-        uv_m = uv.copy()
-        uv_m[:, 1] += np.arange(B) * band
-        corners = uv_m[inside].astype(np.float32).reshape(-1, 1, 2)
-        if corners.shape[0]:
-            crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.001)
-            found = cv2.cornerSubPix(mosaic, corners, (MARKER_WINDOW, MARKER_WINDOW), (-1, -1), crit).reshape(-1, 2)
-            uv_m[inside] = found
-        uv_m[:, 1] -= np.arange(B) * band
-        return np.where(inside[:, None], pixel_to_image(uv_m, S), start)
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+        for c in np.flatnonzero(inside):                                   # OpenCV: one image at a time
+            corner = uv[c].astype(np.float32).reshape(1, 1, 2)
+            uv[c] = cv2.cornerSubPix(imgs[c], corner, (MARKER_WINDOW, MARKER_WINDOW), (-1, -1), crit).reshape(2)
+        return np.where(inside[:, None], pixel_to_image(uv, S), start)
