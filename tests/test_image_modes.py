@@ -137,6 +137,20 @@ def test_an_image_segmented_world_sees_the_same_in_any_batch():
             np.testing.assert_array_equal(two.reset(mask=np.array([True, False]))[1:], last)
 
 
+@needs_cv2
+@pytest.mark.parametrize("size", [16, 24])
+def test_image_segmented_runs_on_the_smallest_images(size):
+    # at 16 px the annulus less a Lucas-Kanade window leaves no pixel to seek corners in (every ring
+    # empty): nothing is tracked; at 24 px some rings are empty; never NaN, the followed robot not found
+    b = FormationBatch("v_formation", 2, "image_segmented", sensor={"flow_image_size": size})
+    assert (max if size == 16 else min)(r.size for r in b.obs_model.flow._rings) == 0
+    obs = b.reset(seed=0)
+    for _ in range(3):
+        obs = b.step(np.zeros((2, 2, 2)))[0]
+    assert np.all(np.isfinite(obs)) and np.all(obs[..., SUMMARY_FIELDS["valid"]] == 0.0)
+    assert b.obs_model.flow.run.any() == (size == 24)
+
+
 def test_image_segmented_needs_the_vision_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "cv2", None)
     with pytest.raises(MissingExtra, match=r"omniform_env\[vision\]"):

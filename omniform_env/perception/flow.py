@@ -297,7 +297,7 @@ class ImageFlowTracker:
         for ring, pixels in enumerate(self._rings):
             free = free_all & (slot_ring == ring)[None, :]
             need = free.sum(1)
-            if not need.any():
+            if not need.any() or pixels.size == 0:                       # (a tiny image has empty rings)
                 continue
             open_ = ~blocked[:, pixels]
             value = response[:, pixels]
