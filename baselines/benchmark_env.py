@@ -1,6 +1,6 @@
 """Stepping speed and peak memory of omniform_env beside mpe2 and VMAS, in one run (figures only).
 
-    python baselines/benchmark_env.py --ppo --out docs/benchmark_env      # the full grid, ~7 min on 2 cores
+    python baselines/benchmark_env.py --ppo --out docs/results/benchmark_env      # the full grid, ~7 min on 2 cores
     python baselines/benchmark_env.py --quick                             # shorter time boxes
 
 The same command as ``python -m omniform_env benchmark``: the code, its documentation

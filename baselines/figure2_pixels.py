@@ -1,6 +1,6 @@
 """The paper's Figure 2 from pixels: a rendered camera frame, its Lucas-Kanade flow, its segmentation.
 
-    python baselines/figure2_pixels.py --out docs/figure2_pixels
+    python baselines/figure2_pixels.py --out docs/results/figure2_pixels
 
 Runs the V-formation in the ``image_segmented`` mode with the reference policy up to
 ``--time`` seconds and writes figure2_pixels.png and results.json into --out

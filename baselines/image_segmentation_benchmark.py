@@ -1,6 +1,6 @@
 """Segmentation on image-derived flow: the segmentation benchmark's base scene, rendered and tracked.
 
-    python baselines/image_segmentation_benchmark.py --out docs/segmentation_images
+    python baselines/image_segmentation_benchmark.py --out docs/results/segmentation_images
 
 The base scene of ``configs/benchmarks/segmentation.yaml`` (m = 5, background + two
 robots of radius 0.25, the same velocity distributions), rendered at 1024 px (the

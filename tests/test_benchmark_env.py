@@ -29,6 +29,7 @@ def _positive(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
 
 
+@pytest.mark.slow
 def test_benchmark_runs_every_cell_and_saves_every_figure(tmp_path):
     returned = bench.main(["--worlds", "1", "2", "--followers", "3", "--steps", "3", "--seconds", "5",
                            "--warmup-steps", "1", "--warmup-seconds", "1", "--episode-steps", "2", "--no-peers",
@@ -191,6 +192,7 @@ def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == ["numpy"]
 
 
+@pytest.mark.slow
 def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatch):
     pytest.importorskip("numba")
     built = _spy_batches(monkeypatch, lambda b: b.obs_model.pipeline.compiled)

@@ -36,6 +36,7 @@ def _mse_to_reference(model, seed=5, steps=40):
     return float(np.mean(gaps))
 
 
+@pytest.mark.slow
 def test_cloning_moves_the_actor_to_the_reference_and_is_seeded():
     cfg, model = _model()
     before = _mse_to_reference(model)

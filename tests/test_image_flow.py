@@ -127,7 +127,7 @@ def test_image_scene_segments_with_the_calibrated_noise():
     assert (sc.labels == 1).sum() >= 5 and (sc.labels == 2).sum() >= 5         # the textured robots are tracked
     noise = calibrate_flow_noise(dict(scene, size=256), [1000])
     assert 0.001 < noise < 0.02                                                  # image units / s at 256 px
-    # the tracker's noise at 1024 px (docs/segmentation_images: 0.00224) separates the scene's three motions
+    # the tracker's noise at 1024 px (docs/results/segmentation_images: 0.00224) separates the scene's three motions
     lab = segment_motions(flow_matrix(sc.flows), None, method="ego_consensus", pixels=sc.pixels, z_ground=sc.z_ground,
                           rng=0, noise_std=0.00224)
     assert misclassification_rate(sc.labels, lab) < 0.02

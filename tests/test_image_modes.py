@@ -82,6 +82,7 @@ def test_image_modes_in_the_gymnasium_views():
         gymnasium.make("omniform_env/VFormation-v0", view="single_follower", obs_mode="image")
 
 
+@pytest.mark.slow
 def test_views_record_video(tmp_path):
     pytest.importorskip("moviepy", reason="RecordVideo writes through moviepy")
     env = gymnasium.make("omniform_env/VFormation-v0", view="centralised", render_mode="rgb_array", duration=0.5)
@@ -96,6 +97,7 @@ def test_views_record_video(tmp_path):
 
 
 @needs_cv2
+@pytest.mark.slow
 def test_image_segmented_estimates_follow_the_truth():
     env = make("v_formation", obs_mode="image_segmented", **LIMITS)
     obs, _ = env.reset(seed=0)

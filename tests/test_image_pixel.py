@@ -127,6 +127,7 @@ def test_marker_centre_is_found_at_sub_pixel_precision():
 
 
 @needs_cv2
+@pytest.mark.slow
 def test_marker_estimate_follows_the_true_pixel_closer_than_the_centroid():
     env = make("v_formation", obs_mode="image_segmented")                # default: image_pixel_estimate 2
     obs, _ = env.reset(seed=0)

@@ -164,8 +164,8 @@ def _errors(method, n_seeds, n_motions=None, **scene):
     return np.array(out)
 
 
-def test_ego_consensus_meets_issue_target():
-    # issue 3: default noise, m = 5, three motions (background + two robots): < 2 % misclassified
+def test_ego_consensus_misclassifies_under_two_percent():
+    # the target: default noise, m = 5, three motions (background + two robots): < 2 % misclassified
     err = _errors("ego_consensus", 10, flow_noise=DEFAULT_NOISE, num_frames=5, n_robots=2)
     assert err.mean() < 0.02
 

@@ -10,6 +10,7 @@ from omniform_env.perception.synthetic import resolve_benchmark_config, segmenta
 
 
 
+@pytest.mark.slow
 def test_segmentation_benchmark_smoke(tmp_path):
     pytest.importorskip("matplotlib")
     cfg = {"seeds": 1, "scene": {"n_background": 80, "points_per_robot": 10},
@@ -42,8 +43,8 @@ def test_benchmark_config_rejects_unknown_keys():
         resolve_benchmark_config({"methods": ["magic"]})
 
 
-def test_benchmark_best_method_meets_issue_target():
-    # issue 3: default noise, m = 5, background + two robots: best method < 2 % misclassified
+def test_benchmark_best_method_misclassifies_under_two_percent():
+    # the target: default noise, m = 5, background + two robots: best method < 2 % misclassified
     res = segmentation_benchmark({"seeds": 5, "sweeps": {}, "methods": ["ego_consensus"]})
     assert res["base"]["ego_consensus"]["error"] < 0.02
 

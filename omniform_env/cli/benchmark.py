@@ -1,6 +1,6 @@
 """Stepping speed and peak memory of omniform_env beside mpe2 and VMAS, in one run (figures only).
 
-    python -m omniform_env benchmark --ppo --out docs/benchmark_env    # the full grid, ~7 min on 2 cores
+    python -m omniform_env benchmark --ppo --out docs/results/benchmark_env    # the full grid, ~7 min on 2 cores
     python -m omniform_env benchmark --quick                           # shorter time boxes
 
 (``python baselines/benchmark_env.py`` runs the same.)

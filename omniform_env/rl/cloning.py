@@ -10,7 +10,7 @@ share of the rounds (default: all); afterwards the learner's own mean action
 drives the worlds while the reference still labels every observation (DAgger,
 Ross et al. 2011), so the policy is also trained on the states its own errors
 lead to (on `features` those were mostly lost-leader states, whose saturated
-labels undid the cloning: ``docs/compare_features_cloning_probes/``).
+labels undid the cloning: ``docs/results/compare_features_cloning_probes/``).
 
 On ``features`` observations the reference reads the points through the
 perception pipeline (:class:`~omniform_env.policies.features.FeaturesAdapter`);
