@@ -75,3 +75,24 @@ def test_declared_lower_bounds_cover_what_the_package_uses():
     assert tuple(int(x) for x in bound.split(".")) >= (1, 27)
     assert "pettingzoo.register(" in (ROOT / "omniform_env" / "env" / "registration.py").read_text()
     assert "tensorboard" in " ".join(PYPROJECT["project"]["optional-dependencies"]["train"])
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_license_and_the_metadata(tmp_path):
+    """The MIT licence file is in the wheel's metadata folder, with the licence expression and the classifiers."""
+    import subprocess
+    import sys
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+                   check=True, capture_output=True)
+    (wheel,) = tmp_path.glob("omniform_env-*.whl")
+    with zipfile.ZipFile(wheel) as z:
+        names = z.namelist()
+        licence = [n for n in names if n.endswith("licenses/LICENSE")]
+        assert licence, f"no LICENSE in the wheel: {[n for n in names if 'dist-info' in n]}"
+        assert "MIT License" in z.read(licence[0]).decode()
+        metadata = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: MIT" in metadata
+    assert "Classifier: Programming Language :: Python :: 3.10" in metadata
+    assert PYPROJECT["project"]["license"] == "MIT"
