@@ -145,6 +145,21 @@ def _scenario(name: str) -> str:
 
     for f in sc.followers:
         rows.append(f"| `{f.name}` | `{f.follows}` | {f.r_d:.4g} | {math.degrees(f.alpha_d):.4g} |")
+    rows += [
+        "",
+        "### Arguments",
+        "",
+        "| argument | meaning |",
+        "|---|---|",
+        f"| `obs_mode` | one of {', '.join(f'`{m}`' for m in MODES)} (default `{sc.obs_mode}`) |",
+        "| `render_mode` | `\"rgb_array\"` or `\"human\"` (the `render` extra): the top-down view with each camera's image |",
+        "| any scenario key | an override of the file's value, nested keys as mappings: "
+        "`dt=0.1`, `actuators={\"limits\": True}`, `sensor={\"max_features\": 128}`; "
+        "an unknown key or a bad value is an error that names it |",
+        "| `view` (Gymnasium only) | `\"centralised\"` (default: one agent acting for every follower) or "
+        "`\"single_follower\"` (one learner, the others run eq. 13) |",
+        "| `learner` (Gymnasium, `single_follower`) | the index of the learning follower |",
+    ]
     return "\n".join(rows)
 
 
