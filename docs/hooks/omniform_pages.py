@@ -113,7 +113,7 @@ def _scenario(name: str) -> str:
     env = omniform_env.make(name)
     agent = env.possible_agents[0]
     rows = [
-        "| | |",
+        "| property | value |",
         "|---|---|",
         f"| PettingZoo | `pettingzoo.make(\"parallel\", \"{NAMESPACE}/{sc.task_id}\")` |",
         f"| Gymnasium | `gymnasium.make(\"{NAMESPACE}/{sc.task_id}\")` (one agent: all followers) |",

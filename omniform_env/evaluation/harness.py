@@ -19,6 +19,7 @@ import numpy as np
 from ..checks import check_real, check_seed
 from ..env.parallel import FormationEnv
 from ..policies.reference import FeedbackLinearizationPolicy
+from ..policies.filtered import FilteredReferencePolicy
 from ..sim.world import TERMINATION_REASONS
 
 __all__ = [
@@ -178,6 +179,7 @@ class RandomPolicy:
 
 POLICIES: dict[str, Callable[[FormationEnv], Callable]] = {
     "reference": FeedbackLinearizationPolicy,
+    "filtered_reference": FilteredReferencePolicy,
     "zero": lambda env: ZeroPolicy(),
     "random": lambda env: RandomPolicy(),
 }
