@@ -97,8 +97,21 @@ def test_holds_the_v_formation_on_oracle_observations():
     (lambda env: FilteredReferencePolicy(env, prediction="magic"), "magic"),
     (lambda env: FilteredReferencePolicy(FormationEnv("random_leader", obs_mode="features")), "features"),
     (lambda env: FilteredReferencePolicy(env).act(np.zeros((2, 7))), "shape"),
+    (lambda env: FilteredReferencePolicy(env).filtered_observations(np.zeros(15)), "shape"),
 ])
 def test_bad_arguments_name_the_value(build, message):
     env = FormationEnv("random_leader", obs_mode="segmented")
     with pytest.raises(ValueError, match=message):
         build(env)
+
+
+def test_filtered_observations_agree_with_eq_13_on_them():
+    """The reference policy on the filtered observations gives the filtered reference's action (the fields agree)."""
+    env = FormationEnv("random_leader", obs_mode="segmented")
+    a, b = FilteredReferencePolicy(env), FilteredReferencePolicy(env)
+    ref = FeedbackLinearizationPolicy(env)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        o = _obs([0.4, 0.25] + rng.normal(0, 1e-2, 2), flow=rng.normal(0, 1e-2, 2), own=[0.3, 0.05])
+        filtered = a.filtered_observations(o)
+        np.testing.assert_allclose(ref.act(filtered), b.act(o), rtol=1e-4, atol=1e-5)

@@ -120,21 +120,20 @@ class FilteredReferencePolicy:
         g = o[:, SUMMARY_FIELDS["flow"]] - (H @ o[:, SUMMARY_FIELDS["own_motion"], None])[..., 0]
         return np.concatenate([p, g], axis=-1)
 
-    def act(self, obs) -> np.ndarray:
-        """Normalised actions ``(N, 2)`` float32 from summary observations ``(N, 15)``; the filter steps once."""
+    def _step(self, obs) -> np.ndarray:
+        """Step the filter on summary observations ``(N, 15)``; returns them float64, cleaned of non-finite values."""
         o = np.asarray(obs, dtype=np.float64)
         if o.ndim != 2 or o.shape[-1] != SUMMARY_SIZE:
-            raise ValueError(f"FilteredReferencePolicy.act needs summary observations of shape (N, {SUMMARY_SIZE}), "
+            raise ValueError(f"FilteredReferencePolicy needs summary observations of shape (N, {SUMMARY_SIZE}), "
                              f"got shape {o.shape}")
         o = np.nan_to_num(o, nan=0.0, posinf=0.0, neginf=0.0)
         self._grow(len(o))
         valid = o[:, SUMMARY_FIELDS["valid"].start] > 0.5
         z = self._measure(o)
         started = self._started
-        # predict the rows already running: p <- p + dt (H(p) u_f + g), with the command sent last step
         s, P = self._state.copy(), self._cov.copy()
         if started.any():
-            if self.prediction == "command":
+            if self.prediction == "command":  # eq. (12): p <- p + dt (H(p) u_f + g), the command sent last step
                 u = o[started][:, SUMMARY_FIELDS["last_command"]]
                 Hu, _ = image_velocity_terms(s[started, :2], self.reference.z_ground, u, np.zeros((len(u), 3)))
                 s[started, :2] += self.dt * (Hu + s[started, 2:])
@@ -153,6 +152,32 @@ class FilteredReferencePolicy:
             P[update] = P[update] - K @ P[update]
         self._state, self._cov = s, P
         self._started = started | valid
+        return o
+
+    def filtered_observations(self, obs) -> np.ndarray:
+        """Step the filter and return the summary observations ``(N, 15)`` float32 with its estimates in them.
+
+        The pixel is the filtered one, the error is it minus the desired pixel, the leader term
+        is the filtered G d and the flow is eq. (12)'s ``H(p) u_f + G d`` with the own-motion
+        estimate, so the fields agree with one another as in ``oracle`` observations; ``valid``
+        says whether the filter has started. A learned policy can read them in place of the
+        raw estimates: the filter is then a fixed memory in front of it.
+        """
+        o = self._step(obs)
+        s = self._state
+        H, _ = interaction_matrices(s[:, :2], self.reference.z_ground)
+        out = o.copy()
+        out[:, SUMMARY_FIELDS["pixel"]] = s[:, :2]
+        out[:, SUMMARY_FIELDS["error"]] = s[:, :2] - o[:, SUMMARY_FIELDS["desired"]]
+        out[:, SUMMARY_FIELDS["leader_term"]] = s[:, 2:]
+        out[:, SUMMARY_FIELDS["flow"]] = s[:, 2:] + (H @ o[:, SUMMARY_FIELDS["own_motion"], None])[..., 0]
+        out[:, SUMMARY_FIELDS["valid"].start] = self._started
+        return out.astype(np.float32)
+
+    def act(self, obs) -> np.ndarray:
+        """Normalised actions ``(N, 2)`` float32 from summary observations ``(N, 15)``; the filter steps once."""
+        o = self._step(obs)
+        s = self._state
         u = feedback_linearization(s[:, :2], o[:, SUMMARY_FIELDS["desired"]], s[:, 2:], self.reference.k1,
                                    self.reference.k2, self.reference.z_ground, self.reference.det_eps)
         u = np.where(self._started[:, None], u, o[:, SUMMARY_FIELDS["last_command"]])
