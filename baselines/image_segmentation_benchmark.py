@@ -19,8 +19,12 @@ from pathlib import Path
 
 import yaml
 
-from omniform_env.perception.image_scenes import (SCENE_IMAGE_SIZE, calibrate_flow_noise, image_flow_scene,
-                                                  image_segmentation_trials)
+from omniform_env.perception.image_scenes import (
+    SCENE_IMAGE_SIZE,
+    calibrate_flow_noise,
+    image_flow_scene,
+    image_segmentation_trials,
+)
 from omniform_env.sim.scenario import CONFIG_DIR
 
 CALIBRATION_SEED = 1000

@@ -22,8 +22,8 @@ import yaml
 
 from omniform_env.cli import add_override_argument, parse_overrides
 from omniform_env.perception import segment_motions
-from omniform_env.sim.scenario import CONFIG_DIR
 from omniform_env.perception.synthetic import resolve_benchmark_config, segmentation_benchmark, synthetic_flow_scene
+from omniform_env.sim.scenario import CONFIG_DIR
 
 DEFAULT_CONFIG = CONFIG_DIR / "benchmarks" / "segmentation.yaml"
 

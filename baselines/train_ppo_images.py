@@ -64,7 +64,8 @@ def main(argv=None) -> dict:
                    "mean_steps": float(np.mean([e["steps"] for e in v])),
                    "mean_return": float(np.mean([e["return"] for e in v]))} for k, v in
                (("ppo_cnn", learned), ("zero", zero))}
-    result = {"command": " ".join(["python", "baselines/train_ppo_images.py", *(sys.argv[1:] if argv is None else argv)]),
+    command = ["python", "baselines/train_ppo_images.py", *(sys.argv[1:] if argv is None else argv)]
+    result = {"command": " ".join(command),
               "task": args.task, "env_kwargs": kwargs, "ppo": settings, "timesteps": args.timesteps,
               "train_seconds": train_s, "summary": summary, "episodes": {"ppo_cnn": learned, "zero": zero}}
     args.out.mkdir(parents=True, exist_ok=True)

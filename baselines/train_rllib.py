@@ -6,7 +6,8 @@
     /tmp/rayvenv/bin/python -m omniform_env compare --checkpoint runs/rllib --seeds 10
 
 Ray RLlib pins its own gymnasium (1.2.2 for Ray 2.60), so install it in a separate
-environment (the README gives the same command). The env is ``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
+environment (the training page of the docs gives the same command). The env is
+``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``
 over :class:`~omniform_env.env.parallel.FormationEnv`, under the same rule as the SB3 route
 (:class:`~omniform_env.rl.EndWorldOnTermination`: a termination ends the
 episode, survivors truncated), and with ``__all__`` set when every follower has

@@ -48,7 +48,8 @@ def main(argv=None) -> dict:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         settings = {"diagnostic": args.diagnostic, "seeds": list(seeds), **common}
-        (args.out / f"{args.diagnostic}.json").write_text(json.dumps({"settings": settings, "result": result}, indent=2))
+        saved = {"settings": settings, "result": result}
+        (args.out / f"{args.diagnostic}.json").write_text(json.dumps(saved, indent=2))
     return result
 
 

@@ -1,4 +1,5 @@
-"""A slow reference of :class:`omniform_env.vision.sensor.FeatureSensor`: the first implementation, kept for cross-checks.
+"""A slow reference of :class:`omniform_env.vision.sensor.FeatureSensor`: the first implementation, kept for
+cross-checks.
 
 It recomputes every frame of the track window on every step with
 ``(W, F, S, P, N)`` temporaries (S = m + 1 frames, P points, N robots), which

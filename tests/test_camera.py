@@ -3,16 +3,26 @@
 import numpy as np
 import pytest
 
-from omniform_env.geometry.camera import (back_project_to_ground, desired_pixel, flow, ground_distance_to_image_radius,
-                                 image_radius_to_ground_distance, image_velocity_terms, interaction_determinant,
-                                 interaction_matrices,
-                                 planar_flow, project, projection_depth)
+from omniform_env.geometry.camera import (
+    back_project_to_ground,
+    desired_pixel,
+    flow,
+    ground_distance_to_image_radius,
+    image_radius_to_ground_distance,
+    image_velocity_terms,
+    interaction_determinant,
+    interaction_matrices,
+    planar_flow,
+    project,
+    projection_depth,
+)
 
 BATCHES = [(), (1,), (2, 3)]
 
 
 def unified_model(points, xi=1.0):
-    """Independent route (docs/paper.md, frames): unified central catadioptric model of (X, Y, -Z), identity intrinsics."""
+    """Independent route (docs/paper.md, frames): unified central catadioptric model of (X, Y, -Z), identity
+    intrinsics."""
     q = np.asarray(points, dtype=float) * np.array([1.0, 1.0, -1.0])
     s = q / np.linalg.norm(q, axis=-1, keepdims=True)  # onto the unit sphere
     return s[..., :2] / (s[..., 2:3] + xi)

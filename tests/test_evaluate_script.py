@@ -6,7 +6,6 @@ import sys
 
 import pytest
 import yaml
-
 from baseline_scripts import load_baseline
 
 HAS_MPL = importlib.util.find_spec("matplotlib") is not None

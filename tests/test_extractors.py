@@ -11,8 +11,7 @@ from gymnasium import spaces  # noqa: E402
 
 from omniform_env.env.layouts import HEADER_SIZE  # noqa: E402
 from omniform_env.rl.config import ConfigError, load_train_config  # noqa: E402
-from omniform_env.rl.extractors import (DEEP_SETS_DEFAULTS, DeepSetsExtractor, check_extractor_config,  # noqa: E402
-                                        masked_pool)
+from omniform_env.rl.extractors import DEEP_SETS_DEFAULTS, DeepSetsExtractor, check_extractor_config, masked_pool  # noqa: E402
 
 K, M = 8, 5
 P = 2 + 2 * M + 1
@@ -115,6 +114,7 @@ def test_extractor_needs_features_observations():
 def test_ppo_smoke_run_on_features(tmp_path):
     """`train --recipe random_leader_features` for real on a tiny budget; the checkpoint loads and acts."""
     from baseline_scripts import load_baseline
+
     from omniform_env import FormationEnv
     from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
 

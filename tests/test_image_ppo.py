@@ -1,10 +1,11 @@
-"""PPO on camera images: SB3's CnnPolicy on the image Box, MultiInputPolicy on the image + header Dict (tiny budgets)."""
+"""PPO on camera images: SB3's CnnPolicy on the image Box, MultiInputPolicy on the image + header Dict (tiny
+budgets)."""
 
 import gymnasium
-
-import omniform_env  # noqa: F401  (registers the ids)
 import numpy as np
 import pytest
+
+import omniform_env  # noqa: F401  (registers the ids)
 
 pytest.importorskip("stable_baselines3")
 

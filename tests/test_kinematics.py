@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from omniform_env.geometry.camera import interaction_matrices, project
-from omniform_env.geometry.kinematics import (integrate_unicycle, leader_input, relative_pose, relative_position,
-                                     relative_velocity, wrap_angle)
+from omniform_env.geometry.kinematics import (
+    integrate_unicycle,
+    leader_input,
+    relative_pose,
+    relative_position,
+    relative_velocity,
+    wrap_angle,
+)
 
 BATCHES = [(), (1,), (2, 3)]
 

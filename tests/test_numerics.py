@@ -5,8 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from omniform_env.numerics import (as_batch, chi2_quantiles, connected_components, masked_quantile,
-                                   normal_quantile, solve_2x2)
+from omniform_env.numerics import (
+    as_batch,
+    chi2_quantiles,
+    connected_components,
+    masked_quantile,
+    normal_quantile,
+    solve_2x2,
+)
 
 
 def _chi2_even_quantile(p: float, dof: int) -> float:

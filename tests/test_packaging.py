@@ -10,10 +10,10 @@ import fnmatch
 import importlib
 import json
 import re
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 from omniform_env import cli
 

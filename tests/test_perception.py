@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from omniform_env.geometry.camera import ground_depth, interaction_matrices, planar_flow
-from omniform_env.perception import (SEGMENTATION_METHODS, ego_motion, flow_matrix, leader_term,
-                                     matrix_flows, misclassification_rate, segment_motions)
+from omniform_env.perception import (
+    SEGMENTATION_METHODS,
+    ego_motion,
+    flow_matrix,
+    leader_term,
+    matrix_flows,
+    misclassification_rate,
+    segment_motions,
+)
 from omniform_env.perception.synthetic import synthetic_flow_scene
 
 DEFAULT_NOISE = 0.005

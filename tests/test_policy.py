@@ -5,8 +5,8 @@ import pytest
 
 import omniform_env
 from omniform_env import FeedbackLinearizationPolicy
-from omniform_env.evaluation import run_episode
 from omniform_env.env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
+from omniform_env.evaluation import run_episode
 from omniform_env.policies import feedback_linearization
 
 

@@ -5,9 +5,19 @@ import pytest
 
 from omniform_env.geometry.camera import project
 from omniform_env.sim.scenario import load_scenario
-from omniform_env.vision.render import (BODY_GREY, FOOTPRINT_DARK, FOOTPRINT_LIGHT, TEXELS, TEXTURE_PERIOD,
-                                        CameraRays, ImageRenderer, floor_texture, image_to_pixel, pixel_grid,
-                                        pixel_to_image)
+from omniform_env.vision.render import (
+    BODY_GREY,
+    FOOTPRINT_DARK,
+    FOOTPRINT_LIGHT,
+    TEXELS,
+    TEXTURE_PERIOD,
+    CameraRays,
+    ImageRenderer,
+    floor_texture,
+    image_to_pixel,
+    pixel_grid,
+    pixel_to_image,
+)
 
 SC = load_scenario("v_formation")
 FAR = 1e4   # a robot this far away is not in any image
@@ -73,7 +83,8 @@ def test_blind_disk_and_beyond_horizon_are_dark():
 
 
 def _ray_march_hits(rays, centre, R, body_height, z_ground):
-    """Independent check: march each pixel's 3D ray from the mirror to the floor; which pixels a body or footprint stops."""
+    """Independent check: march each pixel's 3D ray from the mirror to the floor; which pixels a body or footprint
+    stops."""
     s = np.linspace(0.0, 1.0, 2001)[:, None]                            # fraction of the way to the ground point
     gx, gy = rays.ground.astype(np.float64)
     ux, uy = rays.direction.astype(np.float64)

@@ -92,6 +92,7 @@ def test_residual_keeps_each_followers_tracker_row_when_one_finishes():
 def test_residual_features_recipe_trains_and_acts(tmp_path):
     """`train --recipe random_leader_features_residual` for real on a tiny budget: a Deep Sets residual on features."""
     from baseline_scripts import load_baseline
+
     from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
 
     cfg = load_train_config(recipe=RECIPE)

@@ -12,12 +12,11 @@ import importlib.util
 import numpy as np
 import pytest
 import yaml
+from baseline_scripts import load_baseline
 
 from omniform_env import FormationEnv
 from omniform_env.extras import MissingExtra
 from omniform_env.rl.checkpoints import RLLIB_MODULE_PATH, RLlibPolicy, is_rllib_checkpoint, load_any_checkpoint
-
-from baseline_scripts import load_baseline
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 needs_ray = pytest.mark.skipif(not HAS_RAY, reason="ray[rllib] is not installed (its own environment)")

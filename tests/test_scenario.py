@@ -39,7 +39,8 @@ def test_optional_keys_take_the_scenario_field_defaults():
     sc = parse_scenario({"name": "m", "id": "M-v0", "dt": 0.1, "duration": 1.0, "leaders": [{"schedule": [
         {"t": 0.0, "v": 0.5, "omega": 0.0}]}], "followers": [{"follows": "leader_0", "r_d": 0.5, "alpha_d": 0.3}]})
     assert {k: getattr(sc, k) for k in DEFAULTS} == {**DEFAULTS, "source": "<dict>"}
-    assert (sc.z_ground, sc.r_max, sc.k1, sc.k2, sc.actuator_limits, sc.obs_mode) == (-1.0, 0.9, 2.5, 1.76, True, "oracle")
+    expected = (-1.0, 0.9, 2.5, 1.76, True, "oracle")
+    assert (sc.z_ground, sc.r_max, sc.k1, sc.k2, sc.actuator_limits, sc.obs_mode) == expected
     assert sc.leaders[0].pose == (0.0, 0.0, 0.0)
 
 

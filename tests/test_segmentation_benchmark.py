@@ -4,10 +4,9 @@ import json
 
 import pytest
 import yaml
-
 from baseline_scripts import load_baseline
-from omniform_env.perception.synthetic import resolve_benchmark_config, segmentation_benchmark
 
+from omniform_env.perception.synthetic import resolve_benchmark_config, segmentation_benchmark
 
 
 @pytest.mark.slow
@@ -16,8 +15,8 @@ def test_segmentation_benchmark_smoke(tmp_path):
     cfg = {"seeds": 1, "scene": {"n_background": 80, "points_per_robot": 10},
            "sweeps": {"flow_noise": [0.0, 0.01], "n_robots": [1, 3]}}
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(cfg))
-    result = load_baseline("segmentation_benchmark").main(["--config", str(tmp_path / "tiny.yaml"), "--out", str(tmp_path / "out"),
-                                  "--set", "scene.num_frames=4"])
+    argv = ["--config", str(tmp_path / "tiny.yaml"), "--out", str(tmp_path / "out"), "--set", "scene.num_frames=4"]
+    result = load_baseline("segmentation_benchmark").main(argv)
     saved = json.loads((tmp_path / "out" / "results.json").read_text())
     assert saved["config"]["scene"]["num_frames"] == 4 and saved["config"]["seeds"] == 1
     for name in ("config.yaml", "misclassification.png", "figure2.png"):

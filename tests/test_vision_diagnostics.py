@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from baseline_scripts import load_baseline
 
 from omniform_env.evaluation import diagnostics
-
-from baseline_scripts import load_baseline
 
 
 def test_pixel_error_of_the_oracle_mode_is_zero():
@@ -27,11 +26,12 @@ def test_pixel_error_on_segmented_is_small_and_nonzero():
 
 def test_exact_fields_on_oracle_observations_change_nothing():
     r = diagnostics.with_exact_fields(["none", "pixel"], [0], scenario="column", obs_mode="oracle")
-    assert r["none"]["image_error_after_transient"] == pytest.approx(r["pixel"]["image_error_after_transient"], rel=1e-6)
+    error = r["pixel"]["image_error_after_transient"]
+    assert r["none"]["image_error_after_transient"] == pytest.approx(error, rel=1e-6)
 
 
 def test_unit_gain_and_unit_beta_are_the_reference_itself():
-    from omniform_env import FormationEnv, FeedbackLinearizationPolicy
+    from omniform_env import FeedbackLinearizationPolicy, FormationEnv
     from omniform_env.evaluation.harness import EvalSettings, evaluate
 
     env = FormationEnv("column", obs_mode="oracle")

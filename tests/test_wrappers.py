@@ -13,8 +13,7 @@ from omniform_env.policies import FeedbackLinearizationPolicy
 pytest.importorskip("stable_baselines3")
 from stable_baselines3 import PPO  # noqa: E402
 
-from omniform_env.rl import (CentralisedFormationEnv, SB3VecEnv, SingleFollowerEnv,  # noqa: E402
-                                   make_sb3_vec_env, supersuit_vec_env)
+from omniform_env.rl import CentralisedFormationEnv, SB3VecEnv, SingleFollowerEnv, make_sb3_vec_env, supersuit_vec_env  # noqa: E402
 
 SHORT = {"duration": 1.0}  # 10 steps at dt 0.1
 
@@ -230,4 +229,4 @@ def test_readme_public_imports_keep_working():
     assert callable(omniform_env.make) and omniform_env.FeedbackLinearizationPolicy is FeedbackLinearizationPolicy
     assert "resolution" in SENSOR_DEFAULTS
     with pytest.raises(AttributeError):
-        wrappers.no_such_adapter
+        _ = wrappers.no_such_adapter

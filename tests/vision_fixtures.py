@@ -71,7 +71,8 @@ def reference_image_errors(env, seed, steps):
 
 
 def pipeline_stream(num_worlds, steps):
-    """The ``segmented`` mode's pipeline inputs on the V-formation, driving and turning: ``(update() args, scenario)``."""
+    """The ``segmented`` mode's pipeline inputs on the V-formation, driving and turning: ``(update() args,
+    scenario)``."""
     b = FormationBatch("v_formation", num_worlds, "segmented")
     stream, update = [], b.obs_model.pipeline.update
 

@@ -152,7 +152,8 @@ def _scenario(name: str) -> str:
         "| argument | meaning |",
         "|---|---|",
         f"| `obs_mode` | one of {', '.join(f'`{m}`' for m in MODES)} (default `{sc.obs_mode}`) |",
-        "| `render_mode` | `\"rgb_array\"` or `\"human\"` (the `render` extra): the top-down view with each camera's image |",
+        "| `render_mode` | `\"rgb_array\"` or `\"human\"` (the `render` extra): "
+        "the top-down view with each camera's image |",
         "| any scenario key | an override of the file's value, nested keys as mappings: "
         "`dt=0.1`, `actuators={\"limits\": True}`, `sensor={\"max_features\": 128}`; "
         "an unknown key or a bad value is an error that names it |",

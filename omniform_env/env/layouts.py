@@ -79,9 +79,10 @@ def features_size(config: SensorConfig) -> int:
 def layout_table(layout, offset: int = 0, indent: str = "    ") -> str:
     """An RST table of ``layout`` by index (entries of symbolic size are listed relative, ``... + k``)."""
     rows, start = [], offset
-    for name, size, quantity, units in layout:
+    for _name, size, quantity, units in layout:
         if isinstance(size, int):
-            idx = ", ".join(str(k) for k in range(start, start + size)) if size <= 2 else f"{start} ... {start + size - 1}"
+            idx = (", ".join(str(k) for k in range(start, start + size)) if size <= 2
+                   else f"{start} ... {start + size - 1}")
             start += size
         else:
             idx = f"+ {size}"

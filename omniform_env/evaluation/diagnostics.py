@@ -78,7 +78,8 @@ def pixel_error_statistics(scenario: str = "random_leader", obs_mode: str = "seg
     autocorrelation = {k: float((centred[:-k] * centred[k:]).mean() / variance) if variance > 0 else float("nan")
                        for k in lags}
     followers = [{"radial_bias": float(radial[..., f].mean()), "radial_std": float(radial[..., f].std()),
-                  "tangential_bias": float(tangential[..., f].mean()), "tangential_std": float(tangential[..., f].std())}
+                  "tangential_bias": float(tangential[..., f].mean()),
+                  "tangential_std": float(tangential[..., f].std())}
                  for f in range(d.shape[2])]
     return {"pixel_error_mean": float(np.linalg.norm(d, axis=-1).mean()), "followers": followers,
             "radial_autocorrelation": autocorrelation, "flow_error_std": float(np.std(flow)),

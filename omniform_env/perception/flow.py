@@ -33,9 +33,12 @@ from ..geometry.camera import interaction_matrices
 from ..vision.config import SensorConfig
 from ..vision.render import image_to_pixel, pixel_to_image
 
-__all__ = ["ImageFlowTracker", "FollowedPixelFilter", "CALIBRATED_FLOW_NOISE_PX", "calibrated_flow_noise", "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT",
-           "MARKER_TIME_CONSTANT", "MARKER_WINDOW", "MARKER_GATE_PX", "MARKER_CENTROID_GATE_PX", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
-           "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS"]
+__all__ = [
+    "ImageFlowTracker", "FollowedPixelFilter", "CALIBRATED_FLOW_NOISE_PX", "calibrated_flow_noise",
+    "PIXEL_ESTIMATES", "PIXEL_TIME_CONSTANT", "MARKER_TIME_CONSTANT", "MARKER_WINDOW", "MARKER_GATE_PX",
+    "MARKER_CENTROID_GATE_PX", "FB_MAX_PX", "LK_WINDOW", "LK_LEVELS", "CORNER_QUALITY", "CORNER_DISTANCE_PX",
+    "DETECTION_RINGS", "REFINE_WINDOW", "TRACK_RADIUS",
+]
 
 FB_MAX_PX = 0.5
 """A track is dropped when tracking it back lands more than this far from where it started [pixels]."""
@@ -62,12 +65,14 @@ robot-free scenes (seeds 1000-1004, r_min 0.1, r_max 0.9, dt 0.05 s): 0.00509 im
 
 
 def calibrated_flow_noise(size: int, dt: float) -> float:
-    """:data:`CALIBRATED_FLOW_NOISE_PX` in image units per second for images of ``size`` pixels and frames ``dt`` apart."""
+    """:data:`CALIBRATED_FLOW_NOISE_PX` in image units per second for images of ``size`` pixels and frames ``dt``
+    apart."""
     return CALIBRATED_FLOW_NOISE_PX * (2.0 / size) / dt
 
 
 class ImageFlowTracker:
-    """Lucas-Kanade tracks on ``B`` cameras' images -> ``points (B, K, 2 + 2m + 1)``, ``frames (B,)`` (module docstring).
+    """Lucas-Kanade tracks on ``B`` cameras' images -> ``points (B, K, 2 + 2m + 1)``, ``frames (B,)`` (module
+    docstring).
 
     ``config``: the sensor settings (``window`` m, ``max_features`` K); ``fb_max_px``: the
     forward-backward check's threshold [pixels] (default :data:`FB_MAX_PX`);
@@ -113,7 +118,8 @@ class ImageFlowTracker:
     # ------------------------------------------------------------------ public
 
     def reset(self, images, rows=None) -> None:
-        """Start afresh on the cameras ``rows`` (``(B,)`` bool, all when None) with their first ``images (B, size, size)``.
+        """Start afresh on the cameras ``rows`` (``(B,)`` bool, all when None) with their first ``images (B, size,
+        size)``.
 
         ``images`` holds every camera's current image; only the rows restart.
         """
@@ -201,19 +207,22 @@ class ImageFlowTracker:
     # ------------------------------------------------------------------ internals
 
     def _static_displacement(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Eq. (12)'s motion of a static floor point at ``p (..., 2)`` over one step of the camera's ``u (..., 2)``: dt H(p) u."""
+        """Eq. (12)'s motion of a static floor point at ``p (..., 2)`` over one step of the camera's ``u (..., 2)``: dt
+        H(p) u."""
         H, _ = interaction_matrices(p, self.z_ground)
         return self.dt * np.einsum("...ij,...j->...i", H, u)
 
     def _warped_position(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Where the point ``p (M, 2)`` of the last image lies in the warped one: q with q - d(q) = p (two Newton steps)."""
+        """Where the point ``p (M, 2)`` of the last image lies in the warped one: q with q - d(q) = p (two Newton
+        steps)."""
         q = p + self._static_displacement(p, u)
         for _ in range(2):
             q = q + (p - (q - self._static_displacement(q, u)))
         return q
 
     def _follow(self, prev: np.ndarray, cur: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One camera's tracks from pixels ``q0 (M, 2)`` of ``prev`` into ``cur``: their pixels ``(M, 2)`` and ``good (M,)``.
+        """One camera's tracks from pixels ``q0 (M, 2)`` of ``prev`` into ``cur``: their pixels ``(M, 2)`` and ``good
+        (M,)``.
 
         A :data:`LK_WINDOW` pyramidal pass, a :data:`REFINE_WINDOW` refinement from its
         answer, and the forward-backward check (good: both found, back within ``fb_max_px``).
@@ -247,7 +256,8 @@ class ImageFlowTracker:
             H, _ = interaction_matrices(np.where(inside[:, None], grid, 0.0), self.z_ground)
             H = np.where(inside[:, None, None], H, 0.0) * (self.size / 2.0)
             # pixel-unit fields: (u, v) = (x, -y) scaled; columns v_f and omega_f of H
-            self._h_fields = np.stack([H[:, 0, :], -H[:, 1, :]], 1).reshape(self.size, self.size, 2, 2).astype(np.float32)
+            fields = np.stack([H[:, 0, :], -H[:, 1, :]], 1)
+            self._h_fields = fields.reshape(self.size, self.size, 2, 2).astype(np.float32)
             base = np.stack(np.meshgrid(np.arange(self.size), np.arange(self.size)), -1).astype(np.float32)
             self._base = base
         maps = self._base - self.dt * np.einsum("hwij,j->hwi", self._h_fields, u.astype(np.float32))   # pixels
@@ -429,7 +439,8 @@ class FollowedPixelFilter:
         return out
 
     def marker_centres(self, images, start) -> np.ndarray:
-        """The footprint target's centre nearest ``start (B, 2)`` in each camera's image ``(B, size, size)``: ``(B, 2)``.
+        """The footprint target's centre nearest ``start (B, 2)`` in each camera's image ``(B, size, size)``: ``(B,
+        2)``.
 
         ``cv2.cornerSubPix`` (the saddle point where the image gradients are orthogonal to
         the lines to it) in a window of half-side :data:`MARKER_WINDOW`, in each camera's

@@ -20,11 +20,11 @@ import numpy as np
 
 from ..geometry.camera import back_project_to_ground, interaction_matrices
 from ..geometry.kinematics import integrate_unicycle
+from ..numerics import chi2_quantiles
 from ..vision.config import SensorConfig
 from ..vision.render import ImageRenderer
-from .flow import ImageFlowTracker
-from ..numerics import chi2_quantiles
 from .estimators import static_ground_consensus
+from .flow import ImageFlowTracker
 from .segmentation import flow_matrix, misclassification_rate, segment_motions
 from .synthetic import FlowScene, place_robots, summarise_scores
 from .tracker import track_geometry

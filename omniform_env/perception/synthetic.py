@@ -17,12 +17,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry.camera import (back_project_to_ground, ground_depth, ground_distance_to_image_radius,
-                     image_radius_to_ground_distance, planar_flow, project)
+from ..geometry.camera import (
+    back_project_to_ground,
+    ground_depth,
+    ground_distance_to_image_radius,
+    image_radius_to_ground_distance,
+    planar_flow,
+    project,
+)
 from .segmentation import SEGMENTATION_METHODS, flow_matrix, misclassification_rate, segment_motions
 
-__all__ = ["FlowScene", "synthetic_flow_scene", "place_robots", "score_methods", "summarise_scores", "BENCHMARK_DEFAULTS", "resolve_benchmark_config",
-           "segmentation_trials", "segmentation_benchmark"]
+__all__ = [
+    "FlowScene", "synthetic_flow_scene", "place_robots", "score_methods", "summarise_scores",
+    "BENCHMARK_DEFAULTS", "resolve_benchmark_config", "segmentation_trials", "segmentation_benchmark",
+]
 
 
 @dataclass(frozen=True)

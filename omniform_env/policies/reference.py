@@ -42,7 +42,8 @@ class FeedbackLinearizationPolicy:
     (``env.obs_mode == "features"`` or ``obs_mode="features"``): then a
     :class:`~omniform_env.policies.features.FeaturesAdapter` runs the same
     perception pipeline as ``"segmented"`` on the raw tracked points, one tracker
-    per follower, started by the cue in the observation after reset. Then G d = (observed flow) - H(p) (own-motion estimate), and
+    per follower, started by the cue in the observation after reset. Then
+    G d = (observed flow) - H(p) (own-motion estimate), and
     u_f = -H^-1 (G d + K e), scaled to the normalised action and saturated to
     [-1, 1] when the scenario has actuator limits (to +-``unbounded_limit``
     otherwise, so that nothing is ever infinite). When the observation says the

@@ -109,8 +109,8 @@ def __getattr__(name: str):
 
 def _build_deep_sets() -> type:
     import torch
-    from torch import nn
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from torch import nn
 
     class DeepSetsExtractor(BaseFeaturesExtractor):
         """A shared per-point MLP pooled over the valid points, concatenated with the header (module docstring).

@@ -34,8 +34,8 @@ import math
 
 import numpy as np
 
-from ..geometry.camera import back_project_to_ground
 from ..extras import require
+from ..geometry.camera import back_project_to_ground
 from ..numerics import as_batch
 
 __all__ = ["CameraRays", "ImageRenderer", "floor_texture", "pixel_grid", "image_to_pixel", "pixel_to_image",
@@ -63,7 +63,8 @@ _CHUNK_PIXELS = 1 << 18
 
 
 def pixel_grid(size: int) -> np.ndarray:
-    """Image coordinates (x, y) of every pixel centre of an ``size x size`` image, ``(size, size, 2)`` (module docstring).
+    """Image coordinates (x, y) of every pixel centre of an ``size x size`` image, ``(size, size, 2)`` (module
+    docstring).
 
     >>> pixel_grid(2)[0, 1].tolist()      # row 0, column 1: forward and left
     [0.5, 0.5]
@@ -86,7 +87,8 @@ def image_to_pixel(points, size: int) -> np.ndarray:
 
 
 def pixel_to_image(uv, size: int) -> np.ndarray:
-    """OpenCV point coordinates (u, v) ``(..., 2)`` -> image coordinates (x, y) ``(..., 2)``; inverse of :func:`image_to_pixel`.
+    """OpenCV point coordinates (u, v) ``(..., 2)`` -> image coordinates (x, y) ``(..., 2)``; inverse of
+    :func:`image_to_pixel`.
 
     >>> pixel_to_image([1.0, 0.0], 2).tolist()
     [0.5, 0.5]
@@ -102,7 +104,8 @@ def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_P
 
     Level 0 is a sum of five octaves of random-phase noise with wavelengths of
     1 down to 1/16 mirror heights (structure for the flow at every distance of
-    the sensor annulus, near pixels seeing the fine octaves, far ones the coarse), mapped to grey levels 40 ... 215; level k is level 0
+    the sensor annulus, near pixels seeing the fine octaves, far ones the coarse), mapped to grey
+    levels 40 ... 215; level k is level 0
     blurred by ``_BLUR_TEXELS[k]`` texels. Periodic by construction (built in the
     Fourier domain), so a lookup modulo ``texels`` is seamless. Cached (read only).
     """
@@ -127,7 +130,8 @@ def floor_texture(seed: int = 0, texels: int = TEXELS, period: float = TEXTURE_P
 
 
 def _remap_flat(cv2, tex: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """``cv2.remap`` (bilinear, wrapping) of any number of lookups: OpenCV's maps are at most 32767 wide, so fold them."""
+    """``cv2.remap`` (bilinear, wrapping) of any number of lookups: OpenCV's maps are at most 32767 wide, so fold
+    them."""
     shape, n = cols.shape, cols.size
     width = 1024
     pad = -n % width
@@ -258,7 +262,8 @@ class ImageRenderer:
             self._level_bounds = np.searchsorted(low[order], np.arange(tex.shape[0]))
             self._level_weight = (rays.level_continuous[floor_px][order] - low[order]).astype(np.float32)
             self._levels = [np.ascontiguousarray(level) for level in tex]
-            self._ordered_texels = (self._ground_texels[0][self._level_order], self._ground_texels[1][self._level_order])
+            order = self._level_order
+            self._ordered_texels = (self._ground_texels[0][order], self._ground_texels[1][order])
 
     def render(self, poses, out: np.ndarray | None = None) -> np.ndarray:
         """Images ``(W, F, size, size)`` uint8 of the cameras on ``poses (W, N, 3)`` (world X, Y, theta)."""
@@ -335,7 +340,8 @@ class ImageRenderer:
         out[:, self._level_order] = values
 
     def _robots(self, cams: np.ndarray, poses: np.ndarray, cam_ids: np.ndarray, out: np.ndarray) -> None:
-        """Draw every other robot's footprint and body over ``out (n, P)`` for cameras ``cam_ids`` (nearest surface wins).
+        """Draw every other robot's footprint and body over ``out (n, P)`` for cameras ``cam_ids`` (nearest surface
+        wins).
 
         Only the pixels in a robot's bearing wedge (half-angle asin(R / distance))
         are looked at: the floor pixels sorted by azimuth once, each wedge is a
@@ -409,7 +415,8 @@ class ImageRenderer:
         flat[pixels] = np.rint((drawn + (S2 - count) * floor) / S2).astype(np.uint8)
 
     def _nearest_surface(self, ux, uy, rho, cam, robot, cx, cy, heading, sample, samples_per_camera, level):
-        """For rays ``(ux, uy)`` with ground distance ``rho`` of cameras ``cam`` against ``robot``: the nearest robot surface.
+        """For rays ``(ux, uy)`` with ground distance ``rho`` of cameras ``cam`` against ``robot``: the nearest robot
+        surface.
 
         Returns ``(key, value)``: the flat sample index ``cam * samples_per_camera + sample``
         of every ray that hits a footprint or a body, and its grey level (nearest hit per sample).
@@ -468,6 +475,7 @@ class ImageRenderer:
         t = 0.0
         for lev, weight in ((low, 1.0 - w), (low + 1, w)):
             base = lev * (T * T)
-            t = t + weight * (flat[base + iu * T + iv] * ((1 - fu) * (1 - fv)) + flat[base + iu * T + j1] * ((1 - fu) * fv)
+            t = t + weight * (flat[base + iu * T + iv] * ((1 - fu) * (1 - fv))
+                              + flat[base + iu * T + j1] * ((1 - fu) * fv)
                               + flat[base + i1 * T + iv] * (fu * (1 - fv)) + flat[base + i1 * T + j1] * (fu * fv))
         return np.clip(128.0 + FOOTPRINT_CONTRAST * (t - 128.0), 1.0, 255.0)
