@@ -8,11 +8,11 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
+from .backend import BACKEND_VARIABLE, BACKENDS, resolve_backend   # the backend's home; here for old imports
+
 __all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend", "THREADS_VARIABLE",
            "resolve_threads", "run_in_threads", "row_blocks", "kernel_module"]
 
-BACKENDS = ("auto", "numpy", "numba")
-BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
 THREADS_VARIABLE = "OMNIFORM_ENV_THREADS"
 
 
@@ -36,30 +36,6 @@ def kernel_module(name: str) -> ModuleType:
     and environments must (``copy.deepcopy``, worker processes).
     """
     return importlib.import_module(name)
-
-
-def resolve_backend(backend: str | None = None) -> str:
-    """``"numpy"`` or ``"numba"``: which kernels to run for ``backend`` (None: ``$OMNIFORM_ENV_BACKEND``, else auto).
-
-    The compiled kernels (``omniform_env.vision.kernels``, ``omniform_env.perception.kernels``)
-    give the same results as the NumPy code bit for bit, so this is a choice of speed only.
-    ``"auto"`` takes numba when it is installed (the ``fast`` extra), else NumPy; ``"numba"``
-    without numba raises :class:`MissingExtra`.
-    """
-    source = "backend"
-    if backend is None:
-        backend, source = os.environ.get(BACKEND_VARIABLE, "auto"), BACKEND_VARIABLE
-    if backend not in BACKENDS:
-        raise ValueError(f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if backend == "numpy":
-        return "numpy"
-    try:
-        require("numba", "fast")
-    except MissingExtra:
-        if backend == "numba":
-            raise
-        return "numpy"
-    return "numba"
 
 
 def resolve_threads(threads: int | str | None = None) -> int:

@@ -149,23 +149,23 @@ def test_vision_cells_run_once_per_backend_and_ratios_take_the_fastest():
     specs, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"))
     keys = [(s["group"], s["obs_mode"], bench.cell_label(s)) for s in specs]
     assert keys == [("single", "oracle", "-"), ("single", "features", "numba"), ("single", "features", "numpy"),
-                    ("single", "segmented", "numba/cp"), ("single", "segmented", "numba"),
+                    ("single", "segmented", "numba"), ("single", "segmented", "numba/np"),
                     ("single", "segmented", "numpy"),
                     ("batch", "oracle", "-"), ("batch", "features", "numba"), ("batch", "features", "numpy"),
-                    ("batch", "segmented", "numba/cp"), ("batch", "segmented", "numba"),
+                    ("batch", "segmented", "numba"), ("batch", "segmented", "numba/np"),
                     ("batch", "segmented", "numpy"),
                     ("followers", "oracle", "-"), ("followers", "features", "numba"),
                     ("followers", "segmented", "numba")]
     numpy_only, _ = bench.cell_specs(worlds=(4,), followers=(2,), peers=False, budget=TINY, backends=("numpy",))
-    assert not any(s.get("pipeline") for s in numpy_only)            # the compiled pipeline needs numba
+    assert not any(s.get("pipeline") for s in numpy_only)            # the pipeline variant is numba's
     cells = [{"group": "single", "kind": "formation_env", "name": "rl", "obs_mode": "features", "num_worlds": 1,
               "backend": k, "env_steps_per_s": v} for k, v in (("numpy", 10.0), ("numba", 30.0))]
     cells.append({"group": "peer", "kind": "mpe2", "name": bench.MPE2_ENV, "num_worlds": 1, "env_steps_per_s": 20.0})
     assert bench.ratios(cells, "rl")["single_features_vs_mpe2"]["value"] == 1.5
     cells += [{"group": "single", "kind": "formation_env", "name": "rl", "obs_mode": "segmented", "num_worlds": 1,
-               "backend": "numba", **p, "env_steps_per_s": v} for p, v in (({}, 10.0), ({"pipeline": "compiled"}, 40.0))]
+               "backend": "numba", **p, "env_steps_per_s": v} for p, v in (({}, 40.0), ({"pipeline": "numpy"}, 10.0))]
     seg = bench.ratios(cells, "rl")["single_segmented_vs_mpe2"]
-    assert seg["value"] == 2.0 and "[numba/cp]" in seg["what"]
+    assert seg["value"] == 2.0 and "[numba]" in seg["what"]
     with pytest.raises(ValueError, match="'cuda'"):
         bench.cell_specs(peers=False, budget=TINY, backends=("cuda",))
 
@@ -185,19 +185,20 @@ def _spy_batches(monkeypatch, read):
 
 
 def test_a_cell_measures_with_the_backend_it_names(monkeypatch):
-    built = _spy_batches(monkeypatch, lambda b: b.obs_model.tracker.backend)
+    built = _spy_batches(monkeypatch, lambda b: b.obs_model.tracker.backend.name)
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "features", "num_worlds": 1,
             "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numpy"}
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == ["numpy"]
 
 
-def test_a_compiled_pipeline_cell_measures_with_the_compiled_pipeline(monkeypatch):
+def test_a_numpy_pipeline_cell_measures_with_the_numpy_pipeline(monkeypatch):
     pytest.importorskip("numba")
     built = _spy_batches(monkeypatch, lambda b: b.obs_model.pipeline.compiled)
     scenario = bench.benchmark_scenario("v_formation", TINY)
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 1,
-            "scenario": scenario, "budget": vars(TINY), "backend": "numba", "pipeline": "compiled"}
-    assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [True]
+            "scenario": scenario, "budget": vars(TINY), "backend": "numba"}
+    assert bench.measure(dict(spec, pipeline="numpy"))["env_steps_per_s"] > 0
+    assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [False, True]     # the default: compiled
     assert "compiled_pipeline" not in scenario.get("sensor", {})      # the spec's scenario is left as it was
 
 
@@ -209,7 +210,7 @@ def test_a_parts_cell_times_each_kernel_and_puts_the_kernels_back(monkeypatch):
     kernels = {(m, n): getattr(kernel_module(m), n) for m, names in bench.PART_KERNELS.items() for n in names}
     spec = {"group": "parts", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 1,
             "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numba",
-            "pipeline": "compiled", "parts": True}
+            "parts": True}
     out = bench.measure(spec)
     parts, calls = out["parts_us_per_step"], out["parts_calls_per_step"]
     for key in ("vision.measure_frame", "vision.store_frame", "vision.assemble_rows", "perception.pipeline_update",
@@ -227,8 +228,8 @@ def test_parts_cells_are_the_vision_cells_of_the_ratios():
     specs, _ = bench.cell_specs(worlds=(1, 8), followers=(2,), peers=False, budget=TINY, backends=("numba", "numpy"))
     parts = bench.parts_specs(specs)
     assert [(p["kind"], p["obs_mode"], p.get("pipeline"), p["num_worlds"]) for p in parts] == [
-        ("formation_env", "features", None, 1), ("formation_env", "segmented", "compiled", 1),
-        ("formation_batch", "features", None, 8), ("formation_batch", "segmented", "compiled", 8)]
+        ("formation_env", "features", None, 1), ("formation_env", "segmented", None, 1),
+        ("formation_batch", "features", None, 8), ("formation_batch", "segmented", None, 8)]
     assert all(p["parts"] and p["group"] == "parts" and p["backend"] == "numba" for p in parts)
 
 
@@ -238,7 +239,7 @@ def test_points_cells_rerun_the_largest_batch_with_fewer_points_per_camera(monke
                                 points=(32,))
     fewer = [s for s in specs if s["group"] == "points"]
     assert [(s["obs_mode"], s.get("pipeline"), s["backend"], s["num_worlds"]) for s in fewer] == [
-        ("features", None, "numba", 8), ("segmented", "compiled", "numba", 8)]
+        ("features", None, "numba", 8), ("segmented", None, "numba", 8)]
     assert all(s["scenario"]["sensor"]["max_features"] == 32 for s in fewer)
     assert all(s["scenario"].get("sensor", {}).get("max_features") is None for s in specs if s["group"] != "points")
     built = _spy_batches(monkeypatch, lambda b: b.obs_model.space().shape)
@@ -295,7 +296,7 @@ def test_threads_reach_our_cells_and_the_peers_torch(monkeypatch):
     built = _spy_batches(monkeypatch, lambda b: (b.obs_model.tracker.threads, b.obs_model.pipeline.threads))
     spec = {"group": "batch", "kind": "formation_batch", "name": "v", "obs_mode": "segmented", "num_worlds": 4,
             "scenario": bench.benchmark_scenario("v_formation", TINY), "budget": vars(TINY), "backend": "numba",
-            "pipeline": "compiled", "threads": 2}
+            "threads": 2}
     assert bench.measure(spec)["env_steps_per_s"] > 0 and built == [(2, 2)]
 
 

@@ -191,8 +191,9 @@ def test_image_segmented_hands_its_pipeline_the_calibrated_noise():
     assert env.batch.obs_model.pipeline.noise_std == pytest.approx(calibrated_flow_noise(64, 0.05))
     env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64, "image_flow_noise": 0})
     assert env.batch.obs_model.pipeline.noise_std is None
-    with pytest.raises(ValueError, match="sensor.image_flow_noise"):
-        make("v_formation", obs_mode="image_segmented", sensor={"compiled_pipeline": 1})
+    assert env.batch.obs_model.pipeline.compiled == env.world.backend.compiled    # without the noise: the default
+    env = make("v_formation", obs_mode="image_segmented", sensor={"flow_image_size": 64, "compiled_pipeline": 1})
+    assert not env.batch.obs_model.pipeline.compiled          # the calibrated noise is the NumPy pipeline's
 
 
 @needs_cv2

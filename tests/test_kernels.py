@@ -10,6 +10,7 @@ from omniform_env.extras import MissingExtra
 from omniform_env.sim.scenario import load_scenario
 from omniform_env.sim.world import FormationWorld
 from omniform_env.vision import FeatureSensor, SensorConfig
+from omniform_env.backend import NUMBA, NUMPY
 from omniform_env.extras import BACKEND_VARIABLE, resolve_backend
 
 pytest.importorskip("numba")
@@ -27,7 +28,7 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
     cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
     world = FormationWorld(sc, num_worlds)
     ref, fast = FeatureSensor(world, cfg, backend="numpy"), FeatureSensor(world, cfg, backend="numba")
-    assert (ref.backend, fast.backend) == ("numpy", "numba")
+    assert (ref.backend.name, fast.backend.name) == ("numpy", "numba")
     rng_world, rng_ref, rng_fast = (np.random.default_rng(seed + k) for k in (0, 1, 1))
     events = {"occluded": 0, "cell_changes": 0, "resets": 0, "tracked": 0, "partial": 0, "full": 0}
     occluded = ref._hide_occluded
@@ -109,7 +110,7 @@ def _segmented_run(monkeypatch, backend, scenario, steps=15, num_worlds=3):
 
     monkeypatch.setenv(BACKEND_VARIABLE, backend)
     b = FormationBatch(scenario, num_worlds, "segmented")
-    assert b.obs_model.tracker.backend == backend
+    assert b.obs_model.tracker.backend.name == backend
     obs = [b.reset(seed=3).copy()]
     rng = np.random.default_rng(0)
     for _ in range(steps):
@@ -154,11 +155,9 @@ def test_compiled_moments_match_numpy_in_both_precisions(monkeypatch):
         x, fx = x[:, ::2], fx[:, ::2]                           # non-contiguous, as the pipeline passes them
         y, fy = y[:, :20], fy[:, :20]
         keep = rng.random((3, 20, 5)) < 0.8
-        monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
-        ref = estimators._moments(x, y, fx, fy, -1.0, keep)
-        monkeypatch.setenv(BACKEND_VARIABLE, "numba")
-        assert estimators._compiled(x, y, fx, fy, keep)
-        out = estimators._moments(x, y, fx, fy, -1.0, keep)
+        ref = estimators._moments(x, y, fx, fy, -1.0, keep, NUMPY)
+        assert estimators._compiled(x, y, fx, fy, keep, NUMBA) and not estimators._compiled(x, y, fx, fy, keep, NUMPY)
+        out = estimators._moments(x, y, fx, fy, -1.0, keep, NUMBA)
         np.testing.assert_array_equal(out, ref)
         assert np.array_equal(np.signbit(out), np.signbit(ref))
 

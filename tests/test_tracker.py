@@ -220,7 +220,7 @@ def _all_pairs_group(p, ok, moving, dpred, gate, fresh, sensor_gate):
 
 def test_local_grouping_finds_the_all_pairs_group(sensor_stream):
     stream, sc = sensor_stream
-    pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4, rng=5)
+    pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4, rng=5, compiled=False)
     found, local = [], pipe._local_group
 
     def compare(p, ok, moving, dpred, pred, gate, fresh):

@@ -46,7 +46,7 @@ def test_compiled_world_step_is_the_numpy_step_bit_for_bit(name):
     sc = SCENARIOS[name]()
     W = 6
     ref, fast = FormationWorld(sc, W, backend="numpy"), FormationWorld(sc, W, backend="numba")
-    assert (ref.backend, fast.backend) == ("numpy", "numba")
+    assert (ref.backend.name, fast.backend.name) == ("numpy", "numba")
     obs_ref, obs_fast = OracleObservation(ref), OracleObservation(fast)
     rng = np.random.default_rng(3)
     for world in (ref, fast):
@@ -99,9 +99,9 @@ def test_pose_trig_follows_writes_to_the_poses():
 def test_world_backend_follows_the_environment_variable(monkeypatch):
     sc = load_scenario("v_formation")
     monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
-    assert FormationWorld(sc, 1).backend == "numpy"
+    assert FormationWorld(sc, 1).backend.name == "numpy"
     monkeypatch.setenv(BACKEND_VARIABLE, "auto")
-    assert FormationWorld(sc, 1).backend == "numba"
+    assert FormationWorld(sc, 1).backend.name == "numba"
     with pytest.raises(ValueError, match="backend"):
         FormationWorld(sc, 1, backend="fortran")
 
@@ -117,7 +117,7 @@ def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor):
     data = copy.deepcopy(load_scenario("v_formation").raw)
     data["sensor"] = {**data.get("sensor", {}), **sensor}
     env = FormationEnv(data, obs_mode=mode)
-    assert env.world.backend == "numba"
+    assert env.world.backend.name == "numba"
     env.reset(seed=4)
     actions = {a: np.array([0.3, -0.2], np.float32) for a in env.agents}
     env.step(actions)
@@ -154,7 +154,7 @@ def test_compiled_actions_and_rewards_are_the_numpy_ones(monkeypatch, reward, li
     for backend in ("numpy", "numba"):
         monkeypatch.setenv(BACKEND_VARIABLE, backend)
         batch = FormationBatch(data, 5, "oracle")
-        assert batch.world.backend == backend
+        assert batch.world.backend.name == backend
         rng = np.random.default_rng(11)
         out, n_ended = [batch.reset(seed=2)], 0
         for t in range(200):

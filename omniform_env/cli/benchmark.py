@@ -70,24 +70,17 @@ import yaml
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
 from ..sim.scenario import CONFIG_DIR, load_scenario
+from ..backend import KERNEL_MODULES, get_backend
 from ..extras import BACKEND_VARIABLE, THREADS_VARIABLE
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")
 VISION_MODES = ("features", "segmented")
-BACKENDS = ("numba", "numpy")   # the kernels of omniform_env.extras.resolve_backend, fastest first
+BACKENDS = ("numba", "numpy")   # the kernels of omniform_env.backend.get_backend, fastest first
 VMAS_SCENARIOS = ("navigation", "simple_spread")
 MPE2_ENV = "simple_spread_v3"
 BENCH_EXTRA = "pip install 'omniform_env[bench]'"
-# the compiled kernels that the environment calls from Python, by module: what a parts cell times
-PART_KERNELS = {
-    "omniform_env.sim.kernels": ("robot_inputs", "advance_poses", "followed_view", "schedule_inputs",
-                                 "leader_inputs_of", "slot_distance", "end_followers"),
-    "omniform_env.env.kernels": ("applied_actions", "oracle_summary", "estimates_summary", "linear_reward",
-                                 "episode_ends", "info_table"),
-    "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assemble_rows"),
-    "omniform_env.perception.compiled": ("keyed_draws", "pipeline_update"),
-}
+PART_KERNELS = KERNEL_MODULES   # the compiled kernels a step calls from Python, by module: what a parts cell times
 _RESULT_MARK = "BENCHMARK_CELL "
 
 
@@ -216,9 +209,9 @@ def _build(spec: dict):
     """``(reset, step, num_worlds, agents_per_world, world_or_None, context)`` for one cell."""
     kind, W = spec["kind"], int(spec["num_worlds"])
     policy = spec.get("actions", "zero")
-    if spec.get("pipeline") == "compiled":
+    if spec.get("pipeline") == "numpy":           # the NumPy pipeline on the compiled sensor
         spec = dict(spec, scenario=copy.deepcopy(spec["scenario"]))
-        spec["scenario"].setdefault("sensor", {})["compiled_pipeline"] = 1
+        spec["scenario"].setdefault("sensor", {})["compiled_pipeline"] = 0
     if kind == "formation_env":
         if W != 1:
             raise ValueError(f"formation_env is one world, got num_worlds={W}")
@@ -450,7 +443,7 @@ def cell_specs(*, scenario: str = "random_leader", obs_modes=OBS_MODES, worlds=(
             return [{}]
         out = [{"backend": k} for k in (backends if all_backends else backends[:1])]
         if mode == "segmented" and all_backends and "numba" in backends:
-            out.insert(0, {"backend": "numba", "pipeline": "compiled"})    # sensor.compiled_pipeline: 1
+            out.insert(1, {"backend": "numba", "pipeline": "numpy"})       # sensor.compiled_pipeline: 0
         return out
     for name, values in (("worlds", worlds), ("followers", followers), ("follower_worlds", [follower_worlds])):
         if not values or any(int(v) < 1 for v in values):
@@ -507,8 +500,9 @@ def parts_specs(specs: list[dict]) -> list[dict]:
     compiled pipeline), where the run has them; each is a separate run of the same cell, so the
     timers do not touch the figures of the table.
     """
-    ours = [s for s in specs if s["group"] in ("single", "batch") and s.get("backend") == "numba"
-            and (s["obs_mode"] == "features" or (s["obs_mode"] == "segmented" and s.get("pipeline") == "compiled"))]
+    ours = [s for s in specs if s["group"] in ("single", "batch") and s.get("backend")
+            and get_backend(s["backend"]).compiled
+            and s["obs_mode"] in VISION_MODES and not s.get("pipeline")]
     big = max((s["num_worlds"] for s in ours if s["kind"] == "formation_batch"), default=None)
     return [dict(s, group="parts", parts=True) for s in ours
             if s["kind"] == "formation_env" or s["num_worlds"] == big]
@@ -555,8 +549,8 @@ def _fastest(cells: list[dict], **match) -> dict | None:
 
 
 def cell_label(cell: dict) -> str:
-    """The sensor column: backend, and ``/cp`` for the compiled pipeline."""
-    return (cell.get("backend") or "-") + ("/cp" if cell.get("pipeline") == "compiled" else "")
+    """The sensor column: backend, and ``/np`` for the NumPy pipeline on the compiled sensor."""
+    return (cell.get("backend") or "-") + ("/np" if cell.get("pipeline") == "numpy" else "")
 
 
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:

@@ -16,7 +16,6 @@ import numpy as np
 from gymnasium import spaces
 
 from ..checks import check_integer, check_mask, check_real_array, check_seed, shown
-from ..extras import kernel_module
 from ..numerics import norm2
 from ..sim.scenario import Scenario, load_scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
@@ -25,7 +24,7 @@ from .modes import OBSERVATION_MODES, make_observation_model
 
 __all__ = ["TaskSpec", "FormationBatch", "INFO_KEYS", "ACTION_BOUND"]
 
-_KERNELS = "omniform_env.env.kernels"           # actions and rewards compiled (numba): extras.kernel_module
+_KERNELS = "omniform_env.env.kernels"           # actions and rewards compiled (numba): Backend.kernels
 
 ACTION_BOUND = 1e3
 """Without actuator limits, normalised actions are clipped to ``[-ACTION_BOUND, ACTION_BOUND]``.
@@ -256,12 +255,13 @@ class FormationBatch:
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
-        compiled = self.world.backend == "numba"
+        compiled = self.world.backend.compiled
+        kn = self.world.backend.kernels(_KERNELS) if compiled else None
         if compiled:                            # the same checks, clip and zeroing in one pass (env/kernels.py)
             a = check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")
             applied, commands = np.empty(a.shape), np.empty(a.shape)
-            bad = kernel_module(_KERNELS).applied_actions(a, self.world.alive, float(self.action_bound),
-                                                          self.action_scale, applied, commands)
+            bad = kn.applied_actions(a, self.world.alive, float(self.action_bound), self.action_scale, applied,
+                                     commands)
             if bad >= 0:
                 self.check_actions(a)                                     # raises, naming the follower
             a = applied
@@ -278,8 +278,8 @@ class FormationBatch:
         sc = self.scenario
         if compiled and sc.error_shape == "linear" and not sc.precision_bonus > 0.0:
             reward = np.empty(ended.shape)
-            kernel_module(_KERNELS).linear_reward(self.world.followed_pixel(), self.world.desired, a, ended, was_alive,
-                                                  float(sc.effort_weight), float(sc.termination_penalty), reward)
+            kn.linear_reward(self.world.followed_pixel(), self.world.desired, a, ended, was_alive,
+                             float(sc.effort_weight), float(sc.termination_penalty), reward)
         else:
             e = self.image_error()
             err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])    # |e|, as linalg.norm, without its overhead
@@ -291,8 +291,7 @@ class FormationBatch:
             reward = np.where(was_alive, reward, 0.0)
         if compiled:
             truncated = np.empty(self.num_worlds, dtype=bool)
-            kernel_module(_KERNELS).episode_ends(self.world.step_count, sc.num_steps, self.world.alive, self.running,
-                                                 truncated)
+            kn.episode_ends(self.world.step_count, sc.num_steps, self.world.alive, self.running, truncated)
         else:
             truncated = self.world.step_count >= sc.num_steps
             self.running &= ~truncated & self.world.alive.any(axis=1)
@@ -339,11 +338,11 @@ class FormationBatch:
         if unknown:
             raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")
         w, F = self.world, self.num_followers
-        if w.backend == "numba":
+        if w.backend.compiled:
             # the numeric fields in one compiled pass: a (W F, 8) table whose rows the records view
             table = np.empty((self.num_worlds * F, 8))
-            kernel_module(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
-                                               w.world_error(), w.inputs, w.time, table)
+            w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
+                                                   w.world_error(), w.inputs, w.time, table)
             if keys == INFO_KEYS:                                              # the default: rows straight
                 pose, command, names = table[:, 2:5], table[:, 5:7], _REASON_NAMES
                 return [{"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],

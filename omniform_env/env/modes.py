@@ -26,7 +26,6 @@ import copy
 import numpy as np
 from gymnasium import spaces
 
-from ..extras import kernel_module
 from ..geometry.camera import image_velocity_terms, interaction_matrices
 from ..perception.flow import PIXEL_ESTIMATES, FollowedPixelFilter, ImageFlowTracker, calibrated_flow_noise
 from ..perception.tracker import VisionPipeline
@@ -61,7 +60,7 @@ __all__ = [
     "make_observation_model",
 ]
 
-_KERNELS = "omniform_env.env.kernels"           # the oracle observation compiled (numba): extras.kernel_module
+_KERNELS = "omniform_env.env.kernels"           # the oracle observation compiled (numba): Backend.kernels
 
 
 class ObservationModel:
@@ -126,8 +125,8 @@ class OracleObservation(ObservationModel):
     def observe(self) -> np.ndarray:
         w = self.world
         p = w.followed_pixel()
-        if w.backend == "numba":
-            kernels, sc = kernel_module(_KERNELS), w.scenario
+        if w.backend.compiled:
+            kernels, sc = w.backend.kernels(_KERNELS), w.scenario
             out = np.empty(p.shape[:-1] + (SUMMARY_SIZE,), dtype=np.float32)
             kernels.oracle_summary(p, w.inputs, w.follower_index, w.external_input(), w.desired, float(w.z_ground),
                                    float(sc.r_min), float(sc.r_max), kernels.SUMMARY_STARTS, out)
@@ -219,8 +218,8 @@ class FeaturesObservation(_VisionObservation):
         n_worlds, n_followers = w.num_worlds, w.num_followers
         # the sensor writes its points straight into the observation (float64 values rounded once, as astype)
         _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE, worlds=worlds)
-        if w.backend == "numba":                       # the same header in one compiled pass
-            kernels = kernel_module(_KERNELS)
+        if w.backend.compiled:                       # the same header in one compiled pass
+            kernels = w.backend.kernels(_KERNELS)
             cue = w.followed_pixel() if self._cue.any() else w.desired[None]   # the association, at reset only
             kernels.features_header(w.desired, w.inputs, w.follower_index, cue, self._cue, frames,
                                     kernels.HEADER_STARTS, obs)
@@ -255,8 +254,8 @@ class SegmentedObservation(_VisionObservation):
         super().__init__(world, sensor)
         sc = world.scenario
         self.pipeline = VisionPipeline(sc.z_ground, sc.dt, self.config,
-                                       batch=world.num_worlds * world.num_followers,
-                                       compiled=bool(self.config.compiled_pipeline))
+                                       batch=world.num_worlds * world.num_followers, backend=world.backend,
+                                       compiled=None if self.config.compiled_pipeline else False)
         m = self.config.window
         self._points_shape = (world.num_worlds, world.num_followers, self.config.max_features, 2 + 2 * m + 1)
         # the worlds with a frame the pipeline has not seen (reset, or stepped since the last observe) and the
@@ -340,8 +339,8 @@ def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: n
             for key, value in part.items():
                 est[key][rows] = value
     cue_flags[:] = False
-    if world.backend == "numba":                   # the same layout in one compiled pass
-        kernels = kernel_module(_KERNELS)
+    if world.backend.compiled:                   # the same layout in one compiled pass
+        kernels = world.backend.kernels(_KERNELS)
         summary = np.empty((W, F, SUMMARY_SIZE), dtype=np.float32)
         parts = [np.ascontiguousarray(est[k]) for k in ("pixel", "flow", "own_motion", "leader_term", "valid")]
         kernels.estimates_summary(*parts, world.desired, world.inputs, world.follower_index, kernels.SUMMARY_STARTS,
@@ -498,7 +497,7 @@ class ImageSegmentedObservation(ObservationModel):
     With ``sensor.image_flow_noise`` 1 (default) the pipeline's consensus is handed the
     tracker's calibrated flow noise
     (:func:`~omniform_env.perception.flow.calibrated_flow_noise`) instead of estimating
-    it per step (0); the NumPy pipeline only (``compiled_pipeline`` needs 0 here).
+    it per step (0); the NumPy pipeline only (with it the pipeline runs NumPy on either backend).
     Fields as the summary layout; never NaN. Needs the ``vision`` extra.
     """
 
@@ -514,12 +513,10 @@ class ImageSegmentedObservation(ObservationModel):
         cameras = world.num_worlds * world.num_followers
         self.flow = ImageFlowTracker(cfg, cfg.flow_image_size, sc.dt, sc.r_min, sc.r_max, batch=cameras,
                                      z_ground=sc.z_ground)
-        if cfg.image_flow_noise and cfg.compiled_pipeline:
-            raise ValueError("sensor.image_flow_noise: 1 (the calibrated flow noise) needs sensor.compiled_pipeline: 0 "
-                             "in the image_segmented mode (or set sensor.image_flow_noise: 0)")
         noise = calibrated_flow_noise(cfg.flow_image_size, sc.dt) if cfg.image_flow_noise else None
-        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, compiled=bool(cfg.compiled_pipeline),
-                                       noise_std=noise)
+        # the calibrated noise is the NumPy pipeline's alone: with it the pipeline runs NumPy on either backend
+        self.pipeline = VisionPipeline(sc.z_ground, sc.dt, cfg, batch=cameras, backend=world.backend,
+                                       compiled=None if cfg.compiled_pipeline else False, noise_std=noise)
         self.pixel_filter = FollowedPixelFilter(PIXEL_ESTIMATES[cfg.image_pixel_estimate], cfg.flow_image_size, sc.dt,
                                                 batch=cameras)
         self.key = np.zeros(world.num_worlds, dtype=np.uint64)

@@ -1,4 +1,4 @@
-"""The perception pipeline as one compiled pass over cameras (the optional ``fast`` extra: numba).
+"""The perception pipeline as one compiled pass over cameras (numba): the default backend's pipeline.
 
 :func:`pipeline_update` does for each camera, in a loop, what
 :class:`~omniform_env.perception.tracker.VisionPipeline`'s NumPy code does for a
@@ -14,9 +14,10 @@ difference: when more unexplained points than ``candidates`` are eligible, point
 exactly the same distance from the anchor (quantised pixels make ties) are kept here
 by index and there by ``np.argpartition``'s order; with the default 48 candidates
 every eligible point is nearly always a candidate and the order does not matter.
-``tests/test_compiled_pipeline.py`` measures the agreement; this is why the
-compiled pipeline is opt-in (``sensor.compiled_pipeline: 1``) rather than the
-default: a run with it is not bit for bit a run without.
+``tests/test_compiled_pipeline.py`` measures the agreement. It runs wherever the
+backend is compiled (:mod:`omniform_env.backend`); ``sensor.compiled_pipeline: 0`` or
+``OMNIFORM_ENV_BACKEND=numpy`` runs the NumPy reference instead, which is not bit for
+bit this.
 
 Why it exists: at one world a pipeline update is about 1,400 small NumPy calls
 (call overhead, about 0.6 ms per camera); here a camera costs tens of microseconds.

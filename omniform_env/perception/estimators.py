@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..extras import resolve_backend
+from ..backend import Backend, get_backend
 from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, as_batch, as_float_batch, chi2_quantiles, masked_quantile, solve_2x2
 
@@ -112,7 +112,8 @@ def leader_term(pixels, flows, u_f, z_ground, weights=None) -> tuple[np.ndarray,
 
 
 
-def flow_moments(pixels, flows, z_ground, mask=None, frame_mask=None) -> np.ndarray:
+def flow_moments(pixels, flows, z_ground, mask=None, frame_mask=None, *,
+                 backend: str | Backend | None = None) -> np.ndarray:
     """Per point and frame, the sufficient statistics of eq. (14)'s least squares ``flow = H(p) u``.
 
     ``pixels``: ``(..., n, 2)`` or ``(..., n, m, 2)`` (one per frame); ``flows``:
@@ -128,8 +129,11 @@ def flow_moments(pixels, flows, z_ground, mask=None, frame_mask=None) -> np.ndar
     float32: the products of float32 numbers are exact in float64, so the
     moments are those of a model perturbed by 6e-8 relative (3e-8 image units/s
     on a flow of 0.5, over 1e5 times below the sensor's flow noise of 0.01).
+
+    ``backend`` (:func:`~omniform_env.backend.get_backend`; None: the default) runs the
+    compiled kernel where it is compiled and the inputs suit it: the same moments bit for bit.
     """
-    batch, (n, m), M, _, _ = _moments_flat(pixels, flows, z_ground, mask, frame_mask)
+    batch, (n, m), M, _, _ = _moments_flat(pixels, flows, z_ground, mask, frame_mask, get_backend(backend))
     return M.reshape(batch + (n, m, MOMENTS))
 
 
@@ -250,7 +254,7 @@ MOMENTS = 6
 """Numbers per point and frame in :func:`flow_moments`."""
 
 
-def _moments_flat(pixels, flows, z_ground, mask, frame_mask):
+def _moments_flat(pixels, flows, z_ground, mask, frame_mask, backend: Backend | None = None):
     """Flatten the batch to ``B``; returns ``batch, (n, m), moments (B, n, m, 6), mask (B, n), frame_mask (B, m)``."""
     f = as_float_batch(flows, 2, "flows")
     if f.ndim < 3:
@@ -270,17 +274,18 @@ def _moments_flat(pixels, flows, z_ground, mask, frame_mask):
     fm = np.ones((B, m), bool) if frame_mask is None else \
         np.broadcast_to(np.asarray(frame_mask, bool), batch + (m,)).reshape(B, m)
     keep = pm[:, :, None] & fm[:, None, :]
-    return batch, (n, m), _moments(p[..., 0], p[..., 1], f[..., 0], f[..., 1], z_ground, keep), pm, fm
+    moments = _moments(p[..., 0], p[..., 1], f[..., 0], f[..., 1], z_ground, keep, get_backend(backend))
+    return batch, (n, m), moments, pm, fm
 
 
-def _compiled(x, y, fx, fy, keep) -> bool:
-    """Whether :func:`_moments` runs its compiled kernel: numba chosen, and inputs it computes exactly alike."""
-    return (x.ndim == 3 and x.dtype in (np.float32, np.float64)
+def _compiled(x, y, fx, fy, keep, backend: Backend) -> bool:
+    """Whether :func:`_moments` runs its compiled kernel: a compiled backend, and inputs it computes exactly alike."""
+    return (backend.compiled and x.ndim == 3 and x.dtype in (np.float32, np.float64)
             and all(a.dtype == x.dtype and a.shape == x.shape for a in (y, fx, fy))
-            and keep.shape == x.shape and keep.dtype == bool and resolve_backend() == "numba")
+            and keep.shape == x.shape and keep.dtype == bool)
 
 
-def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
+def _moments(x, y, fx, fy, z_ground, keep, backend: Backend) -> np.ndarray:
     """:func:`flow_moments` ``(..., 6)`` from pixel and flow components ``(...)``, zero where not ``keep``.
 
     H of eq. (12) entry by entry, in the inputs' precision (the formula of
@@ -289,9 +294,8 @@ def _moments(x, y, fx, fy, z_ground, keep) -> np.ndarray:
     z = (x^2 + y^2 - 1) / 2, q = z / Z_ground, s = q / (1 + z). The products are
     taken in float64, so the six are the exact moments of one H (no mixed rounding).
     """
-    if _compiled(x, y, fx, fy, keep):
-        from .kernels import flow_moments_into
-
+    if _compiled(x, y, fx, fy, keep, backend):
+        flow_moments_into = backend.kernels("omniform_env.perception.kernels").flow_moments_into
         t = x.dtype.type
         M = np.empty(x.shape + (MOMENTS,))
         flow_moments_into(x, y, fx, fy, t(0.5), t(1.0), t(1.0 / float(z_ground)), keep, M)

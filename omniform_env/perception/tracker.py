@@ -25,7 +25,8 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from ..extras import kernel_module, require, resolve_threads, row_blocks, run_in_threads
+from ..backend import Backend, get_backend
+from ..extras import resolve_threads, row_blocks, run_in_threads
 from ..numerics import RIDGE, TINY
 from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
                          consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
@@ -60,7 +61,7 @@ _ROW_STATE = ("pred", "flow", "own", "gd", "lost", "u_last", "frames_last", "inl
 
 MIN_BLOCK_CAMERAS = 16
 """With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
-_COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): extras.kernel_module
+_COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): Backend.kernels
 _COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
                        float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
                        WARM_SCALE_GROWTH)
@@ -98,8 +99,11 @@ class VisionPipeline:
     float32 with float64 on the sensor's output). ``counts`` tallies the consensus paths taken (``warm``, ``cold``,
     ``refit_cold``: a warm start that failed its check).
 
-    ``compiled=True`` runs the whole update as one compiled pass over the cameras
-    (:mod:`omniform_env.perception.compiled`, the ``fast`` extra): the same algorithm
+    ``backend`` (:func:`~omniform_env.backend.get_backend`; None: the default, numba where
+    installed) chooses the kernels. ``compiled`` (None: where the backend is compiled and no
+    ``noise_std`` is given; True needs numba; False: the NumPy reference) runs the whole
+    update as one compiled pass over the cameras
+    (:mod:`omniform_env.perception.compiled`): the same algorithm
     and random pairs, its estimates equal to this class's NumPy code up to rounding
     (sums add in another order), so not bit for bit; ``chunk`` does not apply there.
     It runs blocks of cameras on ``threads`` threads (default ``$OMNIFORM_ENV_THREADS``,
@@ -115,10 +119,17 @@ class VisionPipeline:
 
     def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
-                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False,
-                 threads: int | str | None = None, noise_std: float | None = None):
+                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool | None = None,
+                 threads: int | str | None = None, noise_std: float | None = None,
+                 backend: str | Backend | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
-        self.compiled = bool(compiled)
+        # compiled=True asks for numba whatever the default; None: compiled where the backend is (and no noise_std)
+        self.backend = get_backend("numba" if compiled and backend is None else backend)
+        if compiled and not self.backend.compiled:
+            raise ValueError(f"compiled=True needs a compiled backend, got backend={self.backend.name!r}")
+        if compiled is None:
+            compiled = self.backend.compiled and noise_std is None
+        compiled = self.compiled = bool(compiled)
         n = resolve_threads(threads)               # checked whatever the path; the NumPy one runs on one thread
         self.threads = n if compiled else 1
         if noise_std is not None and not float(noise_std) > 0.0:
@@ -127,8 +138,7 @@ class VisionPipeline:
             raise ValueError("noise_std is not supported by the compiled pipeline (compiled=True): use the NumPy one")
         self.noise_std = None if noise_std is None else float(noise_std)
         if compiled:
-            require("numba", "fast")
-            kernel_module(_COMPILED)
+            self.backend.kernels(_COMPILED)           # imported now: a missing numba fails here
         # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
         dof = np.arange(2 * config.window + 1)
         self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
@@ -183,7 +193,7 @@ class VisionPipeline:
             return self.rng.random((B, T, 2))
         if self.compiled:
             draws = np.empty((B, T, 2))
-            kernel_module(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
+            self.backend.kernels(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
             self.draw_count += np.uint64(1)
             return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
@@ -242,7 +252,7 @@ class VisionPipeline:
 
     def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
-        compiled = kernel_module(_COMPILED)
+        compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
         keys = ("pixel", "flow", "own_motion", "leader_term")
         out = {key: np.empty((B, 2)) for key in keys}                  # every row is written by the kernel
@@ -265,7 +275,7 @@ class VisionPipeline:
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         p, fl, ok, fmask, mid = track_geometry(pts, frames, self.m, self.dt)
-        moments = flow_moments(mid, fl, self.z_ground, ok, fmask)              # (b, K, m, 6)
+        moments = flow_moments(mid, fl, self.z_ground, ok, fmask, backend=self.backend)  # (b, K, m, 6)
         fresh = frames == 0
         inlier, u, tau2 = self._consensus(c, moments, ok, fmask, frames, cue_valid, draws)
         moving = ok & ~inlier & ~fresh[:, None]

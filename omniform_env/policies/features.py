@@ -36,7 +36,7 @@ class FeaturesAdapter:
         self.config = SensorConfig.from_dict(scenario.sensor)
         self.size = features_size(self.config)
         self.pipeline = VisionPipeline(scenario.z_ground, scenario.dt, self.config, rng=rng,
-                                       compiled=bool(self.config.compiled_pipeline))
+                                       compiled=None if self.config.compiled_pipeline else False)
         self._agents: list[str] = []
 
     def reset(self) -> None:

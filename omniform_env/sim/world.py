@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from ..checks import check_integer
-from ..extras import kernel_module, resolve_backend
+from ..backend import Backend, get_backend
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from ..numerics import norm2
@@ -21,7 +21,7 @@ from .scenario import Scenario
 
 __all__ = ["FormationWorld", "LOST_HORIZON", "LOST_BLIND", "COLLISION", "TERMINATION_REASONS"]
 
-_KERNELS = "omniform_env.sim.kernels"           # the step's arithmetic compiled (numba): extras.kernel_module
+_KERNELS = "omniform_env.sim.kernels"           # the step's arithmetic compiled (numba): Backend.kernels
 
 
 # termination codes, stored per follower (0: running)
@@ -46,12 +46,13 @@ class FormationWorld:
         desired: ``(F, 2)`` desired image position of the followed robot.
     """
 
-    def __init__(self, scenario: Scenario, num_worlds: int = 1, backend: str | None = None):
+    def __init__(self, scenario: Scenario, num_worlds: int = 1, backend: str | Backend | None = None):
         self.scenario = sc = scenario
-        # "numba": the per-step arithmetic runs in sim/kernels.py (the same numbers bit for bit)
-        self.backend = resolve_backend(backend)
-        if self.backend == "numba":
-            kernel_module(_KERNELS)               # imported now: a missing numba fails here
+        # chosen once (omniform_env.backend), and shared by this world's sensor, observation mode and pipeline;
+        # compiled: the per-step arithmetic runs in sim/kernels.py (the same numbers bit for bit)
+        self.backend = get_backend(backend)
+        if self.backend.compiled:
+            self.backend.kernels(_KERNELS)               # imported now: a missing numba fails here
         self._trig = None                         # (headings, their cosines, their sines) of pose_trig
         self.num_worlds = W = check_integer(num_worlds, "num_worlds", low=1)
         self.num_leaders = L = len(sc.leaders)
@@ -185,10 +186,10 @@ class FormationWorld:
         the start where that one began later (after a reset, or an earlier ``time``):
         the same index as a full search, without comparing every segment on every step.
         """
-        if self.backend == "numba":
+        if self.backend.compiled:
             out = np.empty((self.num_worlds, self.num_leaders, 2))
             t = self.time if time is None else np.asarray(time, dtype=np.float64)
-            kernel_module(_KERNELS).schedule_inputs(self.seg_start, self.seg_input, t, self._segments(), out)
+            self.backend.kernels(_KERNELS).schedule_inputs(self.seg_start, self.seg_input, t, self._segments(), out)
             return out
         t = (self.time if time is None else time)[:, None] + 1e-9         # (W, 1)
         starts, W, L, S = self.seg_start, self.num_worlds, self.num_leaders, self.seg_start.shape[-1]
@@ -220,8 +221,8 @@ class FormationWorld:
         """
         sc = self.scenario
         h = sc.dt / sc.substeps
-        if self.backend == "numba":                  # the same arithmetic in two compiled passes per substep
-            kn = kernel_module(_KERNELS)
+        if self.backend.compiled:                  # the same arithmetic in two compiled passes per substep
+            kn = self.backend.kernels(_KERNELS)
             wh = np.empty(self.poses.shape[:2])
             for k in range(sc.substeps):
                 kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time,
@@ -260,12 +261,12 @@ class FormationWorld:
 
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
-        if self.backend == "numba":
+        if self.backend.compiled:
             cos_t, sin_t = self.pose_trig()
             self._followed_xy = np.empty((self.num_worlds, self.num_followers, 2))
             self._followed_pixel = np.empty((self.num_worlds, self.num_followers, 2))
-            kernel_module(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
-                                                  float(self.z_ground), self._followed_xy, self._followed_pixel)
+            self.backend.kernels(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
+                                                         float(self.z_ground), self._followed_xy, self._followed_pixel)
         else:
             self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
             self._followed_pixel = project(self.followed_point())
@@ -291,11 +292,11 @@ class FormationWorld:
 
     def external_input(self) -> np.ndarray:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
-        if self.backend == "numba":
+        if self.backend.compiled:
             dth = self.poses[:, self.parent, 2] - self.poses[:, self.follower_index, 2]
             out = np.empty((self.num_worlds, self.num_followers, 3))
-            kernel_module(_KERNELS).leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth),
-                                                     np.sin(dth), out)
+            self.backend.kernels(_KERNELS).leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth),
+                                                            np.sin(dth), out)
             return out
         return leader_input(self.poses[:, self.follower_index], self.poses[:, self.parent],
                             self.inputs[:, self.parent], relative=self._followed_xy)
@@ -304,11 +305,11 @@ class FormationWorld:
         """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""
         sc = self.scenario
         p = self.followed_pixel()
-        if self.backend == "numba":
+        if self.backend.compiled:
             collided = self.collisions() if sc.terminate_collision else np.zeros(self.alive.shape, dtype=bool)
             new, self.reason = np.empty(self.alive.shape, dtype=bool), self.reason.copy()
-            kernel_module(_KERNELS).end_followers(p, float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost),
-                                                  collided, self.alive, self.reason, new)
+            self.backend.kernels(_KERNELS).end_followers(p, float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost),
+                                                         collided, self.alive, self.reason, new)
             return new
         r = np.sqrt(p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1])         # |p|, as linalg.norm, without its overhead
         code = np.zeros(self.alive.shape, dtype=np.int64)
@@ -331,11 +332,11 @@ class FormationWorld:
 
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
-        if self.backend == "numba":
+        if self.backend.compiled:
             a = self.poses[:, self.parent, 2] + self.alpha_d
             out = np.empty((self.num_worlds, self.num_followers))
-            kernel_module(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d, np.cos(a),
-                                                  np.sin(a), out)
+            self.backend.kernels(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d,
+                                                         np.cos(a), np.sin(a), out)
             return out
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
         return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])

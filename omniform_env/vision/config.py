@@ -59,9 +59,9 @@ class SensorConfig:
     image_flow_noise: int = field(default=1, metadata={"doc":
         "1: the image_segmented mode's consensus is handed the tracker's calibrated flow noise "
         "(omniform_env.perception.flow.CALIBRATED_FLOW_NOISE_PX); 0: it estimates the noise per step"})
-    compiled_pipeline: int = field(default=0, metadata={"doc":
-        "1: the perception pipeline (segmented modes, features adapter) runs compiled (the fast extra): "
-        "the same estimates to rounding, not bit for bit; 0: NumPy"})
+    compiled_pipeline: int = field(default=1, metadata={"doc":
+        "1 (default): the perception pipeline (segmented modes, features adapter) runs compiled where the "
+        "backend is (numba; the same estimates as NumPy's to rounding, not bit for bit); 0: NumPy on any backend"})
 
     @classmethod
     def from_dict(cls, sensor: dict | None) -> "SensorConfig":

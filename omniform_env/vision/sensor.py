@@ -31,7 +31,8 @@ import math
 
 import numpy as np
 
-from ..extras import kernel_module, resolve_backend, resolve_threads, run_in_threads
+from ..backend import Backend, get_backend
+from ..extras import resolve_threads, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
@@ -44,7 +45,7 @@ __all__ = ["FeatureSensor"]
 # points per block of work: temporaries stay a few MB whatever the batch
 _CHUNK_POINTS = 65536
 _MIN_BLOCK_WORLDS = 8      # with threads, blocks of at least this many worlds: smaller ones cost more than they save
-_KERNELS = "omniform_env.vision.kernels"      # the per-frame work compiled (numba): extras.kernel_module
+_KERNELS = "omniform_env.vision.kernels"      # the per-frame work compiled (numba): Backend.kernels
 
 
 def _span(ws: np.ndarray):
@@ -80,13 +81,14 @@ class FeatureSensor:
     """Cells beyond reach whose features are tracked: a feature of the cell at offset o is at least
     |o| - sqrt(2) cells from the camera (both lie inside their cells), so farther ones are never in reach."""
 
-    def __init__(self, world, config: SensorConfig, backend: str | None = None, threads: int | str | None = None):
+    def __init__(self, world, config: SensorConfig, backend: str | Backend | None = None,
+                 threads: int | str | None = None):
         self.world = world
-        self.backend = resolve_backend(backend)
+        self.backend = get_backend(world.backend if backend is None else backend)   # default: the world's
         n = resolve_threads(threads)                # checked whatever the backend; the NumPy path runs on one
-        self.threads = n if self.backend == "numba" else 1
-        if self.backend == "numba":
-            kernel_module(_KERNELS)                     # imported now: a missing numba fails here
+        self.threads = n if self.backend.compiled else 1
+        if self.backend.compiled:
+            self.backend.kernels(_KERNELS)                     # imported now: a missing numba fails here
         self.config = cfg = config
         sc = world.scenario
         self.m = m = cfg.window
@@ -164,7 +166,7 @@ class FeatureSensor:
         self._point_hash = np.zeros((W, F, P), dtype=np.uint64)
         self._priority = np.zeros((W, F, P))
         # the compiled path's points of each camera by increasing priority (refreshed with the priorities)
-        compiled = (W, F, P) if self.backend == "numba" else (0, F, P)
+        compiled = (W, F, P) if self.backend.compiled else (0, F, P)
         self._by_priority = np.zeros(compiled, dtype=np.int32)
         self._order_key = np.zeros(compiled)              # and the points' order keys of the newest frame
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
@@ -207,9 +209,9 @@ class FeatureSensor:
         if not self._all_started:
             raise RuntimeError("FeatureSensor.measure() called before reset() of every world")
         w = self.world
-        if self.backend == "numba":                                          # the bookkeeping in one pass
+        if self.backend.compiled:                                          # the bookkeeping in one pass
             moved = np.empty(w.num_worlds, dtype=bool)
-            n = kernel_module(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
+            n = self.backend.kernels(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
             if worlds is not None and out is not None:                       # those, and every world that stepped
@@ -245,7 +247,7 @@ class FeatureSensor:
         ``fresh``: the first frame after a reset (every track starts again). Blocks of
         worlds run on :attr:`threads` threads (each touches only its own worlds' state).
         """
-        if self.backend == "numba":
+        if self.backend.compiled:
             self.world.pose_trig()                                           # taken here once, read by every block
         if self.threads == 1 and idx.size * self.world.num_followers * self._hist.shape[3] <= _CHUNK_POINTS:
             self._record_block(idx, fresh)                                   # one block (a small batch)
@@ -254,7 +256,7 @@ class FeatureSensor:
 
     def _record_block(self, ws: np.ndarray, fresh: bool) -> None:
         """:meth:`_record` of one block of worlds ``ws``."""
-        if self.backend == "numba":
+        if self.backend.compiled:
             self._record_compiled(ws, fresh)
             return
         S = self.m + 1
@@ -461,7 +463,7 @@ class FeatureSensor:
         :func:`.noise.normal_pair`), and the poses' cosines and sines are the world's
         (:meth:`~omniform_env.sim.world.FormationWorld.pose_trig`), so the values are the same.
         """
-        kn = kernel_module(_KERNELS)
+        kn = self.backend.kernels(_KERNELS)
         k = self._kernel_constants
         sel = _span(ws)                                                  # a slice when contiguous: views
         poses = np.ascontiguousarray(self.world.poses[sel])
@@ -521,7 +523,7 @@ class FeatureSensor:
         w, cfg = self.world, self.config
         W, K = w.num_worlds, cfg.max_features
         out, rows, first = self._rows(out, start)
-        if self.backend == "numba" and cfg.flow_noise == 0:
+        if self.backend.compiled and cfg.flow_noise == 0:
             if rows is None:                         # into a C-contiguous array, then copied
                 out[...] = self._assemble(np.empty(out.shape, out.dtype))
                 return out
@@ -529,7 +531,7 @@ class FeatureSensor:
             worlds = worlds if some else self._every
             # the worlds not written keep their tracked points
             tracked = self.last_tracked.copy() if some else np.empty(self._run.shape, dtype=bool)
-            dt, kn = float(w.scenario.dt), kernel_module(_KERNELS)
+            dt, kn = float(w.scenario.dt), self.backend.kernels(_KERNELS)
             arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head)
             # blocks of worlds on several threads, each writing only its worlds' rows
             blocks = [worlds] if self.threads == 1 else np.array_split(
