@@ -25,6 +25,8 @@ import os
 from dataclasses import dataclass
 from types import ModuleType
 
+from .extras import MissingExtra, require
+
 __all__ = ["Backend", "NUMPY", "NUMBA", "BACKENDS", "BACKEND_VARIABLE", "KERNEL_MODULES", "get_backend",
            "resolve_backend"]
 
@@ -107,8 +109,6 @@ def get_backend(backend: "str | Backend | None" = None) -> Backend:
         raise ValueError(f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if backend == "numpy":
         return NUMPY
-    from .extras import MissingExtra, require    # here: extras re-exports this module's names
-
     try:
         require("numba", "fast")
     except MissingExtra:

@@ -8,10 +8,8 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
-from .backend import BACKEND_VARIABLE, BACKENDS, resolve_backend   # the backend's home; here for old imports
-
-__all__ = ["MissingExtra", "require", "BACKENDS", "BACKEND_VARIABLE", "resolve_backend", "THREADS_VARIABLE",
-           "resolve_threads", "run_in_threads", "row_blocks", "kernel_module"]
+__all__ = ["MissingExtra", "require", "THREADS_VARIABLE", "resolve_threads", "run_in_threads", "row_blocks",
+           "kernel_module"]
 
 THREADS_VARIABLE = "OMNIFORM_ENV_THREADS"
 

@@ -13,7 +13,8 @@ import pytest
 
 from omniform_env import FormationBatch
 from omniform_env.cli import benchmark as bench
-from omniform_env.extras import BACKEND_VARIABLE, THREADS_VARIABLE
+from omniform_env.backend import BACKEND_VARIABLE
+from omniform_env.extras import THREADS_VARIABLE
 from omniform_env.env.layouts import HEADER_SIZE
 
 from baseline_scripts import load_baseline

@@ -269,7 +269,7 @@ CASES = [
      r"backend must be one of auto, numpy, numba, got 'gpu'"),
     ("sensor.compiled_pipeline=2", None,
      lambda t: FormationEnv("v_formation", obs_mode="segmented", sensor={"compiled_pipeline": 2}),
-     r"sensor\.compiled_pipeline must be 0 or 1, got 2"),
+     r"sensor\.compiled_pipeline must be 0 or 1 \(or true or false\), got 2"),
     ("reset(mask, out=) of another shape", None, lambda t: _batch_reset_into(lambda obs: obs[:2]),
      r"out must be this batch's latest observation, a float32 array of shape \(3, 2, 15\); got ndarray float32 "
      r"\(2, 2, 15\)"),

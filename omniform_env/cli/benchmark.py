@@ -70,8 +70,8 @@ import yaml
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
 from ..sim.scenario import CONFIG_DIR, load_scenario
-from ..backend import KERNEL_MODULES, get_backend
-from ..extras import BACKEND_VARIABLE, THREADS_VARIABLE
+from ..backend import BACKEND_VARIABLE, KERNEL_MODULES, get_backend
+from ..extras import THREADS_VARIABLE
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")

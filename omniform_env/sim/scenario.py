@@ -19,6 +19,8 @@ from typing import Any
 
 import yaml
 
+from .sensor_config import SensorConfig
+
 __all__ = [
     "ScenarioError",
     "Scenario",
@@ -423,6 +425,10 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     sensor = data.get("sensor", {})
     if not isinstance(sensor, dict):
         raise ScenarioError(f"sensor must be a mapping, got {sensor!r}")
+    try:
+        SensorConfig.from_dict(sensor)                # validated here, at load; kept as written (numbers or names)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
     return Scenario(
         name=_string(data["name"], "name"),
         task_id=_string(data["id"], "id"),
