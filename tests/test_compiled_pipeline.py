@@ -1,4 +1,4 @@
-"""The compiled perception pipeline (``sensor.compiled_pipeline: 1``) against the NumPy one it replaces.
+"""The compiled perception pipeline (the default backend's) against the NumPy reference.
 
 Same algorithm and random pairs; only the order of sums differs, so the estimates
 must agree to rounding wherever the two take the same inlier decisions, and those
@@ -92,7 +92,7 @@ def _compare(a_steps, b_steps):
                          ids=["default", "cold_every_step", "float64"])
 def test_compiled_pipeline_matches_numpy_to_rounding(stream, options):
     calls, sc, cameras = stream
-    (ref, ref_pipe), (fast, fast_pipe) = _replay(calls, sc, cameras, **options), \
+    (ref, ref_pipe), (fast, fast_pipe) = _replay(calls, sc, cameras, compiled=False, **options), \
         _replay(calls, sc, cameras, compiled=True, **options)
     agree, diff = _compare(ref, fast)
     assert agree >= 0.995
@@ -105,7 +105,8 @@ def test_compiled_pipeline_matches_numpy_to_rounding(stream, options):
 def test_compiled_pipeline_without_keys_draws_from_the_same_generator(stream):
     calls, sc, cameras = stream
     calls = [c for c in calls if c[0] == "update"]                # never seeded: pairs from rng
-    (ref, _), (fast, _) = _replay(calls, sc, cameras, rng=3), _replay(calls, sc, cameras, rng=3, compiled=True)
+    (ref, _), (fast, _) = _replay(calls, sc, cameras, rng=3, compiled=False), \
+        _replay(calls, sc, cameras, rng=3, compiled=True)
     agree, diff = _compare(ref, fast)
     assert agree >= 0.995 and np.quantile(diff, 0.99) < 1e-12
 
@@ -142,7 +143,7 @@ def test_reference_policy_closes_the_loop_on_the_compiled_pipeline():
 
 
 def test_compiled_pipeline_key_is_validated_and_needs_the_fast_extra(monkeypatch):
-    with pytest.raises(ValueError, match="sensor.compiled_pipeline must be 0 or 1, got 2"):
+    with pytest.raises(ValueError, match=r"sensor.compiled_pipeline must be 0 or 1 \(or true or false\), got 2"):
         SensorConfig.from_dict({"compiled_pipeline": 2})
     monkeypatch.setitem(sys.modules, "numba", None)               # import numba fails
     with pytest.raises(MissingExtra, match=r"omniform_env\[fast\]"):

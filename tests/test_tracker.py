@@ -117,6 +117,7 @@ def sensor_stream():
 
 
 def _run(stream, sc, **options):
+    options.setdefault("compiled", False)                      # the NumPy reference unless asked
     pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4, rng=5, **options)
     return [pipe.update(*step) for step in stream], pipe
 
@@ -274,7 +275,8 @@ def test_pipeline_working_memory_is_bounded_by_the_chunk(sensor_stream):
     stream, sc = sensor_stream
     peaks = []
     for tile in (4, 32):                                       # 16 and 128 cameras, chunks of 16
-        pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4 * tile, rng=0, chunk=16)
+        pipe = VisionPipeline(sc.z_ground, sc.dt, SensorConfig.from_dict({}), batch=4 * tile, rng=0, chunk=16,
+                              compiled=False)                  # chunks are the NumPy pipeline's
         peak = 0
         for step in stream[:8]:
             args = [np.concatenate([a] * tile) for a in step]
