@@ -35,6 +35,8 @@ reassociated, and no ``fastmath``).
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from ..extras import require
@@ -230,18 +232,9 @@ def _weighted_solve(Mp, n, m, w, ridge, u, ok, sums, idx):  # pragma: no cover -
 
 
 @numba.njit(cache=True)
-def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_inlier, chi_quantile, chi_median,
-               pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, scratch, buf, hyp, work_m, work_b, order,
-               coef, scores, inlier, u_out):  # pragma: no cover
-    """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2.
-
-    ``count``: the valid points ``ok[:n].sum()``. Working arrays (reused across cameras):
-    ``scratch (2 + T, >= n)``, ``buf (3 n,)``, ``hyp (>= T, m, 2)``, ``work_m (3, m, 2)``, ``work_b (3, >= n)`` bool,
-    ``order (>= n,)``, ``coef (6 m,)``, ``scores (>= T,)``.
-    """
-    T = draws.shape[0] + (1 if use_warm else 0)
-    wsums, widx = np.empty(6 * m), np.empty(n, np.int64)   # the weighted sums' scratch
-    k = 0                                              # valid points first, in index order
+def _valid_first(ok, n, order):  # pragma: no cover - compiled
+    """``order[:n]``: the valid points first, then the others, each in index order (the pairs' draw order)."""
+    k = 0
     for i in range(n):
         if ok[i]:
             order[k] = i
@@ -250,44 +243,54 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
         if not ok[i]:
             order[k] = i
             k += 1
+
+
+@numba.njit(cache=True)
+def _warm_hypothesis(Mt, Mp, ok, n, m, warm, quantile, refit_ridge, cw):  # pragma: no cover - compiled
+    """Hypothesis 0 from last step's fit, its unknown (NaN) frames by eq. (14) on the best quantile of points.
+
+    Writes ``cw.hyp[0]``; returns ``(reuse, first_unknown)``: whether ``cw.scratch[-1]`` holds the
+    residuals of the frames before ``first_unknown`` (then :func:`_lqs_scale` adds only the rest).
+    """
+    hyp, coef, buf = cw.hyp, cw.coef, cw.sel_buf
+    e, part = cw.scratch[0], cw.scratch[cw.scratch.shape[0] - 1]
+    fill, best = cw.work_m[0], cw.work_b[0]
+    known, fok = cw.work_b[2, :m], cw.work_b[2, 2 * m:3 * m]
+    all_known = True
+    for j in range(m):
+        known[j] = np.isfinite(warm[j, 0]) and np.isfinite(warm[j, 1])
+        all_known = all_known and known[j]
+    for j in range(m):
+        hyp[0, j, 0] = warm[j, 0] if known[j] else 0.0
+        hyp[0, j, 1] = warm[j, 1] if known[j] else 0.0
+    if all_known:
+        return False, 0
+    _coefficients(hyp[0], known, coef)
+    for i in range(n):
+        part[i] = 0.0
+    _accumulate(Mt, n, coef, 0, part)
+    qv = _clip_quantile(part, e, n, ok, quantile, buf)
+    first_unknown = 0                                  # the frames before it hold the same coefficients in E[0]
+    while known[first_unknown]:
+        first_unknown += 1
+    reuse = True
+    for j in range(first_unknown, m):
+        reuse = reuse and not known[j]
+    for i in range(n):
+        best[i] = ok[i] and e[i] <= qv
+    _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok, cw.wsums, cw.widx)
+    for j in range(m):
+        if not known[j]:
+            hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
+            hyp[0, j, 1] = fill[j, 1] if fok[j] else 0.0
+    return reuse, first_unknown
+
+
+@numba.njit(cache=True)
+def _pair_hypotheses(Mp, order, n, m, count, draws, first, pair_ridge, hyp):  # pragma: no cover - compiled
+    """``hyp[first:]``: eq. (14) on random pairs of distinct valid points (``estimators._pair_hypotheses``)."""
     c = max(count, 2)
-    e = scratch[0]
-    fill, u_ref, u_new = work_m[0], work_m[1], work_m[2]
-    best, new = work_b[0], work_b[1]
-    known, allf, fok = work_b[2, :m], work_b[2, m:2 * m], work_b[2, 2 * m:3 * m]
-    allf[:] = True
-    part = scratch[2 + T]
-    reuse = False
-    first_unknown = 0
-    if use_warm:                                       # the warm start, its unknown (NaN) frames by eq. (14)
-        all_known = True
-        for j in range(m):
-            known[j] = np.isfinite(warm[j, 0]) and np.isfinite(warm[j, 1])
-            all_known = all_known and known[j]
-        for j in range(m):
-            hyp[0, j, 0] = warm[j, 0] if known[j] else 0.0
-            hyp[0, j, 1] = warm[j, 1] if known[j] else 0.0
-        if not all_known:
-            _coefficients(hyp[0], known, coef)
-            for i in range(n):
-                part[i] = 0.0
-            _accumulate(Mt, n, coef, 0, part)
-            qv = _clip_quantile(part, e, n, ok, quantile, buf)
-            first_unknown = 0                          # the frames before it hold the same coefficients in E[0]
-            while known[first_unknown]:
-                first_unknown += 1
-            reuse = True
-            for j in range(first_unknown, m):
-                reuse = reuse and not known[j]
-            for i in range(n):
-                best[i] = ok[i] and e[i] <= qv
-            _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok, wsums, widx)
-            for j in range(m):
-                if not known[j]:
-                    hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
-                    hyp[0, j, 1] = fill[j, 1] if fok[j] else 0.0
-    first = 1 if use_warm else 0
-    for t in range(draws.shape[0]):                    # random pairs of distinct valid points
+    for t in range(draws.shape[0]):
         k1 = int(np.floor(draws[t, 0] * c))
         k2 = (k1 + 1 + int(np.floor(draws[t, 1] * (c - 1)))) % c
         a, b = order[min(k1, n - 1)], order[min(k2, n - 1)]
@@ -298,17 +301,28 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
                                     ra[k + 4] + rb[k + 4], ra[k + 5] + rb[k + 5], pair_ridge)
             hyp[first + t, j, 0] = u0 if np.isfinite(u0) else 0.0
             hyp[first + t, j, 1] = u1 if np.isfinite(u1) else 0.0
-    fsq = 0.0                                          # the residual floor (round-off of noise-free data)
+
+
+@numba.njit(cache=True)
+def _residual_floor(Mt, n, m, count, D, ridge_floor, tiny):  # pragma: no cover - compiled
+    """``estimators._residual_floor``: the round-off floor of a residual on noise-free data."""
+    fsq = 0.0
     for j in range(m):
         row = Mt[6 * j]
         for i in range(n):
             fsq += row[i]
-    floor = ridge_floor * (fsq / max(count * max(D, 1), 1)) * D + tiny
-    # least quantile of squares sets the scale; MSAC picks the hypothesis
-    E = scratch[2:2 + T]
+    return ridge_floor * (fsq / max(count * max(D, 1), 1)) * D + tiny
+
+
+@numba.njit(cache=True)
+def _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, quantile, cw):  # pragma: no cover - compiled
+    """Every hypothesis' residuals into ``cw.scratch[2:2 + T]``; returns the least ``quantile`` of squares of them."""
+    E, part, coef, buf = cw.scratch[2:2 + T], cw.scratch[cw.scratch.shape[0] - 1], cw.coef, cw.sel_buf
+    allf = cw.work_b[2, m:2 * m]
+    allf[:] = True
     qmin = np.inf
     for t in range(T):
-        _coefficients(hyp[t], allf, coef)
+        _coefficients(cw.hyp[t], allf, coef)
         Et = E[t]
         if t == 0 and reuse:                           # the warm start's known frames are summed already
             Et[:n] = part[:n]
@@ -332,8 +346,13 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
         else:
             qv = _clip_quantile(Et, Et, n, ok, quantile, buf)
         qmin = min(qmin, qv)
-    sigma2 = qmin / chi_quantile
-    tau2 = max(sigma2 * chi_inlier, floor)
+    return qmin
+
+
+@numba.njit(cache=True)
+def _msac(ok, n, T, tau2, cw, inlier):  # pragma: no cover - compiled
+    """``estimators._msac``: the hypothesis of least truncated score (returned); ``inlier``: its points below tau2."""
+    E, scores = cw.scratch[2:2 + T], cw.scores
     for t in range(T):                                 # every hypothesis' score summed over the points in order
         scores[t] = 0.0
     for i in range(n):
@@ -346,23 +365,29 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
             best_t, best_score = t, scores[t]
     for i in range(n):
         inlier[i] = ok[i] and E[best_t, i] < tau2
-    u_ref[:] = hyp[best_t]
-    for _ in range(n_refits):                          # least-squares refits on the inliers
-        _weighted_solve(Mp, n, m, inlier, refit_ridge, u_new, fok, wsums, widx)
+    return best_t
+
+
+@numba.njit(cache=True)
+def _refit(Mt, Mp, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
+    """``estimators._refit``: least-squares refits on the inliers until they stay; ``u_ref`` refined; returns tau^2."""
+    e, u_new, new = cw.scratch[0], cw.work_m[2], cw.work_b[1]
+    allf, fok = cw.work_b[2, m:2 * m], cw.work_b[2, 2 * m:3 * m]
+    for _ in range(consts.n_refits):
+        _weighted_solve(Mp, n, m, inlier, consts.refit_ridge, u_new, fok, cw.wsums, cw.widx)
         size = 0
         for i in range(n):
             if inlier[i]:
                 size += 1
         if size >= 2:
             u_ref[:] = u_new
-        _coefficients(u_ref, allf, coef)
+        _coefficients(u_ref, allf, cw.coef)
         for i in range(n):
             e[i] = 0.0
-        _accumulate(Mt, n, coef, 0, e)
-        qv = _clip_quantile(e, e, n, inlier, 0.5, buf)
+        _accumulate(Mt, n, cw.coef, 0, e)
+        qv = _clip_quantile(e, e, n, inlier, 0.5, cw.sel_buf)
         if size > 2:
-            sigma2 = qv / chi_median
-            tau2 = max(sigma2 * chi_inlier, floor)
+            tau2 = max(qv / chi_median * chi_inlier, floor)
         kept = 0
         for i in range(n):
             new[i] = ok[i] and e[i] < tau2
@@ -378,6 +403,30 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, quantile, chi_
         if same:
             break
         inlier[:n] = new[:n]
+    return tau2
+
+
+@numba.njit(cache=True)
+def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_quantile, chi_median, consts, cw,
+               inlier, u_out):  # pragma: no cover - compiled
+    """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2.
+
+    ``count``: the valid points ``ok[:n].sum()``; ``chi_*``: the quantiles at this camera's dof;
+    ``cw``: :class:`ConsensusWork` (reused across cameras).
+    """
+    T = draws.shape[0] + (1 if use_warm else 0)
+    _valid_first(ok, n, cw.order)
+    reuse, first_unknown = False, 0
+    if use_warm:
+        reuse, first_unknown = _warm_hypothesis(Mt, Mp, ok, n, m, warm, consts.quantile, consts.refit_ridge, cw)
+    _pair_hypotheses(Mp, cw.order, n, m, count, draws, 1 if use_warm else 0, consts.pair_ridge, cw.hyp)
+    floor = _residual_floor(Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
+    # least quantile of squares sets the scale; MSAC picks the hypothesis
+    qmin = _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, consts.quantile, cw)
+    tau2 = max(qmin / chi_quantile * chi_inlier, floor)
+    u_ref = cw.work_m[1]
+    u_ref[:] = cw.hyp[_msac(ok, n, T, tau2, cw, inlier)]
+    tau2 = _refit(Mt, Mp, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref)
     if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
         inlier[:n] = ok[:n]
         u_ref[:] = 0.0
@@ -541,312 +590,348 @@ def _add_row(normal, g0, g1, g2, f):  # pragma: no cover - compiled
             s11 + g1 * g1, s12 + g1 * g2, s22 + g2 * g2)
 
 
+ConsensusWork = namedtuple("ConsensusWork", ["scratch", "sel_buf", "hyp", "work_m", "work_b", "order", "coef",
+                                             "scores", "wsums", "widx"])
+"""The consensus's working arrays (:func:`_consensus`), allocated once per call and reused by every camera."""
+CameraWork = namedtuple("CameraWork", ["Mt", "Mp", "px", "py", "bx", "by", "keep", "flx", "fly", "midx", "midy", "ok",
+                                       "fmask", "inlier", "inlier_w", "u", "warm", "sums"])
+"""One camera's points, moments (``Mt`` moment-major, ``Mp`` point-major), masks and fit (:func:`_moments`)."""
+GroupWork = namedtuple("GroupWork", ["cand", "cand_d", "elig", "dist_p", "group", "dcc", "kth", "l012", "cx", "cy",
+                                     "row_buf", "all_c", "low", "seen", "stack"])
+"""The followed robot's candidates and group (:func:`_local_group`, :func:`_link_group`)."""
+RigidWork = namedtuple("RigidWork", ["theta", "A", "rhs", "inter"])
+"""The rigid-motion fit per frame (:func:`_rigid_check`)."""
+
+
+@numba.njit(cache=True)
+def _work_arrays(K, m, T_all, C, kk, pts):  # pragma: no cover - compiled
+    """The working arrays of one call (``pts``' dtype for the points); row-major ones padded past K.
+
+    Rows 64 bytes apart mod 4 KiB: a walk down a column of them meets no L1 set conflicts
+    (2 KiB apart, K = 256, it thrashes one set).
+    """
+    Kp, C1, dt = K + 8, max(C, 1), pts.dtype
+    cw = ConsensusWork(np.empty((2 + T_all + 2, Kp)), np.empty(4 * K), np.empty((T_all + 1, m, 2)),
+                       np.empty((3, m, 2)), np.empty((3, max(K, 3 * m)), np.bool_), np.empty(K, np.int64),
+                       np.empty(6 * m), np.empty(T_all + 1), np.empty(6 * m), np.empty(K, np.int64))
+    cam = CameraWork(np.empty((6 * m, Kp)), np.empty((K, 6 * m)), np.empty(K, dt), np.empty(K, dt),
+                     np.empty(K, dt), np.empty(K, dt), np.empty(K), np.empty((m, K), dt), np.empty((m, K), dt),
+                     np.empty((m, K), dt), np.empty((m, K), dt), np.empty(K, np.bool_), np.empty(m, np.bool_),
+                     np.empty(K, np.bool_), np.empty(K, np.bool_), np.empty((m, 2)), np.empty((m, 2)), np.empty(6))
+    gw = GroupWork(np.empty(C1, np.int64), np.empty(C1), np.empty(K, np.int64), np.empty(K, dt),
+                   np.empty(C1, np.bool_), np.empty((C1, C1), dt), np.empty(C1), np.empty((3, C1)), np.empty(C1, dt),
+                   np.empty(C1, dt), np.empty(4 * C1), np.ones(C1, np.bool_), np.empty(kk + 1),
+                   np.empty(C1, np.bool_), np.empty(C1, np.int64))
+    rw = RigidWork(np.zeros((m, 3)), np.empty((3, 3)), np.empty(3), np.empty((C1, m, 3)))
+    return cam, cw, gw, rw
+
+
+@numba.njit(cache=True)
+def _count(mask):  # pragma: no cover - compiled
+    n = 0
+    for i in range(mask.shape[0]):
+        if mask[i]:
+            n += 1
+    return n
+
+
+@numba.njit(cache=True)
+def _camera_consensus(cam, fr, D, cue, draws, state, settings, consts, cw_, cw, counts):  # pragma: no cover
+    """The static-ground consensus of camera ``cam``, warm-started where last step's fit continues.
+
+    ``tracker._consensus``: writes ``cw_.inlier`` and ``cw_.u``, the camera's consensus state and
+    ``counts`` (warm, cold, refit_cold); returns tau^2.
+    """
+    m, K = state.u_last.shape[1], cw_.ok.shape[0]
+    ok, inlier, u, warm = cw_.ok, cw_.inlier, cw_.u, cw_.warm
+    n_ok = _count(ok)
+    wh = settings.warm_hypotheses
+    last = state.frames_last[cam]
+    use_warm = wh > 0 and last >= 1 and fr == min(last + 1, m) and not cue
+    cold = (not use_warm) and fr > 0
+    tau2 = 0.0
+    inlier[:] = ok
+    u[:] = 0.0
+    chi_in, chi_q, chi_med = settings.chi_inlier[D], settings.chi_quantile[D], settings.chi_median[D]
+    if use_warm:
+        for j in range(m - 1):
+            warm[j] = state.u_last[cam, j + 1]
+        warm[m - 1] = np.nan
+        tau2 = _consensus(cw_.Mt, cw_.Mp, ok, K, m, n_ok, D, draws[:wh], warm, True, chi_in, chi_q, chi_med, consts,
+                          cw, inlier, u)
+        share = _count(inlier) / max(n_ok, 1)
+        var = tau2 / chi_in
+        if share >= consts.warm_keep * state.inlier_share[cam] and var <= consts.scale_growth * state.noise_var[cam]:
+            counts[0] += 1
+        else:
+            counts[2] += 1
+            cold = True
+    if cold:
+        tau2 = _consensus(cw_.Mt, cw_.Mp, ok, K, m, n_ok, D, draws[wh:], warm, False, chi_in, chi_q, chi_med, consts,
+                          cw, inlier, u)
+        if not use_warm:
+            counts[1] += 1
+    state.u_last[cam] = u
+    state.frames_last[cam] = fr
+    state.inlier_share[cam] = _count(inlier) / max(n_ok, 1)
+    state.noise_var[cam] = tau2 / chi_in
+    return tau2
+
+
+@numba.njit(cache=True)
+def _predict(cam, hold, state, u, zg, dt):  # pragma: no cover - compiled
+    """``tracker._predict``: the followed robot's pixel moved over one step by eq. (12) (held at a cue or reset)."""
+    m = u.shape[0]
+    lx, ly = state.pred[cam, 0], state.pred[cam, 1]
+    if hold:
+        return lx, ly
+    a, b, c = _interaction(lx, ly, zg)
+    un0, un1 = u[m - 1, 0], u[m - 1, 1]
+    un0 = 0.0 if un0 != un0 else min(max(un0, -1.7976931348623157e308), 1.7976931348623157e308)
+    un1 = 0.0 if un1 != un1 else min(max(un1, -1.7976931348623157e308), 1.7976931348623157e308)
+    return lx + dt * ((-a * un0 + ly * un1) + state.gd[cam, 0]), ly + dt * ((-b * un0 - lx * un1) + state.gd[cam, 1])
+
+
+@numba.njit(cache=True)
+def _local_group(fresh, px_, py_, gate, gate0, link_factor, kk, cw_, gw):  # pragma: no cover - compiled
+    """``tracker._local_group``: the followed robot's group among the C eligible points nearest its prediction.
+
+    Writes ``gw.cand[:n]`` (nearest first, ties by index), ``gw.cand_d`` and ``gw.group``; returns n.
+    """
+    px, py, ok, inlier = cw_.px, cw_.py, cw_.ok, cw_.inlier
+    K, C = px.shape[0], min(gw.cand.shape[0], px.shape[0])
+    elig, dist_p, cand, cand_d, group = gw.elig, gw.dist_p, gw.cand, gw.cand_d, gw.group
+    pxd, pyd = px.dtype.type(px_), px.dtype.type(py_)
+    n_el = 0                                               # the eligible points, in index order
+    for i in range(K):
+        elig[n_el] = i
+        n_el += ok[i] if fresh else (ok[i] & (not inlier[i]))
+    best_j, best_d = 0, np.inf
+    if not fresh:
+        _distances(px, py, pxd, pyd, dist_p)
+        for q in range(n_el):
+            i = elig[q]
+            d = np.float64(dist_p[i])
+            if d < best_d:
+                best_j, best_d = i, d
+    near = best_d < gate
+    if fresh:
+        ax, ay = pxd, pyd
+    else:
+        ax, ay = px[best_j], py[best_j]
+    _distances(px, py, ax, ay, dist_p)
+    n_real = 0                                             # the C nearest eligible points, ties by index
+    for q in range(n_el):
+        i = elig[q]
+        v = np.float64(dist_p[i])
+        if n_real < C:
+            pos = n_real
+            n_real += 1
+        elif _float_lt(v, cand_d[C - 1]):
+            pos = C - 1
+        else:
+            continue
+        while pos > 0 and _float_lt(v, cand_d[pos - 1]):
+            cand_d[pos] = cand_d[pos - 1]
+            cand[pos] = cand[pos - 1]
+            pos -= 1
+        cand_d[pos] = v
+        cand[pos] = i
+    radius = gate if fresh else np.float64(px.dtype.type(gate0))
+    group[:] = False
+    if n_real > 0 and (fresh or near):
+        if fresh:
+            for r in range(n_real):
+                group[r] = cand_d[r] < radius
+        else:
+            _link_group(n_real, radius, link_factor, kk, px, py, gw)
+    return n_real
+
+
+@numba.njit(cache=True)
+def _link_group(n_real, radius, link_factor, kk, px, py, gw):  # pragma: no cover - compiled
+    """The anchor's (candidate 0's) component of links up to LINK_FACTOR x the median distance to the
+    LINK_NEIGHBOUR-th nearest candidate, within ``radius``: ``gw.group`` (``segmentation`` proximity)."""
+    cand, cand_d, dcc, kth, low, seen, stack = gw.cand, gw.cand_d, gw.dcc, gw.kth, gw.low, gw.seen, gw.stack
+    for r in range(n_real):
+        gw.cx[r], gw.cy[r] = px[cand[r]], py[cand[r]]
+    _pair_distances(gw.cx, gw.cy, n_real, dcc)
+    exact = kk == 2 and _third_nearest(dcc, n_real, gw.l012, kth)
+    if not exact:                                       # a NaN distance: insertion into a sorted list
+        for r in range(n_real):
+            cnt = 0
+            for s_ in range(n_real):
+                if s_ != r:
+                    v = np.float64(dcc[r, s_])
+                    if cnt <= kk:                       # insert into the short sorted list
+                        pos = cnt
+                        cnt += 1
+                    elif v < low[kk]:
+                        pos = kk
+                    else:
+                        continue
+                    while pos > 0 and low[pos - 1] > v:
+                        low[pos] = low[pos - 1]
+                        pos -= 1
+                    low[pos] = v
+            kth[r] = low[kk] if cnt > kk else np.inf
+    link = link_factor * _masked_quantile(kth[:n_real], gw.all_c, 0.5, 0.0, gw.row_buf)
+    link_t = px.dtype.type(link)
+    seen[:n_real] = False
+    seen[0] = True
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        r = stack[top]
+        for s_ in range(n_real):
+            if not seen[s_] and dcc[r, s_] <= link_t:
+                seen[s_] = True
+                stack[top] = s_
+                top += 1
+    for r in range(n_real):
+        gw.group[r] = seen[r] and cand_d[r] < radius
+
+
+@numba.njit(cache=True)
+def _rigid_check(pts, cam, n_real, tau2, zg, rigid_factor, ridge_floor, tiny, cw_, gw, rw):  # pragma: no cover
+    """``tracker._rigid_check``: drop the group's points one rigid planar motion per frame does not explain."""
+    m = cw_.fmask.shape[0]
+    midx, midy, group, cand, inter, A, rhs, theta = cw_.midx, cw_.midy, gw.group, gw.cand, rw.inter, rw.A, rw.rhs, \
+        rw.theta
+    for j in range(m):
+        if not cw_.fmask[j]:                           # the residual below reads valid frames only
+            continue
+        normal = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # G^T f and G^T G (symmetric: x y is
+        for r in range(n_real):                                # y x), summed in registers, rows in order
+            if group[r]:
+                i = cand[r]
+                x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
+                a, b, c = _interaction(x, y, zg)
+                inter[r, j, 0], inter[r, j, 1], inter[r, j, 2] = a, b, c
+                f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
+                normal = _add_row(normal, a, b, -y, f0)         # the two rows of the 2 x 3 G
+                normal = _add_row(normal, b, c, x, f1)
+        h0, h1, h2, s00, s01, s02, s11, s12, s22 = normal
+        A[0, 0], A[0, 1], A[0, 2] = s00, s01, s02
+        A[1, 0], A[1, 1], A[1, 2] = s01, s11, s12
+        A[2, 0], A[2, 1], A[2, 2] = s02, s12, s22
+        rhs[0], rhs[1], rhs[2] = h0, h1, h2
+        trace = A[0, 0] + A[1, 1] + A[2, 2]
+        ridge = ridge_floor * trace + tiny
+        for q1 in range(3):
+            A[q1, q1] += ridge
+        _solve3(A, rhs, theta[j])
+    limit = rigid_factor * tau2
+    for r in range(n_real):
+        if group[r]:
+            i = cand[r]
+            res = 0.0
+            for j in range(m):
+                if cw_.fmask[j]:
+                    x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
+                    a, b, c = inter[r, j, 0], inter[r, j, 1], inter[r, j, 2]
+                    t0, t1, t2 = theta[j, 0], theta[j, 1], theta[j, 2]
+                    r0 = np.float64(pts[cam, i, 2 + 2 * j]) - (a * t0 + b * t1 - y * t2)
+                    r1 = np.float64(pts[cam, i, 3 + 2 * j]) - (b * t0 + c * t1 + x * t2)
+                    res += r0 * r0 + r1 * r1
+            group[r] = res < limit
+
+
+@numba.njit(cache=True)
+def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_, gw, out):  # pragma: no cover
+    """``tracker._estimates``: the group's pixel and flow, own motion on the static points but the group (eq. 14),
+    G d by eq. (15); the camera's state and outputs written (its last values kept where it is lost)."""
+    m, K = cw_.fmask.shape[0], cw_.ok.shape[0]
+    px, py, inlier_w, Mp, sums = cw_.px, cw_.py, cw_.inlier_w, cw_.Mp, cw_.sums
+    size = 0
+    sx = sy = fx = fy = 0.0
+    for i in range(K):
+        inlier_w[i] = cw_.inlier[i] and cw_.ok[i]
+    for r in range(n_real):
+        if gw.group[r]:
+            i = gw.cand[r]
+            size += 1
+            sx += np.float64(px[i])
+            sy += np.float64(py[i])
+            fx += np.float64(pts[cam, i, 2 + 2 * (m - 1)])
+            fy += np.float64(pts[cam, i, 3 + 2 * (m - 1)])
+            inlier_w[i] = False
+    valid = size >= min_group
+    given = fresh and cue and not valid
+    valid = valid or given
+    nn = max(size, 1)
+    pix0, pix1 = (px_, py_) if given else (sx / nn, sy / nn)
+    fl0, fl1 = fx / nn, fy / nn
+    sums[:] = 0.0
+    for i in range(K):
+        if inlier_w[i]:
+            for c6 in range(6):
+                sums[c6] += Mp[i, 6 * (m - 1) + c6]
+    o0, o1, sok = _solve_sums(sums[0], sums[1], sums[2], sums[3], sums[4], sums[5], 0.0)
+    own_ok = sok and np.isfinite(o0) and np.isfinite(o1) and not fresh
+    if not own_ok:
+        if fresh:
+            o0, o1 = 0.0, 0.0
+        else:
+            o0, o1 = state.own[cam, 0], state.own[cam, 1]
+    a, b, c = _interaction(pix0, pix1, zg)
+    g0 = fl0 - (-a * o0 + pix1 * o1)
+    g1 = fl1 - (-b * o0 - pix0 * o1)
+    valid = valid and (fresh or own_ok)
+    state.own[cam, 0], state.own[cam, 1] = o0, o1
+    if valid:
+        state.pred[cam, 0], state.pred[cam, 1] = pix0, pix1
+        state.lost[cam] = 0
+        state.flow[cam, 0], state.flow[cam, 1] = fl0, fl1
+        state.gd[cam, 0], state.gd[cam, 1] = g0, g1
+    else:
+        state.pred[cam, 0], state.pred[cam, 1] = px_, py_
+        state.lost[cam] += 1
+    for d_ in range(2):
+        out.pixel[cam, d_] = state.pred[cam, d_] if np.isfinite(state.pred[cam, d_]) else 0.0
+        out.flow[cam, d_] = state.flow[cam, d_] if np.isfinite(state.flow[cam, d_]) else 0.0
+        out.own_motion[cam, d_] = state.own[cam, d_] if np.isfinite(state.own[cam, d_]) else 0.0
+        out.leader_term[cam, d_] = state.gd[cam, d_] if np.isfinite(state.gd[cam, d_]) else 0.0
+    out.valid[cam] = valid
+
+
 @numba.njit(cache=True, nogil=True)
-def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_state, own_state, gd_state, lost,
-                    u_last, frames_last, inlier_share, noise_var, zg, dt, gate0, min_group, n_candidates,
-                    chi_inlier, chi_quantile, chi_median, consts, out_pixel, out_flow, out_own, out_gd, out_valid,
-                    counts):  # pragma: no cover - compiled; tested against the NumPy pipeline
-    """One :meth:`VisionPipeline.update` after its cue (see the module docstring); state arrays updated in place.
+def pipeline_update(pts, frames, cue_valid, draws, state, settings, consts, out, counts):  # pragma: no cover
+    """One :meth:`VisionPipeline.update` after its cue (see the module docstring); ``state`` updated in place.
 
     ``pts (B, K, 2 + 2m + 1)`` float32 or float64; ``frames (B,)``; ``cue_valid (B,)``;
-    ``draws (B, T, 2)`` (warm pairs first); ``warm_hypotheses`` (0: no warm start);
-    ``chi_* (2m + 1,)`` chi-square quantiles by dof; ``consts``: quantile, pair ridge,
-    refit ridge, refits, RIDGE, TINY, link factor, link neighbour, gate widening, gate cap,
-    rigid factor, warm keep, warm scale growth. ``counts (3,)``: warm, cold, refit_cold.
+    ``draws (B, T, 2)`` (warm pairs first); ``state``: :class:`~omniform_env.perception.tracker.PipelineState`
+    (per camera); ``settings``: :class:`~omniform_env.perception.tracker.PipelineSettings`; ``consts``:
+    :class:`~omniform_env.perception.tracker.PipelineConstants`; ``out``:
+    :class:`~omniform_env.perception.tracker.PipelineOutputs` (per camera). ``counts (3,)``: warm, cold,
+    refit_cold. Stages, each the twin of the NumPy pipeline's step of the same name: the moments,
+    the consensus, the prediction, the local group, the rigid check, the estimates.
     """
     B, K = pts.shape[0], pts.shape[1]
-    m = u_last.shape[1]
-    (quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor, link_neighbour,
-     widening, cap, rigid_factor, warm_keep, scale_growth) = consts
-    n_refits_i, neighbour = int(n_refits), int(link_neighbour)
-    T_all = draws.shape[1]
-    # working arrays, allocated once per call and reused by every camera
-    Kp = K + 8                                 # rows 64 bytes apart mod 4 KiB: a walk down a column of them meets
-    scratch = np.empty((2 + T_all + 2, Kp))    # no L1 set conflicts (2 KiB apart, K = 256, it thrashes one set)
-    sel_buf = np.empty(4 * K)
-    hyp = np.empty((T_all + 1, m, 2))
-    work_m = np.empty((3, m, 2))
-    work_b = np.empty((3, max(K, 3 * m)), np.bool_)
-    order = np.empty(K, np.int64)
-    coef = np.empty(6 * m)
-    scores = np.empty(T_all + 1)
-    Mt = np.empty((6 * m, Kp))                                 # moments, moment-major (residuals; K of Kp columns)
-    Mp = np.empty((K, 6 * m))                                  # and point-major (weighted sums)
-    px = np.empty(K, pts.dtype)
-    py = np.empty(K, pts.dtype)
-    bx = np.empty(K, pts.dtype)
-    by = np.empty(K, pts.dtype)
-    keep = np.empty(K)
-    flx = np.empty((m, K), pts.dtype)
-    fly = np.empty((m, K), pts.dtype)
-    midx = np.empty((m, K), pts.dtype)
-    midy = np.empty((m, K), pts.dtype)
-    ok = np.empty(K, np.bool_)
-    fmask = np.empty(m, np.bool_)
-    inlier = np.empty(K, np.bool_)
-    inlier_w = np.empty(K, np.bool_)
-    u = np.empty((m, 2))
-    warm = np.empty((m, 2))
-    C = min(n_candidates, K)
-    cand = np.empty(max(C, 1), np.int64)                      # the C nearest eligible points, nearest first
-    cand_d = np.empty(max(C, 1))
-    elig = np.empty(K, np.int64)
-    dist_p = np.empty(K, pts.dtype)
-    group = np.empty(max(C, 1), np.bool_)
-    dcc = np.empty((max(C, 1), max(C, 1)), pts.dtype)
-    kk = min(neighbour - 1, max(C - 1, 0))
-    kth = np.empty(max(C, 1))
-    l012 = np.empty((3, max(C, 1)))
-    cx = np.empty(max(C, 1), pts.dtype)
-    cy = np.empty(max(C, 1), pts.dtype)
-    row_buf = np.empty(4 * max(C, 1))                        # selections need four blocks
-    all_c = np.ones(max(C, 1), np.bool_)
-    low = np.empty(kk + 1)                                     # the kk + 1 smallest of a row, ascending
-    seen = np.empty(max(C, 1), np.bool_)
-    stack = np.empty(max(C, 1), np.int64)
-    theta = np.zeros((m, 3))
-    A = np.empty((3, 3))
-    rhs = np.empty(3)
-    inter = np.empty((max(C, 1), m, 3))                       # eq. (12)'s a, b, c at each group point's mid-points
-    sums = np.empty(6)
-    half = pts.dtype.type(0.5 * dt)
+    m = state.u_last.shape[1]
+    C = min(settings.candidates, K)
+    kk = min(consts.link_neighbour - 1, max(C - 1, 0))
+    cw_, cw, gw, rw = _work_arrays(K, m, draws.shape[1], C, kk, pts)
+    half = pts.dtype.type(0.5 * settings.dt)
     one, halfz = pts.dtype.type(1.0), pts.dtype.type(0.5)
-    inv_z = pts.dtype.type(1.0 / zg)
+    inv_z = pts.dtype.type(1.0 / settings.z_ground)
     for cam in range(B):
         fr = frames[cam]
         fresh = fr == 0
         D = 0
         for j in range(m):
-            fmask[j] = j >= m - fr
-            if fmask[j]:
+            cw_.fmask[j] = j >= m - fr
+            if cw_.fmask[j]:
                 D += 2
-        _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by, flx, fly, midx, midy, Mt, Mp)
-        n_ok = 0
-        for i in range(K):
-            if ok[i]:
-                n_ok += 1
-        # the static-ground consensus, warm-started where last step's fit continues (tracker._consensus)
-        last = frames_last[cam]
-        use_warm = warm_hypotheses > 0 and last >= 1 and fr == min(last + 1, m) and not cue_valid[cam]
-        cold = (not use_warm) and fr > 0
-        tau2 = 0.0
-        inlier[:] = ok
-        u[:] = 0.0
-        if use_warm:
-            for j in range(m - 1):
-                warm[j] = u_last[cam, j + 1]
-            warm[m - 1] = np.nan
-            tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, :warm_hypotheses], warm, True, quantile,
-                              chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, sel_buf, hyp, work_m, work_b, order, coef, scores, inlier, u)
-            n_in = 0
-            for i in range(K):
-                if inlier[i]:
-                    n_in += 1
-            share = n_in / max(n_ok, 1)
-            var = tau2 / chi_inlier[D]
-            if share >= warm_keep * inlier_share[cam] and var <= scale_growth * noise_var[cam]:
-                counts[0] += 1
-            else:
-                counts[2] += 1
-                cold = True
-        if cold:
-            tau2 = _consensus(Mt, Mp, ok, K, m, n_ok, D, draws[cam, warm_hypotheses:], warm, False, quantile,
-                              chi_inlier[D], chi_quantile[D], chi_median[D], pair_ridge, refit_ridge, n_refits_i,
-                              ridge_floor, tiny, scratch, sel_buf, hyp, work_m, work_b, order, coef, scores, inlier, u)
-            if not use_warm:
-                counts[1] += 1
-        u_last[cam] = u
-        frames_last[cam] = fr
-        n_in = 0
-        for i in range(K):
-            if inlier[i]:
-                n_in += 1
-        inlier_share[cam] = n_in / max(n_ok, 1)
-        noise_var[cam] = tau2 / chi_inlier[D]
-        # the robot's pixel moved over one step by eq. (12) (tracker._predict)
-        hold = fresh or cue_valid[cam]
-        lx, ly = pred[cam, 0], pred[cam, 1]
-        if hold:
-            px_, py_ = lx, ly
-        else:
-            a, b, c = _interaction(lx, ly, zg)
-            un0, un1 = u[m - 1, 0], u[m - 1, 1]
-            un0 = 0.0 if un0 != un0 else min(max(un0, -1.7976931348623157e308), 1.7976931348623157e308)
-            un1 = 0.0 if un1 != un1 else min(max(un1, -1.7976931348623157e308), 1.7976931348623157e308)
-            px_ = lx + dt * ((-a * un0 + ly * un1) + gd_state[cam, 0])
-            py_ = ly + dt * ((-b * un0 - lx * un1) + gd_state[cam, 1])
-        gate = np.float64(pts.dtype.type(gate0 * min(1.0 + widening * lost[cam], cap)))   # compared in dtype
-        # the followed robot's group among the C points nearest it (tracker._local_group)
-        pxd, pyd = pts.dtype.type(px_), pts.dtype.type(py_)
-        n_el = 0                                               # the eligible points, in index order
-        for i in range(K):
-            elig[n_el] = i
-            n_el += ok[i] if fresh else (ok[i] & (not inlier[i]))
-        best_j, best_d = 0, np.inf
+        _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.bx, cw_.by,
+                 cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt, cw_.Mp)
+        tau2 = _camera_consensus(cam, fr, D, cue_valid[cam], draws[cam], state, settings, consts, cw_, cw, counts)
+        px_, py_ = _predict(cam, fresh or cue_valid[cam], state, cw_.u, settings.z_ground, settings.dt)
+        gate = np.float64(pts.dtype.type(settings.gate * min(1.0 + consts.widening * state.lost[cam], consts.cap)))
+        n_real = _local_group(fresh, px_, py_, gate, settings.gate, consts.link_factor, kk, cw_, gw)
         if not fresh:
-            _distances(px, py, pxd, pyd, dist_p)
-            for q in range(n_el):
-                i = elig[q]
-                d = np.float64(dist_p[i])
-                if d < best_d:
-                    best_j, best_d = i, d
-        near = best_d < gate
-        if fresh:
-            ax, ay = pxd, pyd
-        else:
-            ax, ay = px[best_j], py[best_j]
-        _distances(px, py, ax, ay, dist_p)
-        n_real = 0                                             # the C nearest eligible points, ties by index
-        for q in range(n_el):
-            i = elig[q]
-            v = np.float64(dist_p[i])
-            if n_real < C:
-                pos = n_real
-                n_real += 1
-            elif _float_lt(v, cand_d[C - 1]):
-                pos = C - 1
-            else:
-                continue
-            while pos > 0 and _float_lt(v, cand_d[pos - 1]):
-                cand_d[pos] = cand_d[pos - 1]
-                cand[pos] = cand[pos - 1]
-                pos -= 1
-            cand_d[pos] = v
-            cand[pos] = i
-        radius = gate if fresh else np.float64(pts.dtype.type(gate0))
-        group[:] = False
-        if n_real > 0 and (fresh or near):
-            if fresh:
-                for r in range(n_real):
-                    group[r] = cand_d[r] < radius
-            else:
-                # link length: LINK_FACTOR x the median distance to the LINK_NEIGHBOUR-th nearest candidate
-                for r in range(n_real):
-                    cx[r], cy[r] = px[cand[r]], py[cand[r]]
-                _pair_distances(cx, cy, n_real, dcc)
-                exact = kk == 2 and _third_nearest(dcc, n_real, l012, kth)
-                if not exact:                                   # a NaN distance: insertion into a sorted list
-                    for r in range(n_real):
-                        cnt = 0
-                        for s_ in range(n_real):
-                            if s_ != r:
-                                v = np.float64(dcc[r, s_])
-                                if cnt <= kk:                       # insert into the short sorted list
-                                    pos = cnt
-                                    cnt += 1
-                                elif v < low[kk]:
-                                    pos = kk
-                                else:
-                                    continue
-                                while pos > 0 and low[pos - 1] > v:
-                                    low[pos] = low[pos - 1]
-                                    pos -= 1
-                                low[pos] = v
-                        kth[r] = low[kk] if cnt > kk else np.inf
-                link = link_factor * _masked_quantile(kth[:n_real], all_c, 0.5, 0.0, row_buf)
-                link_t = pts.dtype.type(link)
-                seen[:n_real] = False                          # the anchor's component (candidate 0)
-                seen[0] = True
-                stack[0] = 0
-                top = 1
-                while top > 0:
-                    top -= 1
-                    r = stack[top]
-                    for s_ in range(n_real):
-                        if not seen[s_] and dcc[r, s_] <= link_t:
-                            seen[s_] = True
-                            stack[top] = s_
-                            top += 1
-                for r in range(n_real):
-                    group[r] = seen[r] and cand_d[r] < radius
-        # drop the group's points one rigid planar motion per frame does not explain (tracker._rigid_check)
-        if not fresh:
-            for j in range(m):
-                if not fmask[j]:                               # the residual below reads valid frames only
-                    continue
-                normal = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # G^T f and G^T G (symmetric: x y is
-                for r in range(n_real):                                # y x), summed in registers, rows in order
-                    if group[r]:
-                        i = cand[r]
-                        x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
-                        a, b, c = _interaction(x, y, zg)
-                        inter[r, j, 0], inter[r, j, 1], inter[r, j, 2] = a, b, c
-                        f0, f1 = np.float64(pts[cam, i, 2 + 2 * j]), np.float64(pts[cam, i, 3 + 2 * j])
-                        normal = _add_row(normal, a, b, -y, f0)         # the two rows of the 2 x 3 G
-                        normal = _add_row(normal, b, c, x, f1)
-                h0, h1, h2, s00, s01, s02, s11, s12, s22 = normal
-                A[0, 0], A[0, 1], A[0, 2] = s00, s01, s02
-                A[1, 0], A[1, 1], A[1, 2] = s01, s11, s12
-                A[2, 0], A[2, 1], A[2, 2] = s02, s12, s22
-                rhs[0], rhs[1], rhs[2] = h0, h1, h2
-                trace = A[0, 0] + A[1, 1] + A[2, 2]
-                ridge = ridge_floor * trace + tiny
-                for q1 in range(3):
-                    A[q1, q1] += ridge
-                _solve3(A, rhs, theta[j])
-            limit = rigid_factor * tau2
-            for r in range(n_real):
-                if group[r]:
-                    i = cand[r]
-                    res = 0.0
-                    for j in range(m):
-                        if fmask[j]:
-                            x, y = np.float64(midx[j, i]), np.float64(midy[j, i])
-                            a, b, c = inter[r, j, 0], inter[r, j, 1], inter[r, j, 2]
-                            t0, t1, t2 = theta[j, 0], theta[j, 1], theta[j, 2]
-                            r0 = np.float64(pts[cam, i, 2 + 2 * j]) - (a * t0 + b * t1 - y * t2)
-                            r1 = np.float64(pts[cam, i, 3 + 2 * j]) - (b * t0 + c * t1 + x * t2)
-                            res += r0 * r0 + r1 * r1
-                    group[r] = res < limit
-        # pixel and flow of the group, own motion on the static points but the group, eq. (15) (tracker._estimates)
-        size = 0
-        sx = sy = fx = fy = 0.0
-        for i in range(K):
-            inlier_w[i] = inlier[i] and ok[i]
-        for r in range(n_real):
-            if group[r]:
-                i = cand[r]
-                size += 1
-                sx += np.float64(px[i])
-                sy += np.float64(py[i])
-                fx += np.float64(pts[cam, i, 2 + 2 * (m - 1)])
-                fy += np.float64(pts[cam, i, 3 + 2 * (m - 1)])
-                inlier_w[i] = False
-        valid = size >= min_group
-        given = fresh and cue_valid[cam] and not valid
-        valid = valid or given
-        nn = max(size, 1)
-        pix0, pix1 = (px_, py_) if given else (sx / nn, sy / nn)
-        fl0, fl1 = fx / nn, fy / nn
-        sums[:] = 0.0
-        for i in range(K):
-            if inlier_w[i]:
-                for c6 in range(6):
-                    sums[c6] += Mp[i, 6 * (m - 1) + c6]
-        o0, o1, sok = _solve_sums(sums[0], sums[1], sums[2], sums[3], sums[4], sums[5], 0.0)
-        own_ok = sok and np.isfinite(o0) and np.isfinite(o1) and not fresh
-        if not own_ok:
-            if fresh:
-                o0, o1 = 0.0, 0.0
-            else:
-                o0, o1 = own_state[cam, 0], own_state[cam, 1]
-        a, b, c = _interaction(pix0, pix1, zg)
-        g0 = fl0 - (-a * o0 + pix1 * o1)
-        g1 = fl1 - (-b * o0 - pix0 * o1)
-        valid = valid and (fresh or own_ok)
-        own_state[cam, 0], own_state[cam, 1] = o0, o1
-        if valid:
-            pred[cam, 0], pred[cam, 1] = pix0, pix1
-            lost[cam] = 0
-            flow_state[cam, 0], flow_state[cam, 1] = fl0, fl1
-            gd_state[cam, 0], gd_state[cam, 1] = g0, g1
-        else:
-            pred[cam, 0], pred[cam, 1] = px_, py_
-            lost[cam] += 1
-        for d_ in range(2):
-            out_pixel[cam, d_] = pred[cam, d_] if np.isfinite(pred[cam, d_]) else 0.0
-            out_flow[cam, d_] = flow_state[cam, d_] if np.isfinite(flow_state[cam, d_]) else 0.0
-            out_own[cam, d_] = own_state[cam, d_] if np.isfinite(own_state[cam, d_]) else 0.0
-            out_gd[cam, d_] = gd_state[cam, d_] if np.isfinite(gd_state[cam, d_]) else 0.0
-        out_valid[cam] = valid
+            _rigid_check(pts, cam, n_real, tau2, settings.z_ground, consts.rigid_factor, consts.ridge_floor,
+                         consts.tiny, cw_, gw, rw)
+        _estimates(pts, cam, fresh, cue_valid[cam], px_, py_, n_real, settings.min_group_size, settings.z_ground,
+                   state, cw_, gw, out)

@@ -18,6 +18,7 @@ chunks of :data:`CHUNK_CAMERAS` cameras.
 from __future__ import annotations
 
 import copy
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,10 +63,68 @@ _ROW_STATE = ("pred", "flow", "own", "gd", "lost", "u_last", "frames_last", "inl
 MIN_BLOCK_CAMERAS = 16
 """With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
 _COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): Backend.kernels
-_COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
-                       float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
-                       WARM_SCALE_GROWTH)
-"""The module constants the compiled pipeline reads, in the order of its ``consts`` argument."""
+
+
+class PipelineConstants(NamedTuple):
+    """The module constants the compiled pipeline reads (by name: numba reads a named tuple's fields)."""
+
+    quantile: float
+    pair_ridge: float
+    refit_ridge: float
+    n_refits: int
+    ridge_floor: float
+    tiny: float
+    link_factor: float
+    link_neighbour: int
+    widening: float
+    cap: float
+    rigid_factor: float
+    warm_keep: float
+    scale_growth: float
+
+
+_COMPILED_CONSTANTS = PipelineConstants(
+    quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE, n_refits=int(N_REFITS),
+    ridge_floor=RIDGE, tiny=TINY, link_factor=LINK_FACTOR, link_neighbour=int(LINK_NEIGHBOUR), widening=GATE_WIDENING,
+    cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR, warm_keep=WARM_KEEP, scale_growth=WARM_SCALE_GROWTH)
+
+
+class PipelineSettings(NamedTuple):
+    """One pipeline's settings as the compiled pipeline reads them; ``chi_*``: chi-square quantiles by dof."""
+
+    z_ground: float
+    dt: float
+    gate: float
+    min_group_size: int
+    candidates: int
+    warm_hypotheses: int
+    chi_inlier: np.ndarray
+    chi_quantile: np.ndarray
+    chi_median: np.ndarray
+
+
+class PipelineState(NamedTuple):
+    """The per-camera state the compiled pipeline updates in place (:class:`VisionPipeline`'s arrays of those names)."""
+
+    pred: np.ndarray
+    flow: np.ndarray
+    own: np.ndarray
+    gd: np.ndarray
+    lost: np.ndarray
+    u_last: np.ndarray
+    frames_last: np.ndarray
+    inlier_share: np.ndarray
+    noise_var: np.ndarray
+
+
+class PipelineOutputs(NamedTuple):
+    """The per-camera estimates the compiled pipeline writes (the keys of :meth:`VisionPipeline.update`)."""
+
+    pixel: np.ndarray
+    flow: np.ndarray
+    own_motion: np.ndarray
+    leader_term: np.ndarray
+    valid: np.ndarray
 
 
 class VisionPipeline:
@@ -258,16 +317,19 @@ class VisionPipeline:
         out = {key: np.empty((B, 2)) for key in keys}                  # every row is written by the kernel
         out["valid"] = np.empty(B, dtype=bool)
         # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads
-        rows = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws),
-                self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
-                self.noise_var, *(out[key] for key in keys), out["valid"])
-        scalars = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size), self.candidates,
-                   *self._chi, _COMPILED_CONSTANTS)
+        inputs = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws))
+        state = PipelineState(*(getattr(self, name) for name in PipelineState._fields))
+        outputs = PipelineOutputs(*(out[key] for key in PipelineOutputs._fields))
+        settings = PipelineSettings(self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
+                                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi)
+        n_in, n_state = len(inputs), len(state)
 
         def block(r):                                 # each block updates only its cameras' rows
             counts = np.zeros(3, np.int64)
-            compiled.pipeline_update(*r[:4], self.warm_hypotheses or 0, *r[4:13], *scalars, *r[13:], counts)
+            compiled.pipeline_update(*r[:n_in], PipelineState._make(r[n_in:n_in + n_state]), settings,
+                                     _COMPILED_CONSTANTS, PipelineOutputs._make(r[n_in + n_state:]), counts)
             return counts
+        rows = (*inputs, *state, *outputs)
         for counts in run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads):
             for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
                 self.counts[key] += k
