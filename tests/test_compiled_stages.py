@@ -1,0 +1,84 @@
+"""Stages of the compiled pipeline (``perception/compiled.py``) against their NumPy twins in ``estimators``.
+
+The twins sum in another order (pairwise, BLAS), so values agree to rounding and decisions exactly.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from omniform_env.numerics import chi2_quantiles  # noqa: E402
+from omniform_env.perception import compiled, estimators  # noqa: E402
+from omniform_env.perception.estimators import INLIER_PROBABILITY, SCALE_QUANTILE  # noqa: E402
+from omniform_env.perception.tracker import _COMPILED_CONSTANTS  # noqa: E402
+
+Z_GROUND = -1.0
+
+
+def _camera(n=120, m=5, outliers=0.2, seed=0):
+    """One camera's moments ``M (n, m, 6)``, its valid points and its uniforms: static ground plus outliers."""
+    rng = np.random.default_rng(seed)
+    r, a = rng.uniform(0.15, 0.85, (n, m)), rng.uniform(-np.pi, np.pi, (n, 1)) + 0.01 * np.arange(m)
+    x, y = r * np.cos(a), r * np.sin(a)
+    z = 0.5 * (x * x + y * y - 1.0)
+    q = z / Z_GROUND
+    s = q / (1.0 + z)
+    u = np.stack([np.full(m, 0.4), 0.1 * np.sin(np.arange(m))], -1)            # (m, 2): one motion per frame
+    f = np.stack([(s * x * x - q) * u[:, 0] + y * u[:, 1], s * x * y * u[:, 0] - x * u[:, 1]], -1)
+    f += rng.normal(0.0, 0.004, f.shape)
+    bad = rng.random(n) < outliers
+    f[bad] += rng.normal(0.0, 0.2, (bad.sum(), m, 2))
+    ok = rng.random(n) > 0.05
+    M = estimators.flow_moments(np.stack([x, y], -1), f, Z_GROUND, ok, backend="numpy")
+    return M, ok, rng.random((72, 2))
+
+
+def _work(n, m, T):
+    return compiled._work_arrays(n, m, T, 48, 2, np.zeros((1, n, 2 + 2 * m + 1)))[1]
+
+
+def test_pair_hypotheses_are_the_numpy_pairs():
+    M, ok, draws = _camera()
+    n, m = ok.size, M.shape[1]
+    cw = _work(n, m, draws.shape[0])
+    compiled._valid_first(ok, n, cw.order)
+    hyp = np.zeros((draws.shape[0], m, 2))
+    compiled._pair_hypotheses(np.ascontiguousarray(M.reshape(n, 6 * m)), cw.order, n, m, int(ok.sum()), draws, 0,
+                              _COMPILED_CONSTANTS.pair_ridge, hyp)
+    ref = estimators._pair_hypotheses(M[None], ok[None], ok.sum()[None], 0, None, draws[None])[0]
+    np.testing.assert_allclose(hyp, ref, rtol=1e-12, atol=1e-15)
+
+
+def test_residual_floor_is_the_numpy_floor():
+    M, ok, _ = _camera(seed=1)
+    n, m = ok.size, M.shape[1]
+    Mt = np.ascontiguousarray(M.reshape(n, 6 * m).T)
+    got = compiled._residual_floor(Mt, n, m, int(ok.sum()), 2 * m, _COMPILED_CONSTANTS.ridge_floor,
+                                   _COMPILED_CONSTANTS.tiny)
+    ref = estimators._residual_floor(M[None], ok[None], ok.sum()[None], np.array([2 * m]))[0]
+    assert got == pytest.approx(ref, rel=1e-12)
+
+
+@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm_with_a_new_frame"])
+def test_consensus_is_consensus_from_moments(warm):
+    M, ok, draws = _camera(seed=2)
+    n, m = ok.size, M.shape[1]
+    D = 2 * m
+    inlier_ref, u_ref, tau2_ref = estimators.consensus_from_moments(M[None], ok[None], np.ones((1, m), bool),
+                                                                    draws=draws[None])
+    start = None
+    if warm:                                        # last step's fit, shifted: its newest frame unknown
+        start = np.concatenate([u_ref[0, 1:], np.full((1, 2), np.nan)])
+        inlier_ref, u_ref, tau2_ref = estimators.consensus_from_moments(
+            M[None], ok[None], np.ones((1, m), bool), draws=draws[None], warm_start=start[None])
+    cw = _work(n, m, draws.shape[0])
+    inlier, u = np.empty(n, bool), np.empty((m, 2))
+    chi = [float(chi2_quantiles(p, D)) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5)]
+    tau2 = compiled._consensus(np.ascontiguousarray(M.reshape(n, 6 * m).T), np.ascontiguousarray(M.reshape(n, 6 * m)),
+                               ok, n, m, int(ok.sum()), D, draws, start if warm else np.zeros((m, 2)), warm, *chi,
+                               _COMPILED_CONSTANTS, cw, inlier, u)
+    assert 0.6 < inlier.mean() < 0.9                                    # the outliers found, most points kept
+    np.testing.assert_array_equal(inlier, inlier_ref[0])
+    np.testing.assert_allclose(u, u_ref[0], rtol=1e-10, atol=1e-13)
+    assert tau2 == pytest.approx(float(tau2_ref[0]), rel=1e-10)
