@@ -139,7 +139,8 @@ def test_features_observations_are_the_same_with_either_backend(monkeypatch):
 
 @pytest.mark.parametrize("scenario", ["v_formation", "wedge"])
 def test_segmented_observations_are_the_same_with_either_backend(monkeypatch, scenario):
-    # the whole pipeline on the compiled sensor and moments, against NumPy everywhere
+    # the compiled default (sensor, moments, pipeline) against NumPy everywhere: the pipeline's rounding
+    # differences (to 1e-12, docs/backends.md) stay below the float32 observations' resolution here
     a, b = (_segmented_run(monkeypatch, k, scenario) for k in ("numpy", "numba"))
     np.testing.assert_array_equal(a, b)
     valid = a[..., 12]
