@@ -19,10 +19,9 @@ What the compiled path computes, and how it agrees with the NumPy reference:
 
 from __future__ import annotations
 
-import functools
 import importlib
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import ModuleType
 
 from .extras import MissingExtra, require
@@ -46,9 +45,8 @@ KERNEL_MODULES: dict[str, tuple[str, ...]] = {
 """Every module of compiled kernels, with the kernels a step calls from Python (the benchmark times these)."""
 
 
-@functools.cache
-def _module(name: str) -> ModuleType:
-    return importlib.import_module(name)
+_LOADED: dict[str, ModuleType] = {}
+"""The kernel modules imported so far: :meth:`Backend.kernels` is called on every step, so one dict lookup."""
 
 
 @dataclass(frozen=True)
@@ -60,26 +58,28 @@ class Backend:
     """
 
     name: str
+    compiled: bool = field(init=False)
+    """True where the compiled kernels run (``"numba"``)."""
 
     def __post_init__(self):
         if self.name not in ("numpy", "numba"):
             raise ValueError(f"backend must be 'numpy' or 'numba', got {self.name!r}")
-
-    @property
-    def compiled(self) -> bool:
-        """True where the compiled kernels run (``"numba"``)."""
-        return self.name == "numba"
+        object.__setattr__(self, "compiled", self.name == "numba")
 
     def kernels(self, module: str) -> ModuleType:
         """The compiled kernels' module ``module`` (one of :data:`KERNEL_MODULES`), imported on first use.
 
         ``ValueError`` on the NumPy backend or for a module not in :data:`KERNEL_MODULES`.
         """
+        found = _LOADED.get(module) if self.compiled else None
+        if found is not None:
+            return found
         if module not in KERNEL_MODULES:
             raise ValueError(f"unknown kernel module {module!r} (known: {', '.join(KERNEL_MODULES)})")
         if not self.compiled:
             raise ValueError(f"the {self.name} backend has no compiled kernels (asked for {module})")
-        return _module(module)
+        found = _LOADED[module] = importlib.import_module(module)
+        return found
 
     def __str__(self) -> str:
         return self.name
