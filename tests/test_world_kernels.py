@@ -108,9 +108,11 @@ def test_world_backend_follows_the_environment_variable(monkeypatch):
 
 @pytest.mark.parametrize("mode, sensor", [("oracle", {}), ("features", {}), ("segmented", {}),
                                           ("segmented", {"compiled_pipeline": 1})])
-def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor):
+def test_environments_on_compiled_kernels_copy_and_pickle(mode, sensor, monkeypatch):
     """No module is kept on an object: the copies step on, the same as the original."""
     import pickle
+
+    monkeypatch.setenv(BACKEND_VARIABLE, "numba")                    # whatever the run's default
 
     from omniform_env.env.parallel import FormationEnv
 
