@@ -365,7 +365,7 @@ def measure(spec: dict) -> dict:
 
 
 def available_backends() -> tuple[str, ...]:
-    """The sensor backends this machine can run, fastest first (numba needs the ``fast`` extra)."""
+    """The sensor backends this machine can run, fastest first (numba: a core dependency, where it imports)."""
     return BACKENDS if importlib.util.find_spec("numba") is not None else ("numpy",)
 
 

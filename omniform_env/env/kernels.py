@@ -1,4 +1,4 @@
-"""Compiled kernels of the environment's step (the optional ``fast`` extra: numba).
+"""Compiled kernels of the environment's step (numba, the default backend: omniform_env.backend).
 
 :func:`oracle_summary` does what :class:`~.modes.OracleObservation`'s NumPy code does
 (eq. 12's two terms by ``image_velocity_terms``, the annulus test, then

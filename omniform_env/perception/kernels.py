@@ -1,4 +1,4 @@
-"""Compiled kernels of the perception pipeline (the optional ``fast`` extra: numba).
+"""Compiled kernels of the perception pipeline (numba, the default backend: omniform_env.backend).
 
 As in :mod:`omniform_env.vision.kernels`: each kernel does what the NumPy code
 beside it does, in the same floating-point operations in the same order and

@@ -1,4 +1,4 @@
-"""Compiled kernels of the world's per-step arithmetic (the optional ``fast`` extra: numba).
+"""Compiled kernels of the world's per-step arithmetic (numba, the default backend: omniform_env.backend).
 
 Each kernel does what :mod:`omniform_env.geometry.kinematics` and :mod:`omniform_env.geometry.camera`
 do for :class:`~.world.FormationWorld`, in the same floating-point operations in the same

@@ -1,4 +1,4 @@
-"""Compiled kernels of the sensor's per-frame work (the optional ``fast`` extra: numba).
+"""Compiled kernels of the sensor's per-frame work (numba, the default backend: omniform_env.backend).
 
 Each kernel does, for one camera at a time, what :class:`~.sensor.FeatureSensor`'s
 NumPy code does for a block of cameras at once, in the same floating-point
