@@ -16,7 +16,8 @@ PACKAGE = ROOT / "omniform_env"
 # docs/architecture.md: each layer may import itself and the layers before it
 LAYERS = ["numerics", "extras", "checks", "geometry", "sim", "vision", "perception", "env", "policies", "evaluation",
           "rl"]
-RANK = {"numerics": 0, "extras": 0, "checks": 0, "backend": 0, **{name: i - 2 for i, name in enumerate(LAYERS) if i >= 3}}
+RANK = {"numerics": 0, "extras": 0, "checks": 0, "backend": 0,
+        **{name: i - 2 for i, name in enumerate(LAYERS) if i >= 3}}
 TOP = len(LAYERS)               # omniform_env/__init__.py, __main__.py, cli, wrappers.py: the package's front door
 
 

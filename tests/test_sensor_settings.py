@@ -1,4 +1,4 @@
-"""The sensor block's typed settings: booleans for flags, names for the pixel estimate, upper bounds, checked at load."""
+"""The sensor block's typed settings: flags as booleans, the pixel estimate by name, upper bounds, checked at load."""
 
 import pytest
 
