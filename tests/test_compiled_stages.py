@@ -82,3 +82,56 @@ def test_consensus_is_consensus_from_moments(warm):
     np.testing.assert_array_equal(inlier, inlier_ref[0])
     np.testing.assert_allclose(u, u_ref[0], rtol=1e-10, atol=1e-13)
     assert tau2 == pytest.approx(float(tau2_ref[0]), rel=1e-10)
+
+
+def _numpy_pipeline(B, m=5):
+    from omniform_env.perception.tracker import VisionPipeline
+    from omniform_env.vision import SensorConfig
+
+    pipe = VisionPipeline(Z_GROUND, 0.1, SensorConfig.from_dict({"window": m}), batch=B, compiled=False)
+    pipe.resize(B)
+    return pipe
+
+
+def test_predict_is_the_numpy_prediction():
+    from omniform_env.perception.tracker import PipelineState
+
+    B, m = 6, 5
+    rng = np.random.default_rng(4)
+    pipe = _numpy_pipeline(B, m)
+    pipe.pred[:], pipe.gd[:] = rng.uniform(-0.5, 0.5, (B, 2)), rng.normal(0.0, 0.05, (B, 2))
+    u = rng.normal(0.0, 0.3, (B, m, 2))
+    u[1, -1, 0], u[2, -1, 1] = np.nan, np.inf                          # the NumPy twin's nan_to_num cases
+    hold = np.array([False, False, False, True, False, True])
+    ref = pipe._predict(slice(None), u, hold)
+    state = PipelineState(*(getattr(pipe, name) for name in PipelineState._fields))
+    got = np.array([compiled._predict(c, hold[c], state, u[c], Z_GROUND, pipe.dt) for c in range(B)])
+    np.testing.assert_allclose(got, ref, rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(got[hold], pipe.pred[hold])
+
+
+def test_rigid_check_is_the_numpy_rigid_check():
+    from omniform_env.geometry.camera import interaction_matrices
+
+    C, m = 30, 5
+    rng = np.random.default_rng(5)
+    pipe = _numpy_pipeline(1, m)
+    mid = rng.uniform(-0.4, 0.4, (C, 1, 2)) + 0.002 * np.arange(m)[:, None]            # (C, m, 2)
+    _, G = interaction_matrices(mid, Z_GROUND)                                          # (C, m, 2, 3)
+    theta = rng.normal(0.0, 0.3, (m, 3))
+    fl = np.einsum("cjik,jk->cji", G, theta) + rng.normal(0.0, 1e-3, (C, m, 2))
+    fl[:2] += rng.normal(0.0, 0.05, (2, m, 2))                                          # two points that do not fit
+    group = rng.random(C) < 0.8
+    group[:2] = True
+    fmask = np.arange(m) >= 1                                                           # the oldest frame not valid
+    tau2 = 2.5e-4                                      # limit 1e-3: the fitting points' residuals are below 1.3e-4
+    ref = pipe._rigid_check(group[None], mid[None], fl[None], fmask[None], np.array([tau2]))[0]
+    pts = np.zeros((1, C, 2 + 2 * m + 1))
+    pts[0, :, 2:2 + 2 * m] = fl.reshape(C, 2 * m)
+    cw_, _, gw, rw = compiled._work_arrays(C, m, 8, C, 2, pts)
+    cw_.midx[:], cw_.midy[:], cw_.fmask[:] = mid[..., 0].T, mid[..., 1].T, fmask
+    gw.cand[:C], gw.group[:C] = np.arange(C), group
+    k = _COMPILED_CONSTANTS
+    compiled._rigid_check(pts, 0, C, tau2, Z_GROUND, k.rigid_factor, k.ridge_floor, k.tiny, cw_, gw, rw)
+    assert not ref[:2].any() and ref[2:].sum() > 10                                    # the check decided something
+    np.testing.assert_array_equal(gw.group[:C], ref)
