@@ -18,6 +18,7 @@ chunks of :data:`CHUNK_CAMERAS` cameras.
 from __future__ import annotations
 
 import copy
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,7 +26,8 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
-from ..extras import kernel_module, require, resolve_threads, row_blocks, run_in_threads
+from ..backend import Backend, get_backend
+from ..extras import resolve_threads, row_blocks, run_in_threads
 from ..numerics import RIDGE, TINY
 from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
                          consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
@@ -60,11 +62,69 @@ _ROW_STATE = ("pred", "flow", "own", "gd", "lost", "u_last", "frames_last", "inl
 
 MIN_BLOCK_CAMERAS = 16
 """With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
-_COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): extras.kernel_module
-_COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
-                       float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
-                       WARM_SCALE_GROWTH)
-"""The module constants the compiled pipeline reads, in the order of its ``consts`` argument."""
+_COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): Backend.kernels
+
+
+class PipelineConstants(NamedTuple):
+    """The module constants the compiled pipeline reads (by name: numba reads a named tuple's fields)."""
+
+    quantile: float
+    pair_ridge: float
+    refit_ridge: float
+    n_refits: int
+    ridge_floor: float
+    tiny: float
+    link_factor: float
+    link_neighbour: int
+    widening: float
+    cap: float
+    rigid_factor: float
+    warm_keep: float
+    scale_growth: float
+
+
+_COMPILED_CONSTANTS = PipelineConstants(
+    quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE, n_refits=int(N_REFITS),
+    ridge_floor=RIDGE, tiny=TINY, link_factor=LINK_FACTOR, link_neighbour=int(LINK_NEIGHBOUR), widening=GATE_WIDENING,
+    cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR, warm_keep=WARM_KEEP, scale_growth=WARM_SCALE_GROWTH)
+
+
+class PipelineSettings(NamedTuple):
+    """One pipeline's settings as the compiled pipeline reads them; ``chi_*``: chi-square quantiles by dof."""
+
+    z_ground: float
+    dt: float
+    gate: float
+    min_group_size: int
+    candidates: int
+    warm_hypotheses: int
+    chi_inlier: np.ndarray
+    chi_quantile: np.ndarray
+    chi_median: np.ndarray
+
+
+class PipelineState(NamedTuple):
+    """The per-camera state the compiled pipeline updates in place (:class:`VisionPipeline`'s arrays of those names)."""
+
+    pred: np.ndarray
+    flow: np.ndarray
+    own: np.ndarray
+    gd: np.ndarray
+    lost: np.ndarray
+    u_last: np.ndarray
+    frames_last: np.ndarray
+    inlier_share: np.ndarray
+    noise_var: np.ndarray
+
+
+class PipelineOutputs(NamedTuple):
+    """The per-camera estimates the compiled pipeline writes (the keys of :meth:`VisionPipeline.update`)."""
+
+    pixel: np.ndarray
+    flow: np.ndarray
+    own_motion: np.ndarray
+    leader_term: np.ndarray
+    valid: np.ndarray
 
 
 class VisionPipeline:
@@ -98,8 +158,11 @@ class VisionPipeline:
     float32 with float64 on the sensor's output). ``counts`` tallies the consensus paths taken (``warm``, ``cold``,
     ``refit_cold``: a warm start that failed its check).
 
-    ``compiled=True`` runs the whole update as one compiled pass over the cameras
-    (:mod:`omniform_env.perception.compiled`, the ``fast`` extra): the same algorithm
+    ``backend`` (:func:`~omniform_env.backend.get_backend`; None: the default, numba where
+    installed) chooses the kernels. ``compiled`` (None: where the backend is compiled and no
+    ``noise_std`` is given; True needs numba; False: the NumPy reference) runs the whole
+    update as one compiled pass over the cameras
+    (:mod:`omniform_env.perception.compiled`): the same algorithm
     and random pairs, its estimates equal to this class's NumPy code up to rounding
     (sums add in another order), so not bit for bit; ``chunk`` does not apply there.
     It runs blocks of cameras on ``threads`` threads (default ``$OMNIFORM_ENV_THREADS``,
@@ -115,10 +178,17 @@ class VisionPipeline:
 
     def __init__(self, z_ground: float, dt: float, config: SensorConfig, batch: int = 1, rng=None, *,
                  warm_hypotheses: int | None = WARM_HYPOTHESES, candidates: int = CANDIDATES,
-                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool = False,
-                 threads: int | str | None = None, noise_std: float | None = None):
+                 chunk: int = CHUNK_CAMERAS, dtype=np.float32, compiled: bool | None = None,
+                 threads: int | str | None = None, noise_std: float | None = None,
+                 backend: str | Backend | None = None):
         self.z_ground, self.dt, self.config = float(z_ground), float(dt), config
-        self.compiled = bool(compiled)
+        # compiled=True asks for numba whatever the default; None: compiled where the backend is (and no noise_std)
+        self.backend = get_backend("numba" if compiled and backend is None else backend)
+        if compiled and not self.backend.compiled:
+            raise ValueError(f"compiled=True needs a compiled backend, got backend={self.backend.name!r}")
+        if compiled is None:
+            compiled = self.backend.compiled and noise_std is None
+        compiled = self.compiled = bool(compiled)
         n = resolve_threads(threads)               # checked whatever the path; the NumPy one runs on one thread
         self.threads = n if compiled else 1
         if noise_std is not None and not float(noise_std) > 0.0:
@@ -127,8 +197,7 @@ class VisionPipeline:
             raise ValueError("noise_std is not supported by the compiled pipeline (compiled=True): use the NumPy one")
         self.noise_std = None if noise_std is None else float(noise_std)
         if compiled:
-            require("numba", "fast")
-            kernel_module(_COMPILED)
+            self.backend.kernels(_COMPILED)           # imported now: a missing numba fails here
         # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
         dof = np.arange(2 * config.window + 1)
         self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
@@ -183,7 +252,7 @@ class VisionPipeline:
             return self.rng.random((B, T, 2))
         if self.compiled:
             draws = np.empty((B, T, 2))
-            kernel_module(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
+            self.backend.kernels(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
             self.draw_count += np.uint64(1)
             return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
@@ -242,22 +311,25 @@ class VisionPipeline:
 
     def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
-        compiled = kernel_module(_COMPILED)
+        compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
         keys = ("pixel", "flow", "own_motion", "leader_term")
         out = {key: np.empty((B, 2)) for key in keys}                  # every row is written by the kernel
         out["valid"] = np.empty(B, dtype=bool)
         # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads
-        rows = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws),
-                self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
-                self.noise_var, *(out[key] for key in keys), out["valid"])
-        scalars = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size), self.candidates,
-                   *self._chi, _COMPILED_CONSTANTS)
+        inputs = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws))
+        state = PipelineState(*(getattr(self, name) for name in PipelineState._fields))
+        outputs = PipelineOutputs(*(out[key] for key in PipelineOutputs._fields))
+        settings = PipelineSettings(self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
+                                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi)
+        n_in, n_state = len(inputs), len(state)
 
         def block(r):                                 # each block updates only its cameras' rows
             counts = np.zeros(3, np.int64)
-            compiled.pipeline_update(*r[:4], self.warm_hypotheses or 0, *r[4:13], *scalars, *r[13:], counts)
+            compiled.pipeline_update(*r[:n_in], PipelineState._make(r[n_in:n_in + n_state]), settings,
+                                     _COMPILED_CONSTANTS, PipelineOutputs._make(r[n_in + n_state:]), counts)
             return counts
+        rows = (*inputs, *state, *outputs)
         for counts in run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads):
             for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
                 self.counts[key] += k
@@ -265,7 +337,7 @@ class VisionPipeline:
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
         p, fl, ok, fmask, mid = track_geometry(pts, frames, self.m, self.dt)
-        moments = flow_moments(mid, fl, self.z_ground, ok, fmask)              # (b, K, m, 6)
+        moments = flow_moments(mid, fl, self.z_ground, ok, fmask, backend=self.backend)  # (b, K, m, 6)
         fresh = frames == 0
         inlier, u, tau2 = self._consensus(c, moments, ok, fmask, frames, cue_valid, draws)
         moving = ok & ~inlier & ~fresh[:, None]
