@@ -58,6 +58,7 @@ nav:
       - On vision observations: learned_vision.md
       - On the V-formation: learned_v_formation.md
   - Speed: speed.md
+  - Backends: backends.md
   - Reliability: reliability.md
   - Architecture: architecture.md
   - Results: results/index.md
