@@ -17,14 +17,16 @@ policy; :mod:`.training` trains PPO. This is the top layer: it imports
 everything below it and nothing imports it.
 """
 
-from .checkpoints import SB3Policy, checkpoint_policy, load_checkpoint, make_policy, save_checkpoint
+from .checkpoints import SB3Policy, checkpoint_policy, convert_checkpoint, load_checkpoint, make_policy, \
+    save_checkpoint, shipped_policies
 from .supersuit import EndWorldOnTermination, supersuit_vec_env
 from .vec_env import make_sb3_vec_env, residual_action
 from .views import VIEWS, CentralisedFormationEnv, SingleFollowerEnv, single_agent_env
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action", "EndWorldOnTermination", "supersuit_vec_env",
            "CentralisedFormationEnv", "SingleFollowerEnv", "single_agent_env", "VIEWS", "SB3Policy",
-           "checkpoint_policy", "load_checkpoint", "make_policy", "save_checkpoint"]
+           "checkpoint_policy", "convert_checkpoint", "load_checkpoint", "make_policy", "save_checkpoint",
+           "shipped_policies"]
 
 
 def __getattr__(name: str):

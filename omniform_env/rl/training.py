@@ -29,10 +29,8 @@ from ..evaluation.harness import EvalSettings, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
-from ..vision.config import SensorConfig
-from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, save_checkpoint
+from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, policy_kwargs, save_checkpoint
 from .config import PPO_CONFIG, ConfigError, check_train_config, load_train_config
-from .extractors import extractor_policy_kwargs
 from .vec_env import make_sb3_vec_env
 
 __all__ = [
@@ -67,18 +65,7 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     from stable_baselines3 import PPO
 
     torch.set_num_threads(int(cfg.get("torch_threads", 1)))
-    pol = dict(cfg.get("policy", {}))
-    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}[pol.pop("activation", "tanh")]
-    policy_kwargs = dict(pol, activation_fn=act)
-    if "net_arch" in policy_kwargs:
-        policy_kwargs["net_arch"] = list(policy_kwargs["net_arch"])
-    # a permutation-invariant extractor for features observations (its layout from the sensor block)
-    spec = TaskSpec.from_config(cfg)
-    extractor = extractor_policy_kwargs(policy_kwargs, SensorConfig.from_dict(spec.scenario.sensor), spec.obs_mode,
-                                        spec.scenario.z_ground)
-    policy_kwargs.pop("features_extractor", None)
-    policy_kwargs.pop("features_extractor_kwargs", None)
-    policy_kwargs.update(extractor)
+    kwargs = policy_kwargs(cfg)
     ppo = dict(cfg.get("ppo", {}))
     if cfg.get("lr_final") is not None:  # linear decay over total_timesteps, for a precise final policy
         lr0, lr1 = float(ppo.get("learning_rate", 3e-4)), float(cfg["lr_final"])
@@ -86,7 +73,7 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     ppo.setdefault("verbose", 0)
     try:
         return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"),
-                   policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, **ppo)
+                   policy_kwargs=kwargs, tensorboard_log=tensorboard_log, **ppo)
     except AssertionError as exc:  # SB3 checks some values (n_steps * worlds vs batch_size, ...) by assert
         raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
 
