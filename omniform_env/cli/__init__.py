@@ -29,7 +29,8 @@ import yaml
 from ..extras import MissingExtra
 
 __all__ = ["COMMANDS", "USER_ERRORS", "parse_overrides", "add_override_argument", "positive_int", "nonnegative_int",
-           "positive_float", "nonnegative_float", "CommandParser", "command_parser", "plots_or_note", "run", "main"]
+           "positive_float", "nonnegative_float", "seed_count", "MAX_SEEDS", "CommandParser", "command_parser",
+           "plots_or_note", "prepare_out", "run", "main"]
 
 COMMANDS = {
     "evaluate": "evaluate a policy on a scenario over seeds",
@@ -91,6 +92,41 @@ positive_int = _number_type(int, lambda x: x >= 1, "an integer >= 1")
 nonnegative_int = _number_type(int, lambda x: x >= 0, "an integer >= 0")
 positive_float = _number_type(float, lambda x: x > 0, "a finite number > 0")
 nonnegative_float = _number_type(float, lambda x: x >= 0, "a finite number >= 0")
+
+MAX_SEEDS = 10_000
+"""The most episodes one ``--seeds`` runs (each keeps its trace in memory; ~1 s per oracle episode)."""
+seed_count = _number_type(int, lambda x: 1 <= x <= MAX_SEEDS, f"an integer from 1 to {MAX_SEEDS}")
+
+
+def prepare_out(out, overwrite: bool, produces: tuple[str, ...] = ("results.json", "config.yaml"), flag="--out"):
+    """Check a command's output folder before any work, so a bad ``--out`` costs nothing and changes nothing.
+
+    Refused with ``ValueError`` naming the path: a file in its place, a folder already
+    holding one of ``produces`` (unless ``overwrite``: ``--overwrite``), a folder that
+    cannot be created or written (tried, then removed again).
+    """
+    import shutil
+    from pathlib import Path
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{flag} {out} is a file, not a folder")
+    held = [name for name in produces if (out / name).exists()]
+    if held and not overwrite:
+        raise ValueError(f"{flag} {out} already holds results ({', '.join(held)}): pass --overwrite to replace them, "
+                         f"or choose another folder")
+    created = next((q for q in [out, *out.parents][::-1] if not q.exists()), None)  # the first folder to make
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{flag} {out} cannot be written: {exc.strerror or exc}") from None
+    finally:  # the check leaves no trace: the command makes the folder when it writes
+        if created is not None and created.is_dir():
+            shutil.rmtree(created, ignore_errors=True)
+    return out
 
 
 class CommandParser(argparse.ArgumentParser):

@@ -6,13 +6,16 @@
         --scenario v_formation --set actuators.limits=true --set actuators.v_max=1.5 \
         --set actuators.omega_max=1.5 --seeds 3 --out results/compare_v_formation
 
-(``python baselines/compare.py`` runs the same.) The checkpoint is a PPO folder
-(model.zip, config.yaml, written by ``train``) or an RLlib checkpoint written by
-``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
+(``python baselines/compare.py`` runs the same.) The checkpoint is a shipped policy by
+name (``--checkpoint ppo_random_leader``), a PPO folder (manifest.json, policy.pt,
+config.yaml, written by ``train``), or, with ``--trust-pickle`` (unpickling runs any code
+the files hold), a stable-baselines3 pickle folder (model.zip) or an RLlib checkpoint
+written by ``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
 training scenario (with its scenario overrides) is used; with --scenario only the
 --set overrides apply. Prints the side-by-side table and writes results.json,
 config.yaml and overlaid plots (trajectories.png, image_error.png, commands.png:
-reference solid, the checkpoint dashed) into --out.
+reference solid, the checkpoint dashed) into --out; a folder that already holds
+results is refused unless ``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -24,30 +27,35 @@ from pathlib import Path
 from ..env.registration import make
 from ..evaluation import EvalSettings, compare, comparison_columns, format_table, make_policy, plot_traces, \
     save_results
-from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint
+from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint, resolve_checkpoint
 from ..sim.scenario import merge_overrides
 from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
-    positive_int, run
+    prepare_out, run, seed_count
 
 __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = command_parser("compare", __doc__)
-    parser.add_argument("--checkpoint", type=Path, required=True,
-                        help="checkpoint folder (PPO: model.zip, config.yaml; or RLlib) or a training run folder")
+    parser.add_argument("--checkpoint", required=True,
+                        help="a shipped policy's name, a checkpoint folder (PPO, or RLlib) or a training run folder")
+    parser.add_argument("--trust-pickle", action="store_true",
+                        help="allow a stable-baselines3 pickle (model.zip) or RLlib checkpoint: loading it runs any "
+                             "code its files hold")
     parser.add_argument("--scenario", default=None, help="scenario (default: the checkpoint's)")
     parser.add_argument("--obs-mode", default=None, help="observation mode (default: the checkpoint's)")
-    parser.add_argument("--seeds", type=positive_int, default=10, help="number of seeds")
+    parser.add_argument("--seeds", type=seed_count, default=10, help="number of seeds")
     parser.add_argument("--seed-start", type=nonnegative_int, default=0)
     parser.add_argument("--transient", type=nonnegative_float, default=EvalSettings.transient)
     parser.add_argument("--per-follower", action="store_true", help="also one column per follower")
     parser.add_argument("--out", type=Path, default=Path("results/compare"))
+    parser.add_argument("--overwrite", action="store_true", help="replace the results an --out folder holds")
     parser.add_argument("--no-plots", action="store_true")
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
-    ck = load_any_checkpoint(args.checkpoint)
+    prepare_out(args.out, args.overwrite)
+    ck = load_any_checkpoint(resolve_checkpoint(args.checkpoint), trust_pickle=args.trust_pickle)
     if args.scenario is None:
         scenario = ck.config["scenario"]
         overrides = merge_overrides(ck.config.get("scenario_overrides") or {}, parse_overrides(args.overrides))

@@ -5,8 +5,12 @@
 
 Prints the metrics table and writes results.json, config.yaml and Figure-4 style
 plots (trajectories.png, image_error.png, commands.png) into --out. ``--policy``
-is ``reference``, ``zero``, ``random``, a PPO checkpoint folder (``train``) or an
-RLlib checkpoint folder (``baselines/train_rllib.py``, needs ray).
+is ``reference``, ``zero``, ``random``, a shipped policy by name (``ppo_random_leader``,
+...), a PPO checkpoint folder (``train``) or an RLlib checkpoint folder
+(``baselines/train_rllib.py``, needs ray). A stable-baselines3 pickle folder
+(model.zip) or an RLlib checkpoint loads only with ``--trust-pickle``: unpickling runs
+any code the files hold. An --out folder that already holds results is refused unless
+``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -18,8 +22,9 @@ from ..env.registration import make
 from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, record_episode,
                           save_results, summary_columns)
 from ..rl import make_policy
+from ..rl.checkpoints import shipped_policies
 from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
-    positive_float, positive_int, run
+    positive_float, positive_int, prepare_out, run, seed_count
 
 __all__ = ["main"]
 
@@ -28,23 +33,32 @@ def main(argv: list[str] | None = None) -> dict:
     parser = command_parser("evaluate", __doc__)
     parser.add_argument("--scenario", default="v_formation", help="scenario name, task id or YAML path")
     parser.add_argument("--policy", default="reference",
-                        help=f"{', '.join(sorted(POLICIES))}, or a PPO or RLlib checkpoint folder")
+                        help=f"{', '.join(sorted(POLICIES))}, a shipped policy ({', '.join(shipped_policies())}), "
+                             f"or a PPO or RLlib checkpoint folder")
+    parser.add_argument("--trust-pickle", action="store_true",
+                        help="allow a stable-baselines3 pickle (model.zip) or RLlib checkpoint: loading it runs any "
+                             "code its files hold")
     parser.add_argument("--obs-mode", default=None, help="observation mode (default: the scenario's)")
-    parser.add_argument("--seeds", type=positive_int, default=3, help="number of seeds")
+    parser.add_argument("--seeds", type=seed_count, default=3, help="number of seeds")
     parser.add_argument("--seed-start", type=nonnegative_int, default=0)
     parser.add_argument("--transient", type=nonnegative_float, default=EvalSettings.transient,
                         help="[s] metrics 'after the transient' start here")
     parser.add_argument("--settle-tol", type=positive_float, default=EvalSettings.settle_tol)
     parser.add_argument("--out", type=Path, default=Path("results/evaluate"), help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="replace the results an --out folder holds")
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--video", type=Path, default=None,
                         help="also write a video of the first seed's episode here (.mp4, or .gif; video extra)")
-    parser.add_argument("--video-every", type=positive_int, default=10, help="a video frame every this many steps")
+    parser.add_argument("--video-every", type=positive_int, default=None,
+                        help="with --video: a video frame every this many steps (default 10)")
     add_override_argument(parser)
     args = parser.parse_args(argv)
+    if args.video_every is not None and args.video is None:
+        parser.error("--video-every needs --video (the file to write)")
+    prepare_out(args.out, args.overwrite)
 
     env = make(args.scenario, obs_mode=args.obs_mode, **parse_overrides(args.overrides))
-    policy = make_policy(args.policy, env)
+    policy = make_policy(args.policy, env, trust_pickle=args.trust_pickle)
     settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = evaluate(env, policy, seeds, settings, progress=True, desc=f"{args.policy} on {env.scenario.name}")
@@ -58,8 +72,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.video is not None:
         video_env = make(args.scenario, obs_mode=args.obs_mode, render_mode="rgb_array",
                          **parse_overrides(args.overrides))
-        files.append(record_episode(video_env, make_policy(args.policy, video_env), seeds[0], args.video,
-                                    every=args.video_every))
+        files.append(record_episode(video_env, make_policy(args.policy, video_env, trust_pickle=args.trust_pickle),
+                                    seeds[0], args.video, every=args.video_every or 10))
         video_env.close()
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
