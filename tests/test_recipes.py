@@ -71,7 +71,7 @@ def test_train_cli_takes_a_recipe(tmp_path, monkeypatch):
     from omniform_env.rl import training
 
     seen = {}
-    monkeypatch.setattr(training, "train", lambda cfg, out, progress=True: seen.setdefault("cfg", cfg) and out)
+    monkeypatch.setattr(training, "train", lambda cfg, out, progress=True, trust_pickle=False: seen.setdefault("cfg", cfg) and out)
     cli.main(["--recipe", "random_leader_segmented", "--out", str(tmp_path), "--total-timesteps", "64"])
     assert seen["cfg"]["obs_mode"] == "segmented" and seen["cfg"]["total_timesteps"] == 64
     seen.clear()

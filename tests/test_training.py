@@ -45,7 +45,9 @@ def test_config_merges_default_scenario_and_overrides():
 
 def test_train_ppo_writes_checkpoints_with_resolved_config(trained):
     for name in ("final", "best"):
-        assert {"model.zip", "vecnormalize.pkl", "config.yaml"} <= {p.name for p in (trained / name).iterdir()}
+        files = {p.name for p in (trained / name).iterdir()}
+        assert files == {"policy.pt", "normalizer.npz", "config.yaml", "manifest.json"}  # no pickle
+        assert not any(p.name.startswith(".") for p in trained.iterdir())  # no partial write left behind
     cfg = yaml.safe_load((trained / "final" / "config.yaml").read_text())
     assert cfg["seed"] == 3 and cfg["total_timesteps"] == 512
     # the flag's override is merged into the random_leader block's scenario overrides
@@ -60,7 +62,7 @@ def test_checkpoint_loads_back_bit_identically(trained, tmp_path):
     """save_checkpoint then load_checkpoint of another folder: the same weights, normaliser and actions."""
     ck = load_checkpoint(trained)
     copy = save_checkpoint(ck.model, ck.normalizer, ck.config, tmp_path / "copy")
-    assert {p.name for p in copy.iterdir()} == {"model.zip", "vecnormalize.pkl", "config.yaml"}
+    assert {p.name for p in copy.iterdir()} == {"policy.pt", "normalizer.npz", "config.yaml", "manifest.json"}
     again = load_checkpoint(copy)
     assert again.folder == copy and again.folder != ck.folder
     a_state, b_state = ck.model.policy.state_dict(), again.model.policy.state_dict()
@@ -100,7 +102,8 @@ def test_compare_runs_side_by_side(trained, tmp_path):
 @pytest.mark.parametrize("name, residual", [("ppo_random_leader", None), ("ppo_residual_random_leader", 0.05)])
 def test_pretrained_policy_is_small_and_loads(name, residual):
     folder = ROOT / "baselines" / "pretrained" / name
-    assert (folder / "model.zip").is_file() and (folder / "config.yaml").is_file()
+    assert (folder / "manifest.json").is_file() and (folder / "config.yaml").is_file()
+    assert not (folder / "model.zip").exists() and not (folder / "vecnormalize.pkl").exists()
     assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000
     ck = load_checkpoint(folder)
     assert ck.config.get("residual_scale") == residual

@@ -78,21 +78,22 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
         raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
 
 
-def warm_start(model, venv, folder: str | Path) -> None:
+def warm_start(model, venv, folder: str | Path, trust_pickle: bool = False) -> None:
     """Start ``model`` (and ``venv``'s ``VecNormalize`` statistics) from the checkpoint in ``folder`` (``init_from``).
 
     The checkpoint must have the same observation size and policy architecture
     (same parameter names and shapes), else :class:`ConfigError` names the first
     difference. Its observation statistics are copied when both runs normalise
     observations (they keep updating in training); the return statistics are not,
-    since they belong to the checkpoint's reward, which the recipe may change.
+    since they belong to the checkpoint's reward, which the recipe may change. A pickle
+    checkpoint needs ``trust_pickle`` (:func:`~omniform_env.rl.checkpoints.load_checkpoint`).
     """
     from .checkpoints import load_checkpoint
 
     path = Path(folder)
     if not path.is_absolute() and not path.exists():  # a repository path, from any working directory
         path = PPO_CONFIG.parents[1] / path
-    ck = load_checkpoint(path)
+    ck = load_checkpoint(path, trust_pickle=trust_pickle)
     if ck.model.observation_space.shape != model.observation_space.shape:
         raise ConfigError(f"init_from {folder}: trained on observations of shape {ck.model.observation_space.shape}, "
                           f"this run's are {model.observation_space.shape}")
@@ -238,13 +239,16 @@ def _training_callback(cfg: dict, evaluation: PeriodicEvaluation, start: float, 
     return Periodic()
 
 
-def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print) -> Path:
+def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print,
+          trust_pickle: bool = False) -> Path:
     """Train PPO as configured; returns the folder of the final checkpoint (``out_dir/final``).
 
     Writes ``out_dir/final/`` and ``out_dir/best/`` (best periodic evaluation by
     mean image error after the transient, failures ranked last), optional
     ``out_dir/step_<n>/``, ``out_dir/config.yaml`` and ``out_dir/evaluations.json``
     (every periodic evaluation beside the reference policy's metrics on the same seeds).
+    Checkpoints are written by :func:`~omniform_env.rl.checkpoints.save_checkpoint`
+    (safe format, atomic); ``trust_pickle`` lets ``init_from`` be a pickle folder.
     """
     require("stable_baselines3", "train")
     out = Path(out_dir)
@@ -257,7 +261,7 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     venv = make_training_env(cfg)
     model = build_model(cfg, venv, tensorboard_log=tb)
     if cfg.get("init_from"):
-        warm_start(model, venv, cfg["init_from"])
+        warm_start(model, venv, cfg["init_from"], trust_pickle=trust_pickle)
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
 
     start = time.monotonic()
