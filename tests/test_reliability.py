@@ -471,3 +471,19 @@ def test_a_shipped_scenario_records_its_place_in_the_package_not_a_machine_path(
     assert load_scenario("v_formation", dt=0.1).source == "configs/scenarios/v_formation.yaml"
     own = _write(tmp_path, scenario_files()["v_formation"].read_text(), "mine.yaml")
     assert load_scenario(str(own)).source == str(own)
+
+
+@pytest.mark.parametrize("compiled", [0, 1])
+def test_large_actions_keep_segmented_observations_finite(compiled):
+    """A lost robot's prediction under +-1e3 actions stays in float32's range (it reached inf at step 17)."""
+    if compiled:
+        pytest.importorskip("numba")
+    batch = FormationBatch("v_formation", 4, "segmented", sensor={"compiled_pipeline": compiled})
+    rng = np.random.default_rng(0)
+    obs = batch.reset(seed=0)
+    for _ in range(30):
+        obs, reward, _, truncated = batch.step(rng.choice([-1.0, 1.0], (4, batch.num_followers, 2)) * 1e3)
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+        done = truncated | ~batch.world.alive.any(axis=1)
+        if done.any():
+            obs = batch.reset(mask=done)

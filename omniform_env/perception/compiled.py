@@ -551,12 +551,12 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
     ``draws (B, T, 2)`` (warm pairs first); ``warm_hypotheses`` (0: no warm start);
     ``chi_* (2m + 1,)`` chi-square quantiles by dof; ``consts``: quantile, pair ridge,
     refit ridge, refits, RIDGE, TINY, link factor, link neighbour, gate widening, gate cap,
-    rigid factor, warm keep, warm scale growth. ``counts (3,)``: warm, cold, refit_cold.
+    rigid factor, warm keep, warm scale growth, prediction bound. ``counts (3,)``: warm, cold, refit_cold.
     """
     B, K = pts.shape[0], pts.shape[1]
     m = u_last.shape[1]
     (quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor, link_neighbour,
-     widening, cap, rigid_factor, warm_keep, scale_growth) = consts
+     widening, cap, rigid_factor, warm_keep, scale_growth, pred_bound) = consts
     n_refits_i, neighbour = int(n_refits), int(link_neighbour)
     T_all = draws.shape[1]
     # working arrays, allocated once per call and reused by every camera
@@ -675,6 +675,9 @@ def pipeline_update(pts, frames, cue_valid, draws, warm_hypotheses, pred, flow_s
             un1 = 0.0 if un1 != un1 else min(max(un1, -1.7976931348623157e308), 1.7976931348623157e308)
             px_ = lx + dt * ((-a * un0 + ly * un1) + gd_state[cam, 0])
             py_ = ly + dt * ((-b * un0 - lx * un1) + gd_state[cam, 1])
+            # clipped to tracker.PREDICTION_BOUND (NaN stays NaN, as np.clip keeps it)
+            px_ = pred_bound if px_ > pred_bound else (-pred_bound if px_ < -pred_bound else px_)
+            py_ = pred_bound if py_ > pred_bound else (-pred_bound if py_ < -pred_bound else py_)
         gate = np.float64(pts.dtype.type(gate0 * min(1.0 + widening * lost[cam], cap)))   # compared in dtype
         # the followed robot's group among the C points nearest it (tracker._local_group)
         pxd, pyd = pts.dtype.type(px_), pts.dtype.type(py_)

@@ -32,7 +32,7 @@ from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, 
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
 
 __all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR",
-           "CANDIDATES", "WARM_HYPOTHESES", "WARM_KEEP", "WARM_SCALE_GROWTH", "CHUNK_CAMERAS"]
+           "CANDIDATES", "WARM_HYPOTHESES", "WARM_KEEP", "WARM_SCALE_GROWTH", "PREDICTION_BOUND", "CHUNK_CAMERAS"]
 
 GATE_WIDENING = 0.1
 """The search gate grows by this fraction of ``sensor.gate`` per step the robot stays lost ..."""
@@ -50,6 +50,10 @@ WARM_KEEP = 0.8
 """A warm-started consensus is kept when it explains at least this share of last step's inlier fraction ..."""
 WARM_SCALE_GROWTH = 4.0
 """... and its noise variance grew by less than this factor; otherwise the camera is refitted cold."""
+PREDICTION_BOUND = 1e3
+"""[normalised image units] a lost robot's predicted pixel is clipped to this box: eq. (12) integrated from
+huge own motion (large applied actions) would otherwise grow past float32's range (observations of
+inf); any prediction this far outside the image (radius 1) matches no point, bounded or not."""
 CHUNK_CAMERAS = 128
 """Cameras processed together: bounds the working memory (about 0.4 MB per camera cold, less warm)."""
 
@@ -63,7 +67,7 @@ MIN_BLOCK_CAMERAS = 16
 _COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): extras.kernel_module
 _COMPILED_CONSTANTS = (SCALE_QUANTILE, PAIR_RIDGE, REFIT_RIDGE, float(N_REFITS), RIDGE, TINY, LINK_FACTOR,
                        float(LINK_NEIGHBOUR), GATE_WIDENING, GATE_CAP, RIGID_RESIDUAL_FACTOR, WARM_KEEP,
-                       WARM_SCALE_GROWTH)
+                       WARM_SCALE_GROWTH, PREDICTION_BOUND)
 """The module constants the compiled pipeline reads, in the order of its ``consts`` argument."""
 
 
@@ -346,6 +350,7 @@ class VisionPipeline:
         H_last, _ = interaction_matrices(last, self.z_ground)
         u_now = np.nan_to_num(u[:, -1])
         pred = last + self.dt * (np.einsum("bij,bj->bi", H_last, u_now) + self.gd[c])
+        pred = np.clip(pred, -PREDICTION_BOUND, PREDICTION_BOUND)    # finite in float32 too (NaN stays NaN)
         return np.where(hold[:, None], last, pred)
 
     def _local_group(self, p, ok, moving, dpred, pred, gate, fresh):
