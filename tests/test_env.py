@@ -6,7 +6,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import omniform_env
-from omniform_env import FeedbackLinearizationPolicy, FormationBatch, FormationEnv
+from omniform_env import FeedbackLinearizationPolicy, FormationBatch, FormationEnv, load_scenario
 from omniform_env.env import TaskSpec
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.env.layouts import SUMMARY_FIELDS
@@ -400,7 +400,8 @@ def test_render_fps_comes_from_dt():
 @pytest.mark.parametrize("scenario", ["random_leader", "v_formation"])
 def test_leader_inputs_incremental_segment_equals_a_full_search(scenario):
     # the schedule's segment is found from the previous call's; it must equal the full search, across resets
-    b = FormationBatch(scenario, 16, "oracle", termination={"lost": False, "collision": False})
+    dt = load_scenario(scenario).dt  # an episode longer than the 2400 steps (a truncated world is not stepped)
+    b = FormationBatch(scenario, 16, "oracle", termination={"lost": False, "collision": False}, duration=2500 * dt)
     b.reset(seed=4)
     w = b.world
     actions = np.zeros((16, w.num_followers, 2))

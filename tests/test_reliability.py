@@ -1,4 +1,4 @@
-"""Every bad input a clear error, the five bugs of issue 9 fixed, the CLIs' one-line errors.
+"""Every bad input a clear error, the five early bugs fixed, the CLIs' one-line errors.
 
 docs/reliability.md lists every case of :data:`CASES` and :data:`CLI_CASES` by label, and
 :func:`test_reliability_table_lists_every_case` keeps the two in step.
@@ -7,6 +7,7 @@ docs/reliability.md lists every case of :data:`CASES` and :data:`CLI_CASES` by l
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 import shutil
 import subprocess
@@ -88,6 +89,12 @@ def _sb3_step(actions):
     return venv.step(actions)
 
 
+def _sb3_of_batch(batch, num_worlds):
+    from omniform_env.rl import make_sb3_vec_env
+
+    return make_sb3_vec_env(batch, num_worlds)
+
+
 def _sb3(**kwargs):
     from omniform_env.rl import make_sb3_vec_env
 
@@ -119,14 +126,76 @@ def _load_checkpoint(folder: Path):
     return load_checkpoint(folder)
 
 
+def _drop_normalizer(folder: Path) -> None:
+    """Delete normalizer.npz and its manifest entry (a consistent folder, only the statistics missing)."""
+    (folder / "normalizer.npz").unlink()
+    manifest = json.loads((folder / "manifest.json").read_text())
+    del manifest["files"]["normalizer.npz"]
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _edit_config(**changes):
+    def edit(folder: Path) -> None:
+        cfg = yaml.safe_load((folder / "config.yaml").read_text())
+        cfg.update(changes)
+        (folder / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return edit
+
+
+def _residual_checkpoint_copy(tmp: Path, mutate) -> Path:
+    folder = tmp / "ck"
+    shutil.copytree(ROOT / "baselines" / "pretrained" / "ppo_residual_random_leader", folder)
+    mutate(folder)
+    return folder
+
+
+def _pickle_folder(tmp: Path) -> Path:
+    """A folder laid out as stable-baselines3 saves (model.zip, config.yaml): refused before it is read."""
+    folder = tmp / "sb3"
+    shutil.copytree(PRETRAINED, folder)
+    for name in ("policy.pt", "normalizer.npz", "manifest.json"):
+        (folder / name).unlink()
+    (folder / "model.zip").write_bytes(b"PK not read")
+    return folder
+
+
+def _followers_on_one_slot(n: int) -> dict:
+    d = yaml.safe_load(scenario_files()["random_leader"].read_text())
+    d["followers"] = [{"follows": "leader_0", "r_d": 0.6, "alpha_d": 0.3}]
+    d["followers"] += [{"follows": "leader_0", "r_d": 0.6, "alpha_d": 0.3 + 1e-4 * k,
+                        "init": {"slot_of": "follower_0"}} for k in range(1, n)]
+    return d
+
+
+def _with(name: str, **changes) -> dict:
+    d = yaml.safe_load(scenario_files()[name].read_text())
+    d.update(changes)
+    return d
+
+
+def _ppo_config_file(tmp: Path, block: dict) -> Path:
+    from omniform_env.rl.config import PPO_CONFIG
+
+    data = yaml.safe_load(PPO_CONFIG.read_text())
+    data["my_recipe"] = block
+    return _write(tmp, yaml.safe_dump(data), "ppo.yaml")
+
+
+def _results_folder(tmp: Path, name: str = "results.json") -> Path:
+    out = tmp / "done"
+    out.mkdir(exist_ok=True)
+    (out / name).write_text("{}")
+    return out
+
+
 def _config_without_scenario(folder: Path) -> None:
     cfg = yaml.safe_load((folder / "config.yaml").read_text())
     del cfg["scenario"]
     (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
 
 
-def _batch_reset_into(out):
-    batch = FormationBatch("random_leader", 3)
+def _batch_reset_into(out, mode="oracle"):
+    batch = FormationBatch("random_leader", 3, mode)
     obs = batch.reset(seed=0)
     return batch.reset(mask=np.array([True, False, False]), out=out(obs))
 
@@ -223,7 +292,10 @@ CASES = [
      r"must be real numbers"),
     ("SB3VecEnv: residual_scale='a'", "stable_baselines3", lambda t: _sb3(residual_scale="a"),
      r"residual_scale \(None or a number\) must be a finite number > 0.0, got 'a'"),
-    ("SB3VecEnv: num_worlds=None", "stable_baselines3", lambda t: _sb3(num_worlds=None), r"num_worlds must be an integer"),
+    ("SB3VecEnv: num_worlds=0", "stable_baselines3", lambda t: _sb3(num_worlds=0), r"num_worlds must be an integer"),
+    ("SB3VecEnv(FormationBatch(..., 1), 5)", "stable_baselines3",
+     lambda t: _sb3_of_batch(FormationBatch("random_leader", 1), 5),
+     r"num_worlds=5 beside a FormationBatch of 1 worlds: the batch sets the number of worlds"),
     ("SB3VecEnv: seed(-1)", "stable_baselines3", lambda t: _sb3(num_worlds=1).seed(-1), r"seed must be an integer >= 0"),
     ("SuperSuit num_copies=0", "supersuit", lambda t: _supersuit(0), r"num_copies must be an integer >= 1, got 0"),
     ("SuperSuit num_copies=-1", "supersuit", lambda t: _supersuit(-1), r"num_copies must be an integer >= 1, got -1"),
@@ -240,20 +312,33 @@ CASES = [
     ("eval.seeds=0", "stable_baselines3", lambda t: _ppo_config(eval={"seeds": 0}), r"eval\.seeds must be an integer >= 1"),
     ("scenario_overrides with a bad scenario key", "stable_baselines3",
      lambda t: _ppo_config(scenario_overrides={"rewrd": {}}), r"scenario_overrides / obs_mode: .*unknown key rewrd"),
-    ("checkpoint: normalize.obs without vecnormalize.pkl", "stable_baselines3",
-     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "vecnormalize.pkl").unlink())),
-     r"has no vecnormalize\.pkl, but its config\.yaml says normalize\.obs: true"),
+    ("checkpoint: normalize.obs without normalizer.npz", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, _drop_normalizer)),
+     r"config\.yaml says normalize\.obs: true, but there is no normalizer\.npz"),
     ("checkpoint: corrupt config.yaml", "stable_baselines3",
      lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "config.yaml").write_text("ppo: [1\n"))),
      r"config\.yaml: not valid YAML"),
     ("checkpoint: config.yaml without scenario", "stable_baselines3",
      lambda t: _load_checkpoint(_checkpoint_copy(t, _config_without_scenario)), r"config\.yaml: the PPO config has no 'scenario' key"),
-    ("checkpoint: corrupt vecnormalize.pkl", "stable_baselines3",
-     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "vecnormalize.pkl").write_bytes(b"not a pickle"))),
-     r"vecnormalize\.pkl is not a VecNormalize save"),
-    ("checkpoint: corrupt model.zip", "stable_baselines3",
-     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "model.zip").write_bytes(b"PK junk"))),
-     r"model\.zip is not a loadable stable-baselines3 PPO model"),
+    ("checkpoint: corrupt normalizer.npz", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "normalizer.npz").write_bytes(b"not npz"))),
+     r"normalizer\.npz does not match its SHA-256 in manifest\.json"),
+    ("checkpoint: corrupt policy.pt", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: (f / "policy.pt").write_bytes(b"PK junk"))),
+     r"policy\.pt does not match its SHA-256"),
+    ("checkpoint: config.yaml edited to another obs_mode of the same width", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, _edit_config(obs_mode="segmented"))),
+     r"trained for obs_mode 'oracle', but config\.yaml says 'segmented'"),
+    ("checkpoint: normalizer.npz copied from another run", "stable_baselines3",
+     lambda t: _load_checkpoint(_checkpoint_copy(t, lambda f: shutil.copy(
+         ROOT / "baselines" / "pretrained" / "ppo_v_formation" / "normalizer.npz", f))),
+     r"normalizer\.npz does not match its SHA-256"),
+    ("checkpoint: residual_scale set to null", "stable_baselines3",
+     lambda t: _load_checkpoint(_residual_checkpoint_copy(t, _edit_config(residual_scale=None))),
+     r"trained for residual_scale 0\.05, but config\.yaml says None"),
+    ("checkpoint: SB3 pickle folder without trust_pickle", "stable_baselines3",
+     lambda t: _load_checkpoint(_pickle_folder(t)),
+     r"stable-baselines3 pickle checkpoint .*would run any code .*--trust-pickle"),
     ("checkpoint on observations of another size", "stable_baselines3",
      lambda t: __import__("omniform_env.rl", fromlist=["checkpoint_policy"]).checkpoint_policy(
          PRETRAINED, env=FormationEnv("random_leader", obs_mode="features")),
@@ -273,7 +358,43 @@ CASES = [
     ("reset(mask, out=) of another shape", None, lambda t: _batch_reset_into(lambda obs: obs[:2]),
      r"out must be this batch's latest observation, a float32 array of shape \(3, 2, 15\); got ndarray float32 "
      r"\(2, 2, 15\)"),
+    ("reset(mask, out=) read-only", None, lambda t: _batch_reset_into(_read_only),
+     r"out is read-only: reset updates it in place"),
+    ("reset(mask, out=) read-only (features)", None, lambda t: _batch_reset_into(_read_only, "features"),
+     r"out is read-only"),
+    ("end_episode integer mask", None, lambda t: FormationBatch("random_leader", 2).end_episode(np.array([1, 0])),
+     r"mask must be a boolean array of shape \(2,\), got dtype int"),
+    ("end_episode mask of the wrong length", None,
+     lambda t: FormationBatch("random_leader", 2).end_episode(np.array([True, False, True])),
+     r"mask must have shape \(2,\) \(one entry per world\), got shape \(3,\)"),
+    ("infos(keys='image_error')", None, lambda t: FormationBatch("random_leader").infos(keys="image_error"),
+     r"keys must be a list of info keys, got the string 'image_error' \(for one key: \['image_error'\]\)"),
+    ("two identical followers", None, lambda t: load_scenario(_with("random_leader", followers=[
+        {"follows": "leader_0", "r_d": 0.6, "alpha_d": 0.3}] * 2)),
+     r"followers\[0\] and followers\[1\] follow 'leader_0' at the same desired pixel"),
+    ("robot_radius: 100", None, lambda t: load_scenario("random_leader", robot_radius=100),
+     r"robot_radius must be < 1\.\d+ \(half the ground distance of followers\[\d\]'s desired slot"),
+    ("init.slot_of naming the follower itself", None, lambda t: load_scenario(_with("random_leader", followers=[
+        {"follows": "leader_0", "r_d": 0.6, "alpha_d": 0.3, "init": {"slot_of": "follower_0"}}])),
+     r"followers\[0\]\.init\.slot_of names itself"),
+    ("2,000 followers on one slot", None, lambda t: load_scenario(_followers_on_one_slot(2000)),
+     r"followers\[0\] and followers\[1\] start at the same place beside 'leader_0'"),
+    ("YAML nested 2,000 levels", None, lambda t: load_scenario(_write(t, "a: " + "[" * 2000 + "]" * 2000 + "\n")),
+     r"bad\.yaml: nested too deeply to parse"),
+    ("ppo device: tpu", "stable_baselines3", lambda t: _ppo_config(device="tpu"),
+     r"device must be cpu, cuda, cuda:<index>, mps or auto, got 'tpu'"),
+    ("policy.net_arch=[0]", "stable_baselines3", lambda t: _ppo_config(policy={"net_arch": [0]}),
+     r"policy\.net_arch: each layer size must be an integer >= 1, got \[0\]"),
+    ("a recipe naming an unknown scenario", "stable_baselines3",
+     lambda t: __import__("omniform_env.rl.config", fromlist=["load_train_config"]).load_train_config(
+         path=_ppo_config_file(t, {"scenario": "nowhere"})),
+     r"the 'my_recipe' block trains on unknown scenario 'nowhere'"),
 ]
+
+
+def _read_only(obs):
+    obs.flags.writeable = False
+    return obs
 
 
 @pytest.mark.parametrize("label, needs, call, pattern", CASES, ids=[c[0] for c in CASES])
@@ -290,13 +411,29 @@ CLI_CASES = [
     ("evaluate --transient -5", "evaluate", ["--transient", "-5"], r"--transient: must be a finite number >= 0, got '-5'"),
     ("evaluate --settle-tol -1", "evaluate", ["--settle-tol", "-1"], r"--settle-tol: must be a finite number > 0"),
     ("evaluate --seed-start -1", "evaluate", ["--seed-start", "-1"], r"--seed-start: must be an integer >= 0, got '-1'"),
-    ("evaluate --seeds 0", "evaluate", ["--seeds", "0"], r"--seeds: must be an integer >= 1, got '0'"),
+    ("evaluate --seeds 0", "evaluate", ["--seeds", "0"], r"--seeds: must be an integer from 1 to 10000, got '0'"),
+    ("evaluate --seeds 1000000000", "evaluate", ["--seeds", "1000000000"],
+     r"--seeds: must be an integer from 1 to 10000, got '1000000000'"),
+    ("evaluate --out onto a folder that holds results", "evaluate",
+     lambda t: ["--out", str(_results_folder(t))], r"--out .*done already holds results \(results\.json\): pass --overwrite"),
+    ("compare --out onto a folder that holds results", "compare",
+     lambda t: ["--checkpoint", "ppo_random_leader", "--out", str(_results_folder(t, "config.yaml"))],
+     r"--out .*done already holds results \(config\.yaml\)"),
+    ("train --out onto a folder that holds a run", "train",
+     lambda t: ["--out", str(_results_folder(t, "evaluations.json"))], r"already holds results \(evaluations\.json\)"),
+    ("evaluate --out onto an existing file", "evaluate",
+     lambda t: ["--out", str(_write(t, "x", "results.txt"))], r"--out .*results\.txt is a file, not a folder"),
+    ("evaluate --out /proc/x", "evaluate", ["--out", "/proc/omniform_x"], r"--out /proc/omniform_x cannot be written"),
+    ("evaluate --video-every without --video", "evaluate", ["--video-every", "5"],
+     r"--video-every needs --video \(the file to write\)"),
+    ("compare --checkpoint of an SB3 pickle folder without --trust-pickle", "compare",
+     lambda t: ["--checkpoint", str(_pickle_folder(t))], r"pickle checkpoint .*pass --trust-pickle"),
     ("evaluate --set 'dt=[1'", "evaluate", ["--set", "dt=[1"], r"override 'dt=\[1': the value '\[1' is not valid YAML"),
     ("evaluate --set actuators.vmax=2", "evaluate", ["--set", "actuators.vmax=2"], r"unknown key actuators\.vmax"),
     ("evaluate --scenario nowhere", "evaluate", ["--scenario", "nowhere"], r"unknown task 'nowhere'"),
     ("evaluate --policy nowhere", "evaluate", ["--policy", "nowhere", "--seeds", "1"], r"unknown policy 'nowhere'"),
     ("compare --checkpoint of a missing folder", "compare", ["--checkpoint", "/nonexistent/ck"],
-     r"checkpoint folder not found: /nonexistent/ck"),
+     r"checkpoint '/nonexistent/ck' is neither a folder nor a shipped policy \(shipped: .*ppo_random_leader"),
     ("train --set ppo.learning_rate=abc", "train", ["--set", "ppo.learning_rate=abc"],
      r"ppo\.learning_rate must be a number, got 'abc'"),
     ("train --num-worlds 0", "train", ["--num-worlds", "0"], r"--num-worlds: must be an integer >= 1"),
@@ -311,8 +448,10 @@ def test_cli_user_error_is_one_line_and_status_2(capsys, tmp_path, label, comman
     if command in ("compare", "train") and not HAS["stable_baselines3"]:
         pytest.skip("needs stable_baselines3")
     module = importlib.import_module(f"omniform_env.cli.{command}")
+    argv = argv(tmp_path) if callable(argv) else argv
+    out = [] if command == "benchmark" or "--out" in argv else ["--out", str(tmp_path / "out")]
     try:
-        status = cli.run(module.main, argv + (["--out", str(tmp_path)] if command != "benchmark" else []))
+        status = cli.run(module.main, argv + out)
     except SystemExit as exc:  # argparse: a bad flag value
         status = exc.code
     err = capsys.readouterr().err.strip()
@@ -348,7 +487,7 @@ def test_reliability_table_lists_every_case():
     assert rows - labels == set(), f"rows of docs/reliability.md with no case: {sorted(rows - labels)}"
 
 
-# ----------------------------------------------------------------------------- the five bugs
+# ----------------------------------------------------------------------------- the five early bugs
 
 
 def test_bug1_gymnasium_time_limit_comes_from_the_loaded_scenario():
@@ -398,8 +537,9 @@ def test_bug3_checkpoint_without_its_normaliser_or_on_another_obs_size_is_refuse
     from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint
     from omniform_env.rl.config import ConfigError
 
-    folder = _checkpoint_copy(tmp_path, lambda f: (f / "vecnormalize.pkl").unlink())
-    with pytest.raises(ConfigError, match=re.escape(f"{folder} has no vecnormalize.pkl")):
+    folder = _checkpoint_copy(tmp_path, _drop_normalizer)
+    with pytest.raises(ConfigError, match=re.escape(f"checkpoint {folder} refused: config.yaml says normalize.obs: "
+                                                    f"true, but there is no normalizer.npz")):
         load_checkpoint(folder)
     ck = load_checkpoint(PRETRAINED)
     for mode in ("features",):
@@ -487,3 +627,51 @@ def test_large_actions_keep_segmented_observations_finite(compiled):
         done = truncated | ~batch.world.alive.any(axis=1)
         if done.any():
             obs = batch.reset(mask=done)
+
+
+def test_step_before_reset_or_past_truncation_is_refused_and_changes_nothing():
+    batch = FormationBatch("random_leader", 2)
+    zeros = np.zeros((2, 2, 2))
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\): reset the batch first"):
+        batch.step(zeros)
+    with pytest.raises(ValueError, match="actions must have shape"):  # a bad value is named first
+        batch.step(np.zeros(3))
+    batch.reset(seed=0)
+    for _ in range(batch.scenario.num_steps):
+        _, _, _, truncated = batch.step(zeros)
+    assert truncated.all()
+    before = (batch.world.poses.copy(), batch.world.time.copy(), batch.world.step_count.copy())
+    with pytest.raises(RuntimeError, match=r"step\(\) called on world 0, which truncated after 400 steps"):
+        batch.step(zeros)
+    for a, b in zip(before, (batch.world.poses, batch.world.time, batch.world.step_count)):
+        np.testing.assert_array_equal(a, b)
+    batch.reset(mask=np.array([True, False]))
+    with pytest.raises(RuntimeError, match=r"world 1, which truncated"):
+        batch.step(zeros)
+    batch.reset(mask=np.array([False, True]))
+    batch.step(zeros)
+    assert batch.world.step_count.tolist() == [1, 1]
+
+
+def test_sb3_vec_env_step_before_reset_is_refused():
+    pytest.importorskip("stable_baselines3")
+    from omniform_env.rl import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("random_leader", 2)
+    with pytest.raises(RuntimeError, match=r"SB3VecEnv\.step\(\) called before reset\(\)"):
+        venv.step(np.zeros((4, 2)))
+    assert make_sb3_vec_env(FormationBatch("random_leader", 3)).num_envs == 6  # the batch's own worlds
+
+
+@pytest.mark.parametrize("mode", ["oracle", "features"])
+def test_reset_into_a_read_only_out_changes_nothing(mode):
+    batch = FormationBatch("random_leader", 3, mode)
+    batch.reset(seed=0)
+    obs, *_ = batch.step(np.full((3, 2, 2), 0.3))
+    before = (batch.world.poses.copy(), batch.world.time.copy(), obs.copy(), batch.obs_model.observe().copy())
+    obs.flags.writeable = False
+    with pytest.raises(ValueError, match="out is read-only"):
+        batch.reset(mask=np.array([True, False, False]), out=obs)
+    after = (batch.world.poses, batch.world.time, obs, batch.obs_model.observe())
+    for a, b in zip(before, after):
+        np.testing.assert_array_equal(a, b)

@@ -102,8 +102,9 @@ def test_train_rllib_then_evaluate_and_compare_its_checkpoint(tmp_path):
                                               "duration=2.0"])
     assert path.exists() and yaml.safe_load((tmp_path / "config.yaml").read_text())["framework"] == "rllib"
     results = load_baseline("evaluate").main(["--policy", str(tmp_path), "--scenario", "random_leader", "--seeds", "1",
-                                              "--set", "duration=2.0", "--no-plots", "--out", str(tmp_path / "ev")])
+                                              "--set", "duration=2.0", "--no-plots", "--trust-pickle", "--out",
+                                              str(tmp_path / "ev")])
     assert results["summary"]["episodes"] == 1
     compared = load_baseline("compare").main(["--checkpoint", str(tmp_path), "--seeds", "1", "--no-plots",
-                                              "--out", str(tmp_path / "cmp")])
+                                              "--trust-pickle", "--out", str(tmp_path / "cmp")])
     assert set(compared) == {"reference", "rllib"}

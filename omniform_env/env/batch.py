@@ -175,6 +175,7 @@ class FormationBatch:
         self.seed(None)
         self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
         self.running = np.zeros(self.num_worlds, dtype=bool)  # no episode before the first reset
+        self._started = False                                  # step() before the first reset is refused
 
     # ------------------------------------------------------------------ seeding
 
@@ -209,7 +210,7 @@ class FormationBatch:
         ``out``: the latest observation (what the last :meth:`step` or reset returned), updated
         in place and returned instead of a new one; the ``features`` mode then computes only the
         reset worlds' points again (a partial reset of a few worlds costs a few worlds' work).
-        All three are checked before anything changes.
+        All three are checked before anything changes (``out`` must also be writable).
         """
         seed = check_seed(seed)
         m = None if mask is None else check_mask(mask, self.num_worlds)
@@ -218,6 +219,7 @@ class FormationBatch:
         if seed is not None:
             self.seed(seed)
         self.world.reset(self.world_rngs, m)
+        self._started = True
         sel = slice(None) if m is None else m
         self.last_action[sel] = 0.0
         self.running[sel] = True
@@ -240,6 +242,9 @@ class FormationBatch:
                 raise ValueError(f"{where} must be this batch's latest observation, a {box.dtype} array of shape "
                                  f"{shape}; got {type(value).__name__} {getattr(value, 'dtype', '')} "
                                  f"{getattr(value, 'shape', '')}")
+            if not value.flags.writeable:
+                raise ValueError(f"{'out' if key is None else f'out[{key!r}]'} is read-only: reset updates it in place "
+                                 f"(pass a writable array, or no out)")
 
     def check_actions(self, actions) -> np.ndarray:
         """Return ``actions`` as ``(W, F, 2)`` float64; non-real, NaN/inf or a wrong shape raise ``ValueError``.
@@ -255,7 +260,19 @@ class FormationBatch:
         return a
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``."""
+        """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``.
+
+        ``RuntimeError`` (nothing changed) before the first :meth:`reset`, and while a world
+        that has truncated (``step_count`` at ``num_steps``) is not reset again. A world whose
+        followers have all terminated keeps stepping (they are frozen) until it truncates.
+        """
+        if not self._started:
+            check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")  # a bad value first
+            raise RuntimeError("step() called before reset(): reset the batch first")
+        over = self.world.step_count >= self.scenario.num_steps
+        if over.any():
+            raise RuntimeError(f"step() called on world {int(np.argmax(over))}, which truncated after "
+                               f"{self.scenario.num_steps} steps: reset it first (reset(mask=truncated))")
         compiled = self.world.backend == "numba"
         if compiled:                            # the same checks, clip and zeroing in one pass (env/kernels.py)
             a = check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")
@@ -310,8 +327,9 @@ class FormationBatch:
 
 
     def end_episode(self, mask: np.ndarray | None = None) -> None:
-        """Mark the episodes of the worlds in ``mask`` (all when None) as finished."""
-        self.running[slice(None) if mask is None else np.asarray(mask, dtype=bool)] = False
+        """Mark the episodes of the worlds in ``mask`` (a ``(W,)`` bool array, as for :meth:`reset`; all when None)
+        as finished."""
+        self.running[slice(None) if mask is None else check_mask(mask, self.num_worlds)] = False
 
     def check_running(self) -> None:
         """Raise ``RuntimeError`` if a world's episode has finished (or never started): reset first."""
@@ -335,6 +353,8 @@ class FormationBatch:
         Ground truth for infos and evaluation, never part of an observation; the
         views choose the keys they report and their format.
         """
+        if isinstance(keys, str):
+            raise ValueError(f"keys must be a list of info keys, got the string {keys!r} (for one key: [{keys!r}])")
         unknown = [k for k in keys if k not in INFO_KEYS]
         if unknown:
             raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")

@@ -249,12 +249,20 @@ def _atomic_folder(folder: Path):
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _package_version() -> str:
+    """The installed omniform_env's version (its metadata: this layer does not import the package's front door)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("omniform_env")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _write_checkpoint(folder: Path, state: dict, normalizer, config_text: str, trained_for: dict,
                       extra_files: dict[str, bytes] | None = None) -> Path:
     """Write the safe checkpoint format into ``folder`` atomically (see :func:`save_checkpoint`)."""
     import torch
-
-    from .. import __version__
 
     with _atomic_folder(folder) as tmp:
         torch.save({k: v.detach().cpu().clone() for k, v in state.items()}, tmp / POLICY_FILE)
@@ -266,7 +274,7 @@ def _write_checkpoint(folder: Path, state: dict, normalizer, config_text: str, t
         (tmp / CONFIG_FILE).write_text(config_text)
         for name, data in (extra_files or {}).items():
             (tmp / name).write_bytes(data)
-        manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": __version__,
+        manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": _package_version(),
                     "files": {name: _sha256(tmp / name) for name in sorted(names)}, "trained_for": trained_for}
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return Path(folder)
@@ -401,12 +409,12 @@ def load_rllib_checkpoint(folder: str | Path, trust_pickle: bool = False) -> Che
     if not module_dir.is_dir():
         raise FileNotFoundError(f"no RLModule of policy {cfg.get('policy_id', 'shared')!r} in {checkpoint} "
                                 f"(expected {module_dir})")
+    require("ray.rllib", "rllib")
     if not trust_pickle:
         raise ConfigError(f"{module_dir} is an RLlib checkpoint: RLlib unpickles its state, which runs any code it "
                           f"holds, so it is refused; if you trust it, pass --trust-pickle (trust_pickle=True)")
     warnings.warn(PICKLE_WARNING.format(folder=module_dir).replace("a stable-baselines3", "an RLlib").replace(
         "its model.zip and vecnormalize.pkl", "its module state"), PickleCheckpointWarning, stacklevel=2)
-    require("ray.rllib", "rllib")
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     try:

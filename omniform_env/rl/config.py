@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections.abc
 import inspect
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -22,7 +23,7 @@ from typing import Any
 
 from ..checks import shown
 from ..env.batch import TaskSpec
-from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
+from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml, scenario_files
 
 __all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
            "policy_keywords", "train_recipes",
@@ -288,8 +289,9 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     _integer(cfg, "checkpoint_freq", 0, optional=True)
     for key in ("max_minutes", "lr_final", "residual_scale"):
         _positive(cfg, key)
-    if not isinstance(cfg.get("device", "cpu"), str):
-        raise ConfigError(f"device must be a string (cpu, cuda, auto), got {shown(cfg['device'])}")
+    device = cfg.get("device", "cpu")
+    if not isinstance(device, str) or not re.fullmatch(r"cpu|auto|mps|cuda(:\d+)?", device):
+        raise ConfigError(f"device must be cpu, cuda, cuda:<index>, mps or auto, got {shown(device)}")
     if not isinstance(cfg.get("tensorboard", False), bool):
         raise ConfigError(f"tensorboard must be true or false, got {shown(cfg['tensorboard'])}")
 
@@ -329,6 +331,11 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE,
                  ours={"activation", "features_extractor", "features_extractor_kwargs"})
     extractor = check_extractor_config(policy)
+    arch = policy.get("net_arch")
+    layers = arch if isinstance(arch, list) else [n for v in arch.values() for n in (v if isinstance(v, list) else [v])] \
+        if isinstance(arch, dict) else []
+    if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in layers):
+        raise ConfigError(f"policy.net_arch: each layer size must be an integer >= 1, got {shown(arch)}")
 
     # the scenario with its overrides and the observation mode must load (bad scenario keys are named there)
     try:
@@ -350,9 +357,18 @@ def train_recipes(path: str | Path | None = None) -> dict[str, str]:
 
 
 def _read_config(path: Path) -> dict:
+    """A PPO config file: its ``default`` block and recipes, each recipe's scenario checked to exist."""
     data = read_yaml(path, ConfigError)
     if not isinstance(data, dict) or not isinstance(data.get("default"), dict):
         raise ConfigError(f"{path}: needs a 'default' block (a mapping of config keys)")
+    known = scenario_files()
+    for name, block in data.items():
+        scenario = name if name == "default" else _block_scenario(path, name, block)
+        # a shipped scenario, a YAML file or a registered task id; a block named like no scenario needs scenario:
+        if name != "default" and scenario not in known and not scenario.endswith((".yaml", ".yml")) \
+                and "/" not in scenario:
+            raise ConfigError(f"{path}: the {name!r} block trains on unknown scenario {scenario!r} "
+                              f"(scenarios: {', '.join(known)}; or give the block a scenario: key)")
     return data
 
 

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from ..checks import check_real, check_real_array, check_seed
+from ..checks import check_real, check_real_array, check_seed, shown
 from ..env.batch import FormationBatch, TaskSpec
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
@@ -39,7 +39,7 @@ def residual_action(reference: FeedbackLinearizationPolicy, obs: np.ndarray, act
 
 
 def make_sb3_vec_env(scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
-                     num_worlds: int = 8, obs_mode: str | None = None, **overrides: Any):
+                     num_worlds: int | None = None, obs_mode: str | None = None, **overrides: Any):
     """An :class:`SB3VecEnv` over ``num_worlds`` worlds (``num_worlds * F`` slots); arguments as for SB3VecEnv."""
     return __getattr__("SB3VecEnv")(scenario, num_worlds, obs_mode, **overrides)
 
@@ -63,6 +63,10 @@ def __getattr__(name: str):
 class _SB3VecEnvBody:
     """A stable-baselines3 ``VecEnv`` over a :class:`FormationBatch`, with parameter sharing.
 
+    ``num_worlds``: worlds of the batch made from ``scenario`` (default 8); with a
+    :class:`FormationBatch` the batch's own (another number is refused). ``step`` before
+    ``reset`` raises ``RuntimeError``.
+
     Slot ``k`` is follower ``k % F`` of world ``k // F``; every slot has the
     follower's observation space and ``Box(-1, 1, (2,))``. A world is reset
     automatically when it truncates or when any of its followers terminates (see
@@ -81,16 +85,19 @@ class _SB3VecEnvBody:
     """
 
     def __init__(self, scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
-                 num_worlds: int = 8, obs_mode: str | None = None, residual_scale: float | None = None,
+                 num_worlds: int | None = None, obs_mode: str | None = None, residual_scale: float | None = None,
                  **overrides: Any):
         if residual_scale is not None:
             residual_scale = check_real(residual_scale, "residual_scale (None or a number)", low=0.0, low_open=True)
         if isinstance(scenario, FormationBatch):
             if overrides or obs_mode is not None:
                 raise ValueError("pass overrides and obs_mode to the FormationBatch, not to SB3VecEnv")
+            if num_worlds is not None and num_worlds != scenario.num_worlds:
+                raise ValueError(f"num_worlds={shown(num_worlds)} beside a FormationBatch of {scenario.num_worlds} "
+                                 f"worlds: the batch sets the number of worlds (leave num_worlds out)")
             batch = scenario
         else:
-            batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(num_worlds)
+            batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(8 if num_worlds is None else num_worlds)
         self.batch = batch
         self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
         self.render_mode = None
@@ -123,6 +130,8 @@ class _SB3VecEnvBody:
         return self._flat(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
+        if self._obs is None:
+            raise RuntimeError("SB3VecEnv.step() called before reset(): reset it first")
         a = check_real_array(actions, (self.num_envs, 2), "actions (one row per slot)")
         self._actions = a.reshape(self.num_worlds, self.num_followers, 2)
         if self.reference is not None:

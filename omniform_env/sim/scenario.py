@@ -96,6 +96,8 @@ def read_yaml(path: str | Path, error: type[Exception] = None):
         return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         raise error(f"{path}: not valid YAML: {exc}") from None
+    except RecursionError:  # yaml's composer recurses once per level of nesting
+        raise error(f"{path}: nested too deeply to parse (hundreds of levels; a config needs a few)") from None
 
 
 # ----------------------------------------------------------------------------- value checks
@@ -310,6 +312,9 @@ def _check_graph(leaders, followers) -> None:
         parent[f.name] = f.follows
         if f.init_slot_of is not None and f.init_slot_of not in {g.name for g in followers}:
             raise ScenarioError(f"followers[{i}].init.slot_of names unknown follower {f.init_slot_of!r}")
+        if f.init_slot_of == f.name:
+            raise ScenarioError(f"followers[{i}].init.slot_of names itself (leave slot_of out to start in its "
+                                f"own slot)")
     for start in parent:  # the formation graph must be a forest rooted at leaders
         seen, node = set(), start
         while node in parent:
@@ -317,6 +322,46 @@ def _check_graph(leaders, followers) -> None:
                 raise ScenarioError(f"formation graph has a cycle through {start!r}")
             seen.add(node)
             node = parent[node]
+
+
+def _check_placement(followers, z_ground: float, robot_radius: float, collisions: bool) -> None:
+    """Followers that would stand on one another: one desired slot for two, one start for two, robots too wide.
+
+    Two followers of one robot with the same desired pixel (r_d, alpha_d) share a slot:
+    refused always (a formation has one robot per slot). With collisions terminating
+    (``collisions``) also: two that start in the same slot (``init.slot_of``) or at the
+    same offset (on top of each other, up to the initial noise), and a ``robot_radius``
+    of half the ground distance of a desired slot (NOTES: rho = |Z_ground| 2 r_d / (1 - r_d^2))
+    or more, which touches the robot it follows. Each would collide on its first step.
+    """
+    names = {f.name: f for f in followers}
+    slots, starts = {}, {}
+    for i, f in enumerate(followers):
+        slot = (f.follows, round(f.r_d, 12), round(math.remainder(f.alpha_d, 2 * math.pi), 12))
+        if slot in slots:
+            raise ScenarioError(f"followers[{slots[slot]}] and followers[{i}] follow {f.follows!r} at the same "
+                                f"desired pixel (r_d {f.r_d:g}, alpha_d {f.alpha_d:g}): they would share one slot")
+        slots[slot] = i
+        if not collisions:
+            continue
+        if f.init_offset is not None:
+            start = (f.follows, "offset", tuple(round(x, 12) for x in f.init_offset))
+        else:
+            own = names[f.init_slot_of] if f.init_slot_of is not None else f
+            start = (f.follows, round(own.r_d, 12), round(math.remainder(own.alpha_d, 2 * math.pi), 12))
+        if start in starts:
+            raise ScenarioError(f"followers[{starts[start]}] and followers[{i}] start at the same place beside "
+                                f"{f.follows!r} (init.slot_of / init.offset): they would collide on the first step")
+        starts[start] = i
+    if not collisions:
+        return
+    nearest = min(range(len(followers)), key=lambda k: followers[k].r_d)
+    r_d = followers[nearest].r_d
+    bound = 0.5 * abs(z_ground) * 2.0 * r_d / (1.0 - r_d * r_d)
+    if robot_radius >= bound:
+        raise ScenarioError(f"robot_radius must be < {bound:.4g} (half the ground distance of followers[{nearest}]'s "
+                            f"desired slot, r_d {r_d:g}: a wider robot touches the one it follows), got "
+                            f"{robot_radius:g}")
 
 
 def _block(data: dict, key: str, allowed: set[str]) -> dict:
@@ -423,13 +468,14 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     sensor = data.get("sensor", {})
     if not isinstance(sensor, dict):
         raise ScenarioError(f"sensor must be a mapping, got {sensor!r}")
+    robot_radius = _number(data.get("robot_radius", DEFAULTS["robot_radius"]), "robot_radius", low=0.0, low_open=True)
+    _check_placement(robots["followers"], camera["z_ground"], robot_radius, blocks["terminate_collision"])
     return Scenario(
         name=_string(data["name"], "name"),
         task_id=_string(data["id"], "id"),
         description=str(data.get("description", DEFAULTS["description"])),
         **_parse_timing(data),
-        robot_radius=_number(data.get("robot_radius", DEFAULTS["robot_radius"]), "robot_radius", low=0.0,
-                             low_open=True),
+        robot_radius=robot_radius,
         **blocks,
         obs_mode=_string(data.get("obs_mode", DEFAULTS["obs_mode"]), "obs_mode"),
         sensor=copy.deepcopy(sensor),
