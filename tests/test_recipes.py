@@ -55,14 +55,17 @@ def test_recipe_block_scenario_key(tmp_path):
 def test_bad_recipes_are_named(tmp_path):
     with pytest.raises(ConfigError, match="unknown recipe 'random_leadr'.*random_leader_segmented"):
         load_train_config(recipe="random_leadr")
-    path = _config(tmp_path, {"bad": {"scenario": 3}, "typo": {"scenario": "column", "num_wrlds": 2},
-                              "nowhere": {"scenario": "no_such_scenario"}})
-    with pytest.raises(ConfigError, match="bad.scenario must be a scenario name"):
-        load_train_config(recipe="bad", path=path)
+    path = _config(tmp_path, {"typo": {"scenario": "column", "num_wrlds": 2}, "good": {"scenario": "column"}})
     with pytest.raises(ConfigError, match="unknown key num_wrlds"):
         load_train_config(recipe="typo", path=path)
-    with pytest.raises(ConfigError, match="no_such_scenario"):
-        load_train_config(recipe="nowhere", path=path)
+    assert load_train_config(recipe="good", path=path)["scenario"] == "column"
+    # a block's scenario is checked whenever the file is read, not only when that recipe is used
+    for blocks, pattern in (({"bad": {"scenario": 3}}, "bad.scenario must be a scenario name"),
+                            ({"nowhere": {"scenario": "no_such_scenario"}},
+                             "the 'nowhere' block trains on unknown scenario 'no_such_scenario'")):
+        path = _config(tmp_path, dict(blocks, good={"scenario": "column"}))
+        with pytest.raises(ConfigError, match=pattern):
+            load_train_config(recipe="good", path=path)
 
 
 def test_train_cli_takes_a_recipe(tmp_path, monkeypatch):

@@ -54,7 +54,6 @@ def main(argv: list[str] | None = None) -> dict:
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
-    prepare_out(args.out, args.overwrite)
     ck = load_any_checkpoint(resolve_checkpoint(args.checkpoint), trust_pickle=args.trust_pickle)
     if args.scenario is None:
         scenario = ck.config["scenario"]
@@ -63,6 +62,7 @@ def main(argv: list[str] | None = None) -> dict:
         scenario, overrides = args.scenario, parse_overrides(args.overrides)
     obs_mode = args.obs_mode or ck.config.get("obs_mode")
     env = make(scenario, obs_mode=obs_mode, **overrides)
+    prepare_out(args.out, args.overwrite)  # after the checkpoint and the scenario are checked, before any work
     label = ck.kind
     policies = {"reference": make_policy("reference", env), label: checkpoint_policy(ck, env=env)}
     settings = EvalSettings(transient=args.transient)

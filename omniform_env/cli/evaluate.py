@@ -55,9 +55,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.video_every is not None and args.video is None:
         parser.error("--video-every needs --video (the file to write)")
-    prepare_out(args.out, args.overwrite)
 
     env = make(args.scenario, obs_mode=args.obs_mode, **parse_overrides(args.overrides))
+    prepare_out(args.out, args.overwrite)  # after the scenario's keys are checked, before any work
     policy = make_policy(args.policy, env, trust_pickle=args.trust_pickle)
     settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
