@@ -11,7 +11,7 @@ pytest.importorskip("numba")
 from omniform_env.numerics import chi2_quantiles  # noqa: E402
 from omniform_env.perception import compiled, estimators  # noqa: E402
 from omniform_env.perception.estimators import INLIER_PROBABILITY, SCALE_QUANTILE  # noqa: E402
-from omniform_env.perception.tracker import _COMPILED_CONSTANTS  # noqa: E402
+from omniform_env.perception.tracker import _COMPILED_CONSTANTS, PREDICTION_BOUND  # noqa: E402
 
 Z_GROUND = -1.0
 
@@ -105,7 +105,8 @@ def test_predict_is_the_numpy_prediction():
     hold = np.array([False, False, False, True, False, True])
     ref = pipe._predict(slice(None), u, hold)
     state = PipelineState(*(getattr(pipe, name) for name in PipelineState._fields))
-    got = np.array([compiled._predict(c, hold[c], state, u[c], Z_GROUND, pipe.dt) for c in range(B)])
+    got = np.array([compiled._predict(c, hold[c], state, u[c], Z_GROUND, pipe.dt, PREDICTION_BOUND)
+                    for c in range(B)])
     np.testing.assert_allclose(got, ref, rtol=1e-14, atol=1e-15)
     np.testing.assert_array_equal(got[hold], pipe.pred[hold])
 

@@ -679,8 +679,11 @@ def _camera_consensus(cam, fr, D, cue, draws, state, settings, consts, cw_, cw, 
 
 
 @numba.njit(cache=True)
-def _predict(cam, hold, state, u, zg, dt):  # pragma: no cover - compiled
-    """``tracker._predict``: the followed robot's pixel moved over one step by eq. (12) (held at a cue or reset)."""
+def _predict(cam, hold, state, u, zg, dt, bound):  # pragma: no cover - compiled
+    """``tracker._predict``: the followed robot's pixel moved over one step by eq. (12) (held at a cue or reset).
+
+    Clipped to +-``bound`` (``tracker.PREDICTION_BOUND``; NaN stays NaN, as ``np.clip`` keeps it).
+    """
     m = u.shape[0]
     lx, ly = state.pred[cam, 0], state.pred[cam, 1]
     if hold:
@@ -689,7 +692,11 @@ def _predict(cam, hold, state, u, zg, dt):  # pragma: no cover - compiled
     un0, un1 = u[m - 1, 0], u[m - 1, 1]
     un0 = 0.0 if un0 != un0 else min(max(un0, -1.7976931348623157e308), 1.7976931348623157e308)
     un1 = 0.0 if un1 != un1 else min(max(un1, -1.7976931348623157e308), 1.7976931348623157e308)
-    return lx + dt * ((-a * un0 + ly * un1) + state.gd[cam, 0]), ly + dt * ((-b * un0 - lx * un1) + state.gd[cam, 1])
+    px_ = lx + dt * ((-a * un0 + ly * un1) + state.gd[cam, 0])
+    py_ = ly + dt * ((-b * un0 - lx * un1) + state.gd[cam, 1])
+    px_ = bound if px_ > bound else (-bound if px_ < -bound else px_)
+    py_ = bound if py_ > bound else (-bound if py_ < -bound else py_)
+    return px_, py_
 
 
 @numba.njit(cache=True)
@@ -927,7 +934,8 @@ def pipeline_update(pts, frames, cue_valid, draws, state, settings, consts, out,
         _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.bx, cw_.by,
                  cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt, cw_.Mp)
         tau2 = _camera_consensus(cam, fr, D, cue_valid[cam], draws[cam], state, settings, consts, cw_, cw, counts)
-        px_, py_ = _predict(cam, fresh or cue_valid[cam], state, cw_.u, settings.z_ground, settings.dt)
+        px_, py_ = _predict(cam, fresh or cue_valid[cam], state, cw_.u, settings.z_ground, settings.dt,
+                            consts.pred_bound)
         gate = np.float64(pts.dtype.type(settings.gate * min(1.0 + consts.widening * state.lost[cam], consts.cap)))
         n_real = _local_group(fresh, px_, py_, gate, settings.gate, consts.link_factor, kk, cw_, gw)
         if not fresh:
