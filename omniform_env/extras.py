@@ -36,10 +36,15 @@ def kernel_module(name: str) -> ModuleType:
     return importlib.import_module(name)
 
 
+MAX_THREADS = 1024
+"""The most threads the compiled kernels may be asked for: far beyond any machine this runs on, so a larger
+count is a mistake (a thread pool that size would cost memory and gain nothing)."""
+
+
 def resolve_threads(threads: int | str | None = None) -> int:
     """How many threads the compiled kernels of a large batch run on (None: ``$OMNIFORM_ENV_THREADS``, else 1).
 
-    An integer >= 1, or ``"auto"`` for every CPU of the machine. More than one thread splits
+    An integer from 1 to :data:`MAX_THREADS`, or ``"auto"`` for every CPU of the machine. More than one thread splits
     the batch into blocks of worlds (or cameras) that the kernels, which release the GIL,
     work on at once; each block writes only its own rows, so the results are the same bit for
     bit whatever the count. The default is one thread: a process among several (a
@@ -52,11 +57,11 @@ def resolve_threads(threads: int | str | None = None) -> int:
         return max(1, os.cpu_count() or 1)
     try:
         n = int(threads)
-        ok = n >= 1 and float(threads) == n and not isinstance(threads, bool)
+        ok = 1 <= n <= MAX_THREADS and float(threads) == n and not isinstance(threads, bool)
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"{source} must be an integer >= 1 or 'auto', got {threads!r}")
+        raise ValueError(f"{source} must be an integer from 1 to {MAX_THREADS} or 'auto', got {threads!r}")
     return n
 
 
