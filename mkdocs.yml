@@ -53,6 +53,7 @@ nav:
   - Perception and segmentation: perception.md
   - The reference policy: reference-policy.md
   - Training and comparing: training.md
+  - Checkpoints: checkpoints.md
   - Learned policies:
       - learned-policies.md
       - On vision observations: learned_vision.md

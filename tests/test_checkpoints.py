@@ -277,3 +277,19 @@ def test_the_wheel_ships_the_policies_and_finds_them_by_name(tmp_path):
                           env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == str(site / "omniform_env" / "pretrained")
+
+
+@pytest.mark.slow
+def test_the_conversion_script_converts_a_pickle_folder_that_acts_the_same(tmp_path):
+    from baseline_scripts import load_baseline
+
+    (tmp_path / "root").mkdir()
+    folder = _pickle_folder(tmp_path / "root")
+    script = load_baseline("convert_checkpoints")
+    with pytest.raises(SystemExit):
+        script.main(["--root", str(folder.parent), "--out", str(tmp_path / "r.json")])  # no --trust-pickle
+    assert (folder / "model.zip").is_file()
+    report = script.main(["--trust-pickle", "--root", str(folder.parent), "--out", str(tmp_path / "r.json"),
+                          "--seeds", "1"])
+    assert report["sb3"]["identical"] and not (folder / "model.zip").exists()
+    assert (folder / MANIFEST).is_file()
