@@ -81,7 +81,7 @@ def test_infos_are_fresh_and_complete():
     _, _, _, _, infos1 = env.step({a: np.zeros(2, np.float32) for a in env.agents})
     for a in env.possible_agents:
         assert infos1[a] is not infos0[a]
-        assert set(infos1[a]) >= {"image_error", "world_error", "pose", "command", "time", "termination_reason"}
+        assert set(infos1[a]) >= {"image_error", "world_error", "pose", "command", "time", "termination_code"}
         assert infos1[a]["pose"].shape == (3,) and infos1[a]["command"].shape == (2,)
     assert infos1["follower_0"]["time"] == pytest.approx(0.05)
     # the flip starts with each follower in the other's slot: world error = distance between slots
@@ -210,7 +210,7 @@ def test_follower_terminates_when_leader_leaves_the_image():
                                                    for a in env.agents})
         steps += 1
         if term.get("follower_0"):
-            reason = infos["follower_0"]["termination_reason"]
+            reason = env.termination_reason(infos["follower_0"]["termination_code"])
             assert rewards["follower_0"] < -env.scenario.termination_penalty + 1e-9
             break
     assert reason == "lost_horizon"
@@ -231,7 +231,7 @@ def test_collision_terminates():
                                          for a in env.agents})
         if term.get("follower_0"):
             break
-    assert infos["follower_0"]["termination_reason"] == "collision"
+    assert env.termination_reasons[infos["follower_0"]["termination_code"]] == "collision"
     assert "follower_0" not in env.agents and "follower_1" in env.agents
 
 

@@ -17,7 +17,7 @@ def _run(mode, steps, seed=0, **sensor):
         actions = policy(obs)
         assert all(np.all(np.isfinite(a)) for a in actions.values())
         obs, _, term, trunc, infos = env.step(actions)
-        assert not any(term.values()), {a: i["termination_reason"] for a, i in infos.items()}
+        assert not any(term.values()), {a: i["termination_code"] for a, i in infos.items()}
         errors.append([infos[a]["image_error"] for a in env.possible_agents])
         if env.obs_mode == "segmented":
             valid.append([obs[a][12] for a in env.possible_agents])

@@ -7,8 +7,9 @@
         --set actuators.omega_max=1.5 --seeds 3 --out results/compare_v_formation
 
 (``python baselines/compare.py`` runs the same.) The checkpoint is a PPO folder
-(model.zip, config.yaml, written by ``train``) or an RLlib checkpoint written by
-``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
+(model.zip, config.yaml, written by ``train``), an RLlib checkpoint written by
+``baselines/train_rllib.py`` (needs ray) or a MAPPO/IPPO folder (policy.pt, marl.json) written
+by ``baselines/train_marl.py`` (needs torchrl). Without --scenario the checkpoint's
 training scenario (with its scenario overrides) is used; with --scenario only the
 --set overrides apply. Prints the side-by-side table and writes results.json,
 config.yaml and overlaid plots (trajectories.png, image_error.png, commands.png:
@@ -47,7 +48,8 @@ def main(argv: list[str] | None = None) -> dict:
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
-    ck = load_any_checkpoint(args.checkpoint)
+    marl = _marl_checkpoint(args.checkpoint)  # a MAPPO/IPPO folder (policy.pt, marl.json), else None
+    ck = marl or load_any_checkpoint(args.checkpoint)
     if args.scenario is None:
         scenario = ck.config["scenario"]
         overrides = merge_overrides(ck.config.get("scenario_overrides") or {}, parse_overrides(args.overrides))
@@ -56,7 +58,8 @@ def main(argv: list[str] | None = None) -> dict:
     obs_mode = args.obs_mode or ck.config.get("obs_mode")
     env = make(scenario, obs_mode=obs_mode, **overrides)
     label = ck.kind
-    policies = {"reference": make_policy("reference", env), label: checkpoint_policy(ck, env=env)}
+    policy = marl.policy(env) if marl else checkpoint_policy(ck, env=env)
+    policies = {"reference": make_policy("reference", env), label: policy}
     settings = EvalSettings(transient=args.transient)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = compare(env, policies, seeds, settings, progress=True)
@@ -77,6 +80,13 @@ def main(argv: list[str] | None = None) -> dict:
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results
+
+
+def _marl_checkpoint(folder: Path):
+    """The MAPPO/IPPO checkpoint in ``folder`` (:mod:`omniform_env.rl.torchrl_marl`), or None for any other kind."""
+    from ..rl import torchrl_marl
+
+    return torchrl_marl.load_marl_checkpoint(folder) if torchrl_marl.is_marl_checkpoint(folder) else None
 
 
 if __name__ == "__main__":

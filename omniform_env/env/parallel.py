@@ -10,11 +10,14 @@ from pettingzoo import ParallelEnv
 
 from ..checks import check_real_array, shown
 from ..sim.scenario import Scenario
-from ..sim.world import FormationWorld
+from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .batch import TaskSpec
 from .layouts import SUMMARY_FIELDS, SUMMARY_LAYOUT, layout_table
 
-__all__ = ["FormationEnv", "frames_per_second"]
+__all__ = ["FormationEnv", "frames_per_second", "TERMINATION_NAMES"]
+
+TERMINATION_NAMES: tuple[str, ...] = tuple(TERMINATION_REASONS[code] or "" for code in sorted(TERMINATION_REASONS))
+"""Name of each ``termination_code`` of the infos, by code: ``""`` (running), then the reasons."""
 
 
 def frames_per_second(dt: float) -> float | int:
@@ -68,11 +71,16 @@ class FormationEnv(ParallelEnv):
     termination of a follower when its followed robot leaves the sensor annulus
     (``lost_horizon``: r >= r_max; ``lost_blind``: r < r_min) or on ``collision``,
     each switchable in the scenario's ``termination`` block. A terminated
-    follower stands still; ``infos[agent]["termination_reason"]`` says why.
+    follower stands still; ``infos[agent]["termination_code"]`` says why.
 
-    **Infos** (a fresh dict per agent and call, :meth:`FormationBatch.infos`): ``image_error``,
-    ``world_error`` (distance to the desired slot in the followed robot's frame), ``pose``
-    (x, y, theta), ``command`` (v_f, omega_f applied), ``time``, ``termination_reason``.
+    **Infos** (a fresh dict per agent and call, :meth:`FormationBatch.infos`), numbers only, so
+    that any wrapper (TorchRL's ``PettingZooWrapper``, SuperSuit) can type them: ``image_error``
+    (float), ``world_error`` (float, distance to the desired slot in the followed robot's frame),
+    ``pose`` ((3,) float, x, y, theta), ``command`` ((2,) float, v_f, omega_f applied), ``time``
+    (float [s]) and ``termination_code`` (int: 0 while the follower runs, else the code of its
+    reason). The names are :attr:`termination_reasons` (``env.termination_reasons[code]``:
+    ``""`` for 0, then ``"lost_horizon"``, ``"lost_blind"``, ``"collision"``), also given by
+    :meth:`termination_reason`.
 
     **Arguments**: ``scenario`` (a shipped name, a YAML path, a mapping, a
     :class:`~omniform_env.sim.scenario.Scenario` or a :class:`~omniform_env.env.batch.TaskSpec`),
@@ -86,7 +94,8 @@ class FormationEnv(ParallelEnv):
     generator; a batch seeded ``s`` runs this env's episodes in its world 0, and those
     of an env seeded ``s + i`` in its world ``i``.
 
-    **Version history**: v0: initial release.
+    **Version history**: v0: initial release (infos carry ``termination_code``, an int, where
+    earlier builds had a ``termination_reason`` name that was None while running).
     """
 
     __doc__ = __doc__.replace("{summary_table}", layout_table(SUMMARY_LAYOUT))
@@ -170,9 +179,25 @@ class FormationEnv(ParallelEnv):
             self.render()
         return observations, rewards, terminations, truncations, infos
 
+    termination_reasons = TERMINATION_NAMES
+    """Name of each ``infos[agent]["termination_code"]``, by code (``""``: still running)."""
+
+    def termination_reason(self, code: int) -> str | None:
+        """The reason name of a ``termination_code`` (None for 0, a follower still running)."""
+        if isinstance(code, bool) or not isinstance(code, (int, np.integer)) or not 0 <= code < len(TERMINATION_NAMES):
+            raise ValueError(f"unknown termination_code {shown(code)} (codes: 0..{len(TERMINATION_NAMES) - 1})")
+        return TERMINATION_REASONS[int(code)]
+
     def _infos(self, agents: list[str]) -> dict[str, dict]:
         records = self.batch.infos()  # one world: record i is follower i
-        return {a: records[self._index[a]] for a in agents}
+        codes = self.world.reason[0].tolist()
+        out = {}
+        for a in agents:
+            record = records[self._index[a]]
+            del record["termination_reason"]  # a name or None: not a type wrappers can infer
+            record["termination_code"] = codes[self._index[a]]
+            out[a] = record
+        return out
 
     def render(self):
         if self.render_mode is None:

@@ -87,7 +87,7 @@ def run_episode(env: FormationEnv, policy: Callable, seed: int) -> Trace:
             wld[t, i] = info["world_error"]
             cmd[t, i] = info["command"]
             if term[a]:
-                reasons[i] = info["termination_reason"]
+                reasons[i] = TERMINATION_REASONS[info["termination_code"]]
         times.append(float(env.world.time[0]))
         poses.append(env.world.poses[0].copy())
         t += 1
