@@ -1,11 +1,17 @@
 """One list of tasks, registered with PettingZoo and, for the single-agent views, Gymnasium.
 
-Every task ``<Task>-v0`` of :data:`TASKS` is registered twice from the same list:
+Every task ``<Task>-v0`` of :data:`TASKS` is registered from the same list:
 ``pettingzoo.make("parallel", "omniform_env/<Task>-v0")`` (the multi-agent
-:class:`~omniform_env.env.parallel.FormationEnv`) and
+:class:`~omniform_env.env.parallel.FormationEnv`), ``pettingzoo.make("aec", ...)`` (the same
+through PettingZoo's ``parallel_to_aec``) and
 ``gymnasium.make("omniform_env/<Task>-v0", view="centralised" | "single_follower")``
 (:mod:`omniform_env.rl.views`; ``centralised`` by default, ``learner=i`` picks the
-learning follower of the ``single_follower`` view).
+learning follower of the ``single_follower`` view), with a vector entry point
+(``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``, :mod:`omniform_env.rl.vector`).
+Tools that take an id string and import a module first (rl_zoo3's ``--env``, ``gymnasium.make``
+in a fresh process) take ``"omniform_env:omniform_env/<Task>-v0"``: Gymnasium imports
+``omniform_env`` before it looks the id up. Each scenario also has a PettingZoo-style module
+``omniform_env.env.tasks.<scenario>_v0`` with ``env()``, ``parallel_env()`` and ``raw_env()``.
 
 An id fixes its scenario: ``scenario=`` is refused (use :func:`make` for another
 one); every other keyword is a scenario override or an argument of the view. The
@@ -25,7 +31,8 @@ import pettingzoo
 from ..sim.scenario import Scenario, ScenarioError, load_scenario, scenario_files
 from .batch import TaskSpec
 
-__all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids", "registered_scenario", "registered_env"]
+__all__ = ["TASKS", "NAMESPACE", "register_all", "make", "task_ids", "registered_scenario", "registered_env",
+           "registered_aec_env"]
 
 NAMESPACE = "omniform_env"
 
@@ -56,16 +63,33 @@ def registered_env(task_id: str, **kwargs: Any):
     return FormationEnv(registered_scenario(task_id, kwargs), **kwargs)
 
 
+def registered_aec_env(task_id: str, **kwargs: Any):
+    """Entry point of ``pettingzoo.make("aec", id)``: the parallel env of ``task_id`` through ``parallel_to_aec``."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(registered_env(task_id, **kwargs))
+
+
 def register_all() -> None:
-    """Register every task with ``pettingzoo.register`` and ``gymnasium.register`` (idempotent)."""
+    """Register every task with ``pettingzoo.register`` (``parallel`` and ``aec``) and ``gymnasium.register``.
+
+    Idempotent. ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point")`` runs
+    the ``num_envs`` worlds in one batch (:mod:`omniform_env.rl.vector`).
+    """
     registered = set(pettingzoo.parallel_registry.keys()) if hasattr(pettingzoo, "parallel_registry") else set()
+    registered_aec = set(pettingzoo.aec_registry.keys()) if hasattr(pettingzoo, "aec_registry") else set()
     for tid in TASKS:
         full = f"{NAMESPACE}/{tid}"
         if full not in registered:
             pettingzoo.register("parallel", full, entry_point="omniform_env.env.registration:registered_env",
                                 kwargs={"task_id": tid})
+        if full not in registered_aec:
+            pettingzoo.register("aec", full, entry_point="omniform_env.env.registration:registered_aec_env",
+                                kwargs={"task_id": tid})
         if full not in gymnasium.registry:
-            gymnasium.register(full, entry_point="omniform_env.rl.views:registered_view", kwargs={"task_id": tid})
+            gymnasium.register(full, entry_point="omniform_env.rl.views:registered_view",
+                               vector_entry_point="omniform_env.rl.vector:registered_vector_view",
+                               kwargs={"task_id": tid})
 
 
 def make(scenario: str | Path | dict | Scenario | TaskSpec = "v_formation", **kwargs: Any):

@@ -343,7 +343,7 @@ def train_marl(cfg: Mapping[str, Any], out: str | Path, log: Callable[[str], Non
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(),
                           batch_size=min(cfg["minibatch_size"], frames_per_batch))
     n_batches = total_frames // frames_per_batch
-    minibatches = max(1, frames_per_batch // buffer._batch_size)
+    minibatches = max(1, frames_per_batch // min(cfg["minibatch_size"], frames_per_batch))
     agents = list(env.agent_names)
     record = {"agents": agents, "obs_size": int(obs_size), "state_size": int(state_size), "num_followers": F,
               "curve": [], "best": None}

@@ -1,0 +1,115 @@
+"""The ecosystem's conventions: typed infos, Gymnasium's vector entry point, PettingZoo's AEC ids and task modules."""
+
+import gymnasium
+import numpy as np
+import pettingzoo
+import pytest
+from gymnasium.vector import AutoresetMode
+from pettingzoo.test import api_test
+
+import omniform_env
+from omniform_env.env.parallel import TERMINATION_NAMES
+from omniform_env.env.registration import task_ids
+from omniform_env.rl.vector import FormationVectorEnv
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+ID = "omniform_env/RandomLeader-v0"
+
+
+def _numbers_only(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) or (
+        isinstance(value, np.ndarray) and value.dtype.kind in "iuf")
+
+
+def test_infos_hold_numbers_only_and_the_reason_names_stay_available():
+    env = omniform_env.make("v_formation")
+    _, infos = env.reset(seed=0)
+    for _ in range(400):
+        if not env.agents:
+            break
+        # follower_0 backs away from the leader until it loses it
+        _, _, term, _, infos = env.step({a: np.array([-1.0, 0.0]) if a == "follower_0" else np.zeros(2)
+                                         for a in env.agents})
+        assert all(_numbers_only(v) for info in infos.values() for v in info.values()), infos
+        if term.get("follower_0"):
+            break
+    code = infos["follower_0"]["termination_code"]
+    assert code > 0 and env.termination_reasons[code] == env.termination_reason(code) == "lost_horizon"
+    assert infos["follower_1"]["termination_code"] == 0 and env.termination_reason(0) is None
+    assert TERMINATION_NAMES[0] == "" and "collision" in TERMINATION_NAMES
+    for bad in (-1, len(TERMINATION_NAMES), "1", True):
+        with pytest.raises(ValueError, match="unknown termination_code"):
+            env.termination_reason(bad)
+
+
+@pytest.mark.parametrize("view", ["centralised", "single_follower"])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_entry_point_matches_sync_vector_env_step_for_step(view, mode):
+    batched = gymnasium.make_vec(ID, num_envs=3, vectorization_mode="vector_entry_point", view=view,
+                                 autoreset_mode=mode.value)
+    sync = gymnasium.make_vec(ID, num_envs=3, vectorization_mode="sync", view=view,
+                              vector_kwargs={"autoreset_mode": mode})
+    assert isinstance(batched.unwrapped, FormationVectorEnv) and batched.metadata["autoreset_mode"] == mode
+    assert batched.single_observation_space == sync.single_observation_space
+    assert batched.action_space == sync.action_space
+    a, _ = batched.reset(seed=3)
+    b, _ = sync.reset(seed=3)
+    np.testing.assert_array_equal(a, b)
+    rng, ends = np.random.default_rng(0), 0
+    for _ in range(600):  # random actions: several episodes end early in every sub-environment
+        action = rng.uniform(-1, 1, batched.action_space.shape).astype(np.float32)
+        out, ref = batched.step(action), sync.step(action)
+        for x, y in zip(out[:4], ref[:4]):
+            np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+        assert batched.observation_space.contains(out[0])
+        if mode == AutoresetMode.SAME_STEP and out[4].get("_final_obs", np.zeros(3, bool)).any():
+            i = int(np.flatnonzero(out[4]["_final_obs"])[0])
+            np.testing.assert_allclose(out[4]["final_obs"][i], ref[4]["final_obs"][i], rtol=1e-6)
+        ends += int(np.sum(out[2] | out[3]))
+    assert ends >= 3
+    assert set(out[4]) >= {"image_error", "termination_codes", "_image_error"}
+
+
+def test_vector_env_refuses_bad_arguments_naming_them():
+    with pytest.raises(ValueError, match="autoreset_mode must be one of NextStep, SameStep"):
+        FormationVectorEnv("random_leader", 2, autoreset_mode="Disabled")
+    with pytest.raises(ValueError, match="unknown view 'joint'"):
+        FormationVectorEnv("random_leader", 2, view="joint")
+    with pytest.raises(ValueError, match="num_envs"):
+        FormationVectorEnv("random_leader", 0)
+    with pytest.raises(ValueError, match="learner"):
+        FormationVectorEnv("random_leader", 2, view="single_follower", learner=5)
+    env = FormationVectorEnv("random_leader", 2)
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.zeros((2, 4)))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="actions"):
+        env.step(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="scenario"):
+        gymnasium.make_vec(ID, num_envs=2, vectorization_mode="vector_entry_point", scenario="column")
+
+
+@pytest.mark.parametrize("task", task_ids())
+def test_aec_ids_pass_the_pettingzoo_api_test(task):
+    env = pettingzoo.make("aec", task)
+    api_test(env, num_cycles=30)
+
+
+def test_task_modules_offer_env_parallel_env_and_raw_env():
+    from omniform_env.env.tasks import TASK_MODULES, random_leader_v0
+
+    assert sorted(TASK_MODULES) == ["column_v0", "random_leader_v0", "v_formation_v0", "wedge_v0"]
+    par = random_leader_v0.parallel_env(obs_mode="segmented")
+    assert par.obs_mode == "segmented" and par.scenario.name == "random_leader"
+    api_test(random_leader_v0.env(), num_cycles=10)
+    api_test(random_leader_v0.raw_env(), num_cycles=10)
+    import omniform_env.env.tasks.wedge_v0 as wedge
+
+    assert wedge.parallel_env().scenario.name == "wedge"
+
+
+def test_module_prefixed_id_imports_the_package():
+    env = gymnasium.make(f"omniform_env:{ID}", view="single_follower")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (15,)
