@@ -113,3 +113,32 @@ def test_module_prefixed_id_imports_the_package():
     env = gymnasium.make(f"omniform_env:{ID}", view="single_follower")
     obs, _ = env.reset(seed=0)
     assert obs.shape == (15,)
+
+
+def test_benchmark_takes_the_newest_simple_spread_that_mpe2_has(tmp_path, monkeypatch):
+    import importlib.machinery
+    import importlib.util
+
+    from omniform_env.cli import benchmark
+
+    package = tmp_path / "mpe2"
+    package.mkdir()
+    spec = importlib.machinery.ModuleSpec("mpe2", None, is_package=True)
+    spec.submodule_search_locations = [str(package)]
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: spec if name == "mpe2" else real(name, *a))
+    (package / "simple_spread_v3.py").write_text("")
+    assert benchmark.mpe2_spread_name() == "simple_spread_v3"        # mpe2 1.1
+    (package / "simple_spread_v4.py").write_text("")
+    assert benchmark.mpe2_spread_name() == "simple_spread_v4"        # mpe2 1.2 and later
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mpe2" else real(name, *a))
+    assert benchmark.mpe2_spread_name() == "simple_spread_v4"        # not installed: the newest name
+
+
+def test_benchmark_builds_the_installed_mpe2_peer():
+    mpe2 = pytest.importorskip("mpe2")
+    from omniform_env.cli import benchmark
+
+    module = __import__(f"mpe2.{benchmark.MPE2_ENV}", fromlist=["parallel_env"])
+    assert module.parallel_env(continuous_actions=True, max_cycles=5).possible_agents
+    assert benchmark.MPE2_ENV.startswith("simple_spread_v") and mpe2.__name__ == "mpe2"

@@ -13,8 +13,8 @@ peak memory does not accumulate:
 - ``followers``: a column (each follower follows the robot ahead, built from
   ``configs/scenarios/column.yaml``) with F = ``--followers`` followers, W = ``--follower-worlds``;
 - ``peer`` (with the ``bench`` extra, ``pip install 'omniform_env[bench]'``): mpe2
-  ``simple_spread_v3`` (continuous actions, one parallel env) and VMAS ``navigation``
-  (lidar) and ``simple_spread`` on the CPU at every W;
+  ``simple_spread_v4`` (``_v3`` before mpe2 1.2; continuous actions, one parallel env) and
+  VMAS ``navigation`` (lidar) and ``simple_spread`` on the CPU at every W;
 - ``vec_env`` (``--vec-env``): the SB3 adapter at every W.
 
 Every environment gets the same policy: zero actions for every agent (``--actions
@@ -77,7 +77,24 @@ OBS_MODES = ("oracle", "features", "segmented")
 VISION_MODES = ("features", "segmented")
 BACKENDS = ("numba", "numpy")   # the kernels of omniform_env.extras.resolve_backend, fastest first
 VMAS_SCENARIOS = ("navigation", "simple_spread")
-MPE2_ENV = "simple_spread_v3"
+MPE2_SPREAD_VERSIONS = ("simple_spread_v4", "simple_spread_v3")  # newest first: mpe2 1.2 renamed v3 to v4
+
+
+def mpe2_spread_name() -> str:
+    """The newest ``simple_spread`` module of the installed mpe2, found without importing mpe2.
+
+    The newest name when mpe2 is not installed (its cells are then skipped anyway).
+    """
+    spec = importlib.util.find_spec("mpe2")
+    for folder in (spec.submodule_search_locations or []) if spec else []:
+        for name in MPE2_SPREAD_VERSIONS:
+            if (Path(folder) / f"{name}.py").is_file() or (Path(folder) / name / "__init__.py").is_file():
+                return name
+    return MPE2_SPREAD_VERSIONS[0]
+
+
+MPE2_ENV = mpe2_spread_name()
+"""The mpe2 peer's env: ``simple_spread_v4`` (mpe2 >= 1.2) or ``simple_spread_v3`` (older mpe2)."""
 BENCH_EXTRA = "pip install 'omniform_env[bench]'"
 # the compiled kernels that the environment calls from Python, by module: what a parts cell times
 PART_KERNELS = {
@@ -186,7 +203,7 @@ def _import(kind: str) -> None:
         import torch  # noqa: F401
         import vmas  # noqa: F401
     elif kind == "mpe2":
-        from mpe2 import simple_spread_v3  # noqa: F401
+        importlib.import_module(f"mpe2.{MPE2_ENV}")
     elif kind == "sb3_vec_env":
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
@@ -245,11 +262,10 @@ def _build(spec: dict):
         F = venv.num_envs // W
         return (lambda: venv.reset(seed=0)), (lambda: venv.step(actions())), W, F, None, contextlib.nullcontext()
     if kind == "mpe2":
-        from mpe2 import simple_spread_v3
-
+        simple_spread = importlib.import_module(f"mpe2.{MPE2_ENV}")
         if W != 1 or spec["name"] != MPE2_ENV:
             raise ValueError(f"mpe2 cells are one {MPE2_ENV} env, got {spec['name']!r} at num_worlds={W}")
-        env = simple_spread_v3.parallel_env(continuous_actions=True, max_cycles=int(spec["max_cycles"]))
+        env = simple_spread.parallel_env(continuous_actions=True, max_cycles=int(spec["max_cycles"]))
         agents = env.possible_agents
         spaces = [env.action_space(a) for a in agents]
         actions = _policy(policy, [(b.low, b.high, b.shape) for b in spaces],
