@@ -4,7 +4,9 @@
     python baselines/evaluate.py --scenario v_formation --seeds 3 --out results/v_formation   # the same
 
 Prints the metrics table and writes results.json, config.yaml and Figure-4 style
-plots (trajectories.png, image_error.png, commands.png) into --out. ``--policy``
+plots (trajectories.png, image_error.png, commands.png) into --out; ``--video``
+adds a video of the first seed's episode (``--out``/rollout.mp4, drawn with NumPy while
+that episode runs: a few milliseconds a frame). ``--policy``
 is ``reference``, ``zero``, ``random``, a PPO checkpoint folder (``train``) or an
 RLlib checkpoint folder (``baselines/train_rllib.py``, needs ray).
 """
@@ -15,7 +17,7 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, record_episode,
+from ..evaluation import (POLICIES, EvalSettings, RolloutRecorder, evaluate, format_table, plot_traces,
                           save_results, summary_columns)
 from ..rl import make_policy
 from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
@@ -37,8 +39,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--settle-tol", type=positive_float, default=EvalSettings.settle_tol)
     parser.add_argument("--out", type=Path, default=Path("results/evaluate"), help="output folder")
     parser.add_argument("--no-plots", action="store_true")
-    parser.add_argument("--video", type=Path, default=None,
-                        help="also write a video of the first seed's episode here (.mp4, or .gif; video extra)")
+    parser.add_argument("--video", type=Path, nargs="?", const=Path("rollout.mp4"), default=None,
+                        help="also write a video of the first seed's episode (.mp4, or .gif; video extra): a "
+                             "relative path is under --out (default rollout.mp4)")
     parser.add_argument("--video-every", type=positive_int, default=10, help="a video frame every this many steps")
     add_override_argument(parser)
     args = parser.parse_args(argv)
@@ -47,7 +50,9 @@ def main(argv: list[str] | None = None) -> dict:
     policy = make_policy(args.policy, env)
     settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
-    results, traces = evaluate(env, policy, seeds, settings, progress=True, desc=f"{args.policy} on {env.scenario.name}")
+    recorder = RolloutRecorder(args.video_every) if args.video is not None else None  # drawn as the first seed runs
+    results, traces = evaluate(env, policy, seeds, settings, progress=True,
+                               desc=f"{args.policy} on {env.scenario.name}", on_step=recorder)
     config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
               "policy": args.policy, "seeds": list(seeds), "settings": results["settings"]}
     print(f"\n{env.scenario.name} ({env.obs_mode} observations), policy '{args.policy}', {args.seeds} seeds")
@@ -55,12 +60,8 @@ def main(argv: list[str] | None = None) -> dict:
     files = list(save_results(args.out, results, config))
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces({args.policy: traces}, env, args.out))
-    if args.video is not None:
-        video_env = make(args.scenario, obs_mode=args.obs_mode, render_mode="rgb_array",
-                         **parse_overrides(args.overrides))
-        files.append(record_episode(video_env, make_policy(args.policy, video_env), seeds[0], args.video,
-                                    every=args.video_every))
-        video_env.close()
+    if recorder is not None:
+        files.append(recorder.write(args.video if args.video.is_absolute() else args.out / args.video))
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

@@ -63,9 +63,16 @@ class Trace:
     agents: list = field(default_factory=list)
 
 
-def run_episode(env: FormationEnv, policy: Callable, seed: int) -> Trace:
-    """Run one episode from ``env.reset(seed=seed)`` to its end and record it."""
+def run_episode(env: FormationEnv, policy: Callable, seed: int,
+                on_step: Callable[[FormationEnv, dict], None] | None = None) -> Trace:
+    """Run one episode from ``env.reset(seed=seed)`` to its end and record it.
+
+    ``on_step(env, observations)``, if given, is called after the reset and after every step
+    (a video recorder: :class:`~omniform_env.evaluation.video.RolloutRecorder`).
+    """
     obs, infos = env.reset(seed=seed)
+    if on_step is not None:
+        on_step(env, obs)
     if hasattr(policy, "reset"):
         policy.reset()
     agents = list(env.possible_agents)
@@ -91,6 +98,8 @@ def run_episode(env: FormationEnv, policy: Callable, seed: int) -> Trace:
         times.append(float(env.world.time[0]))
         poses.append(env.world.poses[0].copy())
         t += 1
+        if on_step is not None:
+            on_step(env, obs)
     return Trace(seed, np.array(times), img[:t], wld[:t], cmd[:t], np.array(poses), reasons, agents)
 
 
@@ -192,10 +201,12 @@ def make_policy(name: str, env: FormationEnv) -> Callable:
 
 
 def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings: EvalSettings | None = None,
-             progress: bool = False, desc: str = "episodes") -> tuple[dict[str, Any], list[Trace]]:
+             progress: bool = False, desc: str = "episodes",
+             on_step: Callable[[FormationEnv, dict], None] | None = None) -> tuple[dict[str, Any], list[Trace]]:
     """Run ``policy`` on ``env`` once per seed; returns (results, traces).
 
-    ``results`` holds the per-episode metrics, their summary and the settings.
+    ``results`` holds the per-episode metrics, their summary and the settings. ``on_step``:
+    :func:`run_episode`'s hook, for the first seed's episode only (its video).
     """
     settings = settings or EvalSettings()
     if isinstance(seeds, (int, str)) or not hasattr(seeds, "__iter__"):
@@ -211,7 +222,7 @@ def evaluate(env: FormationEnv, policy: Callable, seeds: Iterable[int], settings
             iterator = tqdm(seeds, desc=desc, unit="ep")
         except ImportError:
             pass
-    traces = [run_episode(env, policy, s) for s in iterator]
+    traces = [run_episode(env, policy, s, on_step if k == 0 else None) for k, s in enumerate(iterator)]
     episodes = [episode_metrics(t, settings) for t in traces]
     agents = list(env.possible_agents)
     results = {"agents": agents, "settings": asdict(settings), "episodes": episodes,

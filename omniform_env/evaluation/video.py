@@ -1,8 +1,11 @@
-"""A rollout as a video: the environment's ``rgb_array`` frames written to an MP4 or a GIF (``video`` extra).
+"""A rollout as a video: frames drawn with NumPy, written to an MP4 or a GIF (``video`` extra).
 
-The frames are :class:`~omniform_env.env.rendering.FormationRenderer`'s: the top-down
-view with every follower's camera image as an inset (and, in ``image_segmented``,
-its tracked flows coloured by segment).
+The frames are :class:`~omniform_env.env.rendering.RasterRenderer`'s (no matplotlib, a
+few milliseconds each): the top-down view with every follower's camera image as an inset
+(and, in ``image_segmented``, its tracked points coloured by segment). A
+:class:`RolloutRecorder` draws them during an episode the harness runs anyway
+(:func:`~omniform_env.evaluation.harness.evaluate`'s ``on_step``), so a video costs its
+frames, not an extra episode.
 """
 
 from __future__ import annotations
@@ -13,9 +16,51 @@ from typing import Callable
 import numpy as np
 
 from ..checks import check_integer
+from ..env.layouts import SUMMARY_FIELDS
+from ..env.rendering import RasterRenderer
 from ..extras import require
 
-__all__ = ["record_episode", "write_video"]
+__all__ = ["RolloutRecorder", "record_episode", "write_video"]
+
+
+class RolloutRecorder:
+    """A harness ``on_step`` hook that draws every ``every``-th step of one episode (and its last).
+
+    ``frames``: the ``(H, W, 3)`` uint8 frames drawn so far (the reset's first); :attr:`fps` is
+    real time, ``1 / (every * dt)``. ``size``: ``(width, height)`` of a frame.
+    """
+
+    def __init__(self, every: int = 10, size=(720, 480)):
+        self.every = check_integer(every, "every", low=1)
+        self.size = size
+        self.frames: list[np.ndarray] = []
+        self.fps: float | None = None
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+        self._step = 0
+
+    def __call__(self, env, observations: dict) -> None:
+        world = env.world
+        if self._renderer is None or self._renderer.scenario is not env.scenario:
+            self._renderer = RasterRenderer(env.scenario, self.size)
+            self.fps = 1.0 / (self.every * env.scenario.dt)
+        if not self._trail or float(world.time[0]) == 0.0:      # a reset: a new trail
+            self._trail, self._step = [], 0
+        self._trail.append(world.poses[0].copy())
+        if self._step % self.every == 0 or not env.agents:
+            measured = None
+            if env.batch.obs_model.summary_layout:
+                measured = np.full((len(env.possible_agents), 2), np.nan)
+                for i, a in enumerate(env.possible_agents):
+                    if a in observations:
+                        measured[i] = observations[a][SUMMARY_FIELDS["pixel"]]
+            self.frames.append(self._renderer.draw(world, np.asarray(self._trail), world.followed_pixel()[0],
+                                                   measured, obs_model=env.batch.obs_model))
+        self._step += 1
+
+    def write(self, path: str | Path) -> Path:
+        """Write the frames to ``path`` (:func:`write_video`, real time)."""
+        return write_video(path, self.frames, self.fps or 1.0)
 
 
 def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
@@ -32,7 +77,9 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
     if path.suffix.lower() != ".gif":
         try:
             require("imageio_ffmpeg", "video")
-            imageio.mimwrite(path, frames, fps=fps, macro_block_size=1)
+            # x264's ultrafast preset: ~5 ms a frame (its default preset takes ~35, longer than the episode)
+            imageio.mimwrite(path, frames, fps=fps, macro_block_size=1, quality=None,
+                             ffmpeg_params=["-preset", "ultrafast", "-crf", "28"])
             return path
         except ImportError:
             path = path.with_suffix(".gif")
@@ -42,23 +89,14 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
 
 def record_episode(env, policy: Callable, seed: int, path: str | Path, every: int = 10,
                    fps: float | None = None) -> Path:
-    """Run one episode of ``env`` (a PettingZoo env built with ``render_mode="rgb_array"``) and write every ``every``-th frame.
+    """Run one episode of ``env`` (a PettingZoo :class:`~omniform_env.env.parallel.FormationEnv`) and write its video.
 
-    ``policy``: as the harness takes it (dict of observations -> dict of actions).
-    ``fps``: of the video (default: real time, ``1 / (every * dt)``). Returns the path written.
+    ``policy``: as the harness takes it (dict of observations -> dict of actions); every
+    ``every``-th frame is kept. ``fps``: of the video (default: real time, ``1 / (every * dt)``).
+    Returns the path written.
     """
-    every = check_integer(every, "every", low=1)
-    if getattr(env, "render_mode", None) != "rgb_array":
-        raise ValueError("record_episode needs an env built with render_mode='rgb_array'")
-    obs, _ = env.reset(seed=seed)
-    if hasattr(policy, "reset"):
-        policy.reset()
-    frames = [env.render()]
-    step = 0
-    while env.agents:
-        obs, *_ = env.step(policy({a: obs[a] for a in env.agents}))
-        step += 1
-        if step % every == 0 or not env.agents:
-            frames.append(env.render())
-    fps = 1.0 / (every * env.scenario.dt) if fps is None else float(fps)
-    return write_video(path, frames, fps)
+    from .harness import run_episode
+
+    recorder = RolloutRecorder(every)
+    run_episode(env, policy, seed, on_step=recorder)
+    return write_video(path, recorder.frames, recorder.fps if fps is None else float(fps))

@@ -220,10 +220,15 @@ class MarlPolicy:
         for i, a in enumerate(self.agents):  # finished followers' rows stay zero: their actions are dropped
             if a in observations:
                 obs[i] = observations[a]
-        with torch.no_grad():
-            loc, _ = self.actor(torch.as_tensor(obs)[None])
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # a small MLP: more threads only contend (9 ms a call on 2 busy cores, 0.6 on one)
+        try:
+            with torch.inference_mode():
+                loc, _ = self.actor(torch.as_tensor(obs)[None])
+        finally:
+            torch.set_num_threads(threads)
         action = torch.tanh(loc[0]).numpy()
-        return {a: action[self.agents.index(a)] for a in observations}
+        return {a: action[i] for i, a in enumerate(self.agents) if a in observations}
 
 
 def is_marl_checkpoint(folder: str | Path) -> bool:
