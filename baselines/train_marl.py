@@ -29,11 +29,12 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("--max-minutes", type=positive_float, default=None, help="wall-clock budget")
     parser.add_argument("--num-worlds", type=positive_int, default=None)
     parser.add_argument("--seed", type=nonnegative_int, default=None)
-    parser.add_argument("--eval-every", type=nonnegative_int, default=None, help="rollouts between evaluations")
+    parser.add_argument("--eval-freq", type=nonnegative_int, default=None,
+                        help="[follower-steps] periodic evaluation, 0: at the end")
     args = parser.parse_args(argv)
     cfg = load_marl_config(args.recipe, args.config, algorithm=args.algorithm, total_timesteps=args.total_timesteps,
                            max_minutes=args.max_minutes, num_worlds=args.num_worlds, seed=args.seed,
-                           eval_every=args.eval_every)
+                           eval_freq=args.eval_freq)
     ck = train_marl(cfg, args.out)
     print(f"wrote {args.out / 'final'} and {ck.folder}")
     return ck.folder

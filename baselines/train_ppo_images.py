@@ -1,6 +1,6 @@
 """PPO (SB3 CnnPolicy) on camera images: the centralised view of a task in the ``image`` mode, a fixed budget.
 
-    python baselines/train_ppo_images.py --timesteps 30000 --out docs/ppo_images
+    python baselines/train_ppo_images.py --total-timesteps 30000 --out docs/ppo_images
 
 Trains PPO with SB3's ``CnnPolicy`` (NatureCNN) on ``image`` observations (the two
 followers' current and previous 64 x 64 frames stacked as channels, no header), then
@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import gymnasium
@@ -39,13 +40,18 @@ def rollout(env, act, seeds):
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="omniform_env/RandomLeader-v0")
-    parser.add_argument("--timesteps", type=int, default=30000)
+    parser.add_argument("--total-timesteps", type=int, default=30000, help="PPO timesteps (agent-steps)")
+    parser.add_argument("--timesteps", dest="old_timesteps", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--eval-seeds", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/ppo_images"))
     parser.add_argument("--save-model", action="store_true", help="also save the SB3 model (model.zip) into --out")
     args = parser.parse_args(argv)
+    if args.old_timesteps is not None:  # the old spelling, kept for a while
+        warnings.warn("--timesteps is deprecated: use --total-timesteps (the spelling of every command)",
+                      FutureWarning, stacklevel=2)
+        args.total_timesteps = args.old_timesteps
     import torch
     from stable_baselines3 import PPO
 
@@ -55,7 +61,7 @@ def main(argv=None) -> dict:
     settings = dict(n_steps=512, batch_size=64, n_epochs=4, learning_rate=3e-4, gamma=0.99, seed=args.seed)
     model = PPO("CnnPolicy", env, device="cpu", verbose=0, **settings)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps)
+    model.learn(total_timesteps=args.total_timesteps)
     train_s = time.perf_counter() - t0
     seeds = range(1000, 1000 + args.eval_seeds)
     learned = rollout(env, lambda o: model.predict(o, deterministic=True)[0], seeds)
@@ -65,7 +71,7 @@ def main(argv=None) -> dict:
                    "mean_return": float(np.mean([e["return"] for e in v]))} for k, v in
                (("ppo_cnn", learned), ("zero", zero))}
     result = {"command": " ".join(["python", "baselines/train_ppo_images.py", *(sys.argv[1:] if argv is None else argv)]),
-              "task": args.task, "env_kwargs": kwargs, "ppo": settings, "timesteps": args.timesteps,
+              "task": args.task, "env_kwargs": kwargs, "ppo": settings, "timesteps": args.total_timesteps,
               "train_seconds": train_s, "summary": summary, "episodes": {"ppo_cnn": learned, "zero": zero}}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(result, indent=2))

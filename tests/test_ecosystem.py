@@ -142,3 +142,30 @@ def test_benchmark_builds_the_installed_mpe2_peer():
     module = __import__(f"mpe2.{benchmark.MPE2_ENV}", fromlist=["parallel_env"])
     assert module.parallel_env(continuous_actions=True, max_cycles=5).possible_agents
     assert benchmark.MPE2_ENV.startswith("simple_spread_v") and mpe2.__name__ == "mpe2"
+
+
+@pytest.mark.slow
+def test_train_ppo_images_script_takes_total_timesteps(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from baseline_scripts import load_baseline
+
+    result = load_baseline("train_ppo_images").main(["--total-timesteps", "64", "--eval-seeds", "1",
+                                                      "--image-size", "36", "--out", str(tmp_path)])
+    assert result["timesteps"] == 64 and (tmp_path / "results.json").is_file()
+
+
+def test_train_ppo_images_old_timesteps_flag_is_a_deprecated_alias(tmp_path, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    from baseline_scripts import load_baseline
+
+    script = load_baseline("train_ppo_images")
+
+    class Stop(Exception):
+        pass
+
+    def make(task, **kwargs):  # stop before training: the flags have been read
+        raise Stop
+
+    monkeypatch.setattr(script.gymnasium, "make", make)
+    with pytest.warns(FutureWarning, match="--timesteps is deprecated: use --total-timesteps"), pytest.raises(Stop):
+        script.main(["--timesteps", "77", "--out", str(tmp_path)])

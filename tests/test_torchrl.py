@@ -95,7 +95,7 @@ def test_marl_config_names_bad_keys_and_values():
 def test_train_marl_script_saves_plain_data_that_compare_runs(tmp_path, algorithm, capsys):
     out = tmp_path / algorithm
     load_baseline("train_marl").main(["--algorithm", algorithm, "--out", str(out), "--total-timesteps", "2048",
-                                      "--num-worlds", "8", "--eval-every", "1"])
+                                      "--num-worlds", "8", "--eval-freq", "1024"])
     for name in ("best", "final"):
         assert torchrl_marl.is_marl_checkpoint(out / name)
         weights = torch.load(out / name / "policy.pt", weights_only=True)

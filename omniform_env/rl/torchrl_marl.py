@@ -76,7 +76,7 @@ MARL_DEFAULTS: dict[str, Any] = {
     "reward_scale": 0.1,           # rewards are multiplied by this for the loss (termination_penalty 100)
     "hidden": [64, 64],
     "norm_steps": 200,             # steps of random actions whose statistics standardise the inputs
-    "eval_every": 10,              # rollouts between evaluations with the harness (0: at the end only)
+    "eval_freq": 81920,            # follower-steps between evaluations with the harness (0: at the end only)
     "eval_seeds": 4,
     "eval_seed_start": 1000,       # disjoint from the compare seeds 0..9
 }
@@ -95,7 +95,7 @@ def check_marl_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     if out["algorithm"] not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {out['algorithm']!r}")
     ints = {"num_worlds": 1, "total_timesteps": 1, "seed": 0, "torch_threads": 1, "rollout_steps": 1, "epochs": 1,
-            "minibatch_size": 1, "norm_steps": 1, "eval_every": 0, "eval_seeds": 1, "eval_seed_start": 0}
+            "minibatch_size": 1, "norm_steps": 1, "eval_freq": 0, "eval_seeds": 1, "eval_seed_start": 0}
     for key, low in ints.items():
         v = out[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -297,7 +297,7 @@ def train_marl(cfg: Mapping[str, Any], out: str | Path, log: Callable[[str], Non
     """Train MAPPO or IPPO (``cfg["algorithm"]``) and save the final and the best checkpoint under ``out``.
 
     ``out/final`` is the last actor, ``out/best`` the one with the lowest evaluation image error
-    (the harness on ``eval_seeds`` seeds from ``eval_seed_start``, every ``eval_every`` rollouts);
+    (the harness on ``eval_seeds`` seeds from ``eval_seed_start``, every ``eval_freq`` follower-steps);
     ``out/marl.json`` beside them is the resolved config and the training curve. Returns ``best``.
     """
     require("torchrl", "torchrl")
@@ -383,7 +383,8 @@ def train_marl(cfg: Mapping[str, Any], out: str | Path, log: Callable[[str], Non
         point = {"follower_steps": steps, "minutes": round(minutes, 3),
                  "reward": float(data["next", GROUP, "reward"].mean() / cfg["reward_scale"]),
                  "image_error": float(data["next", GROUP, "image_error"].mean())}
-        if last or (cfg["eval_every"] and (k + 1) % cfg["eval_every"] == 0):
+        due = cfg["eval_freq"] and steps // cfg["eval_freq"] > (steps - frames_per_batch * F) // cfg["eval_freq"]
+        if last or due:
             point.update(_evaluate(actor_net, cfg, agents))
             if point["image_error_after_transient"] < best:
                 best = point["image_error_after_transient"]
