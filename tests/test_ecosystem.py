@@ -169,3 +169,45 @@ def test_train_ppo_images_old_timesteps_flag_is_a_deprecated_alias(tmp_path, mon
     monkeypatch.setattr(script.gymnasium, "make", make)
     with pytest.warns(FutureWarning, match="--timesteps is deprecated: use --total-timesteps"), pytest.raises(Stop):
         script.main(["--timesteps", "77", "--out", str(tmp_path)])
+
+
+ZOO_KEYS = {"env_kwargs", "n_envs", "n_timesteps", "policy", "normalize", "policy_kwargs"}  # rl_zoo3's own keys
+
+
+def _zoo_file(name):
+    from omniform_env.sim.scenario import CONFIG_DIR
+
+    import yaml
+
+    return yaml.safe_load((CONFIG_DIR / "rl_zoo3" / name).read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ppo_centralised.yml", "ppo_single_follower.yml"])
+def test_rl_zoo3_hyperparameters_build_the_tuned_ppo(name):
+    """What rl_zoo3's ExperimentManager does with an entry: env_kwargs to the env, the rest to PPO."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    import inspect
+
+    import torch.nn as nn
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    hyper = _zoo_file(name)
+    assert set(hyper) <= {f"omniform_env/{t}" for t in omniform_env.env.registration.TASKS}
+    ppo_keys = set(inspect.signature(sb3.PPO.__init__).parameters)
+    for env_id, entry in hyper.items():
+        assert set(entry) - ZOO_KEYS <= ppo_keys, set(entry) - ZOO_KEYS - ppo_keys
+        kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+        schedule, start = kwargs.pop("learning_rate").split("_")
+        assert schedule == "lin"
+        venv = VecNormalize(make_vec_env(env_id, n_envs=2, env_kwargs=entry["env_kwargs"]), gamma=entry["gamma"],
+                            **eval(entry["normalize"]))
+        assert venv.get_attr("scenario")[0].precision_bonus == 1.0
+        view = venv.get_attr("spec")[0].kwargs
+        assert view["task_id"] == env_id.split("/")[1]
+        kwargs.update(n_steps=8, batch_size=16)                # a tiny budget, the same keys
+        model = sb3.PPO(entry["policy"], venv, learning_rate=lambda p: p * float(start), device="cpu",
+                        policy_kwargs=eval(entry["policy_kwargs"], {"nn": nn}), **kwargs)
+        model.learn(16)
+        assert model.policy.action_net.out_features == venv.action_space.shape[0]
