@@ -4,8 +4,8 @@
 random_leader:               # MAPPO: a centralised critic on state(); the shipped baselines/pretrained_marl policy
   algorithm: mappo
   scenario: random_leader
-  scenario_overrides:        # the PPO recipe's shaping: + exp(-|e| / 1e-4) per step rewards precision
-    reward: {precision_bonus: 1.0, error_scale: 1.0e-4}
+  scenario_overrides:        # + exp(-|e| / 1e-3) per step rewards precision (PPO's 1e-4: 3x the eval error in 14 min)
+    reward: {precision_bonus: 1.0, error_scale: 1.0e-3}
   num_worlds: 64
   total_timesteps: 6000000
   max_minutes: 14
@@ -14,7 +14,7 @@ random_leader_ippo:          # the same with a decentralised critic (each follow
   algorithm: ippo
   scenario: random_leader
   scenario_overrides:
-    reward: {precision_bonus: 1.0, error_scale: 1.0e-4}
+    reward: {precision_bonus: 1.0, error_scale: 1.0e-3}
   num_worlds: 64
   total_timesteps: 6000000
   max_minutes: 14
