@@ -211,3 +211,19 @@ def test_rl_zoo3_hyperparameters_build_the_tuned_ppo(name):
                         policy_kwargs=eval(entry["policy_kwargs"], {"nn": nn}), **kwargs)
         model.learn(16)
         assert model.policy.action_net.out_features == venv.action_space.shape[0]
+
+
+def test_torchrl_routes_without_torchrl_name_the_extra(monkeypatch):
+    import sys
+
+    from omniform_env.env.torchrl import make_torchrl_env
+    from omniform_env.extras import MissingExtra
+    from omniform_env.rl import torchrl_marl
+
+    folder = torchrl_marl.SHIPPED / "mappo_random_leader"
+    assert torchrl_marl.is_marl_checkpoint(folder)               # found without torch
+    monkeypatch.setitem(sys.modules, "torchrl", None)
+    with pytest.raises(MissingExtra, match=r"omniform_env\[torchrl\]"):
+        torchrl_marl.load_marl_checkpoint(folder)
+    with pytest.raises(MissingExtra, match=r"omniform_env\[torchrl\]"):
+        make_torchrl_env("random_leader", 2)

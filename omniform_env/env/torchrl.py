@@ -59,8 +59,8 @@ def __getattr__(name: str):
     """``FormationTorchEnv`` subclasses TorchRL's ``EnvBase``; it is built on first access (torchrl is optional)."""
     if name != "FormationTorchEnv":
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    require("torchrl", "torchrl")                  # every time: a missing torchrl names the extra
     if name not in _LAZY:
-        require("torchrl", "torchrl")
         from torchrl.envs import EnvBase
 
         _LAZY[name] = type("FormationTorchEnv", (_FormationTorchEnvBody, EnvBase),
