@@ -1,7 +1,8 @@
 """omniform_env: omnidirectional vision-based formation control as a PettingZoo environment.
 
 After ``import omniform_env`` every shipped scenario is registered:
-``pettingzoo.make("parallel", "omniform_env/VFormation-v0")`` or
+``pettingzoo.make("parallel", "omniform_env/VFormation-v0")`` (or ``"aec"``),
+``gymnasium.make`` / ``gymnasium.make_vec`` of the same id, or
 ``omniform_env.make("v_formation", **overrides)``.
 
 The package is layered; each layer imports only those before it
