@@ -50,7 +50,10 @@ def main(argv: list[str] | None = None) -> dict:
     policy = make_policy(args.policy, env)
     settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
-    recorder = RolloutRecorder(args.video_every) if args.video is not None else None  # drawn as the first seed runs
+    recorder = None                                  # the first seed's episode, drawn and encoded as it runs
+    if args.video is not None:
+        recorder = RolloutRecorder(args.video_every, path=args.video if args.video.is_absolute()
+                                   else args.out / args.video)
     results, traces = evaluate(env, policy, seeds, settings, progress=True,
                                desc=f"{args.policy} on {env.scenario.name}", on_step=recorder)
     config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
@@ -61,7 +64,7 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces({args.policy: traces}, env, args.out))
     if recorder is not None:
-        files.append(recorder.write(args.video if args.video.is_absolute() else args.out / args.video))
+        files.append(recorder.write())
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

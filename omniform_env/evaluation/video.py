@@ -23,19 +23,29 @@ from ..extras import require
 __all__ = ["RolloutRecorder", "record_episode", "write_video"]
 
 
+_X264 = {"macro_block_size": 1, "quality": None, "ffmpeg_params": ["-preset", "ultrafast", "-crf", "28"]}
+"""imageio-ffmpeg settings: x264's ultrafast preset, ~5 ms a frame (its default takes ~35, longer than the episode)."""
+
+
 class RolloutRecorder:
     """A harness ``on_step`` hook that draws every ``every``-th step of one episode (and its last).
 
-    ``frames``: the ``(H, W, 3)`` uint8 frames drawn so far (the reset's first); :attr:`fps` is
-    real time, ``1 / (every * dt)``. ``size``: ``(width, height)`` of a frame.
+    With ``path`` an ``.mp4``, each frame goes to ffmpeg as it is drawn (ffmpeg encodes in its own
+    process while the episode runs on); otherwise, or without ffmpeg, the frames are kept in
+    :attr:`frames` and written by :meth:`write`. :attr:`fps` is real time, ``1 / (every * dt)``;
+    ``size``: ``(width, height)`` of a frame.
     """
 
-    def __init__(self, every: int = 10, size=(720, 480)):
+    def __init__(self, every: int = 10, size=(720, 480), path: str | Path | None = None):
         self.every = check_integer(every, "every", low=1)
         self.size = size
+        self.path = None if path is None else Path(path)
+        if self.path is not None:
+            require("imageio", "video")                         # before the episode, not after it
         self.frames: list[np.ndarray] = []
         self.fps: float | None = None
         self._renderer = None
+        self._writer = None
         self._trail: list[np.ndarray] = []
         self._step = 0
 
@@ -54,13 +64,35 @@ class RolloutRecorder:
                 for i, a in enumerate(env.possible_agents):
                     if a in observations:
                         measured[i] = observations[a][SUMMARY_FIELDS["pixel"]]
-            self.frames.append(self._renderer.draw(world, np.asarray(self._trail), world.followed_pixel()[0],
-                                                   measured, obs_model=env.batch.obs_model))
+            self._emit(self._renderer.draw(world, np.asarray(self._trail), world.followed_pixel()[0],
+                                           measured, obs_model=env.batch.obs_model))
         self._step += 1
 
-    def write(self, path: str | Path) -> Path:
-        """Write the frames to ``path`` (:func:`write_video`, real time)."""
-        return write_video(path, self.frames, self.fps or 1.0)
+    def _emit(self, frame: np.ndarray) -> None:
+        if self._writer is None and not self.frames and self.path is not None and self.path.suffix.lower() == ".mp4":
+            try:
+                require("imageio_ffmpeg", "video")
+                import imageio
+
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = imageio.get_writer(self.path, fps=self.fps, **_X264)
+            except ImportError:
+                pass                                            # no ffmpeg: a GIF at the end (write_video)
+        if self._writer is not None:
+            self._writer.append_data(frame)
+        else:
+            self.frames.append(frame)
+
+    def write(self, path: str | Path | None = None) -> Path:
+        """Finish the video: close the stream to :attr:`path`, or write the kept frames to ``path`` (or :attr:`path`)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            return self.path
+        target = path if path is not None else self.path
+        if target is None:
+            raise ValueError("write needs a path: this recorder was built without one")
+        return write_video(target, self.frames, self.fps or 1.0)
 
 
 def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
@@ -77,9 +109,7 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> Path:
     if path.suffix.lower() != ".gif":
         try:
             require("imageio_ffmpeg", "video")
-            # x264's ultrafast preset: ~5 ms a frame (its default preset takes ~35, longer than the episode)
-            imageio.mimwrite(path, frames, fps=fps, macro_block_size=1, quality=None,
-                             ffmpeg_params=["-preset", "ultrafast", "-crf", "28"])
+            imageio.mimwrite(path, frames, fps=fps, **_X264)
             return path
         except ImportError:
             path = path.with_suffix(".gif")
