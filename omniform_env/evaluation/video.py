@@ -84,7 +84,7 @@ class RolloutRecorder:
             self.frames.append(frame)
 
     def write(self, path: str | Path | None = None) -> Path:
-        """Finish the video: close the stream to :attr:`path`, or write the kept frames to ``path`` (or :attr:`path`)."""
+        """Finish the video: close the stream to ``path``, or write the kept frames (to ``path`` if given)."""
         if self._writer is not None:
             self._writer.close()
             self._writer = None
