@@ -8,8 +8,9 @@
 
 (``python baselines/compare.py`` runs the same.) The checkpoint is a shipped policy by
 name (``--checkpoint ppo_random_leader``), a PPO folder (manifest.json, policy.pt,
-config.yaml, written by ``train``), or, with ``--trust-pickle`` (unpickling runs any code
-the files hold), a stable-baselines3 pickle folder (model.zip) or an RLlib checkpoint
+config.yaml, written by ``train``), a MAPPO/IPPO folder (policy.pt, marl.json) written by
+``baselines/train_marl.py`` (needs torchrl), or, with ``--trust-pickle`` (unpickling runs any
+code the files hold), a stable-baselines3 pickle folder (model.zip) or an RLlib checkpoint
 written by ``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
 training scenario (with its scenario overrides) is used; with --scenario only the
 --set overrides apply. Prints the side-by-side table and writes results.json,
@@ -54,7 +55,8 @@ def main(argv: list[str] | None = None) -> dict:
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
-    ck = load_any_checkpoint(resolve_checkpoint(args.checkpoint), trust_pickle=args.trust_pickle)
+    marl = _marl_checkpoint(args.checkpoint)  # a MAPPO/IPPO folder (policy.pt, marl.json), else None
+    ck = marl or load_any_checkpoint(resolve_checkpoint(args.checkpoint), trust_pickle=args.trust_pickle)
     if args.scenario is None:
         scenario = ck.config["scenario"]
         overrides = merge_overrides(ck.config.get("scenario_overrides") or {}, parse_overrides(args.overrides))
@@ -64,7 +66,8 @@ def main(argv: list[str] | None = None) -> dict:
     env = make(scenario, obs_mode=obs_mode, **overrides)
     prepare_out(args.out, args.overwrite)  # after the checkpoint and the scenario are checked, before any work
     label = ck.kind
-    policies = {"reference": make_policy("reference", env), label: checkpoint_policy(ck, env=env)}
+    policy = marl.policy(env) if marl else checkpoint_policy(ck, env=env)
+    policies = {"reference": make_policy("reference", env), label: policy}
     settings = EvalSettings(transient=args.transient)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = compare(env, policies, seeds, settings, progress=True)
@@ -85,6 +88,13 @@ def main(argv: list[str] | None = None) -> dict:
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results
+
+
+def _marl_checkpoint(folder: Path):
+    """The MAPPO/IPPO checkpoint in ``folder`` (:mod:`omniform_env.rl.torchrl_marl`), or None for any other kind."""
+    from ..rl import torchrl_marl
+
+    return torchrl_marl.load_marl_checkpoint(folder) if torchrl_marl.is_marl_checkpoint(folder) else None
 
 
 if __name__ == "__main__":

@@ -4,9 +4,11 @@
     python baselines/evaluate.py --scenario v_formation --seeds 3 --out results/v_formation   # the same
 
 Prints the metrics table and writes results.json, config.yaml and Figure-4 style
-plots (trajectories.png, image_error.png, commands.png) into --out. ``--policy``
-is ``reference``, ``zero``, ``random``, a shipped policy by name (``ppo_random_leader``,
-...), a PPO checkpoint folder (``train``) or an RLlib checkpoint folder
+plots (trajectories.png, image_error.png, commands.png) into --out; ``--video``
+adds a video of the first seed's episode (``--out``/rollout.mp4, drawn with NumPy while
+that episode runs: a few milliseconds a frame). ``--policy``
+is ``reference``, ``filtered_reference``, ``zero``, ``random``, a shipped policy by name
+(``ppo_random_leader``, ...), a PPO checkpoint folder (``train``) or an RLlib checkpoint folder
 (``baselines/train_rllib.py``, needs ray). A stable-baselines3 pickle folder
 (model.zip) or an RLlib checkpoint loads only with ``--trust-pickle``: unpickling runs
 any code the files hold. An --out folder that already holds results is refused unless
@@ -19,7 +21,7 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import (POLICIES, EvalSettings, evaluate, format_table, plot_traces, record_episode,
+from ..evaluation import (POLICIES, EvalSettings, RolloutRecorder, evaluate, format_table, plot_traces,
                           save_results, summary_columns)
 from ..rl import make_policy
 from ..rl.checkpoints import shipped_policies
@@ -47,8 +49,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--out", type=Path, default=Path("results/evaluate"), help="output folder")
     parser.add_argument("--overwrite", action="store_true", help="replace the results an --out folder holds")
     parser.add_argument("--no-plots", action="store_true")
-    parser.add_argument("--video", type=Path, default=None,
-                        help="also write a video of the first seed's episode here (.mp4, or .gif; video extra)")
+    parser.add_argument("--video", type=Path, nargs="?", const=Path("rollout.mp4"), default=None,
+                        help="also write a video of the first seed's episode (.mp4, or .gif; video extra): a "
+                             "relative path is under --out (default rollout.mp4)")
     parser.add_argument("--video-every", type=positive_int, default=None,
                         help="with --video: a video frame every this many steps (default 10)")
     add_override_argument(parser)
@@ -61,7 +64,12 @@ def main(argv: list[str] | None = None) -> dict:
     policy = make_policy(args.policy, env, trust_pickle=args.trust_pickle)
     settings = EvalSettings(transient=args.transient, settle_tol=args.settle_tol)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
-    results, traces = evaluate(env, policy, seeds, settings, progress=True, desc=f"{args.policy} on {env.scenario.name}")
+    recorder = None                                  # the first seed's episode, drawn and encoded as it runs
+    if args.video is not None:
+        recorder = RolloutRecorder(args.video_every or 10, path=args.video if args.video.is_absolute()
+                                   else args.out / args.video)
+    results, traces = evaluate(env, policy, seeds, settings, progress=True,
+                               desc=f"{args.policy} on {env.scenario.name}", on_step=recorder)
     config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
               "policy": args.policy, "seeds": list(seeds), "settings": results["settings"]}
     print(f"\n{env.scenario.name} ({env.obs_mode} observations), policy '{args.policy}', {args.seeds} seeds")
@@ -69,12 +77,8 @@ def main(argv: list[str] | None = None) -> dict:
     files = list(save_results(args.out, results, config))
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces({args.policy: traces}, env, args.out))
-    if args.video is not None:
-        video_env = make(args.scenario, obs_mode=args.obs_mode, render_mode="rgb_array",
-                         **parse_overrides(args.overrides))
-        files.append(record_episode(video_env, make_policy(args.policy, video_env, trust_pickle=args.trust_pickle),
-                                    seeds[0], args.video, every=args.video_every or 10))
-        video_env.close()
+    if recorder is not None:
+        files.append(recorder.write())
     print("\nwrote " + ", ".join(str(f) for f in files))
     env.close()
     return results

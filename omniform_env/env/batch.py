@@ -258,17 +258,23 @@ class FormationBatch:
             raise ValueError(f"action of follower_{f} (world {w}) is not finite: {a[w, f].tolist()}")
         return a
 
-    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def step(self, actions, *, discarded: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step every world; returns ``obs (W,F,D), rewards (W,F), ended_now (W,F), truncated (W,)``.
 
         ``RuntimeError`` (nothing changed) before the first :meth:`reset`, and while a world
         that has truncated (``step_count`` at ``num_steps``) is not reset again. A world whose
         followers have all terminated keeps stepping (they are frozen) until it truncates.
+        ``discarded`` ``(W,)`` bool: worlds whose step the caller throws away because it resets
+        them right after (a next-step autoreset: the batch steps every world at once); they are
+        stepped even when they have truncated.
         """
         if not self._started:
             check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")  # a bad value first
             raise RuntimeError("step() called before reset(): reset the batch first")
         over = self.world.step_count >= self.scenario.num_steps
+        if discarded is not None:
+            over &= ~check_mask(discarded, self.num_worlds)
         if over.any():
             raise RuntimeError(f"step() called on world {int(np.argmax(over))}, which truncated after "
                                f"{self.scenario.num_steps} steps: reset it first (reset(mask=truncated))")
