@@ -10,10 +10,13 @@ from __future__ import annotations
 import math
 import numbers
 import reprlib
+import warnings
+from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["shown", "check_integer", "check_seed", "check_real", "check_mask", "check_real_array"]
+__all__ = ["shown", "check_integer", "check_seed", "check_reset_options", "check_real", "check_mask",
+           "check_real_array"]
 
 _REPR = reprlib.Repr()
 _REPR.maxstring, _REPR.maxother, _REPR.maxlist = 60, 60, 8
@@ -47,6 +50,26 @@ def check_integer(value, name: str, *, low: int | None = None, high: int | None 
     if not _is_integer(value) or (low is not None and value < low) or (high is not None and value > high):
         raise ValueError(f"{name} must be {want}, got {shown(value)}")
     return int(value)
+
+
+def check_reset_options(options) -> None:
+    """``reset(options=...)``: the environments take no reset options.
+
+    None or a mapping, as the PettingZoo and Gymnasium APIs type it; anything else is a
+    ``ValueError``. A non-empty mapping is accepted (the ecosystems' API tests pass one) but has
+    no effect, and a ``UserWarning`` names its keys: a scenario's settings are arguments of
+    ``make(name, **overrides)`` or of the constructor, not of reset.
+
+    >>> check_reset_options(None), check_reset_options({})
+    (None, None)
+    """
+    if options is None or (isinstance(options, Mapping) and not options):
+        return
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset() options must be None or a mapping, got {shown(options)}; the environments "
+                         f"take no reset options (scenario settings are arguments of make(...))")
+    warnings.warn(f"reset() options have no effect here, got keys {sorted(map(str, options))}: scenario settings "
+                  f"are arguments of make(...) / the environment's constructor", UserWarning, stacklevel=3)
 
 
 def check_seed(seed, name: str = "seed") -> int | None:

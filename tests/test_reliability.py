@@ -353,6 +353,11 @@ CASES = [
     ("OMNIFORM_ENV_THREADS=1000000000", None,
      lambda t: _features_batch_with_variable("OMNIFORM_ENV_THREADS", "1000000000"),
      r"OMNIFORM_ENV_THREADS must be an integer from 1 to 1024 or 'auto', got '1000000000'"),
+    ("FormationEnv reset(options='fast')", None, lambda t: FormationEnv("v_formation").reset(options="fast"),
+     r"reset\(\) options must be None or a mapping, got 'fast'"),
+    ("Gymnasium view reset(options=3)", None,
+     lambda t: gymnasium.make("omniform_env/RandomLeader-v0").reset(options=3),
+     r"reset\(\) options must be None or a mapping, got 3"),
     ("FeatureSensor backend='gpu'", None, lambda t: _sensor_with_backend("gpu"),
      r"backend must be one of auto, numpy, numba, got 'gpu'"),
     ("sensor.compiled_pipeline=2", None,
@@ -678,3 +683,12 @@ def test_reset_into_a_read_only_out_changes_nothing(mode):
     after = (batch.world.poses, batch.world.time, obs, batch.obs_model.observe())
     for a, b in zip(before, after):
         np.testing.assert_array_equal(a, b)
+
+
+def test_reset_options_have_no_effect_and_say_so():
+    """A mapping of reset options is accepted (PettingZoo's api_test passes one) with a warning naming its keys."""
+    env = FormationEnv("v_formation")
+    plain, _ = env.reset(seed=3)
+    with pytest.warns(UserWarning, match=r"no effect here, got keys \['dt'\]"):
+        warned, _ = env.reset(seed=3, options={"dt": 0.1})
+    assert all(np.array_equal(plain[a], warned[a]) for a in plain) and env.scenario.dt == 0.05

@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..checks import check_real_array, shown
+from ..checks import check_real_array, check_reset_options, shown
 from ..sim.scenario import Scenario
 from ..sim.world import TERMINATION_REASONS, FormationWorld
 from .batch import TaskSpec
@@ -91,7 +91,7 @@ class FormationEnv(ParallelEnv):
     per step, real time).
 
     **Seeding**: ``reset(seed=s)`` (None or an integer >= 0) seeds the world's own
-    generator; a batch seeded ``s`` runs this env's episodes in its world 0, and those
+    generator (``options`` has no effect: a non-empty mapping warns, anything else but None is an error); a batch seeded ``s`` runs this env's episodes in its world 0, and those
     of an env seeded ``s + i`` in its world ``i``.
 
     **Version history**: v0: initial release (infos carry ``termination_code``, an int, where
@@ -142,6 +142,7 @@ class FormationEnv(ParallelEnv):
         return self.batch.state()[0]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        check_reset_options(options)
         obs = self.batch.reset(seed=seed)[0]
         self.agents = list(self.possible_agents)
         self._trail = [self.world.poses[0].copy()]

@@ -32,7 +32,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..checks import check_integer, check_real_array, check_seed
+from ..checks import check_integer, check_real_array, check_reset_options, check_seed
 from ..env.batch import TaskSpec
 from ..env.parallel import frames_per_second
 from ..env.registration import registered_scenario
@@ -95,6 +95,7 @@ class FormationVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset every sub-environment; ``seed`` (None or an int >= 0) seeds world ``i`` with ``seed + i``."""
+        check_reset_options(options)
         seed = check_seed(seed, "seed (one integer: sub-environment i gets seed + i)")
         self._obs = self.batch.reset(seed=seed)
         self._autoreset[:] = False

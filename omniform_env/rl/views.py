@@ -16,7 +16,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..checks import check_integer, check_real_array, check_seed
+from ..checks import check_integer, check_real_array, check_reset_options, check_seed
 from ..env.batch import TaskSpec
 from ..env.parallel import frames_per_second
 from ..env.registration import registered_scenario
@@ -114,6 +114,7 @@ class CentralisedFormationEnv(_SingleAgentView):
         self.action_space = spaces.Box(-1.0, 1.0, (2 * self.num_followers,), np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_reset_options(options)
         obs = self._reset_batch(seed)
         return _joint_observation(obs), self._info()
 
@@ -164,6 +165,7 @@ class SingleFollowerEnv(_SingleAgentView):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_reset_options(options)
         self._obs = self._reset_batch(seed)
         return self._obs[self.learner].copy(), self._info()
 
