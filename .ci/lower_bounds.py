@@ -7,8 +7,9 @@ since pip would otherwise build it from source.
 
 import re
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 FIRST_NUMPY = {(3, 12): "1.26", (3, 13): "2.1", (3, 14): "2.3"}
 FIRST_NUMBA = {(3, 13): "0.61", (3, 14): "0.63"}
@@ -16,7 +17,8 @@ FIRST_WHEELS = {"numpy": FIRST_NUMPY, "numba": FIRST_NUMBA}
 
 
 def pins() -> list[str]:
-    deps = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["dependencies"]
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    deps = tomllib.loads(pyproject.read_text())["project"]["dependencies"]
     out = []
     for dep in deps:
         m = re.fullmatch(r"\s*([A-Za-z0-9_.-]+)\s*>=\s*([0-9.]+)\s*(,.*)?", dep)

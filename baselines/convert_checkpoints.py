@@ -23,8 +23,13 @@ import numpy as np
 
 from omniform_env.evaluation import evaluate
 from omniform_env.evaluation.reports import jsonable
-from omniform_env.rl.checkpoints import (PickleCheckpointWarning, checkpoint_env, checkpoint_policy,
-                                         convert_checkpoint, load_checkpoint)
+from omniform_env.rl.checkpoints import (
+    PickleCheckpointWarning,
+    checkpoint_env,
+    checkpoint_policy,
+    convert_checkpoint,
+    load_checkpoint,
+)
 
 SEEDS = {"oracle": [0, 1, 2], "features": [0, 1], "segmented": [0, 1]}
 

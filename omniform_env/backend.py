@@ -89,7 +89,7 @@ NUMPY = Backend("numpy")
 NUMBA = Backend("numba")
 
 
-def get_backend(backend: "str | Backend | None" = None) -> Backend:
+def get_backend(backend: str | Backend | None = None) -> Backend:
     """The :class:`Backend` for ``backend``: a name of :data:`BACKENDS`, a Backend, or None (``$OMNIFORM_ENV_BACKEND``).
 
     Unset, the variable means ``"auto"``: numba (a core dependency) where it imports, else
@@ -118,7 +118,7 @@ def get_backend(backend: "str | Backend | None" = None) -> Backend:
     return NUMBA
 
 
-def resolve_backend(backend: "str | Backend | None" = None) -> str:
+def resolve_backend(backend: str | Backend | None = None) -> str:
     """The name (``"numpy"`` or ``"numba"``) of :func:`get_backend`'s backend for ``backend``.
 
     >>> resolve_backend("numpy")

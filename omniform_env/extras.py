@@ -19,7 +19,8 @@ class MissingExtra(ImportError):
 
 
 def require(module: str, extra: str) -> ModuleType:
-    """Import ``module`` or raise :class:`MissingExtra` naming the extra to install (``pip install 'omniform_env[extra]'``)."""
+    """Import ``module`` or raise :class:`MissingExtra` naming the extra to install (``pip install
+    'omniform_env[extra]'``)."""
     try:
         return importlib.import_module(module)
     except ImportError as exc:

@@ -10,14 +10,13 @@ import math
 
 import numpy as np
 import pytest
+from baseline_scripts import load_baseline
 
 from omniform_env import FormationBatch
-from omniform_env.cli import benchmark as bench
 from omniform_env.backend import BACKEND_VARIABLE
-from omniform_env.extras import THREADS_VARIABLE
+from omniform_env.cli import benchmark as bench
 from omniform_env.env.layouts import HEADER_SIZE
-
-from baseline_scripts import load_baseline
+from omniform_env.extras import THREADS_VARIABLE
 
 
 def test_the_script_is_the_package_command():

@@ -26,9 +26,17 @@ import torch  # noqa: E402
 
 from omniform_env import FormationEnv  # noqa: E402
 from omniform_env.rl import checkpoints  # noqa: E402
-from omniform_env.rl.checkpoints import (MANIFEST, PickleCheckpointWarning, checkpoint_policy,  # noqa: E402
-                                         convert_checkpoint, load_checkpoint, make_policy, resolve_checkpoint,
-                                         save_checkpoint, shipped_policies)
+from omniform_env.rl.checkpoints import (  # noqa: E402
+    MANIFEST,
+    PickleCheckpointWarning,
+    checkpoint_policy,
+    convert_checkpoint,
+    load_checkpoint,
+    make_policy,
+    resolve_checkpoint,
+    save_checkpoint,
+    shipped_policies,
+)
 from omniform_env.rl.config import ConfigError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

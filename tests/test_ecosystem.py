@@ -175,9 +175,9 @@ ZOO_KEYS = {"env_kwargs", "n_envs", "n_timesteps", "policy", "normalize", "polic
 
 
 def _zoo_file(name):
-    from omniform_env.sim.scenario import CONFIG_DIR
-
     import yaml
+
+    from omniform_env.sim.scenario import CONFIG_DIR
 
     return yaml.safe_load((CONFIG_DIR / "rl_zoo3" / name).read_text())
 
@@ -207,7 +207,8 @@ def test_rl_zoo3_hyperparameters_build_the_tuned_ppo(name):
         view = venv.get_attr("spec")[0].kwargs
         assert view["task_id"] == env_id.split("/")[1]
         kwargs.update(n_steps=8, batch_size=16)                # a tiny budget, the same keys
-        model = sb3.PPO(entry["policy"], venv, learning_rate=lambda p: p * float(start), device="cpu",
+        rate = float(start)
+        model = sb3.PPO(entry["policy"], venv, learning_rate=lambda p, rate=rate: p * rate, device="cpu",
                         policy_kwargs=eval(entry["policy_kwargs"], {"nn": nn}), **kwargs)
         model.learn(16)
         assert model.policy.action_net.out_features == venv.action_space.shape[0]

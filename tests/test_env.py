@@ -8,8 +8,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 import omniform_env
 from omniform_env import FeedbackLinearizationPolicy, FormationBatch, FormationEnv, load_scenario
 from omniform_env.env import TaskSpec
-from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.env.layouts import SUMMARY_FIELDS
+from omniform_env.geometry.camera import interaction_matrices
 
 IDS = omniform_env.task_ids()
 
@@ -152,7 +152,8 @@ def test_oracle_observation_is_consistent():
     assert np.allclose(o[f["error"]], o[f["pixel"]] - o[f["desired"]], atol=1e-6)
     assert np.allclose(o[f["flow"]], H @ o[f["own_motion"]] + o[f["leader_term"]], atol=1e-5)
     assert o[f["valid"]][0] == 1.0
-    assert np.allclose(o[f["desired"]], [np.sqrt(0.5) * np.cos(-np.pi / 6), np.sqrt(0.5) * np.sin(-np.pi / 6)], atol=1e-6)
+    desired = [np.sqrt(0.5) * np.cos(-np.pi / 6), np.sqrt(0.5) * np.sin(-np.pi / 6)]
+    assert np.allclose(o[f["desired"]], desired, atol=1e-6)
 
 
 def test_oracle_flow_matches_pixel_finite_difference():

@@ -1,4 +1,5 @@
-"""The image_segmented mode's estimates: the followed robot's pixel (:class:`FollowedPixelFilter`) and the calibrated flow noise."""
+"""The image_segmented mode's estimates: the followed robot's pixel (:class:`FollowedPixelFilter`) and the
+calibrated flow noise."""
 
 import importlib.util
 
@@ -8,8 +9,14 @@ from vision_fixtures import pipeline_stream
 
 from omniform_env import FeedbackLinearizationPolicy, make
 from omniform_env.env.layouts import SUMMARY_FIELDS
-from omniform_env.perception.flow import (CALIBRATED_FLOW_NOISE_PX, FB_MAX_PX, MARKER_TIME_CONSTANT,
-                                          PIXEL_TIME_CONSTANT, FollowedPixelFilter, calibrated_flow_noise)
+from omniform_env.perception.flow import (
+    CALIBRATED_FLOW_NOISE_PX,
+    FB_MAX_PX,
+    MARKER_TIME_CONSTANT,
+    PIXEL_TIME_CONSTANT,
+    FollowedPixelFilter,
+    calibrated_flow_noise,
+)
 from omniform_env.perception.tracker import VisionPipeline
 from omniform_env.vision import SensorConfig
 

@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 from vision_fixtures import drive_sensors
 
+from omniform_env.backend import BACKEND_VARIABLE, NUMBA, NUMPY, resolve_backend
 from omniform_env.extras import MissingExtra
 from omniform_env.sim.scenario import load_scenario
 from omniform_env.sim.world import FormationWorld
 from omniform_env.vision import FeatureSensor, SensorConfig
-from omniform_env.backend import NUMBA, NUMPY
-from omniform_env.backend import BACKEND_VARIABLE, resolve_backend
 
 pytest.importorskip("numba")
 

@@ -74,7 +74,8 @@ def test_train_cli_takes_a_recipe(tmp_path, monkeypatch):
     from omniform_env.rl import training
 
     seen = {}
-    monkeypatch.setattr(training, "train", lambda cfg, out, progress=True, trust_pickle=False: seen.setdefault("cfg", cfg) and out)
+    monkeypatch.setattr(training, "train",
+                        lambda cfg, out, progress=True, trust_pickle=False: seen.setdefault("cfg", cfg) and out)
     cli.main(["--recipe", "random_leader_segmented", "--out", str(tmp_path), "--total-timesteps", "64"])
     assert seen["cfg"]["obs_mode"] == "segmented" and seen["cfg"]["total_timesteps"] == 64
     seen.clear()
@@ -118,9 +119,9 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
 ])
 def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
     """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""
-    import numpy as np
-
     from pathlib import Path
+
+    import numpy as np
 
     from omniform_env import FormationEnv
     from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 import omniform_env
-from omniform_env import FormationBatch, FormationEnv, FeedbackLinearizationPolicy, load_scenario
+from omniform_env import FeedbackLinearizationPolicy, FormationBatch, FormationEnv, load_scenario
 from omniform_env.cli import parse_overrides
 from omniform_env.env.batch import ACTION_BOUND
 from omniform_env.evaluation import EvalSettings

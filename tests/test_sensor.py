@@ -5,9 +5,9 @@ import pytest
 from vision_fixtures import EXACT, drive_sensors, features_layout, vision_batch
 
 from omniform_env import make
+from omniform_env.backend import BACKEND_VARIABLE
 from omniform_env.env import FormationBatch
 from omniform_env.env.layouts import HEADER_FIELDS, HEADER_SIZE
-from omniform_env.backend import BACKEND_VARIABLE
 from omniform_env.geometry.camera import interaction_matrices
 from omniform_env.vision import SENSOR_DEFAULTS, FeatureSensor, SensorConfig
 

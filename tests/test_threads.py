@@ -5,8 +5,8 @@ import copy
 import numpy as np
 import pytest
 
-from omniform_env.env.batch import FormationBatch
 from omniform_env.backend import BACKEND_VARIABLE
+from omniform_env.env.batch import FormationBatch
 from omniform_env.extras import THREADS_VARIABLE, resolve_threads, row_blocks, run_in_threads
 from omniform_env.sim.scenario import load_scenario
 

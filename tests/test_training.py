@@ -12,13 +12,12 @@ import yaml
 
 pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
+from baseline_scripts import load_baseline  # noqa: E402
 
 from omniform_env import FormationEnv  # noqa: E402
+from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint, save_checkpoint  # noqa: E402
 from omniform_env.rl.config import ConfigError  # noqa: E402
 from omniform_env.rl.training import load_train_config
-from omniform_env.rl.checkpoints import checkpoint_policy, load_checkpoint, save_checkpoint  # noqa: E402
-
-from baseline_scripts import load_baseline  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--total-timesteps", "512", "--num-worlds", "2", "--eval-freq", "0", "--no-progress",

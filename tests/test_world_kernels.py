@@ -6,9 +6,9 @@ import copy
 import numpy as np
 import pytest
 
+from omniform_env.backend import BACKEND_VARIABLE
 from omniform_env.env.batch import INFO_KEYS
 from omniform_env.env.modes import OracleObservation
-from omniform_env.backend import BACKEND_VARIABLE
 from omniform_env.sim.scenario import load_scenario
 from omniform_env.sim.world import FormationWorld
 

@@ -1,4 +1,5 @@
-"""The command line: ``python -m omniform_env <command>`` (or ``omniform-env <command>``), and the scripts' shared pieces.
+"""The command line: ``python -m omniform_env <command>`` (or ``omniform-env <command>``), and the scripts'
+shared pieces.
 
 =================  =====================================================================
 Command            What it runs (the same function as the ``baselines/`` script)
@@ -22,7 +23,7 @@ import importlib
 import math
 import os
 import sys
-from typing import Callable
+from collections.abc import Callable
 
 import yaml
 

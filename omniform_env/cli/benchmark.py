@@ -67,11 +67,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..backend import BACKEND_VARIABLE, KERNEL_MODULES, get_backend
 from ..env.batch import FormationBatch
 from ..env.parallel import FormationEnv
-from ..sim.scenario import CONFIG_DIR, load_scenario
-from ..backend import BACKEND_VARIABLE, KERNEL_MODULES, get_backend
 from ..extras import THREADS_VARIABLE
+from ..sim.scenario import CONFIG_DIR, load_scenario
 from . import command_parser, nonnegative_float, nonnegative_int, positive_float, positive_int, run
 
 OBS_MODES = ("oracle", "features", "segmented")
@@ -626,7 +626,8 @@ def format_table(results: dict) -> str:
     """The printed report: settings line, one row per cell, skipped lines, ratios."""
     s = results["settings"]
     b = s["budget"]
-    lines = [f"{s.get('policy', 'zero actions')}, terminations off, reset off the clock every {b['episode_steps']} steps; each cell in "
+    lines = [f"{s.get('policy', 'zero actions')}, terminations off, reset off the clock every "
+             f"{b['episode_steps']} steps; each cell in "
              f"a fresh process; warm-up <= {b['warmup_steps']} steps or {b['warmup_seconds']} s, then <= "
              f"{b['max_steps']} steps or {b['max_seconds']} s; "
              f"kernel threads {s.get('threads', 1)}, torch threads {s['torch_threads']}; "

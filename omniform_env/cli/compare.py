@@ -26,12 +26,20 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import EvalSettings, compare, comparison_columns, format_table, make_policy, plot_traces, \
-    save_results
+from ..evaluation import EvalSettings, compare, comparison_columns, format_table, make_policy, plot_traces, save_results
 from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint, resolve_checkpoint
 from ..sim.scenario import merge_overrides
-from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
-    prepare_out, run, seed_count
+from . import (
+    add_override_argument,
+    command_parser,
+    nonnegative_float,
+    nonnegative_int,
+    parse_overrides,
+    plots_or_note,
+    prepare_out,
+    run,
+    seed_count,
+)
 
 __all__ = ["main"]
 

@@ -21,12 +21,31 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import (POLICIES, EvalSettings, RolloutRecorder, evaluate, format_table, plot_traces,
-                          save_results, summary_columns)
+from ..evaluation import (
+    POLICIES,
+    EvalSettings,
+    RolloutRecorder,
+    evaluate,
+    format_table,
+    plot_traces,
+    save_results,
+    summary_columns,
+)
 from ..rl import make_policy
 from ..rl.checkpoints import shipped_policies
-from . import add_override_argument, command_parser, plots_or_note, nonnegative_float, nonnegative_int, parse_overrides, \
-    positive_float, positive_int, prepare_out, run, seed_count
+from . import (
+    add_override_argument,
+    command_parser,
+    nonnegative_float,
+    nonnegative_int,
+    parse_overrides,
+    plots_or_note,
+    positive_float,
+    positive_int,
+    prepare_out,
+    run,
+    seed_count,
+)
 
 __all__ = ["main"]
 

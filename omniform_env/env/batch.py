@@ -9,8 +9,9 @@ here, and builds its :class:`FormationBatch` from it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces

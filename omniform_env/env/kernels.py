@@ -50,7 +50,8 @@ def _write_summary(o, starts, x, y, f0, f1, m0, m1, xd, yd, g0, g1, valid, c0, c
 
 @numba.njit(cache=True, error_model="numpy")
 def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r_max, starts, out):  # pragma: no cover
-    """The oracle's summary ``out (W, F, 15)`` float32 of pixels ``(W, F, 2)``, inputs ``(W, N, 2)``, d_lf ``(W, F, 3)``.
+    """The oracle's summary ``out (W, F, 15)`` float32 of pixels ``(W, F, 2)``, inputs ``(W, N, 2)``, d_lf ``(W,
+    F, 3)``.
 
     ``desired (F, 2)``; ``starts``: :data:`SUMMARY_STARTS`.
     """
@@ -106,7 +107,8 @@ def _image_error(pixel, desired, i, k):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
-def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, out):  # pragma: no cover
+# pragma: no cover
+def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, out):
     """The reward of a ``linear`` error shape without precision bonus (``FormationBatch.step``), into ``out (W, F)``.
 
     ``-|e| - effort_weight |a|^2 - termination_penalty [ends now]``, zero where the

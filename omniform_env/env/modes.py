@@ -12,8 +12,8 @@ Modes: ``oracle`` (a perfect camera), ``features`` (the tracked points),
 :mod:`omniform_env.vision.render`) and ``image_segmented`` (the pipeline on optical
 flow measured in the rendered images, :mod:`omniform_env.perception.flow`).
 
-The *summary* layout (:data:`~omniform_env.env.layouts.SUMMARY_LAYOUT`, below) is shared by the ``oracle`` mode (a perfect camera)
-and by modes that estimate the same quantities from noisy image measurements,
+The *summary* layout (:data:`~omniform_env.env.layouts.SUMMARY_LAYOUT`, below) is shared by the
+``oracle`` mode (a perfect camera) and by modes that estimate the same quantities from noisy image measurements,
 so a policy written against it runs on either.
 
 {summary_table}
@@ -374,7 +374,7 @@ class ObservationDict(dict):
             return dict.__getitem__(self, key)
         return ObservationDict({k: v[key] for k, v in self.items()})
 
-    def copy(self) -> "ObservationDict":
+    def copy(self) -> ObservationDict:
         return ObservationDict({k: np.array(v, copy=True) for k, v in self.items()})
 
 
@@ -582,7 +582,8 @@ class ImageSegmentedObservation(ObservationModel):
         if not every:
             filt.pixel, filt.ready = self.pixel_filter.pixel[rows], self.pixel_filter.ready[rows]
         est["pixel"] = filt.update(est["pixel"], est["flow"], est["valid"], images)
-        # the pipeline's next search is centred on the robot, not on its corners' mean (nor, while lost, on dead reckoning)
+        # the pipeline's next search is centred on the robot, not on its corners' mean (nor, while lost, on dead
+        # reckoning)
         pred = self.pipeline.pred if every else self.pipeline.pred[rows]
         centre = filt.search_centre(pred, est["valid"], images)
         if every:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -91,7 +92,8 @@ class FormationEnv(ParallelEnv):
     per step, real time).
 
     **Seeding**: ``reset(seed=s)`` (None or an integer >= 0) seeds the world's own
-    generator (``options`` has no effect: a non-empty mapping warns, anything else but None is an error); a batch seeded ``s`` runs this env's episodes in its world 0, and those
+    generator (``options`` has no effect: a non-empty mapping warns, anything else but None is an
+    error); a batch seeded ``s`` runs this env's episodes in its world 0, and those
     of an env seeded ``s + i`` in its world ``i``.
 
     **Version history**: v0: initial release (infos carry ``termination_code``, an int, where

@@ -97,8 +97,8 @@ def make(scenario: str | Path | dict | Scenario | TaskSpec = "v_formation", **kw
 
     ``scenario``: a shipped scenario name (``"v_formation"``), a registered id
     (``"VFormation-v0"`` or ``"omniform_env/VFormation-v0"``), a YAML path, a
-    mapping, a Scenario or a :class:`~omniform_env.env.batch.TaskSpec`. ``kwargs``: ``obs_mode``, ``render_mode`` and scenario
-    overrides; unknown names raise an error that names them.
+    mapping, a Scenario or a :class:`~omniform_env.env.batch.TaskSpec`. ``kwargs``: ``obs_mode``,
+    ``render_mode`` and scenario overrides; unknown names raise an error that names them.
     """
     from .parallel import FormationEnv
 

@@ -80,8 +80,8 @@ class FormationRenderer(_CameraInsets):
 
     def __init__(self, scenario: Scenario, human: bool = False, fps: int = 20, size=(960, 640)):
         require("matplotlib", "render")
-        from matplotlib.figure import Figure
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         self.scenario = scenario
         self.size = size
@@ -348,7 +348,7 @@ class RasterRenderer(_CameraInsets):
             frame[top:top + q, left:left + q] = grey.reshape(q, q)[..., None]
             box = (top, top + q, left, left + q)
 
-            def at(xy):
+            def at(xy, top=top, left=left):
                 xy = np.asarray(xy, dtype=np.float64)
                 return np.rint(np.stack([top + (1.0 - xy[..., 1]) * q / 2, left + (xy[..., 0] + 1.0) * q / 2], -1))
 

@@ -11,15 +11,16 @@ runs several policies on the same seeds; :mod:`.reports` lays them side by side.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 from ..checks import check_real, check_seed
 from ..env.parallel import FormationEnv
-from ..policies.reference import FeedbackLinearizationPolicy
 from ..policies.filtered import FilteredReferencePolicy
+from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.world import TERMINATION_REASONS
 
 __all__ = [
@@ -195,7 +196,8 @@ POLICIES: dict[str, Callable[[FormationEnv], Callable]] = {
 
 
 def make_policy(name: str, env: FormationEnv) -> Callable:
-    """A named policy for ``env`` (``reference``, ``zero``, ``random``); :func:`omniform_env.rl.make_policy` adds checkpoints."""
+    """A named policy for ``env`` (``reference``, ``zero``, ``random``); :func:`omniform_env.rl.make_policy` adds
+    checkpoints."""
     if name in POLICIES:
         return POLICIES[name](env)
     raise ValueError(f"unknown policy {name!r} (available: {', '.join(POLICIES)}; a checkpoint folder "

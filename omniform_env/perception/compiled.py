@@ -52,7 +52,8 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 
 @numba.njit(cache=True)
 def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested against VisionPipeline._draws
-    """``uniform_pair(hash_keys(keys, count, t))`` for t < T into ``out (B, T, 2)``: the same integers, so the same draws."""
+    """``uniform_pair(hash_keys(keys, count, t))`` for t < T into ``out (B, T, 2)``: the same integers, so the
+    same draws."""
     B, T, _ = out.shape
     for b in range(B):
         h = mix_word(mix_word(np.uint64(0) ^ keys[b]) ^ count[b])
@@ -139,7 +140,8 @@ def _quantile_rank(q, count):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _masked_quantile(values, mask, q, empty, buf):  # pragma: no cover - compiled
-    """:func:`~omniform_env.numerics.masked_quantile` of one row: the lower ``q``-quantile of the finite masked values."""
+    """:func:`~omniform_env.numerics.masked_quantile` of one row: the lower ``q``-quantile of the finite masked
+    values."""
     count = 0
     for i in range(values.shape[0]):                   # compacted with a conditional cursor, not a branch
         v = values[i]
@@ -444,7 +446,8 @@ def _interaction(x, y, zg):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _solve3(A, rhs, x):  # pragma: no cover - compiled
-    """``A x = rhs`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting into ``x (3,)`` (A, rhs overwritten)."""
+    """``A x = rhs`` for a 3 x 3 ``A`` by Gaussian elimination with partial pivoting into ``x (3,)`` (A, rhs
+    overwritten)."""
     for col in range(3):
         piv = col
         for r in range(col + 1, 3):
@@ -527,7 +530,8 @@ def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by,
 
 @numba.njit(cache=True)
 def _distances(px, py, x0, y0, out):  # pragma: no cover - compiled
-    """``out[i] = |p_i - (x0, y0)|`` in the points' precision, every point (vectorised; callers read the ones they need)."""
+    """``out[i] = |p_i - (x0, y0)|`` in the points' precision, every point (vectorised; callers read the ones
+    they need)."""
     for i in range(px.shape[0]):
         dx, dy = px[i] - x0, py[i] - y0
         out[i] = np.sqrt(dx * dx + dy * dy)

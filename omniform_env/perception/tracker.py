@@ -22,15 +22,23 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..geometry.camera import interaction_matrices
-from ..numerics import chi2_quantiles, connected_components, masked_quantile
-from ..vision.config import SensorConfig
-from ..vision.noise import hash_keys, uniform_pair
 from ..backend import Backend, get_backend
 from ..extras import resolve_threads, row_blocks, run_in_threads
-from ..numerics import RIDGE, TINY
-from .estimators import (INLIER_PROBABILITY, N_REFITS, PAIR_RIDGE, REFIT_RIDGE, SCALE_QUANTILE,
-                         consensus_from_moments, ego_motion_from_moments, flow_moments, rigid_motion_frames)
+from ..geometry.camera import interaction_matrices
+from ..numerics import RIDGE, TINY, chi2_quantiles, connected_components, masked_quantile
+from ..vision.config import SensorConfig
+from ..vision.noise import hash_keys, uniform_pair
+from .estimators import (
+    INLIER_PROBABILITY,
+    N_REFITS,
+    PAIR_RIDGE,
+    REFIT_RIDGE,
+    SCALE_QUANTILE,
+    consensus_from_moments,
+    ego_motion_from_moments,
+    flow_moments,
+    rigid_motion_frames,
+)
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
 
 __all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR",
@@ -65,7 +73,8 @@ _ROW_STATE = ("pred", "flow", "own", "gd", "lost", "u_last", "frames_last", "inl
 """Every per-camera array of :class:`VisionPipeline`'s state (:meth:`~VisionPipeline.resize`)."""
 
 MIN_BLOCK_CAMERAS = 16
-"""With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they save."""
+"""With threads, the compiled pipeline's blocks hold at least this many cameras: smaller ones cost more than they
+save."""
 _COMPILED = "omniform_env.perception.compiled"   # the update compiled (numba): Backend.kernels
 
 

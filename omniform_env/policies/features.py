@@ -9,7 +9,8 @@ putting this adapter in front of it. It is the same
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

@@ -17,8 +17,15 @@ policy; :mod:`.training` trains PPO. This is the top layer: it imports
 everything below it and nothing imports it.
 """
 
-from .checkpoints import SB3Policy, checkpoint_policy, convert_checkpoint, load_checkpoint, make_policy, \
-    save_checkpoint, shipped_policies
+from .checkpoints import (
+    SB3Policy,
+    checkpoint_policy,
+    convert_checkpoint,
+    load_checkpoint,
+    make_policy,
+    save_checkpoint,
+    shipped_policies,
+)
 from .supersuit import EndWorldOnTermination, supersuit_vec_env
 from .vec_env import make_sb3_vec_env, residual_action
 from .views import VIEWS, CentralisedFormationEnv, SingleFollowerEnv, single_agent_env

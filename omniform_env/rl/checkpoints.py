@@ -22,9 +22,10 @@ import os
 import shutil
 import uuid
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import yaml
@@ -207,7 +208,8 @@ def _normalizer_arrays(norm) -> dict[str, np.ndarray]:
     arrays = {"norm_obs": np.bool_(norm.norm_obs), "norm_reward": np.bool_(norm.norm_reward),
               "clip_obs": np.float64(norm.clip_obs), "clip_reward": np.float64(norm.clip_reward),
               "gamma": np.float64(norm.gamma), "epsilon": np.float64(norm.epsilon),
-              "ret_mean": np.asarray(norm.ret_rms.mean, np.float64), "ret_var": np.asarray(norm.ret_rms.var, np.float64),
+              "ret_mean": np.asarray(norm.ret_rms.mean, np.float64),
+              "ret_var": np.asarray(norm.ret_rms.var, np.float64),
               "ret_count": np.float64(norm.ret_rms.count)}
     if norm.norm_obs:
         rms = norm.obs_rms
@@ -404,7 +406,8 @@ def load_rllib_checkpoint(folder: str | Path, trust_pickle: bool = False) -> Che
     cfg = read_yaml(run_dir / "config.yaml", ConfigError)
     if not isinstance(cfg, dict) or "scenario" not in cfg:
         raise ConfigError(f"{run_dir / 'config.yaml'}: an RLlib run config needs a 'scenario' key")
-    checkpoint = folder if (folder / Path(*RLLIB_MODULE_PATH)).is_dir() else run_dir / cfg.get("checkpoint", "checkpoint")
+    inside = (folder / Path(*RLLIB_MODULE_PATH)).is_dir()
+    checkpoint = folder if inside else run_dir / cfg.get("checkpoint", "checkpoint")
     module_dir = checkpoint / Path(*RLLIB_MODULE_PATH) / str(cfg.get("policy_id", "shared"))
     if not module_dir.is_dir():
         raise FileNotFoundError(f"no RLModule of policy {cfg.get('policy_id', 'shared')!r} in {checkpoint} "

@@ -326,14 +326,19 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if not isinstance(policy, dict):
         raise ConfigError(f"policy must be a mapping, got {shown(policy)}")
     if policy.get("activation", "tanh") not in ACTIVATIONS:
-        raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, got {shown(policy['activation'])}")
+        raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, "
+                          f"got {shown(policy['activation'])}")
     _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(), _PPO_SET_ELSEWHERE)
     _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE,
                  ours={"activation", "features_extractor", "features_extractor_kwargs"})
     extractor = check_extractor_config(policy)
     arch = policy.get("net_arch")
-    layers = arch if isinstance(arch, list) else [n for v in arch.values() for n in (v if isinstance(v, list) else [v])] \
-        if isinstance(arch, dict) else []
+    if isinstance(arch, list):
+        layers = arch
+    elif isinstance(arch, dict):
+        layers = [n for v in arch.values() for n in (v if isinstance(v, list) else [v])]
+    else:
+        layers = []
     if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in layers):
         raise ConfigError(f"policy.net_arch: each layer size must be an integer >= 1, got {shown(arch)}")
 

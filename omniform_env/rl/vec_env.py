@@ -18,7 +18,8 @@ stable-baselines3 is imported on first use of :class:`SB3VecEnv` (extra ``train`
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces

@@ -68,7 +68,7 @@ class FormationVectorEnv(VectorEnv):
         self.batch = TaskSpec.of(scenario, obs_mode, **overrides).batch(self.num_envs)
         self.scenario = self.batch.scenario
         self.view = view
-        F = self.num_followers = self.batch.num_followers
+        self.num_followers = self.batch.num_followers
         # the view of one world gives the single spaces and checks learner and obs_mode as the view does
         single = VIEWS[view](self.batch.task, **({} if view == "centralised" else {"learner": learner}))
         self.single_observation_space, self.single_action_space = single.observation_space, single.action_space

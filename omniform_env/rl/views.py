@@ -10,7 +10,8 @@ View                                What learns
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -66,7 +67,8 @@ class _SingleAgentView(gymnasium.Env):
         super().close()
 
     def _info(self) -> dict[str, Any]:
-        """The batch's records of the followers (:meth:`~omniform_env.env.batch.FormationBatch.infos`) as one dict of ``(F,)`` arrays."""
+        """The batch's records of the followers (:meth:`~omniform_env.env.batch.FormationBatch.infos`) as one
+        dict of ``(F,)`` arrays."""
         records = self.batch.infos(("image_error", "world_error", "time", "termination_reason"))
         return {"image_error": np.array([r["image_error"] for r in records]),
                 "world_error": np.array([r["world_error"] for r in records]),

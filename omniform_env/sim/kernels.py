@@ -113,7 +113,8 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
 
 @numba.njit(cache=True, error_model="numpy")
 def schedule_inputs(starts, inputs, t, segment, out):  # pragma: no cover - compiled
-    """Each leader's scheduled (v, omega) at ``t (W,)`` (``FormationWorld.leader_inputs``), written to ``out (W, L, 2)``.
+    """Each leader's scheduled (v, omega) at ``t (W,)`` (``FormationWorld.leader_inputs``), written to ``out (W,
+    L, 2)``.
 
     ``starts (W, L, S)`` sorted segment start times, ``inputs (W, L, S, 2)``; ``segment (W, L)``:
     the segments in force at the last call, updated in place: moved forward a segment at a time,

@@ -64,7 +64,7 @@ class SensorConfig:
         "backend is (numba; the same estimates as NumPy's to rounding, not bit for bit); 0: NumPy on any backend"})
 
     @classmethod
-    def from_dict(cls, sensor: dict | None) -> "SensorConfig":
+    def from_dict(cls, sensor: dict | None) -> SensorConfig:
         """Build from a ``sensor`` block; unknown keys and bad values raise ``ValueError`` naming the key.
 
         Flags (:data:`FLAGS`) take YAML booleans or 0 / 1; ``image_pixel_estimate`` takes a name of

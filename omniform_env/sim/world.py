@@ -8,12 +8,12 @@ followers. No Python loop over worlds, robots or points runs on the step path.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from ..checks import check_integer
 from ..backend import Backend, get_backend
+from ..checks import check_integer
 from ..geometry.camera import desired_pixel, image_radius_to_ground_distance, project
 from ..geometry.kinematics import integrate_unicycle, leader_input, relative_position
 from ..numerics import norm2

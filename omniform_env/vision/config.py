@@ -4,7 +4,6 @@ The scenario validates its ``sensor`` block when it loads, so the declaration si
 simulator's layer; this module keeps the sensor's own import path.
 """
 
-from ..sim.sensor_config import (FLAGS, PIXEL_ESTIMATE_NAMES, SENSOR_DEFAULTS, UPPER_BOUNDS, SensorConfig,
-                                 point_size)
+from ..sim.sensor_config import FLAGS, PIXEL_ESTIMATE_NAMES, SENSOR_DEFAULTS, UPPER_BOUNDS, SensorConfig, point_size
 
 __all__ = ["SensorConfig", "SENSOR_DEFAULTS", "FLAGS", "PIXEL_ESTIMATE_NAMES", "UPPER_BOUNDS", "point_size"]

@@ -211,7 +211,8 @@ def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box,
 def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y, robot_of_point, owner,
                   own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
                   point_hash, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
-                  off_error, off_order, worlds, order_key):  # pragma: no cover - compiled; tested against the NumPy path
+                  # pragma: no cover - compiled; tested against the NumPy path
+                  off_error, off_order, worlds, order_key):
     """One frame of every camera up to the noise's transcendental functions: eq. (1) images and the draws.
 
     ``floor_xy (n, F, 2, Pf)``; ``poses (n, N, 3)`` with ``cos_t, sin_t (n, N)`` their headings'

@@ -375,7 +375,8 @@ class FeatureSensor:
         """Clear ``seen (n, F, P)`` where the ray from the camera to the point passes through another robot's body.
 
         ``qx, qy, rho``: the points in the camera frame and their ground
-        distance ``(n, F, P)``; ``cams (n, F, 3)``, ``poses (n, N, 3)``. A body is a disk of radius R at ground level, ``body_height`` tall: it
+        distance ``(n, F, P)``; ``cams (n, F, 3)``, ``poses (n, N, 3)``. A body is a disk of radius R at
+        ground level, ``body_height`` tall: it
         hides a point farther along the ray when the ray passes within R of its
         centre. Only the points still seen are tested, and only against the
         robots that can hide a visible point: not the camera's own, not one
