@@ -54,6 +54,7 @@ nav:
   - The reference policy: reference-policy.md
   - Training and comparing: training.md
   - Checkpoints: checkpoints.md
+  - The RL ecosystem: ecosystem.md
   - Learned policies:
       - learned-policies.md
       - On vision observations: learned_vision.md

@@ -33,8 +33,7 @@ def test_write_video_gif(tmp_path):
     assert path.suffix == ".gif" and iio.imread(path).shape[0] == 3
 
 
-def test_record_episode_needs_rgb_array_and_frames(tmp_path, monkeypatch):
-    # (the name docs/images.md cites; the frames no longer need render_mode="rgb_array": frames and the extra)
+def test_a_video_needs_frames_and_the_video_extra(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="no frames"):
         write_video(tmp_path / "x.gif", [], 10)
     monkeypatch.setitem(sys.modules, "imageio", None)
