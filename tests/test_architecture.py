@@ -107,3 +107,13 @@ def test_docs_cite_tests_and_results_that_exist():
             assert f"def {name}(" in (ROOT / "tests" / file).read_text(), f"docs/{doc} cites missing {file}::{name}"
         for path in re.findall(r"`((?:docs|omniform_env|configs|tests)/[\w/.]+)`", text):
             assert (ROOT / path).exists(), f"docs/{doc} cites missing {path}"
+
+
+def test_readme_links_and_images_point_at_files_that_exist():
+    """Every relative link and image of the README names a file or folder of the repository (no generated page)."""
+    text = (ROOT / "README.md").read_text()
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    relative = [t for t in targets if "://" not in t]
+    assert len(relative) > 20
+    missing = [t for t in relative if not (ROOT / t).exists()]
+    assert not missing, f"README links to missing paths: {missing}"
