@@ -40,7 +40,7 @@ the same results) and torch (VMAS, SB3) without autograd on ``--torch-threads`` 
 stall when other processes share the cores. numpy uses its BLAS as the environment
 configures it (the thread variables are saved with the machine information).
 
-The ratios the issue's targets are stated in are printed after the table; with
+The ratios against the peers, with the project's targets, are printed after the table; with
 ``--out`` everything is written to ``results.json`` together with the resolved
 settings and the machine, and the printed table to ``table.txt``. ``--ppo`` also
 times PPO end to end (configs/ppo.yaml's settings, 1 and 2 torch threads).
@@ -570,7 +570,7 @@ def cell_label(cell: dict) -> str:
 
 
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
-    """The comparisons issue 8 states its targets in; ``value`` is None where a cell is missing."""
+    """The comparisons the project's speed targets are stated in; ``value`` is None where a cell is missing."""
     out = {}
     present = {c.get("backend") for c in cells if c.get("backend")}
     best = next((k for k in BACKENDS if k in present), None)     # vision cells: the fastest backend run
