@@ -98,6 +98,24 @@ def test_compare_runs_side_by_side(trained, tmp_path):
         assert {"trajectories.png", "image_error.png", "commands.png"} <= {p.name for p in tmp_path.iterdir()}
 
 
+def test_compare_takes_several_checkpoints_and_named_policies(trained, tmp_path):
+    """Each checkpoint is a column named by kind and folder, each --also policy one more, all on the same seeds."""
+    compare_main = load_baseline("compare").main
+    results = compare_main(["--checkpoint", str(trained), "ppo_random_leader", "--also", "filtered_reference",
+                            "--seeds", "1", "--no-plots", "--out", str(tmp_path)])
+    first = f"ppo:{Path(load_checkpoint(trained).folder).name}"          # a run folder's checkpoint: final/
+    labels = {"reference", "filtered_reference", first, "ppo:ppo_random_leader"}
+    assert set(results) == labels
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert set(saved["ratios_image_error_after_transient"]) == labels - {"reference"}
+    assert saved["ratio_image_error_after_transient"] == saved["ratios_image_error_after_transient"][first]
+    assert [c["label"] for c in saved["config"]["checkpoints"]] == [first, "ppo:ppo_random_leader"]
+    assert all(r["episodes"][0]["seed"] == 0 for r in saved["policies"].values())
+    with pytest.raises(SystemExit):  # the same folder twice: one column name
+        compare_main(["--checkpoint", str(trained), str(trained), "--seeds", "1", "--no-plots", "--overwrite",
+                      "--out", str(tmp_path)])
+
+
 @pytest.mark.parametrize("name, residual", [("ppo_random_leader", None), ("ppo_residual_random_leader", 0.05)])
 def test_pretrained_policy_is_small_and_loads(name, residual):
     folder = ROOT / "baselines" / "pretrained" / name

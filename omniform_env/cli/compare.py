@@ -1,7 +1,9 @@
-"""Compare a trained checkpoint with the reference policy (eq. 13) on the same seeds.
+"""Compare trained checkpoints with the reference policy (eq. 13) on the same seeds.
 
     python -m omniform_env compare --checkpoint baselines/pretrained/ppo_random_leader \
         --seeds 10 --out results/compare_random_leader
+    python -m omniform_env compare --checkpoint ppo_random_leader baselines/pretrained_marl/mappo_random_leader \
+        --also filtered_reference --seeds 10 --out results/compare_ppo_mappo
     python -m omniform_env compare --checkpoint baselines/pretrained/ppo_random_leader \
         --scenario v_formation --set actuators.limits=true --set actuators.v_max=1.5 \
         --set actuators.omega_max=1.5 --seeds 3 --out results/compare_v_formation
@@ -13,7 +15,9 @@ config.yaml, written by ``train``), a MAPPO/IPPO folder (policy.pt, marl.json) w
 code the files hold), a stable-baselines3 pickle folder (model.zip) or an RLlib checkpoint
 written by ``baselines/train_rllib.py`` (needs ray). Without --scenario the checkpoint's
 training scenario (with its scenario overrides) is used; with --scenario only the
---set overrides apply. Prints the side-by-side table and writes results.json,
+--set overrides apply. Several checkpoints (one column each, named ``kind:folder``) and
+``--also`` named policies (``filtered_reference``) run beside the reference on the same
+seeds. Prints the side-by-side table and writes results.json,
 config.yaml and overlaid plots (trajectories.png, image_error.png, commands.png:
 reference solid, the checkpoint dashed) into --out; a folder that already holds
 results is refused unless ``--overwrite`` is given.
@@ -26,7 +30,16 @@ import sys
 from pathlib import Path
 
 from ..env.registration import make
-from ..evaluation import EvalSettings, compare, comparison_columns, format_table, make_policy, plot_traces, save_results
+from ..evaluation import (
+    POLICIES,
+    EvalSettings,
+    compare,
+    comparison_columns,
+    format_table,
+    make_policy,
+    plot_traces,
+    save_results,
+)
 from ..rl.checkpoints import checkpoint_policy, load_any_checkpoint, resolve_checkpoint
 from ..sim.scenario import merge_overrides
 from . import (
@@ -46,8 +59,11 @@ __all__ = ["main"]
 
 def main(argv: list[str] | None = None) -> dict:
     parser = command_parser("compare", __doc__)
-    parser.add_argument("--checkpoint", required=True,
-                        help="a shipped policy's name, a checkpoint folder (PPO, or RLlib) or a training run folder")
+    parser.add_argument("--checkpoint", required=True, nargs="+",
+                        help="one or more: a shipped policy's name, a checkpoint folder (PPO, MAPPO/IPPO or RLlib) "
+                             "or a training run folder; the first sets the default scenario and observation mode")
+    parser.add_argument("--also", nargs="+", default=[], choices=[p for p in POLICIES if p != "reference"],
+                        metavar="POLICY", help="named policies to add as columns (e.g. filtered_reference)")
     parser.add_argument("--trust-pickle", action="store_true",
                         help="allow a stable-baselines3 pickle (model.zip) or RLlib checkpoint: loading it runs any "
                              "code its files hold")
@@ -63,8 +79,11 @@ def main(argv: list[str] | None = None) -> dict:
     add_override_argument(parser)
     args = parser.parse_args(argv)
 
-    marl = _marl_checkpoint(args.checkpoint)  # a MAPPO/IPPO folder (policy.pt, marl.json), else None
-    ck = marl or load_any_checkpoint(resolve_checkpoint(args.checkpoint), trust_pickle=args.trust_pickle)
+    loaded = []
+    for name in args.checkpoint:
+        marl = _marl_checkpoint(name)  # a MAPPO/IPPO folder (policy.pt, marl.json), else None
+        loaded.append((marl, marl or load_any_checkpoint(resolve_checkpoint(name), trust_pickle=args.trust_pickle)))
+    ck = loaded[0][1]
     if args.scenario is None:
         scenario = ck.config["scenario"]
         overrides = merge_overrides(ck.config.get("scenario_overrides") or {}, parse_overrides(args.overrides))
@@ -73,24 +92,37 @@ def main(argv: list[str] | None = None) -> dict:
     obs_mode = args.obs_mode or ck.config.get("obs_mode")
     env = make(scenario, obs_mode=obs_mode, **overrides)
     prepare_out(args.out, args.overwrite)  # after the checkpoint and the scenario are checked, before any work
-    label = ck.kind
-    policy = marl.policy(env) if marl else checkpoint_policy(ck, env=env)
-    policies = {"reference": make_policy("reference", env), label: policy}
+    policies = {"reference": make_policy("reference", env)}
+    for name in args.also:
+        policies[name] = make_policy(name, env)
+    labels = []
+    for marl, c in loaded:  # a column per checkpoint: its kind, and its folder's name when there are several
+        label = c.kind if len(loaded) == 1 else f"{c.kind}:{Path(c.folder).name}"
+        if label in policies:
+            parser.error(f"--checkpoint: {c.folder} is given twice (or shares its column name {label!r})")
+        policies[label] = marl.policy(env) if marl else checkpoint_policy(c, env=env)
+        labels.append(label)
     settings = EvalSettings(transient=args.transient)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = compare(env, policies, seeds, settings, progress=True)
 
     ref = results["reference"]["summary"]["image_error_after_transient"]["mean"]
-    learned = results[label]["summary"]["image_error_after_transient"]["mean"]
-    ratio = learned / ref if ref and math.isfinite(ref) and math.isfinite(learned) else math.nan
-    print(f"\n{env.scenario.name} ({env.obs_mode} observations), checkpoint {ck.folder}, {args.seeds} seeds")
+    ratios = {}
+    for label in list(policies)[1:]:
+        learned = results[label]["summary"]["image_error_after_transient"]["mean"]
+        ratios[label] = learned / ref if ref and math.isfinite(ref) and math.isfinite(learned) else math.nan
+    shown_folders = ", ".join(str(c.folder) for _, c in loaded)
+    print(f"\n{env.scenario.name} ({env.obs_mode} observations), checkpoint {shown_folders}, {args.seeds} seeds")
     print(format_table(comparison_columns(results, per_follower=args.per_follower)))
-    print(f"{label} / reference, image error after transient: {ratio:.2f}")
+    for label, ratio in ratios.items():
+        print(f"{label} / reference, image error after transient: {ratio:.2f}")
     config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
               "checkpoint": str(ck.folder), "checkpoint_kind": ck.kind, "checkpoint_config": ck.config,
-              "seeds": list(seeds), "settings": results["reference"]["settings"]}
-    files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratio},
-                              config))
+              "checkpoints": [{"folder": str(c.folder), "kind": c.kind, "label": label, "config": c.config}
+                              for (_, c), label in zip(loaded, labels)],
+              "also": list(args.also), "seeds": list(seeds), "settings": results["reference"]["settings"]}
+    files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratios[labels[0]],
+                                         "ratios_image_error_after_transient": ratios}, config))
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces(traces, env, args.out))
     print("\nwrote " + ", ".join(str(f) for f in files))
