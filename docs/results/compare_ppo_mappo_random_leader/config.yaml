@@ -1,0 +1,221 @@
+scenario:
+  name: random_leader
+  id: RandomLeader-v0
+  description: 'Two followers hold a V behind a leader whose (v, omega) schedule is
+    drawn anew at every reset; followers start near their slots with random pose errors;
+    actuators saturate.
+
+    '
+  dt: 0.1
+  substeps: 1
+  duration: 40.0
+  camera:
+    z_ground: -1.0
+    r_min: 0.1
+    r_max: 0.9
+  robot_radius: 0.15
+  leaders:
+  - pose:
+    - 0.0
+    - 0.0
+    - 0.0
+    schedule: random
+  random_schedule:
+    segment_duration:
+    - 3.0
+    - 10.0
+    v:
+    - 0.2
+    - 0.6
+    omega:
+    - -0.15
+    - 0.15
+  followers:
+  - follows: leader_0
+    r_d: 0.7071067811865476
+    alpha_d_deg: 30.0
+  - follows: leader_0
+    r_d: 0.7071067811865476
+    alpha_d_deg: -30.0
+  init_noise:
+    xy: 0.4
+    theta: 0.3
+  controller:
+    k1: 2.5
+    k2: 1.76
+  actuators:
+    v_max: 1.5
+    omega_max: 1.5
+    limits: true
+  reward:
+    effort_weight: 0.01
+    termination_penalty: 100.0
+    precision_bonus: 1.0
+    error_scale: 0.0001
+  termination:
+    lost: true
+    collision: true
+scenario_source: configs/scenarios/random_leader.yaml
+obs_mode: oracle
+checkpoint: /work/main/baselines/pretrained/ppo_random_leader
+checkpoint_kind: ppo
+checkpoint_config:
+  scenario_overrides:
+    reward:
+      precision_bonus: 1.0
+      error_scale: 0.0001
+  obs_mode: null
+  num_worlds: 32
+  total_timesteps: 8000000
+  max_minutes: 15
+  seed: 0
+  device: cpu
+  torch_threads: 1
+  lr_final: 1.0e-05
+  normalize:
+    obs: true
+    reward: true
+    clip_obs: 10.0
+  policy:
+    net_arch:
+    - 64
+    - 64
+    activation: tanh
+    log_std_init: -1.0
+  ppo:
+    learning_rate: 0.0003
+    n_steps: 128
+    batch_size: 2048
+    n_epochs: 10
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+  eval:
+    freq: 500000
+    seeds: 4
+    seed_start: 1000
+    transient: 10.0
+  checkpoint_freq: 0
+  tensorboard: false
+  scenario: random_leader
+  checkpoint:
+    evaluation:
+      image_error_after_transient: 6.851286608578828e-05
+      world_error_after_transient: 0.6395798473756374
+      success_rate: 1.0
+      terminations: 0
+      timesteps: 8003584
+      ratio_to_reference: 0.2946270609926096
+    wall_seconds: 514.5572882820002
+    timesteps: 8003584
+checkpoints:
+- folder: /work/main/baselines/pretrained/ppo_random_leader
+  kind: ppo
+  label: ppo:ppo_random_leader
+  config:
+    scenario_overrides:
+      reward:
+        precision_bonus: 1.0
+        error_scale: 0.0001
+    obs_mode: null
+    num_worlds: 32
+    total_timesteps: 8000000
+    max_minutes: 15
+    seed: 0
+    device: cpu
+    torch_threads: 1
+    lr_final: 1.0e-05
+    normalize:
+      obs: true
+      reward: true
+      clip_obs: 10.0
+    policy:
+      net_arch:
+      - 64
+      - 64
+      activation: tanh
+      log_std_init: -1.0
+    ppo:
+      learning_rate: 0.0003
+      n_steps: 128
+      batch_size: 2048
+      n_epochs: 10
+      gamma: 0.99
+      gae_lambda: 0.95
+      clip_range: 0.2
+      ent_coef: 0.0
+      vf_coef: 0.5
+      max_grad_norm: 0.5
+    eval:
+      freq: 500000
+      seeds: 4
+      seed_start: 1000
+      transient: 10.0
+    checkpoint_freq: 0
+    tensorboard: false
+    scenario: random_leader
+    checkpoint:
+      evaluation:
+        image_error_after_transient: 6.851286608578828e-05
+        world_error_after_transient: 0.6395798473756374
+        success_rate: 1.0
+        terminations: 0
+        timesteps: 8003584
+        ratio_to_reference: 0.2946270609926096
+      wall_seconds: 514.5572882820002
+      timesteps: 8003584
+- folder: baselines/pretrained_marl/mappo_random_leader
+  kind: mappo
+  label: mappo:mappo_random_leader
+  config:
+    algorithm: mappo
+    scenario: random_leader
+    obs_mode: null
+    scenario_overrides:
+      reward:
+        precision_bonus: 1.0
+        error_scale: 0.001
+    num_worlds: 64
+    total_timesteps: 6000000
+    max_minutes: 14
+    seed: 0
+    torch_threads: 1
+    rollout_steps: 64
+    epochs: 10
+    minibatch_size: 1024
+    learning_rate: 0.0003
+    lr_final: 1.0e-05
+    gamma: 0.99
+    lmbda: 0.95
+    clip_epsilon: 0.2
+    entropy_coef: 0.0
+    critic_coef: 0.5
+    max_grad_norm: 0.5
+    reward_scale: 0.1
+    hidden:
+    - 64
+    - 64
+    norm_steps: 200
+    eval_freq: 81920
+    eval_seeds: 4
+    eval_seed_start: 1000
+also:
+- filtered_reference
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+- 5
+- 6
+- 7
+- 8
+- 9
+settings:
+  transient: 10.0
+  settle_tol: 0.01
+  success_tol: 0.05
