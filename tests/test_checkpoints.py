@@ -271,6 +271,8 @@ def test_the_wheel_ships_the_policies_and_finds_them_by_name(tmp_path):
         for part in ("policy.pt", "config.yaml", "manifest.json", "evaluations.json"):
             assert f"omniform_env/pretrained/{name}/{part}" in names, (name, part)
     assert not [n for n in names if n.endswith((".zip", ".pkl"))]
+    for part in ("policy.pt", "marl.json"):                      # the shipped MAPPO policies too
+        assert f"omniform_env/pretrained_marl/mappo_random_leader/{part}" in names, part
     assert "omniform_env/configs/ppo.yaml" in names
     if (ROOT / "LICENSE").is_file():
         assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith("/LICENSE") for n in names)
@@ -279,7 +281,9 @@ def test_the_wheel_ships_the_policies_and_finds_them_by_name(tmp_path):
     zipfile.ZipFile(wheel).extractall(site)
     code = ("import omniform_env, sys; from omniform_env.rl.checkpoints import PRETRAINED_DIR, make_policy;"
             "from omniform_env import FormationEnv; assert omniform_env.__file__.startswith(sys.argv[1]);"
-            "make_policy('ppo_random_leader', FormationEnv('random_leader')); print(PRETRAINED_DIR)")
+            "make_policy('ppo_random_leader', FormationEnv('random_leader')); print(PRETRAINED_DIR);"
+            "from omniform_env.rl import torchrl_marl;"
+            "assert torchrl_marl.is_marl_checkpoint(torchrl_marl.SHIPPED / 'mappo_random_leader')")
     env = dict(os.environ, PYTHONPATH=str(site))
     proc = subprocess.run([sys.executable, "-c", code, str(site)], capture_output=True, text=True, cwd=tmp_path,
                           env=env, timeout=300)

@@ -50,8 +50,20 @@ ALGORITHMS = ("mappo", "ippo")
 MARL_FILE = "marl.json"
 WEIGHTS_FILE = "policy.pt"
 CONFIG_PATH = CONFIG_DIR / "marl.yaml"
-SHIPPED = Path(__file__).resolve().parents[2] / "baselines" / "pretrained_marl"
-"""The shipped MAPPO/IPPO checkpoints, one folder each (``mappo_random_leader``), in a source checkout."""
+
+
+def _shipped_dir() -> Path:
+    """The shipped MAPPO policies: ``omniform_env/pretrained_marl`` installed, ``baselines/pretrained_marl``
+    in a clone."""
+    package = Path(__file__).resolve().parents[1]
+    for candidate in (package / "pretrained_marl", package.parent / "baselines" / "pretrained_marl"):
+        if candidate.is_dir():
+            return candidate
+    return package / "pretrained_marl"
+
+
+SHIPPED = _shipped_dir()
+"""The shipped MAPPO/IPPO checkpoints, one folder each (``mappo_random_leader``)."""
 
 MARL_DEFAULTS: dict[str, Any] = {
     "algorithm": "mappo",          # mappo: critic on state(); ippo: critic on each follower's observation
