@@ -48,7 +48,7 @@ __all__ = ["LinearSchedule", "ArrayPolicy", "SB3Policy", "RLlibPolicy", "Checkpo
            "PickleCheckpointWarning", "save_checkpoint", "load_checkpoint", "convert_checkpoint",
            "load_rllib_checkpoint", "load_any_checkpoint", "is_rllib_checkpoint", "checkpoint_policy",
            "check_observation_size", "checkpoint_env", "make_policy", "policy_kwargs", "shipped_policies",
-           "resolve_checkpoint", "PRETRAINED_DIR", "RLLIB_MODULE_PATH"]
+           "resolve_checkpoint", "shipped_dir", "PRETRAINED_DIR", "RLLIB_MODULE_PATH"]
 
 
 class LinearSchedule:
@@ -701,16 +701,16 @@ def checkpoint_env(cfg: dict) -> FormationEnv:
     return FormationEnv(TaskSpec.from_config(cfg))
 
 
-def _pretrained_dir() -> Path:
-    """The shipped policies: ``omniform_env/pretrained`` when installed, ``baselines/pretrained`` in a clone."""
+def shipped_dir(name: str) -> Path:
+    """A folder of shipped policies: ``omniform_env/<name>`` when installed, ``baselines/<name>`` in a clone."""
     package = Path(__file__).resolve().parents[1]
-    for candidate in (package / "pretrained", package.parent / "baselines" / "pretrained"):
+    for candidate in (package / name, package.parent / "baselines" / name):
         if candidate.is_dir():
             return candidate
-    return package / "pretrained"
+    return package / name
 
 
-PRETRAINED_DIR = _pretrained_dir()
+PRETRAINED_DIR = shipped_dir("pretrained")
 """Where the shipped policies are: installed package data, or the clone's ``baselines/pretrained``."""
 
 

@@ -41,6 +41,7 @@ from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..extras import require
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
+from .checkpoints import shipped_dir
 
 __all__ = ["ALGORITHMS", "MARL_DEFAULTS", "MARL_FILE", "WEIGHTS_FILE", "MarlCheckpoint", "MarlPolicy",
            "check_marl_config", "load_marl_config", "train_marl", "save_marl_checkpoint", "load_marl_checkpoint",
@@ -52,17 +53,7 @@ WEIGHTS_FILE = "policy.pt"
 CONFIG_PATH = CONFIG_DIR / "marl.yaml"
 
 
-def _shipped_dir() -> Path:
-    """The shipped MAPPO policies: ``omniform_env/pretrained_marl`` installed, ``baselines/pretrained_marl``
-    in a clone."""
-    package = Path(__file__).resolve().parents[1]
-    for candidate in (package / "pretrained_marl", package.parent / "baselines" / "pretrained_marl"):
-        if candidate.is_dir():
-            return candidate
-    return package / "pretrained_marl"
-
-
-SHIPPED = _shipped_dir()
+SHIPPED = shipped_dir("pretrained_marl")
 """The shipped MAPPO/IPPO checkpoints, one folder each (``mappo_random_leader``)."""
 
 MARL_DEFAULTS: dict[str, Any] = {
