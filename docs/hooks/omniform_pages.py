@@ -83,15 +83,8 @@ def _layout(which: str) -> str:
     from omniform_env.env import layouts
 
     layout = {"summary": layouts.SUMMARY_LAYOUT, "header": layouts.HEADER_LAYOUT, "point": layouts.POINT_LAYOUT}[which]
-    rows, start, symbolic = ["| index | name | quantity | units |", "|---|---|---|---|"], 0, ""
-    for name, size, quantity, units in layout:
-        if isinstance(size, int):
-            ks = [f"{k}{symbolic}" for k in range(start, start + size)]
-            idx = ", ".join(ks) if size <= 2 else f"{ks[0]} ... {ks[-1]}"
-            start += size
-        else:  # a size in m: the entries after it are offset by it
-            idx = f"{start}{symbolic} ... {start - 1}{symbolic} + {size}"
-            symbolic += f" + {size}"
+    rows = ["| index | name | quantity | units |", "|---|---|---|---|"]
+    for idx, (name, _size, quantity, units) in zip(layouts.layout_indices(layout), layout):
         rows.append(f"| {idx} | `{name}` | {quantity} | {units} |")
     return "\n".join(rows)
 

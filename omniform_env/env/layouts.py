@@ -27,6 +27,7 @@ __all__ = [
     "HEADER_SIZE",
     "POINT_LAYOUT",
     "features_size",
+    "layout_indices",
     "layout_table",
     "summary_vector",
 ]
@@ -76,17 +77,28 @@ def features_size(config: SensorConfig) -> int:
     return HEADER_SIZE + config.max_features * point_size(config)
 
 
-def layout_table(layout, offset: int = 0, indent: str = "    ") -> str:
-    """An RST table of ``layout`` by index (entries of symbolic size are listed relative, ``... + k``)."""
-    rows, start = [], offset
-    for _name, size, quantity, units in layout:
+def layout_indices(layout, offset: int = 0) -> list[str]:
+    """The index label of each entry of ``layout``; after an entry of symbolic size the labels carry it.
+
+    >>> layout_indices(POINT_LAYOUT)
+    ['0, 1', '2 ... 1 + 2m', '2 + 2m']
+    """
+    labels, start, symbolic = [], offset, ""
+    for _name, size, _quantity, _units in layout:
         if isinstance(size, int):
-            idx = (", ".join(str(k) for k in range(start, start + size)) if size <= 2
-                   else f"{start} ... {start + size - 1}")
+            ks = [f"{k}{symbolic}" for k in range(start, start + size)]
+            labels.append(", ".join(ks) if size <= 2 else f"{ks[0]} ... {ks[-1]}")
             start += size
-        else:
-            idx = f"+ {size}"
-        rows.append((idx, quantity, units))
+        else:  # a size in m: the entries after it are offset by it
+            labels.append(f"{start}{symbolic} ... {start - 1}{symbolic} + {size}")
+            symbolic += f" + {size}"
+    return labels
+
+
+def layout_table(layout, offset: int = 0, indent: str = "    ") -> str:
+    """An RST table of ``layout`` by index (:func:`layout_indices`)."""
+    rows = [(idx, quantity, units) for idx, (_name, _size, quantity, units)
+            in zip(layout_indices(layout, offset), layout)]
     w0 = max(5, *(len(r[0]) for r in rows))
     w1 = max(len(r[1]) for r in rows)
     w2 = max(5, *(len(r[2]) for r in rows))

@@ -79,13 +79,12 @@ class FilteredReferencePolicy:
         if prediction not in PREDICTIONS:
             raise ValueError(f"unknown prediction {prediction!r} (available: {', '.join(PREDICTIONS)})")
         self.prediction = prediction
-        noise = {"pixel_noise": pixel_noise, "leader_term_noise": leader_term_noise,
+        given = {"pixel_noise": pixel_noise, "leader_term_noise": leader_term_noise,
                  "pixel_drift": pixel_drift, "leader_term_drift": leader_term_drift}
-        for name, value in noise.items():
-            noise[name] = check_real(value, name, low=0.0, low_open=True)
-        self.noise = noise
-        r = np.array([pixel_noise, pixel_noise, leader_term_noise, leader_term_noise]) ** 2
-        q = np.array([pixel_drift, pixel_drift, leader_term_drift, leader_term_drift]) ** 2 * self.dt
+        self.noise = {name: check_real(value, name, low=0.0, low_open=True) for name, value in given.items()}
+        n = self.noise
+        r = np.repeat([n["pixel_noise"], n["leader_term_noise"]], 2) ** 2
+        q = np.repeat([n["pixel_drift"], n["leader_term_drift"]], 2) ** 2 * self.dt
         self._R, self._Q = np.diag(r), np.diag(q)
         self._F = np.eye(4)
         if prediction == "command":  # p depends on g through eq. (12)

@@ -336,10 +336,13 @@ def _check_placement(followers, z_ground: float, robot_radius: float, collisions
     of half the ground distance of a desired slot (NOTES: rho = |Z_ground| 2 r_d / (1 - r_d^2))
     or more, which touches the robot it follows. Each would collide on its first step.
     """
+    def slot_of(follows, f):  # the desired pixel beside ``follows``, angles compared modulo 2 pi
+        return (follows, round(f.r_d, 12), round(math.remainder(f.alpha_d, 2 * math.pi), 12))
+
     names = {f.name: f for f in followers}
     slots, starts = {}, {}
     for i, f in enumerate(followers):
-        slot = (f.follows, round(f.r_d, 12), round(math.remainder(f.alpha_d, 2 * math.pi), 12))
+        slot = slot_of(f.follows, f)
         if slot in slots:
             raise ScenarioError(f"followers[{slots[slot]}] and followers[{i}] follow {f.follows!r} at the same "
                                 f"desired pixel (r_d {f.r_d:g}, alpha_d {f.alpha_d:g}): they would share one slot")
@@ -349,8 +352,7 @@ def _check_placement(followers, z_ground: float, robot_radius: float, collisions
         if f.init_offset is not None:
             start = (f.follows, "offset", tuple(round(x, 12) for x in f.init_offset))
         else:
-            own = names[f.init_slot_of] if f.init_slot_of is not None else f
-            start = (f.follows, round(own.r_d, 12), round(math.remainder(own.alpha_d, 2 * math.pi), 12))
+            start = slot_of(f.follows, names[f.init_slot_of] if f.init_slot_of is not None else f)
         if start in starts:
             raise ScenarioError(f"followers[{starts[start]}] and followers[{i}] start at the same place beside "
                                 f"{f.follows!r} (init.slot_of / init.offset): they would collide on the first step")
