@@ -148,3 +148,18 @@ random_leader_features_residual:   # residual on features: eq. (13) through the 
   lr_final: 1.0e-5
   ppo: {n_steps: 64, n_epochs: 3}
   eval: {freq: 300000}
+
+# --- memory recipes (omniform_env/rl/memory.py): the policy's action alone, no eq. (13) inside ---
+random_leader_segmented_filtered:   # plain PPO behind the Kalman filter (memory: filter), from the oracle policy
+  scenario: random_leader
+  obs_mode: segmented
+  memory: {kind: filter}     # the policy reads the filtered pixel, error, G d and flow (same layout as oracle)
+  init_from: baselines/pretrained/ppo_random_leader   # summary layout and network as the oracle policy's
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 2000000
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, learning_rate: 1.0e-4}
+  eval: {freq: 250000}

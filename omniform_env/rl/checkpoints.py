@@ -40,11 +40,12 @@ from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import read_yaml
 from ..vision.config import SensorConfig
-from .config import ConfigError, check_train_config
+from .config import ConfigError, algorithm_classes, check_train_config
 from .extractors import extractor_policy_kwargs
+from .memory import check_memory_config, make_memory, memory_space
 from .vec_env import make_sb3_vec_env, residual_action
 
-__all__ = ["LinearSchedule", "ArrayPolicy", "SB3Policy", "RLlibPolicy", "Checkpoint", "PolicyModel",
+__all__ = ["LinearSchedule", "ArrayPolicy", "SB3Policy", "sb3_policy", "RLlibPolicy", "Checkpoint", "PolicyModel",
            "PickleCheckpointWarning", "save_checkpoint", "load_checkpoint", "convert_checkpoint",
            "load_rllib_checkpoint", "load_any_checkpoint", "is_rllib_checkpoint", "checkpoint_policy",
            "check_observation_size", "checkpoint_env", "make_policy", "policy_kwargs", "shipped_policies",
@@ -79,7 +80,8 @@ class SB3Policy(ArrayPolicy):
     """A stable-baselines3 model as a harness policy, with parameter sharing over the followers.
 
     Args:
-        model: anything with SB3's ``predict(obs (n, D), deterministic=...)``.
+        model: anything with SB3's ``predict(obs (n, D), state, episode_start, deterministic=...)``:
+            a ``PPO`` or sb3-contrib ``RecurrentPPO``, or a loaded checkpoint's :class:`PolicyModel`.
         normalizer: a ``VecNormalize`` (its ``normalize_obs`` is applied) or None.
         deterministic: use the mean action (default) rather than a sample.
         reference, residual_scale: for a residual policy, the action is
@@ -87,13 +89,22 @@ class SB3Policy(ArrayPolicy):
             reference on ``features`` observations runs the perception pipeline, whose
             trackers keep state: called on a dict, its rows stay fixed per follower for the
             episode, and :meth:`reset` (called by the harness) clears them.
+        memory: the observations' memory the model was trained behind (:mod:`.memory`;
+            frame stacking or the Kalman filter), or None.
+        agents: the followers' names in a fixed order (``env.possible_agents``): with memory or
+            a recurrent model, follower ``agents[i]`` keeps row i of the memory and of the LSTM
+            state for the whole episode, also after other followers have finished.
 
-    :meth:`act` maps observations ``(..., D)`` to actions ``(..., 2)``; calling
-    the policy on a dict of observations returns the dict of actions.
+    A recurrent model's LSTM state is kept per row and started afresh (``episode_start``)
+    at the first call after :meth:`reset`, as in training, where each slot starts again
+    with its world. :meth:`act` maps observations ``(n, D)`` to actions ``(n, 2)``; with
+    memory or an LSTM its rows must be the same followers from call to call (``rows``: the
+    rows that step, the others keep their state). Calling the policy on a dict of
+    observations returns the dict of actions.
     """
 
     def __init__(self, model, normalizer=None, deterministic: bool = True, reference=None,
-                 residual_scale: float | None = None):
+                 residual_scale: float | None = None, memory=None, agents=None):
         if (reference is None) != (residual_scale is None):
             raise ValueError("a residual policy needs both reference and residual_scale")
         self.model = model
@@ -101,26 +112,81 @@ class SB3Policy(ArrayPolicy):
         self.deterministic = deterministic
         self.reference = reference
         self.residual_scale = residual_scale
+        self.memory = memory
+        self.agents = list(agents) if agents is not None else None
+        policy = getattr(model, "policy", None)
+        self.recurrent = getattr(policy, "lstm_actor", None) is not None
+        self.reset()
 
-    def act(self, obs) -> np.ndarray:
+    @property
+    def stateful(self) -> bool:
+        """Whether the policy carries state from step to step (memory or an LSTM)."""
+        return self.memory is not None or self.recurrent
+
+    def act(self, obs, rows=None) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
         flat = o.reshape(-1, o.shape[-1])
+        if self.memory is not None:
+            flat = self.memory.step(flat, rows)
         if self.normalizer is not None:
             flat = self.normalizer.normalize_obs(flat)
-        actions, _ = self.model.predict(flat, deterministic=self.deterministic)
+        if self.recurrent:
+            actions = self._recurrent_actions(flat, rows)
+        else:
+            actions, _ = self.model.predict(flat, deterministic=self.deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
         if self.reference is not None:
             actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)
         return actions
 
+    def _recurrent_actions(self, flat: np.ndarray, rows) -> np.ndarray:
+        """The LSTM's actions for the rows that step; each row keeps its own state."""
+        n = len(flat)
+        if self._lstm is None or self._lstm[0].shape[1] != n:
+            if self._lstm is not None:
+                raise ValueError(f"this recurrent policy holds {self._lstm[0].shape[1]} rows since its last reset, "
+                                 f"got observations of {n}; call reset() at each episode's start")
+            shape = self.model.policy.lstm_hidden_state_shape     # (layers, 1, hidden)
+            zeros = np.zeros((shape[0], n, shape[2]), np.float32)
+            self._lstm, self._starts = (zeros, zeros.copy()), np.ones(n, dtype=bool)
+        sel = np.arange(n) if rows is None else np.flatnonzero(np.asarray(rows, dtype=bool))
+        state = (self._lstm[0][:, sel], self._lstm[1][:, sel])
+        actions, state = self.model.predict(flat[sel], state=state, episode_start=self._starts[sel],
+                                            deterministic=self.deterministic)
+        self._lstm[0][:, sel], self._lstm[1][:, sel] = state
+        self._starts[sel] = False
+        out = np.zeros((n,) + np.shape(actions)[1:], np.float32)
+        out[sel] = actions
+        return out
+
     def reset(self) -> None:
-        """Start of an episode (the harness calls it): a features reference forgets its trackers."""
+        """Start of an episode (the harness calls it): memory, LSTM state and a features reference start again."""
         if self.reference is not None and hasattr(self.reference, "reset"):
             self.reference.reset()
+        if self.memory is not None:
+            self.memory.reset()
+        self._lstm, self._starts = None, None
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        if self.stateful:
+            # every follower keeps its row for the episode; finished followers' rows are carried, not stepped
+            agents = self.agents or sorted(observations)
+            index = {a: i for i, a in enumerate(agents)}
+            unknown = [a for a in observations if a not in index]
+            if unknown:
+                raise ValueError(f"this policy keeps one row per follower of {agents}, got observations of "
+                                 f"unknown agents {unknown}")
+            some = next(iter(observations.values()))
+            full = np.zeros((len(agents),) + np.shape(some), np.float32)
+            present = np.zeros(len(agents), dtype=bool)
+            for a, o in observations.items():
+                full[index[a]], present[index[a]] = o, True
+            actions = self.act(full, None if present.all() else present)
+            return {a: actions[index[a]] for a in observations}
         features = getattr(self.reference, "features", None)
-        if features is None or not observations:
+        if features is None:
             return super().__call__(observations)
         # a features reference keeps one tracker row per follower for the whole episode, as the
         # reference policy alone does (FeedbackLinearizationPolicy.__call__), even as followers finish
@@ -129,6 +195,20 @@ class SB3Policy(ArrayPolicy):
         actions = self.act(full)
         return {a: actions[r] for a, r in zip(agents, rows)}
 
+
+def sb3_policy(model, normalizer, cfg: dict, env=None, deterministic: bool = True) -> SB3Policy:
+    """The harness policy of a model trained with config ``cfg``: its residual reference and its memory.
+
+    ``env``: the environment it runs in (a ``FormationEnv``; default: the config's training
+    task), which sets the reference's gains, the filter's step and the followers' rows.
+    """
+    env = env if env is not None else checkpoint_env(cfg)
+    reference = FeedbackLinearizationPolicy(env) if cfg.get("residual_scale") is not None else None
+    space = env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
+    memory = make_memory(cfg.get("memory"), env, space, env.obs_mode)
+    return SB3Policy(model, normalizer, deterministic=deterministic, reference=reference,
+                     residual_scale=cfg.get("residual_scale"), memory=memory,
+                     agents=getattr(env, "possible_agents", None))
 
 
 FORMAT = "omniform_env.checkpoint"
@@ -199,8 +279,15 @@ def _space_record(space) -> dict:
 
 def _trained_for(cfg: dict, spec: TaskSpec) -> dict:
     """What a checkpoint's policy expects, as the manifest records it and the loader checks it against config.yaml."""
-    return {"scenario": cfg.get("scenario"), "obs_mode": spec.obs_mode, "residual_scale": cfg.get("residual_scale"),
-            "normalize_obs": bool((cfg.get("normalize") or {}).get("obs"))}
+    out = {"scenario": cfg.get("scenario"), "obs_mode": spec.obs_mode, "residual_scale": cfg.get("residual_scale"),
+           "normalize_obs": bool((cfg.get("normalize") or {}).get("obs"))}
+    # recorded only where they differ from a plain PPO without memory (older manifests have neither)
+    if cfg.get("algorithm", "ppo") != "ppo":
+        out["algorithm"] = cfg["algorithm"]
+    memory = check_memory_config(cfg.get("memory"))
+    if memory["kind"] != "none":
+        out["memory"] = memory
+    return out
 
 
 def _normalizer_arrays(norm) -> dict[str, np.ndarray]:
@@ -501,7 +588,6 @@ def _refuse(folder: Path, what: str) -> ConfigError:
 def _load_safe(folder: Path, device: str) -> Checkpoint:
     """The safe format: hashes and the manifest's record checked first, then plain data and weights only."""
     import torch
-    from stable_baselines3.common.policies import ActorCriticPolicy
 
     manifest = _read_manifest(folder)
     files, trained = manifest["files"], manifest["trained_for"]
@@ -530,14 +616,19 @@ def _load_safe(folder: Path, device: str) -> Checkpoint:
     if normalized_obs and NORMALIZER_FILE not in files:
         raise _refuse(folder, f"{CONFIG_FILE} says normalize.obs: true, but there is no {NORMALIZER_FILE}: the policy "
                               f"expects normalised observations")
-    venv = make_sb3_vec_env(spec, 1)
+    for key in ("algorithm", "memory"):                        # recorded only when set: none may be added
+        if key in trained and key not in _trained_for(cfg, spec):
+            raise _refuse(folder, f"{MANIFEST} says the policy was trained with {key} {trained[key]!r}, but "
+                                  f"{CONFIG_FILE} says none")
+    venv = make_sb3_vec_env(spec, 1, memory=cfg.get("memory"))
     for key, space in (("observation_space", venv.observation_space), ("action_space", venv.action_space)):
         if trained.get(key) != _space_record(space):
             raise _refuse(folder, f"{MANIFEST} says the policy was trained on the {key} {shown(trained.get(key))}, "
                                   f"but {CONFIG_FILE}'s task gives {_space_record(space)}")
     use_sde = bool((cfg.get("ppo") or {}).get("use_sde", False))
-    policy = ActorCriticPolicy(venv.observation_space, venv.action_space, lambda _: 0.0, use_sde=use_sde,
-                               **policy_kwargs(cfg, spec))
+    policy_class = algorithm_classes(cfg.get("algorithm", "ppo"))[1]
+    policy = policy_class(venv.observation_space, venv.action_space, lambda _: 0.0, use_sde=use_sde,
+                          **policy_kwargs(cfg, spec))
     try:
         state = torch.load(folder / POLICY_FILE, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch refuses anything but tensors and plain containers, each in its own kind
@@ -643,6 +734,7 @@ def check_observation_size(ck: Checkpoint, space, where: str) -> None:
     size, images and dicts the trained shape, dtype and keys.
     """
     trained = ck.model.observation_space
+    space = memory_space(ck.config.get("memory"), space)     # what the policy sees behind its memory
     mode = ck.config.get("obs_mode") or TaskSpec.from_config(ck.config).obs_mode
     where_cfg = "" if ck.kind == "ppo" else " (RLlib)"
     if _layout(trained) != _layout(space):
@@ -679,8 +771,10 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
     (:func:`resolve_checkpoint`); ``trust_pickle`` as for :func:`load_checkpoint`.
     A residual checkpoint (config ``residual_scale``) adds its learned action to
     eq. (13)'s, taken with the gains and actuator scale of ``env`` (the environment
-    it will run in; default: the checkpoint's training scenario). With ``env`` the
-    observation size is checked first (:func:`check_observation_size`).
+    it will run in; default: the checkpoint's training scenario). A checkpoint trained
+    behind memory (config ``memory``) runs behind the same memory, one row per follower of
+    ``env.possible_agents`` (:func:`sb3_policy`). With ``env`` the observation size is
+    checked first (:func:`check_observation_size`).
     """
     ck = folder if isinstance(folder, Checkpoint) else load_any_checkpoint(resolve_checkpoint(folder),
                                                                             trust_pickle=trust_pickle)
@@ -689,11 +783,7 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
         check_observation_size(ck, space, f"the environment ({env.scenario.name}, obs_mode {env.obs_mode!r})")
     if ck.kind == "rllib":
         return RLlibPolicy(ck.model, deterministic=deterministic)
-    reference = None
-    if ck.config.get("residual_scale") is not None:
-        reference = FeedbackLinearizationPolicy(env if env is not None else checkpoint_env(ck.config))
-    return SB3Policy(ck.model, ck.normalizer, deterministic=deterministic, reference=reference,
-                     residual_scale=ck.config.get("residual_scale"))
+    return sb3_policy(ck.model, ck.normalizer, ck.config, env, deterministic)
 
 
 def checkpoint_env(cfg: dict) -> FormationEnv:

@@ -24,9 +24,12 @@ from typing import Any
 from ..checks import shown
 from ..env.batch import TaskSpec
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml, scenario_files
+from .memory import check_memory_config
+
+_SUMMARY_MODES = ("oracle", "segmented", "image_segmented")   # the observation modes in the summary layout
 
 __all__ = ["ConfigError", "PPO_CONFIG", "load_train_config", "check_train_config", "ppo_keywords",
-           "policy_keywords", "train_recipes",
+           "policy_keywords", "train_recipes", "ALGORITHMS", "algorithm_classes",
            "check_extractor_config", "EXTRACTORS", "POOLINGS", "DEEP_SETS_DEFAULTS", "CLONING_DEFAULTS"]
 
 PPO_CONFIG = CONFIG_DIR / "ppo.yaml"
@@ -39,14 +42,18 @@ class ConfigError(ValueError):
 _KEYS = {
     "scenario", "scenario_overrides", "obs_mode", "num_worlds", "total_timesteps", "max_minutes", "seed",
     "device", "torch_threads", "lr_final", "normalize", "policy", "ppo", "eval", "checkpoint_freq", "tensorboard",
-    "residual_scale", "recipe", "init_from", "cloning",
+    "residual_scale", "recipe", "init_from", "cloning", "algorithm", "memory",
 }
+ALGORITHMS = ("ppo", "recurrent_ppo")
+"""``algorithm``: stable-baselines3's ``PPO`` (``MlpPolicy``), or sb3-contrib's ``RecurrentPPO``
+(``MlpLstmPolicy``, extra ``recurrent``), whose LSTM state is kept per follower."""
 _NORMALIZE_KEYS = {"obs", "reward", "clip_obs"}
 _EVAL_KEYS = {"freq", "seeds", "seed_start", "transient"}
 ACTIVATIONS = ("tanh", "relu", "elu")
 
 # PPO / ActorCriticPolicy keywords the config sets from its own keys: the block may not set them too
-_PPO_SET_ELSEWHERE = {"policy": "the MlpPolicy, always", "env": "the SB3VecEnv of the scenario", "seed": "seed",
+_PPO_SET_ELSEWHERE = {"policy": "algorithm (MlpPolicy; MlpLstmPolicy for recurrent_ppo)",
+                      "env": "the SB3VecEnv of the scenario", "seed": "seed",
                       "device": "device", "policy_kwargs": "the policy block", "tensorboard_log": "tensorboard",
                       "_init_setup_model": "stable-baselines3"}
 _POLICY_SET_ELSEWHERE = {"observation_space": "the environment", "action_space": "the environment",
@@ -141,18 +148,33 @@ def check_extractor_config(policy: dict) -> dict:
     return out
 
 
-def ppo_keywords() -> dict[str, inspect.Parameter]:
-    """The keyword parameters of stable-baselines3's ``PPO`` (extra ``train``)."""
+def algorithm_classes(algorithm: str = "ppo") -> tuple[type, type]:
+    """``(algorithm class, policy class)`` of ``algorithm`` (:data:`ALGORITHMS`); a missing package names its extra."""
+    from ..extras import require
+
+    if algorithm == "recurrent_ppo":
+        require("sb3_contrib", "recurrent")
+        from sb3_contrib import RecurrentPPO
+        from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+        return RecurrentPPO, RecurrentActorCriticPolicy
+    require("stable_baselines3", "train")
     from stable_baselines3 import PPO
-
-    return {n: p for n, p in inspect.signature(PPO.__init__).parameters.items() if n != "self"}
-
-
-def policy_keywords() -> dict[str, inspect.Parameter]:
-    """The keyword parameters of stable-baselines3's ``MlpPolicy`` (``ActorCriticPolicy``)."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    return {n: p for n, p in inspect.signature(ActorCriticPolicy.__init__).parameters.items() if n != "self"}
+    return PPO, ActorCriticPolicy
+
+
+def ppo_keywords(algorithm: str = "ppo") -> dict[str, inspect.Parameter]:
+    """The keyword parameters of stable-baselines3's ``PPO`` (or sb3-contrib's ``RecurrentPPO``)."""
+    cls = algorithm_classes(algorithm)[0]
+    return {n: p for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
+
+
+def policy_keywords(algorithm: str = "ppo") -> dict[str, inspect.Parameter]:
+    """The keyword parameters of ``MlpPolicy`` (``ActorCriticPolicy``; ``MlpLstmPolicy`` for ``recurrent_ppo``)."""
+    cls = algorithm_classes(algorithm)[1]
+    return {n: p for n, p in inspect.signature(cls.__init__).parameters.items() if n != "self"}
 
 
 def _is_real(value) -> bool:
@@ -322,14 +344,22 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
             raise ConfigError("cloning with residual_scale: a residual policy's action is a correction to the "
                               "reference, it starts at the reference without cloning")
 
+    algorithm = cfg.get("algorithm", "ppo")
+    if algorithm not in ALGORITHMS:
+        raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {shown(algorithm)}")
+    memory = check_memory_config(cfg.get("memory"), ConfigError)
+    stateful = memory["kind"] != "none" or algorithm != "ppo"
+    if stateful and (cfg.get("cloning") or {}).get("timesteps"):
+        raise ConfigError("cloning with memory or algorithm recurrent_ppo: behaviour cloning trains a memoryless "
+                          "policy on single observations (set cloning.timesteps: 0)")
     policy = cfg.get("policy", {}) or {}
     if not isinstance(policy, dict):
         raise ConfigError(f"policy must be a mapping, got {shown(policy)}")
     if policy.get("activation", "tanh") not in ACTIVATIONS:
         raise ConfigError(f"policy.activation must be one of {', '.join(ACTIVATIONS)}, "
                           f"got {shown(policy['activation'])}")
-    _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(), _PPO_SET_ELSEWHERE)
-    _check_block("policy", policy, policy_keywords(), _POLICY_SET_ELSEWHERE,
+    _check_block("ppo", cfg.get("ppo", {}) or {}, ppo_keywords(algorithm), _PPO_SET_ELSEWHERE)
+    _check_block("policy", policy, policy_keywords(algorithm), _POLICY_SET_ELSEWHERE,
                  ours={"activation", "features_extractor", "features_extractor_kwargs"})
     extractor = check_extractor_config(policy)
     arch = policy.get("net_arch")
@@ -351,6 +381,12 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if extractor and mode != "features":
         raise ConfigError(f"policy.features_extractor {policy['features_extractor']!r} reads features observations, "
                           f"but obs_mode is {mode!r} (set obs_mode: features)")
+    if extractor and memory["kind"] == "frame_stack":
+        raise ConfigError("memory.kind frame_stack with policy.features_extractor: the extractor reads one frame's "
+                          "points; give a features policy memory with algorithm: recurrent_ppo")
+    if memory["kind"] == "filter" and mode not in _SUMMARY_MODES:
+        raise ConfigError(f"memory.kind filter reads the summary layout (obs_mode {', '.join(_SUMMARY_MODES)}), "
+                          f"but obs_mode is {mode!r}")
     return cfg
 
 

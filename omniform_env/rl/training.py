@@ -29,8 +29,8 @@ from ..evaluation.harness import EvalSettings, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
-from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, policy_kwargs, save_checkpoint
-from .config import PPO_CONFIG, ConfigError, check_train_config, load_train_config
+from .checkpoints import LinearSchedule, SB3Policy, checkpoint_env, policy_kwargs, save_checkpoint, sb3_policy
+from .config import PPO_CONFIG, ConfigError, algorithm_classes, check_train_config, load_train_config
 from .vec_env import make_sb3_vec_env
 
 __all__ = [
@@ -48,7 +48,7 @@ __all__ = [
 def make_training_env(cfg: dict, num_worlds: int | None = None):
     """The :class:`~omniform_env.rl.vec_env.SB3VecEnv` of ``cfg``, under ``VecNormalize`` if configured."""
     venv = make_sb3_vec_env(TaskSpec.from_config(cfg), num_worlds or cfg["num_worlds"],
-                            residual_scale=cfg.get("residual_scale"))
+                            residual_scale=cfg.get("residual_scale"), memory=cfg.get("memory"))
     norm = cfg.get("normalize", {})
     if norm.get("obs") or norm.get("reward"):
         from stable_baselines3.common.vec_env import VecNormalize
@@ -59,10 +59,13 @@ def make_training_env(cfg: dict, num_worlds: int | None = None):
 
 
 def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
-    """A fresh ``stable_baselines3.PPO`` on ``venv`` from ``cfg`` (seeded with ``cfg["seed"]``)."""
+    """A fresh ``PPO`` (or sb3-contrib's ``RecurrentPPO``: ``algorithm``) on ``venv`` from ``cfg``, seeded."""
     require("stable_baselines3", "train")
     import torch
-    from stable_baselines3 import PPO
+
+    algorithm = cfg.get("algorithm", "ppo")
+    cls = algorithm_classes(algorithm)[0]
+    policy = "MlpLstmPolicy" if algorithm == "recurrent_ppo" else "MlpPolicy"
 
     torch.set_num_threads(int(cfg.get("torch_threads", 1)))
     kwargs = policy_kwargs(cfg)
@@ -72,7 +75,7 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
         ppo["learning_rate"] = LinearSchedule(lr0, lr1)
     ppo.setdefault("verbose", 0)
     try:
-        return PPO("MlpPolicy", venv, seed=cfg["seed"], device=cfg.get("device", "cpu"),
+        return cls(policy, venv, seed=cfg["seed"], device=cfg.get("device", "cpu"),
                    policy_kwargs=kwargs, tensorboard_log=tensorboard_log, **ppo)
     except AssertionError as exc:  # SB3 checks some values (n_steps * worlds vs batch_size, ...) by assert
         raise ConfigError(f"stable-baselines3 refused the ppo block: {exc}") from None
@@ -141,11 +144,8 @@ class PeriodicEvaluation:
         self._best = (math.inf, math.inf)
 
     def policy(self) -> SB3Policy:
-        """The model as a harness policy, with the run's normaliser and residual reference."""
-        cfg = self.cfg
-        return SB3Policy(self.model, self.venv if hasattr(self.venv, "obs_rms") else None, deterministic=True,
-                         reference=FeedbackLinearizationPolicy(self.env) if cfg.get("residual_scale") else None,
-                         residual_scale=cfg.get("residual_scale"))
+        """The model as a harness policy, with the run's normaliser, residual reference and memory."""
+        return sb3_policy(self.model, self.venv if hasattr(self.venv, "obs_rms") else None, self.cfg, self.env)
 
     def __call__(self) -> dict:
         res, _ = evaluate(self.env, self.policy(), self.seeds, self.settings)
@@ -263,6 +263,9 @@ def train(cfg: dict, out_dir: str | Path, progress: bool = True, log: Callable[[
     if cfg.get("init_from"):
         warm_start(model, venv, cfg["init_from"], trust_pickle=trust_pickle)
     evaluation = PeriodicEvaluation(cfg, model, venv, out, log)
+    if cfg.get("init_from") and int((cfg.get("eval") or {}).get("freq", 0) or 0) > 0:
+        started = evaluation()  # the warm start before any update (timesteps 0): best/ may stay it
+        log(f"warm start: {started['ratio_to_reference']:.2f} x reference")
 
     start = time.monotonic()
     if (cfg.get("cloning") or {}).get("timesteps"):  # the actor starts as a clone of the reference (eq. 13)

@@ -29,6 +29,7 @@ from ..env.batch import FormationBatch, TaskSpec
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..sim.scenario import Scenario
+from .memory import make_memory
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env", "residual_action"]  # noqa: F822 (SB3VecEnv: module __getattr__)
 
@@ -75,6 +76,11 @@ class _SB3VecEnvBody:
     ``terminal_observation`` (and ``TimeLimit.truncated`` for truncations), plus
     SB3's ``episode`` record ``{"r", "l", "t"}`` per slot.
 
+    Memory: with ``memory`` (a ``memory`` config block, :mod:`omniform_env.rl.memory`), the
+    slots' observations pass through it (frame stacking or the Kalman filter, one row per
+    slot, reset when the slot's world restarts) and the observation space is the memory's;
+    terminal observations are the memory's too.
+
     Residual learning: with ``residual_scale`` set, the action applied to follower
     i is ``a_ref + residual_scale * a_i``, ``a_ref`` the reference policy's (eq. 13)
     on the same observation, so an agent that outputs zeros is the reference.
@@ -87,7 +93,7 @@ class _SB3VecEnvBody:
 
     def __init__(self, scenario: str | Scenario | dict | TaskSpec | FormationBatch = "random_leader",
                  num_worlds: int | None = None, obs_mode: str | None = None, residual_scale: float | None = None,
-                 **overrides: Any):
+                 memory: dict | None = None, **overrides: Any):
         if residual_scale is not None:
             residual_scale = check_real(residual_scale, "residual_scale (None or a number)", low=0.0, low_open=True)
         if isinstance(scenario, FormationBatch):
@@ -102,7 +108,11 @@ class _SB3VecEnvBody:
         self.batch = batch
         self.num_worlds, self.num_followers = W, F = batch.num_worlds, batch.num_followers
         self.render_mode = None
-        super().__init__(W * F, batch.obs_model.space(), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        space = batch.obs_model.space()
+        self.memory = make_memory(memory, batch, space, batch.obs_mode)   # None: the observations as they are
+        if self.memory is not None:
+            space = self.memory.observation_space
+        super().__init__(W * F, space, spaces.Box(-1.0, 1.0, (2,), np.float32))
         self._actions = np.zeros((W, F, 2))
         self._ep_return = np.zeros((W, F))
         self._ep_length = np.zeros(W, dtype=np.int64)
@@ -128,7 +138,9 @@ class _SB3VecEnvBody:
         self._ep_return[:] = 0.0
         self._ep_length[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._flat(obs)
+        if self.memory is not None:
+            self.memory.reset()
+        return self._remember(self._flat(obs))
 
     def step_async(self, actions: np.ndarray) -> None:
         if self._obs is None:
@@ -145,7 +157,7 @@ class _SB3VecEnvBody:
         self._ep_length += 1
         world_done = truncated | ended.any(axis=1)  # a termination ends the world: no dead slots
         done = np.repeat(world_done, self.num_followers)
-        flat_obs = self._flat(obs)
+        flat_obs = self._remember(self._flat(obs))
         infos = b.infos(("image_error", "termination_reason"))  # slot k is record k
         ended_flat, returns = ended.reshape(-1), self._ep_return.reshape(-1)
         for k in np.flatnonzero(done):
@@ -156,7 +168,11 @@ class _SB3VecEnvBody:
         self._obs = obs
         if world_done.any():                        # the terminal observations are copies: obs is updated in place
             self._obs = b.reset(mask=world_done, out=obs)
-            flat_obs = self._flat(self._obs)
+            if self.memory is None:
+                flat_obs = self._flat(self._obs)
+            else:                                   # the restarted slots' memory starts again
+                self.memory.reset(done)
+                flat_obs = self.memory.step(self._flat(self._obs), done)
             self._ep_return[world_done] = 0.0
             self._ep_length[world_done] = 0
         return flat_obs, reward.reshape(-1).astype(np.float32), done, infos
@@ -185,6 +201,10 @@ class _SB3VecEnvBody:
         if indices is None:
             return list(range(self.num_envs))
         return [indices] if isinstance(indices, int) else list(indices)
+
+    def _remember(self, flat):
+        """Slots' observations through the memory (every slot steps), or as they are without one."""
+        return flat if self.memory is None else self.memory.step(flat)
 
     def _flat(self, obs):
         """``(W, F, ...)`` observations as SB3's ``(W F, ...)``: float32 vectors; images keep their uint8 and shape.
