@@ -163,3 +163,16 @@ random_leader_segmented_filtered:   # plain PPO behind the Kalman filter (memory
   lr_final: 1.0e-5
   ppo: {n_steps: 64, learning_rate: 1.0e-4}
   eval: {freq: 250000}
+random_leader_segmented_lstm:   # recurrent PPO (sb3-contrib RecurrentPPO: an LSTM state per follower) on the raw estimates
+  scenario: random_leader
+  obs_mode: segmented
+  algorithm: recurrent_ppo   # extra recurrent; the LSTM sees exactly the feed-forward policy's observations
+  policy: {lstm_hidden_size: 64, net_arch: [64, 64]}
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 2000000
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, batch_size: 1024, n_epochs: 5}
+  eval: {freq: 500000}
