@@ -90,12 +90,27 @@ def test_holds_the_v_formation_on_oracle_observations():
     assert r["summary"]["image_error_after_transient"]["mean"] < 1e-3
 
 
+def test_on_features_observations_it_runs_the_pipeline_first():
+    """On features observations the filter reads the pipeline's summary: the same actions as on segmented ones."""
+    seg, feat = (FormationEnv("random_leader", obs_mode=m) for m in ("segmented", "features"))
+    a, b = FilteredReferencePolicy(seg), FilteredReferencePolicy(feat)
+    obs_s, _ = seg.reset(seed=4)
+    obs_f, _ = feat.reset(seed=4)
+    for _ in range(15):
+        act_s, act_f = a(obs_s), b(obs_f)
+        for agent in act_s:
+            np.testing.assert_allclose(act_f[agent], act_s[agent], atol=1e-4)
+        obs_s, *_ = seg.step(act_s)
+        obs_f, *_ = feat.step(act_s)
+    b.reset()
+    assert b.features.pipeline.batch == 0
+
+
 @pytest.mark.parametrize("build, message", [
     (lambda env: FilteredReferencePolicy(env, pixel_noise=-1.0), "pixel_noise"),
     (lambda env: FilteredReferencePolicy(env, leader_term_drift=np.nan), "leader_term_drift"),
     (lambda env: FilteredReferencePolicy(None), "env="),
     (lambda env: FilteredReferencePolicy(env, prediction="magic"), "magic"),
-    (lambda env: FilteredReferencePolicy(FormationEnv("random_leader", obs_mode="features")), "features"),
     (lambda env: FilteredReferencePolicy(env).act(np.zeros((2, 7))), "shape"),
     (lambda env: FilteredReferencePolicy(env).filtered_observations(np.zeros(15)), "shape"),
 ])

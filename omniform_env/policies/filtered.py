@@ -50,8 +50,10 @@ class FilteredReferencePolicy:
 
     Args:
         env: the environment (a :class:`~omniform_env.env.parallel.FormationEnv`, or anything with
-            ``scenario``); its observations must be in the summary layout (``oracle``,
-            ``segmented``, ``image_segmented``).
+            ``scenario``); its observations are in the summary layout (``oracle``,
+            ``segmented``, ``image_segmented``), or ``features`` when ``env.obs_mode`` (or
+            ``obs_mode=``) says so: then the perception pipeline turns them into the summary
+            first, as for :class:`~omniform_env.policies.reference.FeedbackLinearizationPolicy`.
         pixel_noise, leader_term_noise, pixel_drift, leader_term_drift: the filter's noise levels
             (:data:`FILTER_DEFAULTS`).
         **reference: passed to :class:`~omniform_env.policies.reference.FeedbackLinearizationPolicy`
@@ -71,10 +73,9 @@ class FilteredReferencePolicy:
         if sc is None:
             raise ValueError("FilteredReferencePolicy needs env= (its step dt, gains and action scale)")
         mode = reference.pop("obs_mode", getattr(env, "obs_mode", None))
-        if mode == "features":
-            raise ValueError("FilteredReferencePolicy reads the summary layout (obs_mode oracle, segmented, "
-                             "image_segmented), not obs_mode 'features'")
         self.reference = FeedbackLinearizationPolicy(env, obs_mode=mode, **reference)
+        # on features observations the perception pipeline runs first (the reference's own adapter)
+        self.features = self.reference.features
         self.dt = float(sc.dt)
         if prediction not in PREDICTIONS:
             raise ValueError(f"unknown prediction {prediction!r} (available: {', '.join(PREDICTIONS)})")
@@ -95,6 +96,8 @@ class FilteredReferencePolicy:
     def reset(self, rows=None) -> None:
         """Forget every row (``rows=None``, each episode's start) or the given rows (a boolean mask or indices)."""
         if rows is None or not hasattr(self, "_state"):
+            if self.features is not None:
+                self.features.reset()
             self._state = np.zeros((0, 4))
             self._cov = np.zeros((0, 4, 4))
             self._started = np.zeros(0, dtype=bool)
@@ -122,6 +125,8 @@ class FilteredReferencePolicy:
     def _step(self, obs) -> np.ndarray:
         """Step the filter on summary observations ``(N, 15)``; returns them float64, cleaned of non-finite values."""
         o = np.asarray(obs, dtype=np.float64)
+        if self.features is not None and o.ndim == 2:               # features: the pipeline's summary first
+            o = self.features(o)                                   # (one tracker row per follower, fixed)
         if o.ndim != 2 or o.shape[-1] != SUMMARY_SIZE:
             raise ValueError(f"FilteredReferencePolicy needs summary observations of shape (N, {SUMMARY_SIZE}), "
                              f"got shape {o.shape}")
@@ -193,7 +198,7 @@ class FilteredReferencePolicy:
         if unknown:
             raise ValueError(f"FilteredReferencePolicy got observations of unknown agents {unknown}")
         # every follower keeps its row for the episode; finished followers' rows are carried, not stepped
-        full = np.zeros((len(agents), SUMMARY_SIZE))
+        full = np.zeros((len(agents), np.shape(next(iter(observations.values())))[-1]))
         for a, o in observations.items():
             full[index[a]] = o
         present = np.zeros(len(agents), dtype=bool)
