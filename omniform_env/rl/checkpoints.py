@@ -62,6 +62,23 @@ class LinearSchedule:
         return self.lr1 + (self.lr0 - self.lr1) * progress_remaining
 
 
+@contextlib.contextmanager
+def one_torch_thread():
+    """Run a small network's forward pass on one torch thread, then restore the count.
+
+    A 2 x 64 MLP gains nothing from more threads, and on a busy machine they contend: a call
+    took 9 ms on 2 busy cores against 0.6 ms on one.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 class ArrayPolicy:
     """A harness policy from :meth:`act` (observations ``(n, D)`` -> actions ``(n, 2)``), shared by every follower."""
 
@@ -130,10 +147,11 @@ class SB3Policy(ArrayPolicy):
             flat = self.memory.step(flat, rows)
         if self.normalizer is not None:
             flat = self.normalizer.normalize_obs(flat)
-        if self.recurrent:
-            actions = self._recurrent_actions(flat, rows)
-        else:
-            actions, _ = self.model.predict(flat, deterministic=self.deterministic)
+        with one_torch_thread():
+            if self.recurrent:
+                actions = self._recurrent_actions(flat, rows)
+            else:
+                actions, _ = self.model.predict(flat, deterministic=self.deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
         if self.reference is not None:
             actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)

@@ -41,7 +41,7 @@ from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..extras import require
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
-from .checkpoints import shipped_dir
+from .checkpoints import one_torch_thread, shipped_dir
 
 __all__ = ["ALGORITHMS", "MARL_DEFAULTS", "MARL_FILE", "WEIGHTS_FILE", "MarlCheckpoint", "MarlPolicy",
            "check_marl_config", "load_marl_config", "train_marl", "save_marl_checkpoint", "load_marl_checkpoint",
@@ -224,13 +224,8 @@ class MarlPolicy:
         for i, a in enumerate(self.agents):  # finished followers' rows stay zero: their actions are dropped
             if a in observations:
                 obs[i] = observations[a]
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # a small MLP: more threads only contend (9 ms a call on 2 busy cores, 0.6 on one)
-        try:
-            with torch.inference_mode():
-                loc, _ = self.actor(torch.as_tensor(obs)[None])
-        finally:
-            torch.set_num_threads(threads)
+        with one_torch_thread(), torch.inference_mode():
+            loc, _ = self.actor(torch.as_tensor(obs)[None])
         action = torch.tanh(loc[0]).numpy()
         return {a: action[i] for i, a in enumerate(self.agents) if a in observations}
 
