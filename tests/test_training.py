@@ -111,6 +111,13 @@ def test_compare_takes_several_checkpoints_and_named_policies(trained, tmp_path)
     assert saved["ratio_image_error_after_transient"] == saved["ratios_image_error_after_transient"][first]
     assert [c["label"] for c in saved["config"]["checkpoints"]] == [first, "ppo:ppo_random_leader"]
     assert all(r["episodes"][0]["seed"] == 0 for r in saved["policies"].values())
+    # every column paired by seed and follower with the reference and the filtered reference
+    paired = saved["paired_differences_image_error_after_transient"]
+    assert set(paired) == labels - {"reference"} and set(paired[first]) == {"reference", "filtered_reference"}
+    ref, filt = (saved["policies"][k]["episodes"][0]["image_error_after_transient"]
+                 for k in ("reference", "filtered_reference"))
+    assert paired["filtered_reference"]["reference"]["n"] == len(ref) == 2
+    assert paired["filtered_reference"]["reference"]["mean"] == pytest.approx(np.mean(np.subtract(filt, ref)))
     with pytest.raises(SystemExit):  # the same folder twice: one column name
         compare_main(["--checkpoint", str(trained), str(trained), "--seeds", "1", "--no-plots", "--overwrite",
                       "--out", str(tmp_path)])

@@ -37,6 +37,7 @@ from ..evaluation import (
     comparison_columns,
     format_table,
     make_policy,
+    paired_difference,
     plot_traces,
     save_results,
 )
@@ -116,13 +117,22 @@ def main(argv: list[str] | None = None) -> dict:
     print(format_table(comparison_columns(results, per_follower=args.per_follower)))
     for label, ratio in ratios.items():
         print(f"{label} / reference, image error after transient: {ratio:.2f}")
+    # paired by seed and follower, against the reference and (when it runs) the filtered reference
+    rivals = [r for r in ("reference", "filtered_reference") if r in results]
+    paired = {label: {r: paired_difference(results[label], results[r]) for r in rivals if r != label}
+              for label in list(policies)[1:]}
+    for label, against in paired.items():
+        for rival, d in against.items():
+            print(f"{label} - {rival}, image error after transient, paired by seed and follower: "
+                  f"{d['mean']:+.2e} +- {d['se']:.1e} (standard error, {d['n']} pairs)")
     config = {"scenario": env.scenario.raw, "scenario_source": env.scenario.source, "obs_mode": env.obs_mode,
               "checkpoint": str(ck.folder), "checkpoint_kind": ck.kind, "checkpoint_config": ck.config,
               "checkpoints": [{"folder": str(c.folder), "kind": c.kind, "label": label, "config": c.config}
                               for (_, c), label in zip(loaded, labels)],
               "also": list(args.also), "seeds": list(seeds), "settings": results["reference"]["settings"]}
     files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratios[labels[0]],
-                                         "ratios_image_error_after_transient": ratios}, config))
+                                         "ratios_image_error_after_transient": ratios,
+                                         "paired_differences_image_error_after_transient": paired}, config))
     if not args.no_plots:
         files += plots_or_note(lambda: plot_traces(traces, env, args.out))
     print("\nwrote " + ", ".join(str(f) for f in files))

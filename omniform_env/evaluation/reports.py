@@ -9,7 +9,31 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TABLE_ROWS", "format_table", "summary_columns", "comparison_columns", "jsonable", "save_results"]
+__all__ = ["TABLE_ROWS", "format_table", "summary_columns", "comparison_columns", "jsonable", "save_results",
+           "paired_difference"]
+
+
+def paired_difference(a: dict[str, Any], b: dict[str, Any], metric: str = "image_error_after_transient") -> dict:
+    """``a`` minus ``b`` paired by seed and follower: ``{"mean", "se", "n"}`` (standard error of the mean).
+
+    ``a``, ``b``: the evaluation results of two policies on the same seeds (``evaluate``'s or
+    ``compare``'s ``results[name]``). Pairs where either value is not finite are left out;
+    ``se`` is NaN with fewer than two pairs.
+
+    >>> r = lambda *v: {"episodes": [{"seed": 0, "x": list(v)}]}
+    >>> paired_difference(r(3.0, 5.0), r(1.0, 2.0), "x")
+    {'mean': 2.5, 'se': 0.5, 'n': 2}
+    """
+    by_seed = {e["seed"]: e[metric] for e in b["episodes"]}
+    diffs = []
+    for e in a["episodes"]:
+        if e["seed"] in by_seed:
+            diffs += [x - y for x, y in zip(e[metric], by_seed[e["seed"]])]
+    d = np.asarray([v for v in diffs if v is not None and math.isfinite(v)], dtype=np.float64)
+    if d.size == 0:
+        return {"mean": math.nan, "se": math.nan, "n": 0}
+    se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else math.nan
+    return {"mean": float(d.mean()), "se": se, "n": int(d.size)}
 
 
 def comparison_columns(results: dict[str, dict[str, Any]], per_follower: bool = False) -> dict[str, dict[str, Any]]:
