@@ -102,7 +102,7 @@ def test_compare_takes_several_checkpoints_and_named_policies(trained, tmp_path)
     """Each checkpoint is a column named by kind and folder, each --also policy one more, all on the same seeds."""
     compare_main = load_baseline("compare").main
     results = compare_main(["--checkpoint", str(trained), "ppo_random_leader", "--also", "filtered_reference",
-                            "--seeds", "1", "--no-plots", "--out", str(tmp_path)])
+                            "--seeds", "1", "--transient", "0", "--no-plots", "--out", str(tmp_path)])
     first = f"ppo:{Path(load_checkpoint(trained).folder).name}"          # a run folder's checkpoint: final/
     labels = {"reference", "filtered_reference", first, "ppo:ppo_random_leader"}
     assert set(results) == labels
