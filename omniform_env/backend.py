@@ -38,7 +38,8 @@ KERNEL_MODULES: dict[str, tuple[str, ...]] = {
                                  "leader_inputs_of", "slot_distance", "end_followers"),
     "omniform_env.env.kernels": ("applied_actions", "oracle_summary", "estimates_summary", "linear_reward",
                                  "episode_ends", "info_table", "features_header"),
-    "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assemble_rows"),
+    "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assign_rows",
+                                    "track_rows", "assemble_rows"),
     "omniform_env.perception.kernels": ("flow_moments_into",),
     "omniform_env.perception.compiled": ("keyed_draws", "pipeline_update"),
 }

@@ -46,7 +46,8 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
         assert np.array_equal(np.signbit(a), np.signbit(b))                 # the zeros too
         np.testing.assert_array_equal(fa, fb)
         np.testing.assert_array_equal(ref.last_tracked, fast.last_tracked)
-        for state in ("_floor_xy", "_point_hash", "_priority", "_run", "_hist", "_base", "_head"):   # cell changes too
+        for state in ("_floor_xy", "_point_hash", "_priority", "_run", "_hist", "_base", "_head",   # cell changes too
+                      "_row_point"):
             np.testing.assert_array_equal(getattr(ref, state), getattr(fast, state), err_msg=state)
         np.testing.assert_array_equal(fast._by_priority, np.argsort(fast._priority, axis=-1))
         buffer = np.full(a.shape, np.nan, np.float32)
@@ -78,7 +79,10 @@ def test_compiled_sensor_matches_numpy_bit_for_bit(scenario):
                                     {"max_features": 32, "window": 2},
                                     {"window": 1, "body_height": 0.5, "texture_density": 2.0},   # short bodies
                                     {"max_range": 3.0},                          # the range limit binds
-                                    {"flow_noise": 0.01}])                       # the NumPy rows, compiled frames
+                                    {"flow_noise": 0.01},                        # the NumPy rows, compiled frames
+                                    {"row_order": "shuffled"},                   # the rows of old
+                                    {"row_order": "shuffled", "max_features": 1000},
+                                    {"row_order": "shuffled", "max_features": 32, "window": 2}])
 def test_compiled_sensor_matches_numpy_with_other_settings(sensor):
     _drive("wedge", num_worlds=3, steps=12, **sensor)
 

@@ -18,7 +18,7 @@ def _sensor_draws(h):
     draws = {}
     for name in SENSOR_STREAMS.names:
         word = SENSOR_STREAMS.word(h, name)
-        if name in ("priority", "order", "dropout", "outlier"):
+        if name in ("priority", "order", "dropout", "outlier", "row"):
             draws[name] = uniform(word)
         else:                                            # (x, y) pairs
             draws[name + ".a"], draws[name + ".b"] = uniform_pair(word)

@@ -73,8 +73,8 @@ def test_exact_sensor_flows_match_eq_12_on_the_floor():
     assert np.median(resid) < 0.02 * np.median(np.linalg.norm(flow, axis=-1))
 
 
-def test_point_order_carries_no_label():
-    b = vision_batch(**EXACT)
+def test_shuffled_point_order_is_drawn_anew_every_step():
+    b = vision_batch(row_order="shuffled", **EXACT)
     seen_positions = []
     K, per = features_layout(b.obs_model.config)
     for _ in range(8):
@@ -101,14 +101,15 @@ def test_body_hides_floor_behind_it():
 
 def _sensor_pair(scenario, num_worlds, **sensor):
     """The production sensor (its NumPy path; test_kernels.py checks the compiled one against it) and the slow
-    reference on one world, reset alike."""
+    reference on one world, reset alike; the reference's rows are shuffled (``sensor.row_order``), and so are
+    the sensor's unless ``sensor`` says otherwise (tests/test_tracks.py)."""
     from reference_sensor import ReferenceSensor
 
     from omniform_env.sim.scenario import load_scenario
     from omniform_env.sim.world import FormationWorld
 
     sc = load_scenario(scenario)
-    cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
+    cfg = SensorConfig.from_dict({**sc.sensor, "row_order": "shuffled", **sensor})
     world = FormationWorld(sc, num_worlds)
     return world, FeatureSensor(world, cfg, backend="numpy"), ReferenceSensor(world, cfg)
 
@@ -161,6 +162,25 @@ def test_sensor_matches_the_reference_bit_for_bit(scenario):
                                     {"window": 1, "body_height": 0.5, "texture_density": 2.0}])
 def test_sensor_matches_the_reference_with_other_settings(sensor):
     _drive_pair("wedge", num_worlds=3, steps=16, **sensor)
+
+
+def _same_rows_in_any_order(a, b):
+    """Each camera's valid rows of ``a`` and ``b`` the same bit for bit, as sets; the others all zero."""
+    assert a.shape == b.shape
+    for w, f in np.ndindex(a.shape[:2]):
+        rows = []
+        for x in (a[w, f], b[w, f]):
+            valid = x[:, -1] == 1
+            assert np.all(x[~valid] == 0)
+            rows.append(x[valid][np.lexsort(x[valid].T[::-1])])
+        np.testing.assert_array_equal(*rows)
+
+
+@pytest.mark.parametrize("scenario", ["v_formation", "wedge"])
+def test_track_slots_hold_the_references_points(scenario):
+    # K > P: every usable track holds a row, so the rows are the reference's, in the track slots' order
+    events = _drive_pair(scenario, compare=_same_rows_in_any_order, row_order="tracks", max_features=1000, **NOISY)
+    assert events["cell_changes"] >= 5 and events["tracked"] > 1000
 
 
 def test_float32_track_window_error_is_far_below_the_pixel_noise():

@@ -4,7 +4,7 @@ import pytest
 
 from omniform_env import make
 from omniform_env.sim.scenario import ScenarioError, load_scenario
-from omniform_env.vision.config import FLAGS, PIXEL_ESTIMATE_NAMES, UPPER_BOUNDS, SensorConfig
+from omniform_env.vision.config import FLAGS, PIXEL_ESTIMATE_NAMES, ROW_ORDER_NAMES, UPPER_BOUNDS, SensorConfig
 
 
 @pytest.mark.parametrize("key", FLAGS)
@@ -26,6 +26,21 @@ def test_the_pixel_estimate_takes_its_names_and_the_old_numbers():
         with pytest.raises(ValueError, match=r"sensor.image_pixel_estimate must be one of centroid, flow, target"
                                              r"|sensor.image_pixel_estimate must be a finite number"):
             SensorConfig.from_dict({"image_pixel_estimate": bad})
+
+
+def test_the_row_order_takes_its_names_and_numbers_and_names_a_bad_one():
+    assert ROW_ORDER_NAMES == ("tracks", "shuffled")
+    assert SensorConfig.from_dict({}).row_order == 0                             # track slots by default
+    for number, name in enumerate(ROW_ORDER_NAMES):
+        assert SensorConfig.from_dict({"row_order": name}).row_order == number
+        assert SensorConfig.from_dict({"row_order": number}).row_order == number
+    with pytest.raises(ValueError, match=r"sensor\.row_order must be one of tracks, shuffled \(or 0, 1\), "
+                                         r"got 'random'"):
+        SensorConfig.from_dict({"row_order": "random"})
+    with pytest.raises(ValueError, match=r"sensor\.row_order must be one of tracks, shuffled \(or 0, 1\), got 2"):
+        SensorConfig.from_dict({"row_order": 2})
+    with pytest.raises(ScenarioError, match=r"sensor\.row_order must be one of tracks, shuffled"):
+        load_scenario("v_formation", sensor={"row_order": "sorted"})
 
 
 @pytest.mark.parametrize("key", sorted(UPPER_BOUNDS))

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, fields
 
-__all__ = ["SensorConfig", "SENSOR_DEFAULTS", "FLAGS", "PIXEL_ESTIMATE_NAMES", "UPPER_BOUNDS", "point_size"]
+__all__ = ["SensorConfig", "SENSOR_DEFAULTS", "FLAGS", "PIXEL_ESTIMATE_NAMES", "ROW_ORDER_NAMES", "NAMED_SETTINGS",
+           "UPPER_BOUNDS", "point_size"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,10 @@ class SensorConfig:
         "robot body height hiding the floor behind it [mirror heights]"})
     max_features: int = field(default=256, metadata={"doc":
         "K: tracked points reported per follower (features mode)"})
+    row_order: int = field(default=0, metadata={"doc":
+        "what a row of the sensor's output is: tracks (0) a track slot, kept by a track while it lives, a new "
+        "track taking a random free row and a lost track's row zeroed; shuffled (1) the K points in a new "
+        "random order every step, valid rows first"})
     gate: float = field(default=0.05, metadata={"doc":
         "image distance within which the followed robot is searched around its prediction"})
     min_group_size: int = field(default=3, metadata={"doc": "fewest points that make a robot"})
@@ -67,13 +72,15 @@ class SensorConfig:
     def from_dict(cls, sensor: dict | None) -> SensorConfig:
         """Build from a ``sensor`` block; unknown keys and bad values raise ``ValueError`` naming the key.
 
-        Flags (:data:`FLAGS`) take YAML booleans or 0 / 1; ``image_pixel_estimate`` takes a name of
-        :data:`PIXEL_ESTIMATE_NAMES` or its number; sizes are bounded by :data:`UPPER_BOUNDS`.
+        Flags (:data:`FLAGS`) take YAML booleans or 0 / 1; the enumerations (:data:`NAMED_SETTINGS`:
+        ``image_pixel_estimate``, ``row_order``) take a name or its number; sizes are bounded by
+        :data:`UPPER_BOUNDS`.
         The values are stored as numbers (flags 0 / 1), the spelling a saved config keeps.
 
-        >>> cfg = SensorConfig.from_dict({"compiled_pipeline": False, "image_pixel_estimate": "centroid"})
-        >>> cfg.compiled_pipeline, cfg.image_pixel_estimate
-        (0, 0)
+        >>> cfg = SensorConfig.from_dict({"compiled_pipeline": False, "image_pixel_estimate": "centroid",
+        ...                               "row_order": "shuffled"})
+        >>> cfg.compiled_pipeline, cfg.image_pixel_estimate, cfg.row_order
+        (0, 0, 1)
         """
         if sensor is not None and not isinstance(sensor, dict):
             raise ValueError(f"sensor must be a mapping, got {sensor!r}")
@@ -107,9 +114,9 @@ class SensorConfig:
         for key, (bound, why) in UPPER_BOUNDS.items():
             if out[key] > bound:
                 raise ValueError(f"sensor.{key} must be <= {bound} ({why}), got {out[key]!r}")
-        if out["image_pixel_estimate"] not in (0, 1, 2):
-            raise ValueError(f"sensor.image_pixel_estimate must be one of {', '.join(PIXEL_ESTIMATE_NAMES)} "
-                             f"(or 0, 1, 2), got {out['image_pixel_estimate']!r}")
+        for key in NAMED_SETTINGS:
+            if out[key] not in range(len(NAMED_SETTINGS[key])):
+                raise ValueError(_not_a_name(key, out[key]))
         if out["image_frames"] not in (1, 2):
             raise ValueError(f"sensor.image_frames must be 1 or 2, got {out['image_frames']!r}")
         for key in FLAGS:
@@ -135,6 +142,13 @@ FLAGS = ("image_header", "compiled_pipeline", "image_flow_noise")
 PIXEL_ESTIMATE_NAMES = ("centroid", "flow", "target")
 """``sensor.image_pixel_estimate`` by name, in the order of its numbers 0, 1, 2."""
 
+ROW_ORDER_NAMES = ("tracks", "shuffled")
+"""``sensor.row_order`` by name, in the order of its numbers 0, 1 (see :class:`~omniform_env.vision.FeatureSensor`)."""
+
+NAMED_SETTINGS: dict[str, tuple[str, ...]] = {"image_pixel_estimate": PIXEL_ESTIMATE_NAMES,
+                                              "row_order": ROW_ORDER_NAMES}
+"""The enumerations: key -> its names, name i spelling number i."""
+
 UPPER_BOUNDS: dict[str, tuple[float, str]] = {
     "window": (64, "frames of flow per track, 3.2 s at dt = 0.05; the sensor keeps window + 1 frames per point"),
     "texture_density": (100.0, "floor features per square mirror height, one per 0.1 x 0.1 cell: already about "
@@ -149,15 +163,21 @@ UPPER_BOUNDS: dict[str, tuple[float, str]] = {
 """name -> (largest value, why): the sizes beyond which a setting asks for more than the sensor can mean."""
 
 
+def _not_a_name(key: str, value) -> str:
+    """The error of an enumeration ``sensor.key`` given ``value``: its names and numbers."""
+    names = NAMED_SETTINGS[key]
+    return (f"sensor.{key} must be one of {', '.join(names)} (or {', '.join(map(str, range(len(names))))}), "
+            f"got {value!r}")
+
+
 def _typed(key: str, value):
-    """``value`` of ``sensor.key`` spelled as a number: a flag's bool as 0 / 1, a pixel estimate's name as its index."""
+    """``value`` of ``sensor.key`` spelled as a number: a flag's bool as 0 / 1, an enumeration's name as its index."""
     if key in FLAGS and isinstance(value, bool):
         return int(value)
-    if key == "image_pixel_estimate" and isinstance(value, str):
-        if value not in PIXEL_ESTIMATE_NAMES:
-            raise ValueError(f"sensor.image_pixel_estimate must be one of {', '.join(PIXEL_ESTIMATE_NAMES)} "
-                             f"(or 0, 1, 2), got {value!r}")
-        return PIXEL_ESTIMATE_NAMES.index(value)
+    if key in NAMED_SETTINGS and isinstance(value, str):
+        if value not in NAMED_SETTINGS[key]:
+            raise ValueError(_not_a_name(key, value))
+        return NAMED_SETTINGS[key].index(value)
     return value
 
 

@@ -4,6 +4,16 @@ The scenario validates its ``sensor`` block when it loads, so the declaration si
 simulator's layer; this module keeps the sensor's own import path.
 """
 
-from ..sim.sensor_config import FLAGS, PIXEL_ESTIMATE_NAMES, SENSOR_DEFAULTS, UPPER_BOUNDS, SensorConfig, point_size
+from ..sim.sensor_config import (
+    FLAGS,
+    NAMED_SETTINGS,
+    PIXEL_ESTIMATE_NAMES,
+    ROW_ORDER_NAMES,
+    SENSOR_DEFAULTS,
+    UPPER_BOUNDS,
+    SensorConfig,
+    point_size,
+)
 
-__all__ = ["SensorConfig", "SENSOR_DEFAULTS", "FLAGS", "PIXEL_ESTIMATE_NAMES", "UPPER_BOUNDS", "point_size"]
+__all__ = ["SensorConfig", "SENSOR_DEFAULTS", "FLAGS", "PIXEL_ESTIMATE_NAMES", "ROW_ORDER_NAMES", "NAMED_SETTINGS",
+           "UPPER_BOUNDS", "point_size"]

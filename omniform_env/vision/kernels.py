@@ -30,7 +30,8 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["next_frames", "camera_cells", "change_cells", "measure_frame", "store_frame", "assemble_rows", "mix_word"]
+__all__ = ["next_frames", "camera_cells", "change_cells", "measure_frame", "store_frame", "assign_rows", "track_rows",
+           "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -141,7 +142,8 @@ def camera_cells(poses, follower_index, cell, old_base, old_head, S, fresh, base
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
 def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box, cell, robot_ids, off_jitter,
-                 off_priority, run, hist, floor_xy, point_hash, priority, by_priority):  # pragma: no cover - compiled
+                 off_priority, run, hist, floor_xy, point_hash, priority, by_priority,
+                 row_point):  # pragma: no cover - compiled
     """The cameras that moved to another floor cell: their tracks re-indexed and their new floor features.
 
     ``FeatureSensor._shift_tracks`` and ``_refresh_floor`` for the cameras of worlds ``worlds (n,)``
@@ -151,7 +153,9 @@ def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box,
     ``box``: the dense table from cell offset to index), a zero run where that offset is not kept.
     Each floor feature's position, hash and priority are :func:`.scene.floor_features` and
     :func:`.noise.hash_keys` of (world ``key``, cell) and (key, camera, feature); ``by_priority``
-    holds each moved camera's points by increasing priority. Returns how many cameras moved.
+    holds each moved camera's points by increasing priority. ``row_point (W, F, K)``: the point each
+    track slot holds (``(0, F, K)``: shuffled rows, none), its floor feature re-indexed too, -2 where it
+    left the disk. Returns how many cameras moved.
     """
     n, F = base.shape[0], base.shape[1]
     Pf = offsets.shape[0]
@@ -184,6 +188,13 @@ def change_cells(worlds, base, old_base, fresh, key, offsets, offset_index, box,
                 run[w, f, j] = old_run[src] if o >= 0 else 0
                 for s in range(S):
                     hist[w, f, s, j, 0], hist[w, f, s, j, 1] = old_hist[s, src, 0], old_hist[s, src, 1]
+            if row_point.shape[0] > 0:                # the rows' floor features by their new index
+                for k in range(row_point.shape[2]):
+                    p = row_point[w, f, k]
+                    if 0 <= p < Pf:
+                        ox, oy = offsets[p, 0] - sx, offsets[p, 1] - sy
+                        o = offset_index[ox + box, oy + box] if abs(ox) <= box and abs(oy) <= box else -1
+                        row_point[w, f, k] = o if o >= 0 else -2
         hk = mix_word(np.uint64(key[w]))              # hash_keys(key, ...): its first step
         hkf = mix_word(hk ^ np.uint64(f))             # hash_keys(key, camera, ...)
         bx, by = base[i, f, 0], base[i, f, 1]
@@ -223,7 +234,8 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     behind a short body (0: a tall one). A point is seen when it is in the annulus and not
     hidden; it is measured when seen and not dropped. ``point_hash (n, F, P)``, ``step (n,)``,
     ``off_*``: the streams' word offsets. Writes each point's order key of this frame
-    (:func:`assemble_rows`) into ``order_key[worlds[i]]`` of ``order_key (W, F, P)``.
+    (:func:`assemble_rows`) into ``order_key[worlds[i]]`` of ``order_key (W, F, P)`` (none when it
+    is ``(0, F, P)``: rows that are track slots).
 
     Returns ``px, py (n, F, P)`` the images; ``where (M,)`` the flat indices of the measured
     points; the Box-Muller inputs ``1 - u`` and ``angle`` (float32) of their pixel noise
@@ -310,13 +322,15 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             annulus[p] = (r >= r_min) & (r < r_max)
         # seen (in the annulus, not the camera's own body, in range) and not dropped, from this frame's hash
         sw = np.uint64(step[w])
-        keys = order_key[worlds[w], f]
         for p in range(P):
             hp = mix_word(point_hash[w, f, p] ^ sw)
             h[p] = hp
-            keys[p] = _uniform(mix_word(hp + off_order))
             drop = _uniform(mix_word(hp + off_dropout))
             ok[p] = annulus[p] & (not own[f, p]) & ((p >= Pf) | (rho2[p] < range_limit2)) & (drop >= dropout)
+        if order_key.shape[0] > 0:
+            keys = order_key[worlds[w], f]
+            for p in range(P):
+                keys[p] = _uniform(mix_word(h[p] + off_order))
         # not hidden by a robot: its body is within a radius of the ray, nearer than the point, and the point
         # not its own (evaluated for every point, used for the ones still seen)
         if nc > 0:
@@ -416,6 +430,125 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
         slot_step[w, head[i]] = step[i]
         for f in range(F):
             ring_base[w, f, 0], ring_base[w, f, 1] = base[i, f, 0], base[i, f, 1]
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row,
+                row_point):  # pragma: no cover - compiled; tested against the NumPy path
+    """The track slots of the cameras of worlds ``worlds (n,)`` after this frame (``FeatureSensor._assign_rows``).
+
+    ``row_point (W, F, K)``: the point each row holds, -1 free, -2 held by a floor feature that left
+    the disk. A row whose track is no longer usable (``run (W, F, P) < frames (W,) + 1``) is freed
+    (and takes no track before the next frame); the usable tracks without a row (the ones first in
+    ``by_priority (W, F, P)`` when they outnumber the free rows) take the rows that were free, in
+    point order, the free rows in the order of their keys: stream ``off_row`` of hash_keys(world
+    ``key``, camera, ``row_ids[row]``) mixed with ``step (n,)``.
+    """
+    n = worlds.shape[0]
+    F, P = run.shape[1], run.shape[2]
+    K = row_point.shape[2]
+    holds = np.empty(P, np.bool_)
+    new = np.empty(P, np.bool_)
+    free = np.empty(K, np.int64)
+    row_key = np.empty(K)
+    bucket = np.empty(K, np.int64)
+    start = np.empty(4 * K + 1, np.int64)
+    order = np.empty(K, np.int64)
+    sorted_key = np.empty(K)
+    for cam in range(n * F):
+        i, f = cam // F, cam % F
+        w = worlds[i]
+        need = frames[w] + 1
+        rows = row_point[w, f]
+        for p in range(P):
+            holds[p] = False
+        n_free = 0
+        for k in range(K):
+            p = rows[k]
+            if p == -1:
+                free[n_free] = k
+                n_free += 1
+            elif p >= 0 and run[w, f, p] >= need:
+                holds[p] = True
+            else:                                     # lost: zero now, free from the next frame
+                rows[k] = -1
+        if n_free == 0:
+            continue
+        n_new = 0
+        for p in range(P):
+            t = run[w, f, p] >= need and not holds[p]
+            new[p] = t
+            n_new += t
+        if n_new == 0:
+            continue
+        if n_new > n_free:                            # the new tracks of lowest priority
+            c = 0
+            for j in range(P):
+                p = by_priority[w, f, j]
+                t = new[p] and c < n_free
+                new[p] = t
+                c += t
+        hkf = mix_word(mix_word(np.uint64(0) ^ np.uint64(key[w])) ^ np.uint64(f))   # hash_keys(key, camera, ...)
+        sw = np.uint64(step[i])
+        for r in range(n_free):
+            row_key[r] = _uniform(mix_word(mix_word(mix_word(hkf ^ row_ids[free[r]]) ^ sw) + off_row))
+        _argsort_uniform(row_key, n_free, bucket, start, order, sorted_key)
+        r = 0
+        for p in range(P):
+            if new[p]:
+                rows[free[order[r]]] = p
+                r += 1
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
+               tracked):  # pragma: no cover - compiled; tested against the NumPy path
+    """The features rows of the cameras of worlds ``worlds (n,)``, rows being track slots (``FeatureSensor._assemble``).
+
+    Row k of a camera holds the point ``row_point[w, f, k]`` (from :func:`assign_rows`): its current
+    pixel, m flows and valid flag 1, written at ``first_row + k (2m + 3)`` of ``out (W, F, L)``;
+    a row holding none (negative) is zero. The other arguments are :func:`assemble_rows`'.
+    """
+    W, F, P = run.shape
+    K = row_point.shape[2]
+    S = hist.shape[2]
+    m = S - 1
+    D = 2 * m + 3
+    held = np.empty(K, np.int64)                      # the rows holding a track, in row order
+    window = np.empty((K, 2 * S), np.float32)        # their window: x, y of each frame, oldest first
+    keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
+    for cam in range(worlds.shape[0] * F):
+        w = worlds[cam // F]
+        f = cam % F
+        need = frames[w] + 1
+        for p in range(P):
+            tracked[w, f, p] = run[w, f, p] >= need
+        rows = row_point[w, f]
+        nt = 0
+        for k in range(K):
+            held[nt] = k
+            nt += rows[k] >= 0
+        first = m - frames[w]                         # first flow slot whose two frames are in the window
+        for c in range(2 * m):
+            keep[c] = 0.0 if c // 2 < first else 1.0
+        for k in range(S):                            # copied in memory order (the ring's rows are far apart)
+            s = (head[w] - m + k + S) % S
+            for i in range(nt):
+                p = rows[held[i]]
+                window[i, 2 * k] = hist[w, f, s, p, 0]
+                window[i, 2 * k + 1] = hist[w, f, s, p, 1]
+        o = out[w, f, first_row:first_row + K * D].reshape((K, D))      # the camera's rows
+        i = 0
+        for k in range(K):
+            if i < nt and held[i] == k:
+                o[k, 0], o[k, 1] = window[i, 2 * m], window[i, 2 * m + 1]
+                for c in range(2 * m):                # flow c // 2 (frames c // 2 and c // 2 + 1), coordinate c % 2
+                    o[k, 2 + c] = np.float64(window[i, c + 2] - window[i, c]) / dt * keep[c]   # a float32 difference
+                o[k, D - 1] = 1.0
+                i += 1
+            else:
+                for d in range(D):
+                    o[k, d] = 0.0
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)

@@ -102,12 +102,13 @@ class Streams:
 SENSOR_STREAMS = Streams(
     floor_jitter=1,      # a floor feature's position inside its cell (x, y): scene.py
     priority=1,          # a feature's rank for the K budget
-    order=1,             # a tracked point's place in the output, per step
+    order=1,             # a tracked point's place in the output, per step (sensor.row_order: shuffled)
     dropout=1,           # a measurement is lost
     outlier=1,           # a measurement is a mismatch
     pixel_noise=1,       # a measurement's (x, y) pixel noise
     outlier_error=1,     # a mismatch's (x, y) position error
     flow_noise=1,        # extra (x, y) noise on a flow
+    row=1,               # a free row's draw for the new tracks, per step (sensor.row_order: tracks)
 )
 """Every random quantity of the simulated camera, one stream each."""
 

@@ -36,7 +36,7 @@ from ..extras import resolve_threads, run_in_threads
 from ..geometry.camera import image_radius_to_ground_distance
 from ..geometry.kinematics import relative_position
 from ..numerics import reshape_view
-from .config import SensorConfig
+from .config import ROW_ORDER_NAMES, SensorConfig
 from .noise import SENSOR_STREAMS, draw_keys, hash_keys, mix, normal_pair, uniform
 from .scene import floor_features, sunflower
 
@@ -142,6 +142,7 @@ class FeatureSensor:
                       st.offset("pixel_noise"), st.offset("outlier"), st.offset("outlier_error"), st.offset("order")),
             "noise": (cfg.pixel_noise_px * cfg.pixel, cfg.outlier_px * cfg.pixel,
                       float(cfg.quantization_px * cfg.pixel) if cfg.quantization_px > 0 else 0.0),
+            "rows": st.offset("row"),
         }
 
         # per-world state
@@ -168,7 +169,13 @@ class FeatureSensor:
         # the compiled path's points of each camera by increasing priority (refreshed with the priorities)
         compiled = (W, F, P) if self.backend.compiled else (0, F, P)
         self._by_priority = np.zeros(compiled, dtype=np.int32)
-        self._order_key = np.zeros(compiled)              # and the points' order keys of the newest frame
+        # the rows: track slots (the point each row holds, -1 free), or the points' order keys of the
+        # newest frame (shuffled rows, compiled path)
+        K = cfg.max_features
+        self.tracks = cfg.row_order == ROW_ORDER_NAMES.index("tracks")
+        self._row_point = np.full((W if self.tracks else 0, F, K), -1, dtype=np.int32)
+        self._row_ids = (np.uint64(2) << np.uint64(62)) + np.arange(K, dtype=np.uint64)   # a row's hash key
+        self._order_key = np.zeros((0, F, P) if self.tracks else compiled)
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
 
     # ------------------------------------------------------------------ public
@@ -188,6 +195,8 @@ class FeatureSensor:
         self.last_step[idx] = w.step_count[idx]
         self._started[idx] = True
         self._all_started = bool(self._started.all())
+        if self.tracks:
+            self._row_point[idx] = -1                     # every row free
         self._record(idx, fresh=True)
 
     def measure(self, out: np.ndarray | None = None, start: int | None = None,
@@ -223,11 +232,11 @@ class FeatureSensor:
         if moved.any():
             every = moved.all()                                              # the common case: no fancy indexing
             idx = np.arange(w.num_worlds) if every else np.flatnonzero(moved)
-            self._record(idx, fresh=False)
-            if every:
+            if every:                                                        # first: the rows' tracks need them
                 np.minimum(self.frames + 1, self.m, out=self.frames)
             else:
                 self.frames[idx] = np.minimum(self.frames[idx] + 1, self.m)
+            self._record(idx, fresh=False)
             self.last_step = w.step_count.copy()
         return self._assemble(out, start), self.frames.copy()
 
@@ -292,6 +301,8 @@ class FeatureSensor:
         self._base[sel] = base
         self._slot_step[ws, head] = step
         self._head[sel] = head
+        if self.tracks:
+            self._assign_rows(ws, sel, step)
 
     def _refresh_floor(self, ws: np.ndarray, base: np.ndarray, which: np.ndarray, fresh: bool) -> None:
         """Floor features around the new cell ``base (n, F, 2)`` of the cameras ``which (n, F)``.
@@ -337,6 +348,11 @@ class FeatureSensor:
         run = np.take_along_axis(self._run[w_idx, fi, :Pf], old, -1)
         self._run[w_idx, fi, :Pf] = np.where(kept, run, 0)
         self._hist[w_idx, fi, :, :Pf] = np.take_along_axis(self._hist[w_idx, fi, :, :Pf], old[:, None, :, None], 2)
+        if self.tracks:                               # a row's floor feature by its new index; -2: left the disk
+            rows = self._row_point[w_idx, fi]                                        # (c, K)
+            floor = (rows >= 0) & (rows < Pf)
+            new = self._lookup(self.offsets[np.where(floor, rows, 0)] - shift[wi, fi][:, None, :])
+            self._row_point[w_idx, fi] = np.where(floor, np.where(new >= 0, new, -2), rows)
 
     def _scene_points(self, ws: np.ndarray, cams: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every point each camera can see, in its frame (eq. 5's R_f^T (T - T_f)): ``x, y (n, F, P)``, floor first."""
@@ -456,6 +472,44 @@ class FeatureSensor:
         seen[where] = True
         return frame.reshape(n, F, P, 2), seen.reshape(n, F, P)
 
+    def _assign_rows(self, ws: np.ndarray, sel, step: np.ndarray) -> None:
+        """The track slots of worlds ``ws`` after this frame: lost tracks free their rows, new ones take free rows.
+
+        A row whose track is no longer usable (or whose floor feature left the disk, -2) is freed,
+        and is zero in this frame's output: it takes no new track before the next frame. The usable
+        tracks without a row (the ones of lowest priority when they outnumber the free rows) take
+        the rows free before this frame: the new tracks in point order take the free rows in the
+        order of this frame's row keys (stream ``row`` of (world key, camera, row, step)), so a row
+        index carries no label. ``sel``: ``ws`` as a slice where contiguous; ``step (n,)``.
+        """
+        rows = self._row_point[sel]                                          # (n, F, K), -1 free
+        run = self._run[sel]
+        n, F, P = run.shape
+        K = rows.shape[-1]
+        tracked = run >= (self.frames[sel] + 1)[:, None, None]
+        cams = np.arange(n * F).reshape(n, F, 1)
+        free = rows == -1                                                    # before this frame
+        kept = np.take(tracked, cams * P + np.maximum(rows, 0)) & (rows >= 0)   # the row's track lives on
+        holds = np.zeros(n * F * P, dtype=bool)
+        holds[(cams * P + rows)[kept]] = True
+        new = (tracked & ~holds.reshape(n, F, P)).reshape(n * F, P)
+        rows = np.where(kept, rows, -1).reshape(n * F, K)
+        n_new, n_free = new.sum(-1), free.reshape(n * F, K).sum(-1)
+        over = np.flatnonzero(n_new > n_free)
+        if over.size:                                    # the new tracks of lowest priority take the free rows
+            priority = np.where(new[over], self._priority[sel].reshape(n * F, P)[over], 2.0)
+            last = np.sort(priority, -1)[np.arange(over.size), np.maximum(n_free[over] - 1, 0)]
+            new[over] = (priority <= last[:, None]) & (n_free[over] > 0)[:, None]
+        if new.any():
+            h = hash_keys(self.key[ws][:, None, None], np.arange(F)[None, :, None], self._row_ids)   # (n, F, K)
+            h = mix(h ^ step.astype(np.uint64)[:, None, None])
+            row_key = np.where(free, uniform(SENSOR_STREAMS.word(h, "row")), 2.0).reshape(n * F, K)
+            by_key = np.argsort(row_key, -1)                                 # the free rows first
+            cam, point = np.nonzero(new)
+            rank = (np.cumsum(new, -1) - 1)[cam, point]
+            rows[cam, by_key[cam, rank]] = point
+        self._row_point[sel] = rows.reshape(n, F, K)
+
     def _record_compiled(self, ws: np.ndarray, fresh: bool) -> None:
         """:meth:`_record_block` of the NumPy path in compiled passes (``vision/kernels.py``): the cells, the
         cell changes (:meth:`_refresh_floor` and :meth:`_shift_tracks`), the frame and its storage.
@@ -476,7 +530,7 @@ class FeatureSensor:
         if fresh or moved:
             kn.change_cells(ws, base, self._base[sel], fresh, self.key, self.offsets, self._offset_index, self._box,
                             self.cell, self.robot_ids, *k["cells"], self._run, self._hist, self._floor_xy,
-                            self._point_hash, self._priority, self._by_priority)
+                            self._point_hash, self._priority, self._by_priority, self._row_point)
         step = self.world.step_count[sel]
         cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
         px, py, where, u, angle, bad = kn.measure_frame(self._floor_xy[sel], poses, cos_t[sel], sin_t[sel],
@@ -486,6 +540,9 @@ class FeatureSensor:
                                                         ws, self._order_key)
         kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, *k["noise"], ws, head, step, base,
                        fresh, self._hist, self._run, self._head, self._slot_step, self._base)
+        if self.tracks:
+            kn.assign_rows(ws, self.key, step, self._run, self.frames, self._by_priority, self._row_ids, k["rows"],
+                           self._row_point)
 
     # ------------------------------------------------------------------ the output
 
@@ -533,26 +590,38 @@ class FeatureSensor:
             # the worlds not written keep their tracked points
             tracked = self.last_tracked.copy() if some else np.empty(self._run.shape, dtype=bool)
             dt, kn = float(w.scenario.dt), self.backend.kernels(_KERNELS)
-            arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head)
+            if self.tracks:
+                def write(ws):
+                    kn.track_rows(ws, self._run, self.frames, self._row_point, self._hist, self._head, dt, first,
+                                  rows, tracked)
+            else:
+                arrays = (self._run, self.frames, self._order_key, self._by_priority, self._hist, self._head)
+
+                def write(ws):
+                    kn.assemble_rows(ws, *arrays, dt, K, first, rows, tracked)
             # blocks of worlds on several threads, each writing only its worlds' rows
             blocks = [worlds] if self.threads == 1 else np.array_split(
                 worlds, max(1, min(self.threads, len(worlds) // _MIN_BLOCK_WORLDS)))
-            run_in_threads(lambda ws: kn.assemble_rows(ws, *arrays, dt, K, first, rows, tracked), blocks,
-                           self.threads)
+            run_in_threads(write, blocks, self.threads)
             self.last_tracked = tracked
             return out
         tracked = self._run >= (self.frames + 1)[:, None, None]
         self.last_tracked = tracked                                           # before the K budget
-        Kc = min(K, tracked.shape[-1])
+        Kc = K if self.tracks else min(K, tracked.shape[-1])
         out[:, :, Kc:] = 0.0                                                  # fewer points than K: padding
         for ws in self._chunks(np.arange(W)):
             sl = slice(ws[0], ws[-1] + 1)
-            chosen, ok = self._select(sl, tracked[sl])
+            if self.tracks:                                                   # each row's track, in place
+                held = self._row_point[sl]
+                chosen, ok = np.maximum(held, 0), held >= 0
+            else:
+                chosen, ok = self._select(sl, tracked[sl])
             self._window(ws, chosen, ok, out[sl, :, :Kc])
         return out
 
     def _select(self, sl: slice, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """K points per camera by a per-feature priority (no preference for robots), in a new order every step.
+        """Shuffled rows: K points per camera by a per-feature priority (no preference for robots), in a new
+        order every step.
 
         Returns indices ``(n, F, K')`` into the P points, K' = min(K, P), usable
         tracks first, and their usable flag.
