@@ -189,7 +189,13 @@ class FeaturesObservation(_VisionObservation):
 
 {point_table}
 
-    Point order is shuffled every step: it carries no label. The cue is the
+    A point row is a track slot: a track keeps its row while it lives, a new
+    track takes a free row drawn at random, and a lost track's row is all zero
+    (valid 0) in the step it is lost, then free for a new track. The row index
+    carries no label (not floor or robot, not which robot, not age); rows
+    holding no track are zero and may lie anywhere among the K
+    (:class:`~omniform_env.vision.FeatureSensor`; ``sensor.row_order: shuffled``
+    gives instead a new random order every step, valid rows first). The cue is the
     association given at reset (the robot to follow); afterwards a policy keeps
     it by tracking (:class:`~omniform_env.perception.tracker.VisionPipeline`).
     """

@@ -2,8 +2,10 @@
 
 A ``features`` observation (:mod:`omniform_env.env.layouts`) is a header of
 ``HEADER_SIZE`` numbers, then K tracked points of ``point_size`` numbers each
-(pixel, m flows, valid flag), in an order shuffled every step: the order carries
-no label, so the policy must not depend on it. :class:`DeepSetsExtractor` is a
+(pixel, m flows, valid flag). A row is a track slot (a track keeps its row while
+it lives, a new track takes a random free row, a lost track's row is zeroed), so
+the row index carries no label and the policy must not depend on it; the valid
+rows lie anywhere among the K. :class:`DeepSetsExtractor` is a
 Deep Sets / PointNet network (Zaheer et al. 2017, Qi et al. 2017):
 
     h_k = phi([s_p * point_k, s_h * header])       a shared MLP on every point (with the header as context)
@@ -14,8 +16,8 @@ so ``z`` is invariant to any permutation of the point rows, and padding rows
 
 **Scaling instead of VecNormalize.** ``VecNormalize`` would shift and scale every
 index on its own, turning the valid flag and the zero padding into running-mean
-dependent numbers (and, the rows being shuffled, each index's statistics are
-just the pooled statistics of all points). The features recipes therefore turn
+dependent numbers (and, a row index carrying no label, each index's statistics
+are just the pooled statistics of all points). The features recipes therefore turn
 observation normalisation off (``normalize.obs: false``) and the extractor
 scales each field by a fixed factor (``pixel_scale``, ``flow_scale``,
 ``command_scale``): the flag is read raw, exactly 0 or 1.

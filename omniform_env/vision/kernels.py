@@ -514,8 +514,9 @@ def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
     S = hist.shape[2]
     m = S - 1
     D = 2 * m + 3
-    held = np.empty(K, np.int64)                      # the rows holding a track, in row order
-    window = np.empty((K, 2 * S), np.float32)        # their window: x, y of each frame, oldest first
+    row_of = np.empty(P, np.int64)                    # the row each point holds, -1 none
+    idx = np.empty(P, np.int64)                       # the points holding a row, in point order
+    window = np.empty((K, 2 * S), np.float32)        # each row's window: x, y of each frame, oldest first
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
     for cam in range(worlds.shape[0] * F):
         w = worlds[cam // F]
@@ -523,29 +524,32 @@ def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
         need = frames[w] + 1
         for p in range(P):
             tracked[w, f, p] = run[w, f, p] >= need
+            row_of[p] = -1
         rows = row_point[w, f]
-        nt = 0
         for k in range(K):
-            held[nt] = k
-            nt += rows[k] >= 0
+            if rows[k] >= 0:
+                row_of[rows[k]] = k
+        nt = 0
+        for p in range(P):
+            idx[nt] = p
+            nt += row_of[p] >= 0
         first = m - frames[w]                         # first flow slot whose two frames are in the window
         for c in range(2 * m):
             keep[c] = 0.0 if c // 2 < first else 1.0
-        for k in range(S):                            # copied in memory order (the ring's rows are far apart)
+        for k in range(S):                            # read in memory order (the ring's rows are far apart)
             s = (head[w] - m + k + S) % S
             for i in range(nt):
-                p = rows[held[i]]
-                window[i, 2 * k] = hist[w, f, s, p, 0]
-                window[i, 2 * k + 1] = hist[w, f, s, p, 1]
+                p = idx[i]
+                r = row_of[p]
+                window[r, 2 * k] = hist[w, f, s, p, 0]
+                window[r, 2 * k + 1] = hist[w, f, s, p, 1]
         o = out[w, f, first_row:first_row + K * D].reshape((K, D))      # the camera's rows
-        i = 0
         for k in range(K):
-            if i < nt and held[i] == k:
-                o[k, 0], o[k, 1] = window[i, 2 * m], window[i, 2 * m + 1]
+            if rows[k] >= 0:
+                o[k, 0], o[k, 1] = window[k, 2 * m], window[k, 2 * m + 1]
                 for c in range(2 * m):                # flow c // 2 (frames c // 2 and c // 2 + 1), coordinate c % 2
-                    o[k, 2 + c] = np.float64(window[i, c + 2] - window[i, c]) / dt * keep[c]   # a float32 difference
+                    o[k, 2 + c] = np.float64(window[k, c + 2] - window[k, c]) / dt * keep[c]   # a float32 difference
                 o[k, D - 1] = 1.0
-                i += 1
             else:
                 for d in range(D):
                     o[k, d] = 0.0

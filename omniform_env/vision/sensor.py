@@ -17,7 +17,8 @@ tracks the cells within reach of its own cell (a fixed disk of cell offsets),
 and when it moves to another cell its tracks are re-indexed through a dense
 table from cell offset to index. A track's length is kept as a run count
 (frames in a row in which the point was measured), so a step costs one
-frame's work, whatever the window.
+frame's work, whatever the window. A row of the output is a track slot: a track
+keeps its row while it lives (:class:`FeatureSensor`).
 
 Shapes: W worlds, F followers (cameras), N robots, R points per robot body,
 Pf floor features per frame, P = Pf + N R points per camera, S = m + 1 frames.
@@ -60,16 +61,32 @@ class FeatureSensor:
     reset and step; it returns the features of each follower:
     ``points (W, F, K, 2 + 2m + 1)`` = current pixel, m flows (oldest first,
     zero where the window is not yet full), valid flag; and ``frames (W,)``, the
-    number of valid flow frames (0 right after reset, then up to m). Points are
-    in an order that carries no label (shuffled every step); padding rows are
-    all zero with valid = 0. After :meth:`measure`, ``last_tracked (W, F, P)``
-    says which points had a usable track (before the K budget), floor
-    features first, then the robots' points in robot order.
+    number of valid flow frames (0 right after reset, then up to m).
+
+    A row is a track slot (``sensor.row_order: tracks``, the default). A track
+    keeps its row while it lives, that is while its point is measured in every
+    frame; a floor feature keeps its row when its camera changes cell. A new
+    track takes a free row drawn at random (stream ``row`` of world key, camera,
+    row and step), so a row index carries no label: not floor or robot, not
+    which robot, not the track's age. A lost track's row is all zero (valid 0)
+    in the step the track is lost and takes a new track from the next step on,
+    so a row that is valid in two steps in a row holds the same track in both.
+    When more tracks are usable than rows are free, the tracks that hold a row
+    keep it and the free rows go to the new tracks of lowest priority (a
+    per-feature draw, no preference for robots). After a reset every row is
+    free. With ``row_order: shuffled`` the K usable tracks of lowest priority
+    are written instead in a new random order every step (stream ``order``),
+    valid rows first. Either way a row holding no track is all zero with
+    valid = 0. After :meth:`measure`, ``last_tracked (W, F, P)`` says which
+    points had a usable track (before the K budget), floor features first, then
+    the robots' points in robot order.
 
     State per world, O(S F P): the track window ``(F, S, P, 2)`` float32, the
-    run counts ``(F, P)`` and a cache of the current points' floor position,
+    run counts ``(F, P)``, a cache of the current points' floor position,
     hash and priority (``(F, P)`` each; with the compiled kernels also the
-    points in priority order and their order keys): about 77 kB with the
+    points in priority order) and the track slots, the point each row holds
+    (``(F, K)`` int32; with shuffled rows and the compiled kernels the points'
+    order keys ``(F, P)`` instead): about 73 kB with the
     defaults and two followers (P = 421). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
@@ -338,7 +355,8 @@ class FeatureSensor:
         """Re-index the floor tracks of cameras ``which (n, F)`` whose cell moved by ``shift (n, F, 2)``.
 
         Feature j of the new cell is the feature at offset ``offsets[j] + shift``
-        of the old one; features that were not kept start with a zero run.
+        of the old one; features that were not kept start with a zero run. A track
+        slot holding a floor feature holds it by its new index (-2 where it was not kept).
         """
         wi, fi = np.nonzero(which)
         w_idx, Pf = ws[wi], self.num_floor
@@ -574,7 +592,8 @@ class FeatureSensor:
 
     def _assemble(self, out: np.ndarray | None = None, start: int | None = None,
                   worlds: np.ndarray | None = None) -> np.ndarray:
-        """Keep K tracked points per camera and write them out with their window's flows (class docstring).
+        """Write each camera's K rows: its track slots, or K tracked points shuffled (class docstring), with their
+        window's flows.
 
         ``worlds``: only these worlds' rows of ``out`` are written (compiled kernels; see :meth:`measure`).
         """
