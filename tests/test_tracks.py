@@ -1,6 +1,8 @@
 """Rows that are track slots (``sensor.row_order: tracks``, the default): a track keeps its row while it lives, a new
 track takes a random free row, a lost track's row is zeroed, and a row index carries no label."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 from vision_fixtures import drive_sensors
@@ -9,8 +11,8 @@ from omniform_env.sim.scenario import load_scenario
 from omniform_env.sim.world import FormationWorld
 from omniform_env.vision import FeatureSensor, SensorConfig
 
-BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
-    __import__("importlib").util.find_spec("numba") is None, reason="numba not installed"))]
+NO_NUMBA = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
+BACKENDS = ["numpy", pytest.param("numba", marks=NO_NUMBA)]
 CHI2_7DOF_999 = 24.32
 """The 0.999 quantile of chi-square with 7 degrees of freedom (8 bins of row indices)."""
 
@@ -152,7 +154,7 @@ def test_a_rows_index_says_nothing_of_its_point(backend):
         assert abs(r.mean() - (K - 1) / 2) < 4 * K / np.sqrt(12 * len(r)), kind
 
 
-@pytest.mark.skipif(__import__("importlib").util.find_spec("numba") is None, reason="numba not installed")
+@NO_NUMBA
 def test_rows_taken_lowest_first_would_fail_the_check():
     # the check above can fail: with every row the same key the compiled draw gives the lowest free rows, in
     # point order (the floor's first, the robots' last)
