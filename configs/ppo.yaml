@@ -171,7 +171,7 @@ random_leader_segmented_lstm:   # recurrent PPO (sb3-contrib RecurrentPPO: an LS
   scenario_overrides:
     reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
   num_worlds: 64
-  total_timesteps: 2000000
+  total_timesteps: 3000000
   max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_steps: 64, batch_size: 1024, n_epochs: 5}
