@@ -93,8 +93,10 @@ def test_shipped_policies_are_in_the_safe_format_and_small():
     for name, folder in names.items():
         files = {p.name for p in folder.iterdir()}
         assert {"policy.pt", "config.yaml", MANIFEST} <= files and not files & {"model.zip", "vecnormalize.pkl"}, name
-        assert sum(p.stat().st_size for p in folder.iterdir()) < 200_000, name
         manifest = json.loads((folder / MANIFEST).read_text())
+        # an LSTM of 64 for the actor and one for the critic: about 60k weights
+        limit = 300_000 if manifest["trained_for"].get("algorithm") == "recurrent_ppo" else 200_000
+        assert sum(p.stat().st_size for p in folder.iterdir()) < limit, name
         assert manifest["trained_for"]["scenario"] == "random_leader" or name == "ppo_v_formation"
         assert manifest["trained_for"]["action_space"] == {"shape": [2], "dtype": "float32"}
 

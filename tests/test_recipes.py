@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import yaml
 
@@ -116,6 +118,8 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
     ("ppo_residual_lownoise_random_leader_segmented", "random_leader_segmented_residual_lownoise", "segmented"),
     ("ppo_finetune_random_leader_segmented", "random_leader_segmented_finetune", "segmented"),
     ("ppo_random_leader_features", "random_leader_features", "features"),
+    ("ppo_filtered_random_leader_segmented", "random_leader_segmented_filtered", "segmented"),
+    ("ppo_lstm_random_leader_segmented", "random_leader_segmented_lstm", "segmented"),
 ])
 def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
     """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""
@@ -130,7 +134,9 @@ def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode)
     ck = load_checkpoint(folder)
     saved = {k: v for k, v in ck.config.items() if k != "checkpoint"}
     assert saved == load_train_config(recipe=recipe)
-    assert ck.model.num_timesteps >= saved["total_timesteps"]  # stopped on its step budget
+    # the run stopped on its step budget (a shipped best/ is an earlier checkpoint of that run)
+    evaluations = json.loads((folder / "evaluations.json").read_text())["evaluations"]
+    assert max(ck.model.num_timesteps, evaluations[-1]["timesteps"]) >= saved["total_timesteps"]
     env = FormationEnv("random_leader", obs_mode=mode)
     actions = checkpoint_policy(ck, env=env).act(env.batch.reset(seed=100)[0])
     assert actions.shape == (2, 2) and np.isfinite(actions).all()
