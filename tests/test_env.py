@@ -178,6 +178,44 @@ def test_non_finite_actions_raise_and_leave_state(bad):
     assert np.array_equal(env.world.poses, before) and env.world.time[0] == 0.0
 
 
+@pytest.mark.parametrize("action", [np.array([0.0, np.nan], np.float32), [np.inf, 0.0], (0.0, -np.inf),
+                                    np.array([np.nan, 0.0, 1.0, 2.0])[::2]])  # a strided view
+def test_non_finite_actions_of_any_type_raise_naming_the_agent_and_value(action):
+    """float32 arrays, lists and tuples take the same checks as float64 arrays."""
+    env = omniform_env.make("random_leader")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"follower_0.*not finite: \[.*(nan|inf)"):
+        env.step({"follower_0": action, "follower_1": np.zeros(2)})
+    with pytest.raises(ValueError, match="action of follower_1"):
+        env.step({"follower_0": np.zeros(2), "follower_1": np.array([True, False])})   # bools are not actions
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_step_dicts_and_infos_are_fresh_and_follow_the_batch(backend, monkeypatch):
+    """The parallel env's dicts hold the batch's rows, in agent order also once a follower ended."""
+    monkeypatch.setenv("OMNIFORM_ENV_BACKEND", backend)
+    env = omniform_env.make("random_leader", termination={"lost": True, "collision": False})
+    obs, infos = env.reset(seed=3)
+    assert env.world.backend.name == backend
+    seen, ended_once = [], False
+    act = {"follower_0": np.array([1.0, 1.0], np.float32), "follower_1": np.array([0.2, -0.1])}
+    while env.agents:
+        obs, rew, term, trunc, infos = env.step({a: act[a] for a in env.agents})
+        records = env.batch.infos()
+        for a in obs:
+            i = env._index[a]
+            want = {k: v for k, v in records[i].items() if k != "termination_reason"}
+            want["termination_code"] = int(env.world.reason[0, i])
+            assert list(infos[a]) == list(want)                            # the keys in the same order
+            for k, v in want.items():
+                np.testing.assert_array_equal(infos[a][k], v, err_msg=k)
+            assert type(infos[a]["termination_code"]) is int and type(infos[a]["image_error"]) is float
+        ended_once |= any(term.values())
+        assert all(infos[a] is not r for a in infos for r in seen)          # fresh dicts on every call
+        seen = list(infos.values())
+    assert ended_once                                                         # the partial branch ran
+
+
 def test_bad_action_dicts_raise():
     env = omniform_env.make("v_formation")
     env.reset(seed=0)

@@ -96,6 +96,32 @@ def test_pose_trig_follows_writes_to_the_poses():
         c2[0, 0] = 1.0                                              # read-only: shared with the sensor
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_pose_trig_is_taken_again_after_step_and_reset(backend):
+    sc = load_scenario("random_leader")
+    world = FormationWorld(sc, 2, backend=backend)
+    world.reset([np.random.default_rng(1), np.random.default_rng(2)])
+    c0, _ = world.pose_trig()
+    world.step(np.full((2, world.num_followers, 2), 0.7))                   # every robot turns
+    c1, s1 = world.pose_trig()
+    assert c1 is not c0
+    np.testing.assert_array_equal(c1, np.cos(world.poses[..., 2]))
+    np.testing.assert_array_equal(s1, np.sin(world.poses[..., 2]))
+    world.reset([np.random.default_rng(5), np.random.default_rng(6)])
+    c2, s2 = world.pose_trig()
+    np.testing.assert_array_equal(c2, np.cos(world.poses[..., 2]))
+    np.testing.assert_array_equal(s2, np.sin(world.poses[..., 2]))
+    np.testing.assert_array_equal(world.followed_pixel(), _numpy_view(world))   # what the cameras see, too
+
+
+def _numpy_view(world):
+    """The followed pixels of ``world``'s poses, computed afresh on the NumPy path."""
+    ref = FormationWorld(world.scenario, world.num_worlds, backend="numpy")
+    ref.poses = world.poses.copy()
+    ref._refresh()
+    return ref.followed_pixel()
+
+
 def test_world_backend_follows_the_environment_variable(monkeypatch):
     sc = load_scenario("v_formation")
     monkeypatch.setenv(BACKEND_VARIABLE, "numpy")

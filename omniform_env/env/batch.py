@@ -347,6 +347,26 @@ class FormationBatch:
         """True image error of the followed robot, ``(W, F, 2)``."""
         return self.world.followed_pixel() - self.world.desired
 
+    def info_table(self) -> np.ndarray:
+        """The numeric infos of every follower, a fresh ``(W F, 8)`` float64 table, world-major (row ``k``:
+        follower ``k % F`` of world ``k // F``).
+
+        Columns: ``image_error``, ``world_error``, ``pose`` (3), ``command`` (2), ``time``: the values
+        of :meth:`infos`, in one compiled pass on the compiled backend.
+        """
+        w, F = self.world, self.num_followers
+        table = np.empty((self.num_worlds * F, 8))
+        if w.backend.compiled:
+            w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
+                                                   w.world_error(), w.inputs, w.time, table)
+            return table
+        table[:, 0] = norm2(self.image_error()).ravel()
+        table[:, 1] = w.world_error().ravel()
+        table[:, 2:5] = w.poses[:, w.follower_index].reshape(-1, 3)
+        table[:, 5:7] = w.follower_inputs().reshape(-1, 2)
+        table[:, 7] = np.repeat(w.time, F)
+        return table
+
     def infos(self, keys: Sequence[str] = INFO_KEYS) -> list[dict[str, Any]]:
         """A fresh info record per follower and world, ``W * F`` dicts, world-major.
 
@@ -364,31 +384,18 @@ class FormationBatch:
         unknown = [k for k in keys if k not in INFO_KEYS]
         if unknown:
             raise ValueError(f"unknown info key {unknown[0]!r} (available: {', '.join(INFO_KEYS)})")
-        w, F = self.world, self.num_followers
-        if w.backend.compiled:
-            # the numeric fields in one compiled pass: a (W F, 8) table whose rows the records view
-            table = np.empty((self.num_worlds * F, 8))
-            w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
-                                                   w.world_error(), w.inputs, w.time, table)
-            if keys == INFO_KEYS:                                              # the default: rows straight
-                pose, command, names = table[:, 2:5], table[:, 5:7], _REASON_NAMES
-                return [{"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],
-                         "termination_reason": names[q]}
-                        for i, (r, q) in enumerate(zip(table.tolist(), w.reason.ravel().tolist()))]
-            column = {
-                "image_error": lambda: table[:, 0].tolist(),
-                "world_error": lambda: table[:, 1].tolist(),
-                "pose": lambda: list(table[:, 2:5]),
-                "command": lambda: list(table[:, 5:7]),
-                "time": lambda: table[:, 7].tolist(),
-            }
-        else:
-            column = {  # each a list of W * F values, built only when asked for
-                "image_error": lambda: norm2(self.image_error()).ravel().tolist(),
-                "world_error": lambda: w.world_error().ravel().tolist(),
-                "pose": lambda: list(w.poses[:, w.follower_index].reshape(-1, 3)),
-                "command": lambda: list(w.follower_inputs().reshape(-1, 2)),
-                "time": lambda: np.repeat(w.time, F).tolist(),
-            }
+        w, table = self.world, self.info_table()
+        if keys == INFO_KEYS:                                              # the default: rows straight
+            pose, command, names = table[:, 2:5], table[:, 5:7], _REASON_NAMES
+            return [{"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],
+                     "termination_reason": names[q]}
+                    for i, (r, q) in enumerate(zip(table.tolist(), w.reason.ravel().tolist()))]
+        column = {  # each a list of W * F values, built only when asked for
+            "image_error": lambda: table[:, 0].tolist(),
+            "world_error": lambda: table[:, 1].tolist(),
+            "pose": lambda: list(table[:, 2:5]),
+            "command": lambda: list(table[:, 5:7]),
+            "time": lambda: table[:, 7].tolist(),
+        }
         column["termination_reason"] = lambda: [_REASON_NAMES[r] for r in w.reason.ravel().tolist()]
         return [dict(zip(keys, values)) for values in zip(*(column[k]() for k in keys))]

@@ -165,16 +165,25 @@ class FormationEnv(ParallelEnv):
         if missing:
             raise ValueError(f"no action for live agent {missing[0]!r}")
         full = np.zeros((1, batch.num_followers, 2))
+        rows = full[0]
         for agent in live:  # actions for already finished agents are ignored
-            full[0, index[agent]] = check_real_array(actions[agent], (2,), f"action of {agent}")
-        obs, reward, ended, truncated = batch.step(full)
+            value = actions[agent]
+            if type(value) is np.ndarray and value.shape == (2,) and value.dtype.kind in "fiu":
+                rows[index[agent]] = value      # the checks of check_real_array, without its call
+            else:
+                rows[index[agent]] = check_real_array(value, (2,), f"action of {agent}")
+        obs, reward, ended, truncated = batch.step(full)   # NaN or inf: ValueError naming the follower
         obs, reward, ended, cut = obs[0], reward[0].tolist(), ended[0].tolist(), bool(truncated[0])
-        observations = {a: obs[index[a]] for a in live}
-        rewards = {a: reward[index[a]] for a in live}
-        terminations = {a: ended[index[a]] for a in live}
+        if live == self.possible_agents:   # everyone running (the common case): rows in agent order
+            observations, rewards, terminations = dict(zip(live, obs)), dict(zip(live, reward)), \
+                dict(zip(live, ended))
+        else:
+            observations = {a: obs[index[a]] for a in live}
+            rewards = {a: reward[index[a]] for a in live}
+            terminations = {a: ended[index[a]] for a in live}
         truncations = dict.fromkeys(live, cut)
         infos = self._infos(live)
-        self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        self.agents = [] if cut else [a for a in live if not terminations[a]]
         self._last_obs = obs
         if self.render_mode is not None:
             self._trail.append(self.world.poses[0].copy())
@@ -192,15 +201,13 @@ class FormationEnv(ParallelEnv):
         return TERMINATION_REASONS[int(code)]
 
     def _infos(self, agents: list[str]) -> dict[str, dict]:
-        records = self.batch.infos()  # one world: record i is follower i
-        codes = self.world.reason[0].tolist()
-        out = {}
-        for a in agents:
-            record = records[self._index[a]]
-            del record["termination_reason"]  # a name or None: not a type wrappers can infer
-            record["termination_code"] = codes[self._index[a]]
-            out[a] = record
-        return out
+        # the numbers of FormationBatch.infos (one world: row i is follower i), the reason as its code
+        table = self.batch.info_table()
+        rows, pose, command, codes = table.tolist(), table[:, 2:5], table[:, 5:7], self.world.reason[0].tolist()
+        index = self._index
+        return {a: {"image_error": rows[i][0], "world_error": rows[i][1], "pose": pose[i], "command": command[i],
+                    "time": rows[i][7], "termination_code": codes[i]}
+                for a, i in ((a, index[a]) for a in agents)}
 
     def render(self):
         if self.render_mode is None:

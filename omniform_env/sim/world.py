@@ -63,6 +63,7 @@ class FormationWorld:
         self.follower_index = L + np.arange(F)
         self.desired = desired_pixel([f.r_d for f in sc.followers], [f.alpha_d for f in sc.followers])
         self.z_ground = sc.z_ground
+        self._z_ground = float(sc.z_ground)       # as the kernels take it
         self.alpha_d = np.array([f.alpha_d for f in sc.followers])
         self.rho_d = image_radius_to_ground_distance([f.r_d for f in sc.followers], sc.z_ground)
         self.dt = sc.dt
@@ -73,6 +74,10 @@ class FormationWorld:
         self.alive = np.ones((W, F), dtype=bool)
         self.reason = np.zeros((W, F), dtype=np.int64)
         self._order = self._topological_order()
+        # flat indices of each follower's and each followed robot's heading in poses (W, N, 3): poses.take
+        rows = np.arange(W)[:, None] * N
+        self._heading_of_follower = (rows + self.follower_index) * 3 + 2
+        self._heading_of_parent = (rows + self.parent) * 3 + 2
         self._followed_xy = np.zeros((W, F, 2))
         self._followed_pixel = np.zeros((W, F, 2))
         self._segment = None                      # each leader's schedule segment at the last leader_inputs call
@@ -224,9 +229,10 @@ class FormationWorld:
         if self.backend.compiled:                  # the same arithmetic in two compiled passes per substep
             kn = self.backend.kernels(_KERNELS)
             wh = np.empty(self.poses.shape[:2])
+            segments = self._segments()
             for k in range(sc.substeps):
                 kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time,
-                                self._segments(), commands, self.alive, h, self.inputs, wh)
+                                segments, commands, self.alive, h, self.inputs, wh)
                 cos_t, sin_t = self.pose_trig()
                 poses = self.poses.copy()
                 kn.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
@@ -255,7 +261,8 @@ class FormationWorld:
         kept = self._trig                       # one tuple, replaced whole: safe to read from several threads
         if kept is None or kept[0] != key:
             cos_t, sin_t = np.cos(theta), np.sin(theta)
-            cos_t.flags.writeable = sin_t.flags.writeable = False
+            cos_t.flags.writeable = False
+            sin_t.flags.writeable = False
             kept = self._trig = (key, cos_t, sin_t)
         return kept[1], kept[2]
 
@@ -263,10 +270,10 @@ class FormationWorld:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
         if self.backend.compiled:
             cos_t, sin_t = self.pose_trig()
-            self._followed_xy = np.empty((self.num_worlds, self.num_followers, 2))
-            self._followed_pixel = np.empty((self.num_worlds, self.num_followers, 2))
+            view = np.empty((2, self.num_worlds, self.num_followers, 2))    # one allocation for both
+            self._followed_xy, self._followed_pixel = view[0], view[1]
             self.backend.kernels(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
-                                                         float(self.z_ground), self._followed_xy, self._followed_pixel)
+                                                         self._z_ground, self._followed_xy, self._followed_pixel)
         else:
             self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
             self._followed_pixel = project(self.followed_point())
@@ -293,7 +300,7 @@ class FormationWorld:
     def external_input(self) -> np.ndarray:
         """d_lf = (F_lf, omega_l) of eq. (12) for each follower: ``(W, F, 3)``."""
         if self.backend.compiled:
-            dth = self.poses[:, self.parent, 2] - self.poses[:, self.follower_index, 2]
+            dth = self.poses.take(self._heading_of_parent) - self.poses.take(self._heading_of_follower)
             out = np.empty((self.num_worlds, self.num_followers, 3))
             self.backend.kernels(_KERNELS).leader_inputs_of(self.inputs, self.parent, self._followed_xy, np.cos(dth),
                                                             np.sin(dth), out)
@@ -333,7 +340,7 @@ class FormationWorld:
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
         if self.backend.compiled:
-            a = self.poses[:, self.parent, 2] + self.alpha_d
+            a = self.poses.take(self._heading_of_parent) + self.alpha_d
             out = np.empty((self.num_worlds, self.num_followers))
             self.backend.kernels(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d,
                                                          np.cos(a), np.sin(a), out)
