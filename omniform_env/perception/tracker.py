@@ -328,9 +328,9 @@ class VisionPipeline:
         """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
         compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
-        keys = ("pixel", "flow", "own_motion", "leader_term")
-        out = {key: np.empty((B, 2)) for key in keys}                  # every row is written by the kernel
-        out["valid"] = np.empty(B, dtype=bool)
+        values = np.empty((4, B, 2))                   # one allocation; every row is written by the kernel
+        out = {"pixel": values[0], "flow": values[1], "own_motion": values[2], "leader_term": values[3],
+               "valid": np.empty(B, dtype=bool)}
         # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads
         inputs = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws))
         state = PipelineState(*(getattr(self, name) for name in PipelineState._fields))
@@ -344,10 +344,18 @@ class VisionPipeline:
             compiled.pipeline_update(*r[:n_in], PipelineState._make(r[n_in:n_in + n_state]), settings,
                                      _COMPILED_CONSTANTS, PipelineOutputs._make(r[n_in + n_state:]), counts)
             return counts
-        rows = (*inputs, *state, *outputs)
-        for counts in run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads):
-            for key, k in zip(("warm", "cold", "refit_cold"), counts.tolist()):
-                self.counts[key] += k
+        if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
+            found = [np.zeros(3, np.int64)]
+            compiled.pipeline_update(*inputs, state, settings, _COMPILED_CONSTANTS, outputs, found[0])
+        else:
+            rows = (*inputs, *state, *outputs)
+            found = run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads)
+        tally = self.counts
+        for counts in found:
+            warm, cold, refit_cold = counts.tolist()
+            tally["warm"] += warm
+            tally["cold"] += cold
+            tally["refit_cold"] += refit_cold
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
