@@ -17,7 +17,7 @@ from vision_fixtures import reference_image_errors  # noqa: E402
 from omniform_env import make  # noqa: E402
 from omniform_env.env import FormationBatch  # noqa: E402
 from omniform_env.extras import MissingExtra  # noqa: E402
-from omniform_env.perception.tracker import VisionPipeline  # noqa: E402
+from omniform_env.perception.tracker import WARM_HYPOTHESES, VisionPipeline  # noqa: E402
 from omniform_env.vision import SensorConfig  # noqa: E402
 
 KEYS = ("pixel", "flow", "own_motion", "leader_term")
@@ -120,7 +120,7 @@ def test_keyed_draws_are_the_numpy_draws():
         p._draws(5)                                                # a later update's draws, too
     a, b = (p._draws(5) for p in pipes)
     np.testing.assert_array_equal(a, b)
-    assert a.shape == (5, 8 + cfg.n_hypotheses, 2)
+    assert a.shape == (5, WARM_HYPOTHESES + cfg.n_hypotheses, 2)
 
 
 def test_segmented_env_with_compiled_pipeline_observes_what_numpy_does():

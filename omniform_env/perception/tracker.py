@@ -54,7 +54,7 @@ CANDIDATES = 48
 """Points the grouping looks at: the unexplained points nearest the one found near the prediction.
 Three robots' footprints (16 points each) fit; with fewer unexplained points the grouping is the
 all-pairs one exactly."""
-WARM_HYPOTHESES = 8
+WARM_HYPOTHESES = 2
 """Random pairs tried beside the warm start (the cold start tries ``sensor.n_hypotheses``)."""
 WARM_KEEP = 0.8
 """A warm-started consensus is kept when it explains at least this share of last step's inlier fraction ..."""
