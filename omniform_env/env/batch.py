@@ -357,8 +357,8 @@ class FormationBatch:
         w, F = self.world, self.num_followers
         table = np.empty((self.num_worlds * F, 8))
         if w.backend.compiled:
-            w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index,
-                                                   w.world_error(), w.inputs, w.time, table)
+            w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index, w.parent,
+                                                   w.rho_d, *w.slot_trig(), w.inputs, w.time, table)
             return table
         table[:, 0] = norm2(self.image_error()).ravel()
         table[:, 1] = w.world_error().ravel()

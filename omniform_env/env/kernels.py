@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ..extras import require
+from ..sim.kernels import _slot_distance_of
 from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
@@ -161,12 +162,14 @@ def features_header(desired, inputs, follower_index, pixel, cue, frames, starts,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def info_table(pixel, desired, poses, follower_index, world_error, inputs, time, out):  # pragma: no cover - compiled
+# pragma: no cover
+def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a, inputs, time, out):
     """The numeric infos of every follower (``FormationBatch.infos``), into ``out (W F, 8)`` world-major.
 
     Columns: ``|pixel - desired|`` (the image error's norm, as :func:`~omniform_env.numerics.norm2`),
-    the distance to the slot (``world_error (W, F)``, from ``FormationWorld.world_error``), the
-    follower's pose (x, y, theta), its last command (v, omega) and the world's time.
+    the distance to the slot (``FormationWorld.world_error``: ``rho (F,)``, ``cos_a``, ``sin_a (W, F)``
+    of theta_parent + alpha_d), the follower's pose (x, y, theta), its last command (v, omega) and
+    the world's time.
     """
     W, F = pixel.shape[0], pixel.shape[1]
     for i in range(W):
@@ -174,7 +177,7 @@ def info_table(pixel, desired, poses, follower_index, world_error, inputs, time,
             r = i * F + k
             f = follower_index[k]
             out[r, 0] = _image_error(pixel, desired, i, k)
-            out[r, 1] = world_error[i, k]
+            out[r, 1] = _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
             out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
             out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
             out[r, 7] = time[i]

@@ -105,10 +105,16 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
     W, F = out.shape[0], out.shape[1]
     for i in range(W):
         for k in range(F):
-            p, f = parent[k], follower_index[k]
-            dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
-            dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
-            out[i, k] = math.sqrt(dx * dx + dy * dy)
+            out[i, k] = _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k):  # pragma: no cover - compiled
+    """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``)."""
+    p, f = parent[k], follower_index[k]
+    dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
+    dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
+    return math.sqrt(dx * dx + dy * dy)
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -337,13 +337,17 @@ class FormationWorld:
         dist[:, np.arange(self.num_followers), self.follower_index] = np.inf
         return np.any(dist < 2.0 * self.scenario.robot_radius, axis=-1)
 
+    def slot_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """``cos`` and ``sin`` of theta_parent + alpha_d, the direction of each follower's slot: ``(W, F)`` each."""
+        a = self.poses.take(self._heading_of_parent) + self.alpha_d
+        return np.cos(a), np.sin(a)
+
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
         if self.backend.compiled:
-            a = self.poses.take(self._heading_of_parent) + self.alpha_d
             out = np.empty((self.num_worlds, self.num_followers))
             self.backend.kernels(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d,
-                                                         np.cos(a), np.sin(a), out)
+                                                         *self.slot_trig(), out)
             return out
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
         return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])
