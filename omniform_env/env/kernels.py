@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..extras import require
-from ..sim.kernels import _slot_distance_of
+from ..sim.kernels import slot_distance_at
 from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
@@ -177,7 +177,7 @@ def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a,
             r = i * F + k
             f = follower_index[k]
             out[r, 0] = _image_error(pixel, desired, i, k)
-            out[r, 1] = _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
+            out[r, 1] = slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
             out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
             out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
             out[r, 7] = time[i]

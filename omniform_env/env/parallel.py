@@ -174,11 +174,10 @@ class FormationEnv(ParallelEnv):
                 rows[index[agent]] = check_real_array(value, (2,), f"action of {agent}")
         obs, reward, ended, truncated = batch.step(full)   # NaN or inf: ValueError naming the follower
         obs, reward, ended, cut = obs[0], reward[0].tolist(), ended[0].tolist(), bool(truncated[0])
-        if live == self.possible_agents:   # everyone running (the common case): rows in agent order
-            observations, rewards, terminations = dict(zip(live, obs)), dict(zip(live, reward)), \
-                dict(zip(live, ended))
+        observations = {a: obs[index[a]] for a in live}      # obs: an array, or an ObservationDict (image modes)
+        if live == self.possible_agents:   # everyone running (the common case): values in agent order
+            rewards, terminations = dict(zip(live, reward)), dict(zip(live, ended))
         else:
-            observations = {a: obs[index[a]] for a in live}
             rewards = {a: reward[index[a]] for a in live}
             terminations = {a: ended[index[a]] for a in live}
         truncations = dict.fromkeys(live, cut)

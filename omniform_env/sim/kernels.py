@@ -23,8 +23,8 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "schedule_inputs", "robot_inputs",
-           "end_followers"]
+__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "slot_distance_at",
+           "schedule_inputs", "robot_inputs", "end_followers"]
 
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi
@@ -105,11 +105,11 @@ def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pra
     W, F = out.shape[0], out.shape[1]
     for i in range(W):
         for k in range(F):
-            out[i, k] = _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
+            out[i, k] = slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _slot_distance_of(poses, follower_index, parent, rho, cos_a, sin_a, i, k):  # pragma: no cover - compiled
+def slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k):  # pragma: no cover - compiled
     """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``)."""
     p, f = parent[k], follower_index[k]
     dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
