@@ -203,10 +203,13 @@ class FormationEnv(ParallelEnv):
         # the numbers of FormationBatch.infos (one world: row i is follower i), the reason as its code
         table = self.batch.info_table()
         rows, pose, command, codes = table.tolist(), table[:, 2:5], table[:, 5:7], self.world.reason[0].tolist()
-        index = self._index
-        return {a: {"image_error": rows[i][0], "world_error": rows[i][1], "pose": pose[i], "command": command[i],
-                    "time": rows[i][7], "termination_code": codes[i]}
-                for a, i in ((a, index[a]) for a in agents)}
+        out = {}
+        for a in agents:
+            i = self._index[a]
+            r = rows[i]
+            out[a] = {"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],
+                      "termination_code": codes[i]}
+        return out
 
     def render(self):
         if self.render_mode is None:
