@@ -73,17 +73,32 @@ def test_run_in_threads_keeps_the_blocks_order():
     assert len(row_blocks(arrays, 3, 40)) == 1 and row_blocks(arrays, 3, 40)[0] is arrays   # one block: themselves
 
 
-def test_a_forked_worker_gets_its_own_pool():
+_FORK_CHECK = """
+import multiprocessing, sys
+from omniform_env.extras import run_in_threads
+
+def in_child():
+    return run_in_threads(lambda b: 2 * b, range(4), 2)
+
+if __name__ == "__main__":
+    assert run_in_threads(lambda b: b + 1, range(4), 2) == [1, 2, 3, 4]      # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        print(pool.apply_async(in_child).get(timeout=30))                 # a stale pool would hang, then time out
+"""
+
+
+def test_a_forked_worker_gets_its_own_pool(tmp_path):
+    """In a fresh interpreter: forking the test process itself, with whatever threads other tests left
+    running (torch's, tqdm's), can deadlock the child on a lock one of them held, which says nothing
+    of the pool."""
     import multiprocessing
+    import subprocess
+    import sys
 
     if "fork" not in multiprocessing.get_all_start_methods():
         pytest.skip("no fork on this platform")
-    assert run_in_threads(lambda b: b + 1, range(4), 2) == [1, 2, 3, 4]      # the parent's pool exists now
-    ctx = multiprocessing.get_context("fork")
-    with ctx.Pool(1) as pool:
-        result = pool.apply_async(_in_child).get(timeout=30)             # a stale pool would hang, then time out
-    assert result == [0, 2, 4, 6]
-
-
-def _in_child():
-    return run_in_threads(lambda b: 2 * b, range(4), 2)
+    script = tmp_path / "fork_check.py"
+    script.write_text(_FORK_CHECK)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[0, 2, 4, 6]"
