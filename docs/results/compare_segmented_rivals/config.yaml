@@ -55,7 +55,7 @@ scenario:
     collision: true
 scenario_source: configs/scenarios/random_leader.yaml
 obs_mode: segmented
-checkpoint: /work/main/baselines/pretrained/ppo_residual_lownoise_random_leader_segmented
+checkpoint: /work/main/baselines/pretrained/ppo_filtered_random_leader_segmented
 checkpoint_kind: ppo
 checkpoint_config:
   scenario_overrides:
@@ -64,13 +64,13 @@ checkpoint_config:
       error_scale: 0.002
   obs_mode: segmented
   num_worlds: 64
-  total_timesteps: 1200000
+  total_timesteps: 2000000
   max_minutes: 30
   seed: 0
   device: cpu
   torch_threads: 1
   lr_final: 1.0e-05
-  residual_scale: 0.05
+  residual_scale: null
   normalize:
     obs: true
     reward: true
@@ -80,9 +80,9 @@ checkpoint_config:
     - 64
     - 64
     activation: tanh
-    log_std_init: -3.0
+    log_std_init: -1.0
   ppo:
-    learning_rate: 0.0003
+    learning_rate: 0.0001
     n_steps: 64
     batch_size: 2048
     n_epochs: 10
@@ -93,25 +93,144 @@ checkpoint_config:
     vf_coef: 0.5
     max_grad_norm: 0.5
   eval:
-    freq: 300000
+    freq: 250000
     seeds: 4
     seed_start: 1000
     transient: 10.0
   checkpoint_freq: 0
   tensorboard: false
+  memory:
+    kind: filter
+  init_from: baselines/pretrained/ppo_random_leader
   scenario: random_leader
-  recipe: random_leader_segmented_residual_lownoise
+  recipe: random_leader_segmented_filtered
   checkpoint:
     evaluation:
-      image_error_after_transient: 0.0016781352194630331
-      world_error_after_transient: 0.6416913364157444
+      image_error_after_transient: 0.0014318103500743462
+      world_error_after_transient: 0.6405925799358569
       success_rate: 1.0
       terminations: 0
-      timesteps: 1204224
-      ratio_to_reference: 0.8727996162139637
-    wall_seconds: 543.9305633350014
-    timesteps: 1204224
+      timesteps: 1000064
+      ratio_to_reference: 0.7446858331451633
+    timesteps: 1000064
 checkpoints:
+- folder: /work/main/baselines/pretrained/ppo_filtered_random_leader_segmented
+  kind: ppo
+  label: ppo:ppo_filtered_random_leader_segmented
+  config:
+    scenario_overrides:
+      reward:
+        precision_bonus: 1.0
+        error_scale: 0.002
+    obs_mode: segmented
+    num_worlds: 64
+    total_timesteps: 2000000
+    max_minutes: 30
+    seed: 0
+    device: cpu
+    torch_threads: 1
+    lr_final: 1.0e-05
+    residual_scale: null
+    normalize:
+      obs: true
+      reward: true
+      clip_obs: 10.0
+    policy:
+      net_arch:
+      - 64
+      - 64
+      activation: tanh
+      log_std_init: -1.0
+    ppo:
+      learning_rate: 0.0001
+      n_steps: 64
+      batch_size: 2048
+      n_epochs: 10
+      gamma: 0.99
+      gae_lambda: 0.95
+      clip_range: 0.2
+      ent_coef: 0.0
+      vf_coef: 0.5
+      max_grad_norm: 0.5
+    eval:
+      freq: 250000
+      seeds: 4
+      seed_start: 1000
+      transient: 10.0
+    checkpoint_freq: 0
+    tensorboard: false
+    memory:
+      kind: filter
+    init_from: baselines/pretrained/ppo_random_leader
+    scenario: random_leader
+    recipe: random_leader_segmented_filtered
+    checkpoint:
+      evaluation:
+        image_error_after_transient: 0.0014318103500743462
+        world_error_after_transient: 0.6405925799358569
+        success_rate: 1.0
+        terminations: 0
+        timesteps: 1000064
+        ratio_to_reference: 0.7446858331451633
+      timesteps: 1000064
+- folder: /work/main/baselines/pretrained/ppo_lstm_random_leader_segmented
+  kind: ppo
+  label: ppo:ppo_lstm_random_leader_segmented
+  config:
+    scenario_overrides:
+      reward:
+        precision_bonus: 1.0
+        error_scale: 0.002
+    obs_mode: segmented
+    num_worlds: 64
+    total_timesteps: 3000000
+    max_minutes: 30
+    seed: 0
+    device: cpu
+    torch_threads: 1
+    lr_final: 1.0e-05
+    residual_scale: null
+    normalize:
+      obs: true
+      reward: true
+      clip_obs: 10.0
+    policy:
+      net_arch:
+      - 64
+      - 64
+      activation: tanh
+      log_std_init: -1.0
+      lstm_hidden_size: 64
+    ppo:
+      learning_rate: 0.0003
+      n_steps: 64
+      batch_size: 1024
+      n_epochs: 5
+      gamma: 0.99
+      gae_lambda: 0.95
+      clip_range: 0.2
+      ent_coef: 0.0
+      vf_coef: 0.5
+      max_grad_norm: 0.5
+    eval:
+      freq: 500000
+      seeds: 4
+      seed_start: 1000
+      transient: 10.0
+    checkpoint_freq: 0
+    tensorboard: false
+    algorithm: recurrent_ppo
+    scenario: random_leader
+    recipe: random_leader_segmented_lstm
+    checkpoint:
+      evaluation:
+        image_error_after_transient: 0.0019250909898241653
+        world_error_after_transient: 0.6397556100312103
+        success_rate: 1.0
+        terminations: 0
+        timesteps: 3000064
+        ratio_to_reference: 1.0012415314381666
+      timesteps: 3000064
 - folder: /work/main/baselines/pretrained/ppo_residual_lownoise_random_leader_segmented
   kind: ppo
   label: ppo:ppo_residual_lownoise_random_leader_segmented
@@ -168,6 +287,64 @@ checkpoints:
         timesteps: 1204224
         ratio_to_reference: 0.8727996162139637
       wall_seconds: 543.9305633350014
+      timesteps: 1204224
+- folder: /work/main/baselines/pretrained/ppo_finetune_random_leader_segmented
+  kind: ppo
+  label: ppo:ppo_finetune_random_leader_segmented
+  config:
+    scenario_overrides:
+      reward:
+        precision_bonus: 1.0
+        error_scale: 0.002
+    obs_mode: segmented
+    num_worlds: 64
+    total_timesteps: 1200000
+    max_minutes: 30
+    seed: 0
+    device: cpu
+    torch_threads: 1
+    lr_final: 1.0e-05
+    residual_scale: null
+    normalize:
+      obs: true
+      reward: true
+      clip_obs: 10.0
+    policy:
+      net_arch:
+      - 64
+      - 64
+      activation: tanh
+      log_std_init: -1.0
+    ppo:
+      learning_rate: 0.0001
+      n_steps: 64
+      batch_size: 2048
+      n_epochs: 10
+      gamma: 0.99
+      gae_lambda: 0.95
+      clip_range: 0.2
+      ent_coef: 0.0
+      vf_coef: 0.5
+      max_grad_norm: 0.5
+    eval:
+      freq: 300000
+      seeds: 4
+      seed_start: 1000
+      transient: 10.0
+    checkpoint_freq: 0
+    tensorboard: false
+    init_from: baselines/pretrained/ppo_random_leader
+    scenario: random_leader
+    recipe: random_leader_segmented_finetune
+    checkpoint:
+      evaluation:
+        image_error_after_transient: 0.0024707303641816466
+        world_error_after_transient: 0.6411111562443372
+        success_rate: 1.0
+        terminations: 0
+        timesteps: 1204224
+        ratio_to_reference: 1.28502905404485
+      wall_seconds: 584.5285169100007
       timesteps: 1204224
 - folder: /work/main/baselines/pretrained/ppo_random_leader_segmented
   kind: ppo
