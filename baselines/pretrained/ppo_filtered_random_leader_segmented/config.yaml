@@ -46,10 +46,10 @@ scenario: random_leader
 recipe: random_leader_segmented_filtered
 checkpoint:
   evaluation:
-    image_error_after_transient: 0.0014318103500743462
-    world_error_after_transient: 0.6405925799358569
+    image_error_after_transient: 0.0013987408544223648
+    world_error_after_transient: 0.6404928392900866
     success_rate: 1.0
     terminations: 0
-    timesteps: 1000064
-    ratio_to_reference: 0.7446858331451633
-  timesteps: 1000064
+    timesteps: 2000000
+    ratio_to_reference: 0.7444819093279189
+  timesteps: 2000000
