@@ -45,10 +45,10 @@ scenario: random_leader
 recipe: random_leader_segmented_lstm
 checkpoint:
   evaluation:
-    image_error_after_transient: 0.0019250909898241653
-    world_error_after_transient: 0.6397556100312103
+    image_error_after_transient: 0.0020145822667129876
+    world_error_after_transient: 0.6405105379206742
     success_rate: 1.0
     terminations: 0
-    timesteps: 3000064
-    ratio_to_reference: 1.0012415314381666
-  timesteps: 3000064
+    timesteps: 3006464
+    ratio_to_reference: 1.0722644210174512
+  timesteps: 3006464

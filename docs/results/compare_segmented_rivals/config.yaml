@@ -106,13 +106,13 @@ checkpoint_config:
   recipe: random_leader_segmented_filtered
   checkpoint:
     evaluation:
-      image_error_after_transient: 0.0014318103500743462
-      world_error_after_transient: 0.6405925799358569
+      image_error_after_transient: 0.0013987408544223648
+      world_error_after_transient: 0.6404928392900866
       success_rate: 1.0
       terminations: 0
-      timesteps: 1000064
-      ratio_to_reference: 0.7446858331451633
-    timesteps: 1000064
+      timesteps: 2000000
+      ratio_to_reference: 0.7444819093279189
+    timesteps: 2000000
 checkpoints:
 - folder: /work/main/baselines/pretrained/ppo_filtered_random_leader_segmented
   kind: ppo
@@ -166,13 +166,13 @@ checkpoints:
     recipe: random_leader_segmented_filtered
     checkpoint:
       evaluation:
-        image_error_after_transient: 0.0014318103500743462
-        world_error_after_transient: 0.6405925799358569
+        image_error_after_transient: 0.0013987408544223648
+        world_error_after_transient: 0.6404928392900866
         success_rate: 1.0
         terminations: 0
-        timesteps: 1000064
-        ratio_to_reference: 0.7446858331451633
-      timesteps: 1000064
+        timesteps: 2000000
+        ratio_to_reference: 0.7444819093279189
+      timesteps: 2000000
 - folder: /work/main/baselines/pretrained/ppo_lstm_random_leader_segmented
   kind: ppo
   label: ppo:ppo_lstm_random_leader_segmented
@@ -224,13 +224,13 @@ checkpoints:
     recipe: random_leader_segmented_lstm
     checkpoint:
       evaluation:
-        image_error_after_transient: 0.0019250909898241653
-        world_error_after_transient: 0.6397556100312103
+        image_error_after_transient: 0.0020145822667129876
+        world_error_after_transient: 0.6405105379206742
         success_rate: 1.0
         terminations: 0
-        timesteps: 3000064
-        ratio_to_reference: 1.0012415314381666
-      timesteps: 3000064
+        timesteps: 3006464
+        ratio_to_reference: 1.0722644210174512
+      timesteps: 3006464
 - folder: /work/main/baselines/pretrained/ppo_residual_lownoise_random_leader_segmented
   kind: ppo
   label: ppo:ppo_residual_lownoise_random_leader_segmented
