@@ -26,6 +26,7 @@ from ..checks import check_real
 from ..env.layouts import SUMMARY_FIELDS, SUMMARY_SIZE
 from ..geometry.camera import image_velocity_terms, interaction_matrices
 from .reference import FeedbackLinearizationPolicy, feedback_linearization
+from .rows import fixed_rows
 
 __all__ = ["FilteredReferencePolicy", "FILTER_DEFAULTS", "PREDICTIONS"]
 
@@ -122,8 +123,11 @@ class FilteredReferencePolicy:
         g = o[:, SUMMARY_FIELDS["flow"]] - (H @ o[:, SUMMARY_FIELDS["own_motion"], None])[..., 0]
         return np.concatenate([p, g], axis=-1)
 
-    def _step(self, obs) -> np.ndarray:
-        """Step the filter on summary observations ``(N, 15)``; returns them float64, cleaned of non-finite values."""
+    def _step(self, obs, rows=None) -> np.ndarray:
+        """Step the filter on summary observations ``(N, 15)``; returns them float64, cleaned of non-finite values.
+
+        ``rows`` (a boolean mask, None: all): the rows that step; the others keep their state.
+        """
         o = np.asarray(obs, dtype=np.float64)
         if self.features is not None and o.ndim == 2:               # features: the pipeline's summary first
             o = self.features(o)                                   # (one tracker row per follower, fixed)
@@ -132,6 +136,7 @@ class FilteredReferencePolicy:
                              f"got shape {o.shape}")
         o = np.nan_to_num(o, nan=0.0, posinf=0.0, neginf=0.0)
         self._grow(len(o))
+        keep = None if rows is None else (self._state.copy(), self._cov.copy(), self._started.copy())
         valid = o[:, SUMMARY_FIELDS["valid"].start] > 0.5
         z = self._measure(o)
         started = self._started
@@ -156,9 +161,12 @@ class FilteredReferencePolicy:
             P[update] = P[update] - K @ P[update]
         self._state, self._cov = s, P
         self._started = started | valid
+        if keep is not None:                                         # the rows that did not step: as they were
+            others = ~np.asarray(rows, dtype=bool)
+            self._state[others], self._cov[others], self._started[others] = (k[others] for k in keep)
         return o
 
-    def filtered_observations(self, obs) -> np.ndarray:
+    def filtered_observations(self, obs, rows=None) -> np.ndarray:
         """Step the filter and return the summary observations ``(N, 15)`` float32 with its estimates in them.
 
         The pixel is the filtered one, the error is it minus the desired pixel, the leader term
@@ -167,7 +175,7 @@ class FilteredReferencePolicy:
         says whether the filter has started. A learned policy can read them in place of the
         raw estimates: the filter is then a fixed memory in front of it.
         """
-        o = self._step(obs)
+        o = self._step(obs, rows)
         s = self._state
         H, _ = interaction_matrices(s[:, :2], self.reference.z_ground)
         out = o.copy()
@@ -178,9 +186,12 @@ class FilteredReferencePolicy:
         out[:, SUMMARY_FIELDS["valid"].start] = self._started
         return out.astype(np.float32)
 
-    def act(self, obs) -> np.ndarray:
-        """Normalised actions ``(N, 2)`` float32 from summary observations ``(N, 15)``; the filter steps once."""
-        o = self._step(obs)
+    def act(self, obs, rows=None) -> np.ndarray:
+        """Normalised actions ``(N, 2)`` float32 from summary observations ``(N, 15)``; the filter steps once.
+
+        ``rows`` (a boolean mask, None: all): the rows that step; the others keep their state.
+        """
+        o = self._step(obs, rows)
         s = self._state
         u = feedback_linearization(s[:, :2], o[:, SUMMARY_FIELDS["desired"]], s[:, 2:], self.reference.k1,
                                    self.reference.k2, self.reference.z_ground, self.reference.det_eps)
@@ -191,28 +202,8 @@ class FilteredReferencePolicy:
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
-        agents = self.agents or sorted(observations)
-        self._grow(len(agents))
-        index = {a: i for i, a in enumerate(agents)}
-        unknown = [a for a in observations if a not in index]
-        if unknown:
-            raise ValueError(f"FilteredReferencePolicy got observations of unknown agents {unknown}")
         # every follower keeps its row for the episode; finished followers' rows are carried, not stepped
-        full = np.zeros((len(agents), np.shape(next(iter(observations.values())))[-1]))
-        for a, o in observations.items():
-            full[index[a]] = o
-        present = np.zeros(len(agents), dtype=bool)
-        present[[index[a] for a in observations]] = True
-        if not present.all():
-            keep = self._snapshot()
-        actions = self.act(full)
-        if not present.all():
-            self._restore(keep, ~present)
+        full, present, index = fixed_rows(self.agents or sorted(observations), observations,
+                                          "FilteredReferencePolicy")
+        actions = self.act(full, None if present.all() else present)
         return {a: actions[index[a]] for a in observations}
-
-    def _snapshot(self):
-        return self._state.copy(), self._cov.copy(), self._started.copy()
-
-    def _restore(self, snapshot, rows) -> None:
-        state, cov, started = snapshot
-        self._state[rows], self._cov[rows], self._started[rows] = state[rows], cov[rows], started[rows]

@@ -38,6 +38,7 @@ from ..evaluation.harness import POLICIES
 from ..evaluation.harness import make_policy as make_named_policy
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
+from ..policies.rows import fixed_rows
 from ..sim.scenario import read_yaml
 from ..vision.config import SensorConfig
 from .config import ConfigError, algorithm_classes, check_train_config
@@ -190,17 +191,7 @@ class SB3Policy(ArrayPolicy):
             return {}
         if self.stateful:
             # every follower keeps its row for the episode; finished followers' rows are carried, not stepped
-            agents = self.agents or sorted(observations)
-            index = {a: i for i, a in enumerate(agents)}
-            unknown = [a for a in observations if a not in index]
-            if unknown:
-                raise ValueError(f"this policy keeps one row per follower of {agents}, got observations of "
-                                 f"unknown agents {unknown}")
-            some = next(iter(observations.values()))
-            full = np.zeros((len(agents),) + np.shape(some), np.float32)
-            present = np.zeros(len(agents), dtype=bool)
-            for a, o in observations.items():
-                full[index[a]], present[index[a]] = o, True
+            full, present, index = fixed_rows(self.agents or sorted(observations), observations, "this policy")
             actions = self.act(full, None if present.all() else present)
             return {a: actions[index[a]] for a in observations}
         features = getattr(self.reference, "features", None)
@@ -214,6 +205,11 @@ class SB3Policy(ArrayPolicy):
         return {a: actions[r] for a, r in zip(agents, rows)}
 
 
+def _env_space(env):
+    """The per-follower observation space of a ``FormationEnv`` or a ``FormationBatch``."""
+    return env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
+
+
 def sb3_policy(model, normalizer, cfg: dict, env=None, deterministic: bool = True) -> SB3Policy:
     """The harness policy of a model trained with config ``cfg``: its residual reference and its memory.
 
@@ -222,7 +218,7 @@ def sb3_policy(model, normalizer, cfg: dict, env=None, deterministic: bool = Tru
     """
     env = env if env is not None else checkpoint_env(cfg)
     reference = FeedbackLinearizationPolicy(env) if cfg.get("residual_scale") is not None else None
-    space = env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
+    space = _env_space(env)
     memory = make_memory(cfg.get("memory"), env, space, env.obs_mode)
     return SB3Policy(model, normalizer, deterministic=deterministic, reference=reference,
                      residual_scale=cfg.get("residual_scale"), memory=memory,
@@ -621,7 +617,8 @@ def _load_safe(folder: Path, device: str) -> Checkpoint:
         raise ConfigError(f"{folder / CONFIG_FILE}: {exc}") from None
     spec = TaskSpec.from_config(cfg)
     # the record first, so an edited config.yaml is refused by what changed, then the hash of every file
-    for key, value in _trained_for(cfg, spec).items():
+    expected = _trained_for(cfg, spec)
+    for key, value in expected.items():
         if key not in trained:
             raise _refuse(folder, f"{MANIFEST} does not say what {key} it was trained for")
         if trained[key] != value:
@@ -635,7 +632,7 @@ def _load_safe(folder: Path, device: str) -> Checkpoint:
         raise _refuse(folder, f"{CONFIG_FILE} says normalize.obs: true, but there is no {NORMALIZER_FILE}: the policy "
                               f"expects normalised observations")
     for key in ("algorithm", "memory"):                        # recorded only when set: none may be added
-        if key in trained and key not in _trained_for(cfg, spec):
+        if key in trained and key not in expected:
             raise _refuse(folder, f"{MANIFEST} says the policy was trained with {key} {trained[key]!r}, but "
                                   f"{CONFIG_FILE} says none")
     venv = make_sb3_vec_env(spec, 1, memory=cfg.get("memory"))
@@ -797,7 +794,7 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
     ck = folder if isinstance(folder, Checkpoint) else load_any_checkpoint(resolve_checkpoint(folder),
                                                                             trust_pickle=trust_pickle)
     if env is not None:  # a FormationEnv, or a FormationBatch
-        space = env.batch.obs_model.space() if hasattr(env, "batch") else env.obs_model.space()
+        space = _env_space(env)
         check_observation_size(ck, space, f"the environment ({env.scenario.name}, obs_mode {env.obs_mode!r})")
     if ck.kind == "rllib":
         return RLlibPolicy(ck.model, deterministic=deterministic)

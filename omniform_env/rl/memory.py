@@ -141,7 +141,7 @@ class FilterMemory:
         self._last = np.zeros((0, SUMMARY_SIZE), np.float32)
 
     def reset(self, rows=None) -> None:
-        held = len(self.filter._started)
+        held = len(self._last)                   # the rows the filter holds since its last full reset
         if rows is None or held == 0:
             self.filter.reset()
             self._last = np.zeros((0, self._last.shape[1]), np.float32)
@@ -150,18 +150,13 @@ class FilterMemory:
 
     def step(self, obs, rows=None) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
-        f = self.filter
-        if rows is None:
-            self._last = f.filtered_observations(o)
+        if rows is None or len(self._last) != len(o):           # every row steps (the first call: all start)
+            self._last = self.filter.filtered_observations(o)
             return self._last.copy()
-        sel = _rows(rows, len(o))
-        keep = f._snapshot() if len(f._started) == len(o) else None
-        out = f.filtered_observations(o)
-        if keep is not None:
-            others = np.ones(len(o), dtype=bool)
-            others[sel] = False
-            f._restore(keep, others)
-            out[others] = self._last[others]
+        stepping = np.zeros(len(o), dtype=bool)
+        stepping[_rows(rows, len(o))] = True
+        out = self.filter.filtered_observations(o, stepping)
+        out[~stepping] = self._last[~stepping]                    # the others keep their last output
         self._last = out
         return out.copy()
 
