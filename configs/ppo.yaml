@@ -163,6 +163,20 @@ random_leader_segmented_filtered:   # plain PPO behind the Kalman filter (memory
   lr_final: 1.0e-5
   ppo: {n_steps: 64, learning_rate: 1.0e-4}
   eval: {freq: 250000}
+random_leader_segmented_filtered_residual:   # residual behind the filter: eq. (13) on the filtered estimates + 0.05 x PPO's
+  scenario: random_leader
+  obs_mode: segmented
+  memory: {kind: filter}     # the policy and its base action read the filter's estimates (the filtered reference)
+  residual_scale: 0.05
+  policy: {log_std_init: -3.0}   # exploration noise at the correction's scale, as the low-noise residual
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 1200000
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64}
+  eval: {freq: 300000}
 random_leader_segmented_lstm:   # recurrent PPO (sb3-contrib RecurrentPPO: an LSTM state per follower) on the raw estimates
   scenario: random_leader
   obs_mode: segmented

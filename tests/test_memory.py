@@ -161,12 +161,32 @@ def test_a_finished_followers_state_is_carried_not_stepped():
         policy({"follower_9": obs[a]})
 
 
+def test_a_residual_behind_the_filter_is_the_filtered_reference_with_a_zero_correction():
+    from omniform_env.env.batch import FormationBatch
+
+    venv = make_sb3_vec_env("random_leader", 2, "segmented", residual_scale=0.05, memory={"kind": "filter"})
+    batch = FormationBatch("random_leader", 2, "segmented")
+    ref = FilteredReferencePolicy(batch)
+    venv.reset(seed=4)
+    obs = batch.reset(seed=4)
+    for _ in range(40):
+        venv.step(np.zeros((venv.num_envs, 2), np.float32))
+        actions = ref.act(obs.reshape(venv.num_envs, -1)).reshape(2, -1, 2)
+        np.testing.assert_allclose(venv._actions, actions, atol=2e-6)    # eq. (13) on the float32 filter output
+        obs, *_ = batch.step(actions)
+    # not on the raw estimates: eq. (13) there gives other actions
+    from omniform_env.policies.reference import FeedbackLinearizationPolicy
+    raw = FeedbackLinearizationPolicy(batch).act(obs)
+    assert np.abs(raw - ref.act(obs.reshape(venv.num_envs, -1)).reshape(raw.shape)).max() > 1e-3
+
+
 # ----------------------------------------------------------------------------- checkpoints and config
 
 
 @pytest.mark.parametrize("overrides", [
     {"memory": {"kind": "frame_stack", "frames": 2}},
     {"memory": {"kind": "filter"}, "obs_mode": "segmented"},
+    {"memory": {"kind": "filter"}, "obs_mode": "segmented", "residual_scale": 0.05},
     pytest.param({"algorithm": "recurrent_ppo", "policy": {"lstm_hidden_size": 8}}, marks=recurrent),
 ])
 def test_a_checkpoint_runs_behind_the_memory_it_was_trained_with(tmp_path, overrides):

@@ -146,6 +146,7 @@ class SB3Policy(ArrayPolicy):
         flat = o.reshape(-1, o.shape[-1])
         if self.memory is not None:
             flat = self.memory.step(flat, rows)
+        remembered = flat
         if self.normalizer is not None:
             flat = self.normalizer.normalize_obs(flat)
         with one_torch_thread():
@@ -154,8 +155,9 @@ class SB3Policy(ArrayPolicy):
             else:
                 actions, _ = self.model.predict(flat, deterministic=self.deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(o.shape[:-1] + (-1,))
-        if self.reference is not None:
-            actions = residual_action(self.reference, o, actions, self.residual_scale).astype(np.float32)
+        if self.reference is not None:   # eq. (13) reads the filter memory's output where it is the filter
+            base = remembered.reshape(o.shape[:-1] + (-1,)) if getattr(self.memory, "reference_reads", False) else o
+            actions = residual_action(self.reference, base, actions, self.residual_scale).astype(np.float32)
         return actions
 
     def _recurrent_actions(self, flat: np.ndarray, rows) -> np.ndarray:

@@ -126,7 +126,12 @@ class FilterMemory:
 
     :meth:`step` and :meth:`reset` as :class:`FrameStack`'s; rows not stepped keep their state
     and their last output.
+
+    A residual policy behind this memory (``residual_scale``) takes its base action from eq. (13)
+    on this output (``reference_reads``): with a zero correction it is the filtered reference.
     """
+
+    reference_reads = True
 
     def __init__(self, env, space: spaces.Space, obs_mode: str | None = None):
         from ..env.layouts import SUMMARY_SIZE

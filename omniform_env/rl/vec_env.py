@@ -121,6 +121,7 @@ class _SB3VecEnvBody:
         self.residual_scale = None if residual_scale is None else float(residual_scale)
         self.reference = FeedbackLinearizationPolicy(batch) if residual_scale is not None else None
         self._obs = None                                              # the batch's last observations
+        self._base_obs = None                         # the filter memory's last output (a residual's base reads it)
 
     # ------------------------------------------------------------------ VecEnv API
 
@@ -147,8 +148,9 @@ class _SB3VecEnvBody:
             raise RuntimeError("SB3VecEnv.step() called before reset(): reset it first")
         a = check_real_array(actions, (self.num_envs, 2), "actions (one row per slot)")
         self._actions = a.reshape(self.num_worlds, self.num_followers, 2)
-        if self.reference is not None:
-            self._actions = residual_action(self.reference, self._obs, self._actions, self.residual_scale)
+        if self.reference is not None:  # eq. (13) on what the policy reads when the memory is the filter
+            base = self._obs if self._base_obs is None else self._base_obs.reshape(self._obs.shape[:2] + (-1,))
+            self._actions = residual_action(self.reference, base, self._actions, self.residual_scale)
 
     def step_wait(self):
         b = self.batch
@@ -172,7 +174,7 @@ class _SB3VecEnvBody:
                 flat_obs = self._flat(self._obs)
             else:                                   # the restarted slots' memory starts again
                 self.memory.reset(done)
-                flat_obs = self.memory.step(self._flat(self._obs), done)
+                flat_obs = self._remember(self._flat(self._obs), done)
             self._ep_return[world_done] = 0.0
             self._ep_length[world_done] = 0
         return flat_obs, reward.reshape(-1).astype(np.float32), done, infos
@@ -202,9 +204,14 @@ class _SB3VecEnvBody:
             return list(range(self.num_envs))
         return [indices] if isinstance(indices, int) else list(indices)
 
-    def _remember(self, flat):
-        """Slots' observations through the memory (every slot steps), or as they are without one."""
-        return flat if self.memory is None else self.memory.step(flat)
+    def _remember(self, flat, rows=None):
+        """Slots' observations through the memory (``rows``: the slots that step), or as they are without one."""
+        if self.memory is None:
+            return flat
+        out = self.memory.step(flat, rows)
+        if getattr(self.memory, "reference_reads", False):
+            self._base_obs = out
+        return out
 
     def _flat(self, obs):
         """``(W, F, ...)`` observations as SB3's ``(W F, ...)``: float32 vectors; images keep their uint8 and shape.
