@@ -9,6 +9,7 @@ Command            What it runs (the same function as the ``baselines/`` script)
 ``train``          PPO with parameter sharing (:mod:`.train`, ``baselines/train_ppo.py``)
 ``benchmark``      stepping speed and memory beside mpe2 and VMAS (:mod:`.benchmark`, ``baselines/benchmark_env.py``)
 ``segmentation``   the motion-segmentation benchmark, results only (:mod:`.segmentation`)
+``estimator``      the learned estimator on features observations (:mod:`.estimator`, ``baselines/train_estimator.py``)
 =================  =====================================================================
 
 A user error (a bad flag value, an unknown scenario key, a missing file, a missing
@@ -39,6 +40,7 @@ COMMANDS = {
     "train": "train a parameter-shared PPO policy (stable-baselines3)",
     "benchmark": "stepping speed and peak memory beside mpe2 and VMAS",
     "segmentation": "the motion-segmentation benchmark on synthetic flow scenes",
+    "estimator": "train the learned estimator of the followed robot on features observations",
 }
 
 USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, MissingExtra)

@@ -384,6 +384,15 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if extractor and memory["kind"] == "frame_stack":
         raise ConfigError("memory.kind frame_stack with policy.features_extractor: the extractor reads one frame's "
                           "points; give a features policy memory with algorithm: recurrent_ppo")
+    if memory["kind"] == "estimator":
+        if mode != "features":
+            raise ConfigError(f"memory.kind estimator reads features observations, but obs_mode is {mode!r}")
+        from .checkpoints import PRETRAINED_DIR
+
+        where = Path(memory["path"])
+        if not (where / "estimator.pt").is_file() and not (PRETRAINED_DIR / where.name / "estimator.pt").is_file():
+            raise ConfigError(f"memory.path {memory['path']!r} holds no estimator.pt (train one with "
+                              f"python baselines/train_estimator.py)")
     if memory["kind"] == "filter" and mode not in _SUMMARY_MODES:
         raise ConfigError(f"memory.kind filter reads the summary layout (obs_mode {', '.join(_SUMMARY_MODES)}), "
                           f"but obs_mode is {mode!r}")

@@ -11,6 +11,9 @@ step; these give it the past, per follower, reset with the follower's episode:
   :class:`~omniform_env.policies.filtered.FilteredReferencePolicy` (its
   :meth:`~omniform_env.policies.filtered.FilteredReferencePolicy.filtered_observations`),
   same layout and size. Summary layouts only (``oracle``, ``segmented``, ``image_segmented``).
+* ``estimator`` (``path: FOLDER``): the learned estimator of :mod:`omniform_env.rl.estimator` on
+  ``features`` observations: per-track memberships with memory, giving the summary layout (15
+  numbers) from the tracked points alone, with no perception pipeline.
 
 The same memory runs wherever the policy does: inside :class:`~omniform_env.rl.vec_env.SB3VecEnv`
 in training (one row per slot, reset when the slot's world restarts) and in
@@ -32,11 +35,12 @@ from gymnasium import spaces
 
 from ..checks import shown
 
-__all__ = ["MEMORY_KINDS", "MEMORY_DEFAULTS", "FrameStack", "FilterMemory", "check_memory_config", "make_memory",
-           "memory_space"]
+__all__ = ["MEMORY_KINDS", "MEMORY_DEFAULTS", "FrameStack", "FilterMemory", "EstimatorMemory", "check_memory_config",
+           "make_memory", "memory_space"]
 
-MEMORY_KINDS = ("none", "frame_stack", "filter")
+MEMORY_KINDS = ("none", "frame_stack", "filter", "estimator")
 MEMORY_DEFAULTS: dict[str, Any] = {"kind": "none", "frames": 4}
+_ESTIMATOR_KEYS = ("path",)               # kind estimator only: the folder of its trained weights
 _MAX_FRAMES = 64
 
 
@@ -46,12 +50,17 @@ def check_memory_config(block, error=ValueError) -> dict:
         return dict(MEMORY_DEFAULTS)
     if not isinstance(block, dict):
         raise error(f"memory must be a mapping (kind: {' | '.join(MEMORY_KINDS)}), got {shown(block)}")
-    unknown = sorted(set(block) - set(MEMORY_DEFAULTS))
+    unknown = sorted(set(block) - set(MEMORY_DEFAULTS) - set(_ESTIMATOR_KEYS))
     if unknown:
-        raise error(f"unknown key memory.{unknown[0]} (allowed: {', '.join(MEMORY_DEFAULTS)})")
+        raise error(f"unknown key memory.{unknown[0]} (allowed: {', '.join([*MEMORY_DEFAULTS, *_ESTIMATOR_KEYS])})")
     out = dict(MEMORY_DEFAULTS, **block)
     if out["kind"] not in MEMORY_KINDS:
         raise error(f"memory.kind must be one of {', '.join(MEMORY_KINDS)}, got {shown(out['kind'])}")
+    if out["kind"] == "estimator":
+        if not isinstance(out.get("path"), str) or not out["path"]:
+            raise error(f"memory.path must name the estimator's folder (kind estimator), got {shown(out.get('path'))}")
+    elif "path" in out:
+        raise error(f"memory.path is for memory.kind estimator only, got kind {shown(out['kind'])}")
     k = out["frames"]
     if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= _MAX_FRAMES:
         raise error(f"memory.frames must be an integer in [1, {_MAX_FRAMES}], got {shown(k)}")
@@ -166,6 +175,47 @@ class FilterMemory:
         return out.copy()
 
 
+class EstimatorMemory:
+    """The learned estimator of :mod:`omniform_env.rl.estimator` on ``features`` observations: the summary layout.
+
+    Args:
+        path: the estimator's folder (``estimator.pt``, ``estimator.json``).
+        env: the environment (its ``scenario.dt`` must be the estimator's).
+        space: the per-row ``features`` observation space.
+
+    :meth:`step` and :meth:`reset` as :class:`FrameStack`'s; the output is ``Box (15,)``, the
+    summary layout. A residual policy behind it takes eq. (13) on this output (``reference_reads``).
+    """
+
+    reference_reads = True
+
+    def __init__(self, path: str, env, space: spaces.Space):
+        from ..env.layouts import HEADER_SIZE, SUMMARY_SIZE
+        from .estimator import load_estimator
+
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1 or space.shape[0] <= HEADER_SIZE + SUMMARY_SIZE:
+            raise ValueError(f"memory kind estimator reads features observations (obs_mode features), got the "
+                             f"space {space}")
+        self.estimator = load_estimator(path)
+        dt = float(getattr(getattr(env, "scenario", None), "dt", self.estimator.dt))
+        if abs(dt - self.estimator.dt) > 1e-12:
+            raise ValueError(f"memory.path {path!r}: the estimator predicts over dt = {self.estimator.dt}, "
+                             f"the environment steps dt = {dt}")
+        self.observation_space = _summary_box()
+
+    def reset(self, rows=None) -> None:
+        self.estimator.reset(rows)
+
+    def step(self, obs, rows=None) -> np.ndarray:
+        return self.estimator.step(obs, rows)
+
+
+def _summary_box() -> spaces.Box:
+    from ..env.layouts import SUMMARY_SIZE
+
+    return spaces.Box(-np.inf, np.inf, (SUMMARY_SIZE,), np.float32)
+
+
 def make_memory(block, env, space: spaces.Space, obs_mode: str | None = None):
     """The memory of a ``memory`` config block for observations of ``space`` (None for kind ``none``)."""
     cfg = check_memory_config(block)
@@ -173,6 +223,8 @@ def make_memory(block, env, space: spaces.Space, obs_mode: str | None = None):
         return FrameStack(space, cfg["frames"])
     if cfg["kind"] == "filter":
         return FilterMemory(env, space, obs_mode)
+    if cfg["kind"] == "estimator":
+        return EstimatorMemory(cfg["path"], env, space)
     return None
 
 
@@ -181,4 +233,6 @@ def memory_space(block, space: spaces.Space) -> spaces.Space:
     cfg = check_memory_config(block)
     if cfg["kind"] == "frame_stack":
         return FrameStack(space, cfg["frames"]).observation_space
+    if cfg["kind"] == "estimator":
+        return _summary_box()
     return space
