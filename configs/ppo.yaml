@@ -177,6 +177,19 @@ random_leader_segmented_filtered_residual:   # residual behind the filter: eq. (
   lr_final: 1.0e-5
   ppo: {n_steps: 64}
   eval: {freq: 300000}
+random_leader_features_estimator:   # plain PPO behind the learned estimator (memory: estimator), from the oracle policy
+  scenario: random_leader
+  obs_mode: features         # the policy reads the tracked points only: no perception pipeline anywhere in it
+  memory: {kind: estimator, path: baselines/pretrained/estimator_random_leader_features}   # `estimator` command
+  init_from: baselines/pretrained/ppo_random_leader   # the estimator gives the summary layout the oracle policy reads
+  scenario_overrides:
+    reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
+  num_worlds: 64
+  total_timesteps: 2000000
+  max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
+  lr_final: 1.0e-5
+  ppo: {n_steps: 64, learning_rate: 1.0e-4}
+  eval: {freq: 250000}
 random_leader_segmented_lstm:   # recurrent PPO (sb3-contrib RecurrentPPO: an LSTM state per follower) on the raw estimates
   scenario: random_leader
   obs_mode: segmented

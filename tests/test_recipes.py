@@ -120,6 +120,7 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
     ("ppo_random_leader_features", "random_leader_features", "features"),
     ("ppo_filtered_random_leader_segmented", "random_leader_segmented_filtered", "segmented"),
     ("ppo_lstm_random_leader_segmented", "random_leader_segmented_lstm", "segmented"),
+    ("ppo_filtered_residual_random_leader_segmented", "random_leader_segmented_filtered_residual", "segmented"),
 ])
 def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
     """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""

@@ -212,7 +212,8 @@ class PointMembershipEstimator:
         f = estimate["flow"].detach().numpy().astype(np.float64)
         own = header[:, HEADER_FIELDS["last_command"]]
         desired = header[:, HEADER_FIELDS["desired"]]
-        H, _ = interaction_matrices(np.clip(p, -0.99, 0.99), self.z_ground)
+        r = np.linalg.norm(p, axis=-1, keepdims=True)
+        H, _ = interaction_matrices(p * np.minimum(1.0, 0.99 / np.maximum(r, 1e-12)), self.z_ground)   # in the disk
         gd = f - (H @ own[..., None])[..., 0]                               # eq. (15) on the estimates
         return summary_vector(p, f, own, desired, gd, estimate["measured"].numpy(), own).astype(np.float32)
 
