@@ -171,3 +171,26 @@ def test_estimator_memory_settings_and_errors(tmp_path):
     with pytest.raises(ConfigError, match="memory.path"):
         load_train_config(overrides={"memory": {"kind": "estimator", "path": str(tmp_path / "no")},
                                      "obs_mode": "features"})
+
+
+def test_the_shipped_estimator_is_its_recipes_and_reads_a_features_episode():
+    from pathlib import Path
+
+    from omniform_env.cli.estimator import load_estimator_recipe
+    from omniform_env.rl.estimator import ESTIMATOR_DEFAULTS, ESTIMATOR_TRAINING_DEFAULTS
+
+    folder = Path(__file__).resolve().parents[1] / "baselines" / "pretrained" / "estimator_random_leader_features"
+    meta = json.loads((folder / "estimator.json").read_text())
+    recipe = load_estimator_recipe("random_leader_features")
+    assert meta["training"] == dict(ESTIMATOR_TRAINING_DEFAULTS, **recipe["training"])
+    assert meta["settings"] == dict(ESTIMATOR_DEFAULTS, **recipe["network"])
+    report = meta["report"]["evaluation"]
+    assert report["estimator"]["pixel_error_mean"] < report["pipeline"]["pixel_error_mean"]
+    est = load_estimator(folder)
+    batch, seq = _features(seed=100, steps=30)
+    out = [est.step(o) for o in seq]
+    truth = OracleObservation(batch.world).observe().reshape(len(seq[0]), -1)
+    err = np.linalg.norm(out[-1][:, SUMMARY_FIELDS["pixel"]] - truth[:, SUMMARY_FIELDS["pixel"]], axis=-1)
+    assert (out[-1][:, SUMMARY_FIELDS["valid"].start] == 1).all() and err.max() < 0.02
+    with pytest.raises(ValueError, match="unknown estimator recipe"):
+        load_estimator_recipe("nope")
