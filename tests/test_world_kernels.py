@@ -122,6 +122,35 @@ def _numpy_view(world):
     return ref.followed_pixel()
 
 
+@pytest.mark.parametrize("lost", [True, False])
+def test_compiled_terminations_test_collisions_as_numpy_does(lost):
+    """The compiled end of followers tests collisions itself: the NumPy collisions() and codes, bit for bit."""
+    sc = _scenario("random_leader", termination={"lost": lost, "collision": True})
+    W = 64
+    ref, fast = FormationWorld(sc, W, backend="numpy"), FormationWorld(sc, W, backend="numba")
+    for world in (ref, fast):
+        world.reset([np.random.default_rng(7 + i) for i in range(W)])
+    rng = np.random.default_rng(0)
+    poses = ref.poses.copy()
+    F, two_r = ref.num_followers, 2.0 * sc.robot_radius
+    # followers moved next to another robot: inside, outside and exactly at the collision distance
+    other = rng.integers(0, ref.num_robots, (W, F))
+    gap = rng.choice([0.5 * two_r, two_r, np.nextafter(two_r, 0.0), 1.5 * two_r, 0.0], (W, F))
+    for k in range(F):
+        j = ref.follower_index[k]
+        angle = rng.uniform(-np.pi, np.pi, W)
+        poses[:, j, 0] = poses[np.arange(W), other[:, k], 0] + gap[:, k] * np.cos(angle)
+        poses[:, j, 1] = poses[np.arange(W), other[:, k], 1] + gap[:, k] * np.sin(angle)
+    for world in (ref, fast):
+        world.poses = poses.copy()
+        world._refresh()
+    new_ref, new_fast = ref.update_terminations(), fast.update_terminations()
+    np.testing.assert_array_equal(new_ref, new_fast)
+    np.testing.assert_array_equal(ref.reason, fast.reason)
+    np.testing.assert_array_equal(ref.alive, fast.alive)
+    assert (ref.reason == 3).any() and (ref.reason != 3).any()     # some collided, some did not
+
+
 def test_world_backend_follows_the_environment_variable(monkeypatch):
     sc = load_scenario("v_formation")
     monkeypatch.setenv(BACKEND_VARIABLE, "numpy")

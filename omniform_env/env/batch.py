@@ -175,7 +175,13 @@ class FormationBatch:
         self.seed(None)
         self.last_action = np.zeros((self.num_worlds, self.num_followers, 2))
         self.running = np.zeros(self.num_worlds, dtype=bool)  # no episode before the first reset
+        self._all_running = False                              # running.all(), kept wherever running changes
         self._started = False                                  # step() before the first reset is refused
+        # the step's constants, as the compiled kernels take them
+        self._num_steps = sc.num_steps
+        self._linear = sc.error_shape == "linear" and not sc.precision_bonus > 0.0
+        self._reward_args = (float(sc.effort_weight), float(sc.termination_penalty))
+        self._no_discarded = np.zeros(0, dtype=bool)
 
     # ------------------------------------------------------------------ seeding
 
@@ -223,6 +229,7 @@ class FormationBatch:
         sel = slice(None) if m is None else m
         self.last_action[sel] = 0.0
         self.running[sel] = True
+        self._all_running = bool(self.running.all())
         # a mode that declares per_world_rngs gets every world's generator, like the world; others the batch's
         self.obs_model.reset(self.world_rngs if getattr(self.obs_model, "per_world_rngs", False) else self.rng, m)
         if out is None:
@@ -273,53 +280,77 @@ class FormationBatch:
         if not self._started:
             check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")  # a bad value first
             raise RuntimeError("step() called before reset(): reset the batch first")
+        world, shape = self.world, (self.num_worlds, self.num_followers, 2)
+        if world.backend.compiled:              # the same checks, clip and zeroing in one pass (env/kernels.py)
+            kn = world.backend.kernels(_KERNELS)
+            keep = self._no_discarded if discarded is None else check_mask(discarded, self.num_worlds)
+            if type(actions) is np.ndarray and actions.dtype == np.float64 and actions.shape == shape:
+                a = actions                     # check_real_array's checks, without its call
+            else:
+                try:
+                    a = check_real_array(actions, shape, "actions")
+                except ValueError:
+                    self._check_over(discarded)                           # a finished world is said first
+                    raise
+            applied, commands = np.empty(shape), np.empty(shape)
+            was_alive = np.empty(world.alive.shape, dtype=bool)
+            over, bad = kn.begin_step(world.step_count, self._num_steps, keep, a, world.alive, float(self.action_bound),
+                                      self.action_scale, applied, commands, was_alive)
+            if over >= 0:
+                self._check_over(discarded)                               # raises, naming the world
+            if bad >= 0:
+                self.check_actions(a)                                     # raises, naming the follower
+            a = applied
+        else:
+            self._check_over(discarded)
+            a = self.check_actions(actions)
+            a = np.clip(a, -self.action_bound, self.action_bound)
+            a = np.where(world.alive[..., None], a, 0.0)
+            commands = a * self.action_scale
+            was_alive = world.alive.copy()
+        self.last_action = a
+        world.step(commands)
+        ended = world.update_terminations()
+        obs = self.obs_model.observe()
+        sc = self.scenario
+        if world.backend.compiled:
+            truncated = np.empty(self.num_worlds, dtype=bool)
+            if self._linear:                    # the reward and the episodes' ends in one pass
+                reward = np.empty(ended.shape)
+                self._all_running = kn.end_step(world.followed_pixel(), world.desired, a, ended, was_alive,
+                                                *self._reward_args, reward, world.step_count, self._num_steps,
+                                                world.alive, self.running, truncated)
+                return obs, reward, ended, truncated
+            reward = self._reward(a, ended, was_alive)
+            self._all_running = kn.episode_ends(world.step_count, self._num_steps, world.alive, self.running,
+                                                truncated)
+            return obs, reward, ended, truncated
+        reward = self._reward(a, ended, was_alive)
+        truncated = world.step_count >= sc.num_steps
+        self.running &= ~truncated & world.alive.any(axis=1)
+        self._all_running = bool(self.running.all())
+        return obs, reward, ended, truncated
+
+    def _check_over(self, discarded) -> None:
+        """``RuntimeError`` if a world (not ``discarded``) has truncated: :meth:`step` refuses it."""
         over = self.world.step_count >= self.scenario.num_steps
         if discarded is not None:
             over &= ~check_mask(discarded, self.num_worlds)
         if over.any():
             raise RuntimeError(f"step() called on world {int(np.argmax(over))}, which truncated after "
                                f"{self.scenario.num_steps} steps: reset it first (reset(mask=truncated))")
-        compiled = self.world.backend.compiled
-        kn = self.world.backend.kernels(_KERNELS) if compiled else None
-        if compiled:                            # the same checks, clip and zeroing in one pass (env/kernels.py)
-            a = check_real_array(actions, (self.num_worlds, self.num_followers, 2), "actions")
-            applied, commands = np.empty(a.shape), np.empty(a.shape)
-            bad = kn.applied_actions(a, self.world.alive, float(self.action_bound), self.action_scale, applied,
-                                     commands)
-            if bad >= 0:
-                self.check_actions(a)                                     # raises, naming the follower
-            a = applied
-        else:
-            a = self.check_actions(actions)
-            a = np.clip(a, -self.action_bound, self.action_bound)
-            a = np.where(self.world.alive[..., None], a, 0.0)
-            commands = a * self.action_scale
-        was_alive = self.world.alive.copy()
-        self.last_action = a
-        self.world.step(commands)
-        ended = self.world.update_terminations()
-        obs = self.obs_model.observe()
+
+    def _reward(self, a, ended, was_alive) -> np.ndarray:
+        """The reward (class docstring) of the applied actions ``a``, in NumPy."""
         sc = self.scenario
-        if compiled and sc.error_shape == "linear" and not sc.precision_bonus > 0.0:
-            reward = np.empty(ended.shape)
-            kn.linear_reward(self.world.followed_pixel(), self.world.desired, a, ended, was_alive,
-                             float(sc.effort_weight), float(sc.termination_penalty), reward)
-        else:
-            e = self.image_error()
-            err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])    # |e|, as linalg.norm, without its overhead
-            cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
-            reward = (-cost - sc.effort_weight * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
-                      - sc.termination_penalty * ended)
-            if sc.precision_bonus > 0.0:
-                reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
-            reward = np.where(was_alive, reward, 0.0)
-        if compiled:
-            truncated = np.empty(self.num_worlds, dtype=bool)
-            kn.episode_ends(self.world.step_count, sc.num_steps, self.world.alive, self.running, truncated)
-        else:
-            truncated = self.world.step_count >= sc.num_steps
-            self.running &= ~truncated & self.world.alive.any(axis=1)
-        return obs, reward, ended, truncated
+        e = self.image_error()
+        err = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])    # |e|, as linalg.norm, without its overhead
+        cost = np.log1p(err / sc.error_scale) if sc.error_shape == "log" else err
+        reward = (-cost - sc.effort_weight * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
+                  - sc.termination_penalty * ended)
+        if sc.precision_bonus > 0.0:
+            reward = reward + sc.precision_bonus * np.exp(-err / sc.error_scale)
+        return np.where(was_alive, reward, 0.0)
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(W, 7 N + 1)`` float32 (class docstring): ground truth."""
@@ -336,10 +367,11 @@ class FormationBatch:
         """Mark the episodes of the worlds in ``mask`` (a ``(W,)`` bool array, as for :meth:`reset`; all when None)
         as finished."""
         self.running[slice(None) if mask is None else check_mask(mask, self.num_worlds)] = False
+        self._all_running = bool(self.running.all())
 
     def check_running(self) -> None:
         """Raise ``RuntimeError`` if a world's episode has finished (or never started): reset first."""
-        if not self.running.all():
+        if not self._all_running:             # running.all(), kept by reset, step and end_episode
             world = "" if self.num_worlds == 1 else f" (world {int(np.argmin(self.running))})"
             raise RuntimeError(f"step() called on a finished episode{world}: call reset() first")
 

@@ -23,7 +23,8 @@ from .layouts import HEADER_FIELDS, SUMMARY_FIELDS
 
 numba = require("numba", "fast")
 
-__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "applied_actions", "linear_reward", "episode_ends",
+__all__ = ["oracle_summary", "estimates_summary", "SUMMARY_STARTS", "begin_step", "applied_actions", "linear_reward",
+           "episode_ends", "end_step",
            "info_table", "features_header",
            "HEADER_STARTS"]
 
@@ -74,6 +75,26 @@ def oracle_summary(pixel, inputs, follower_index, d, desired, z_ground, r_min, r
             r = math.sqrt(x * x + y * y)
             _write_summary(out[i, k], starts, x, y, hu0 + gd0, hu1 + gd1, u0, u1, desired[k, 0], desired[k, 1], gd0,
                            gd1, (r >= r_min) and (r < r_max), u0, u1)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def begin_step(step_count, num_steps, discarded, actions, alive, bound, scale, out, scaled,
+               was_alive):  # pragma: no cover - compiled
+    """``FormationBatch.step``'s checks and actions before the world steps, in one pass.
+
+    Returns ``(over, bad)``: the first world whose episode has truncated (``step_count (W,) >=
+    num_steps``, unless ``discarded (W,)``, or ``(0,)`` for none, flags it), and :func:`applied_actions`'
+    index of the first live entry that is not finite, each -1 for none (the caller raises; when a
+    world has truncated nothing else is written). Else :func:`applied_actions` into ``out`` and
+    ``scaled``, and ``was_alive (W, F)`` = ``alive``.
+    """
+    W = step_count.shape[0]
+    for i in range(W):
+        if step_count[i] >= num_steps and not (discarded.shape[0] > 0 and discarded[i]):
+            return i, -1
+    bad = applied_actions(actions, alive, bound, scale, out, scaled)
+    was_alive[:] = alive
+    return -1, bad
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -128,8 +149,12 @@ def linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, term
 
 @numba.njit(cache=True, error_model="numpy")
 def episode_ends(step_count, num_steps, alive, running, truncated):  # pragma: no cover - compiled
-    """``truncated (W,)`` = the step limit reached; ``running`` cleared where truncated or no follower is alive."""
+    """``truncated (W,)`` = the step limit reached; ``running`` cleared where truncated or no follower is alive.
+
+    Returns whether every world still runs (``running.all()``).
+    """
     W, F = alive.shape
+    every = True
     for i in range(W):
         t = step_count[i] >= num_steps
         truncated[i] = t
@@ -137,6 +162,16 @@ def episode_ends(step_count, num_steps, alive, running, truncated):  # pragma: n
         for k in range(F):
             any_alive = any_alive or alive[i, k]
         running[i] = running[i] and not t and any_alive
+        every = every and running[i]
+    return every
+
+
+@numba.njit(cache=True, error_model="numpy")
+def end_step(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, reward, step_count,
+             num_steps, alive, running, truncated):  # pragma: no cover - compiled
+    """:func:`linear_reward` into ``reward``, then :func:`episode_ends` (its result returned): one call."""
+    linear_reward(pixel, desired, actions, ended, was_alive, effort_weight, termination_penalty, reward)
+    return episode_ends(step_count, num_steps, alive, running, truncated)
 
 
 @numba.njit(cache=True, error_model="numpy")

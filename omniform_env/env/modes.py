@@ -226,10 +226,12 @@ class FeaturesObservation(_VisionObservation):
         _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE, worlds=worlds)
         if w.backend.compiled:                       # the same header in one compiled pass
             kernels = w.backend.kernels(_KERNELS)
-            cue = w.followed_pixel() if self._cue.any() else w.desired[None]   # the association, at reset only
+            given = self._cue.any()
+            cue = w.followed_pixel() if given else w.desired[None]   # the association, at reset only
             kernels.features_header(w.desired, w.inputs, w.follower_index, cue, self._cue, frames,
                                     kernels.HEADER_STARTS, obs)
-            self._cue[:] = False
+            if given:
+                self._cue.fill(False)
             return obs
         header = np.zeros((n_worlds, n_followers, HEADER_SIZE))
         header[..., HEADER_FIELDS["desired"]] = w.desired
@@ -288,15 +290,16 @@ class SegmentedObservation(_VisionObservation):
         # the pipeline sees each frame once: the cameras of worlds without a new frame keep their estimates
         # (and their points are not needed)
         some = self._estimates is not None and not due.all()
-        rows = _cameras(np.flatnonzero(due), n_followers) if some else None
+        worlds = due.nonzero()[0] if some else None
+        rows = _cameras(worlds, n_followers) if some else None
         # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
         points = np.empty(self._points_shape, self.pipeline.dtype)
-        pts, frames = self.tracker.measure(out=points, worlds=np.flatnonzero(due) if some else None)
+        pts, frames = self.tracker.measure(out=points, worlds=worlds)
         summary, self._estimates = _pipeline_summary(w, self.pipeline,
                                                      pts.reshape(n_worlds * n_followers, *pts.shape[2:]),
-                                                     np.repeat(frames, n_followers), self._cue, rows=rows,
+                                                     frames.repeat(n_followers), self._cue, rows=rows,
                                                      previous=self._estimates)
-        self._due[:] = False
+        self._due.fill(False)
         self._observed_step = w.step_count.copy()
         return summary
 
@@ -330,7 +333,8 @@ def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: n
     last). Returns the summary and the (refined) estimates.
     """
     W, F = world.num_worlds, world.num_followers
-    cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if cue_flags.any() else np.zeros((W, F, 2))
+    given = cue_flags.any()
+    cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if given else np.zeros((W, F, 2))
     cue, flags = cue.reshape(W * F, 2), cue_flags.reshape(W * F)
     if rows is None:
         est = pipeline.update(points, frames, cue, flags)
@@ -344,13 +348,13 @@ def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: n
                 part = refine(part, rows)
             for key, value in part.items():
                 est[key][rows] = value
-    cue_flags[:] = False
+    if given:
+        cue_flags.fill(False)
     if world.backend.compiled:                   # the same layout in one compiled pass
         kernels = world.backend.kernels(_KERNELS)
         summary = np.empty((W, F, SUMMARY_SIZE), dtype=np.float32)
-        parts = [np.ascontiguousarray(est[k]) for k in ("pixel", "flow", "own_motion", "leader_term", "valid")]
-        kernels.estimates_summary(*parts, world.desired, world.inputs, world.follower_index, kernels.SUMMARY_STARTS,
-                                  summary)
+        kernels.estimates_summary(est["pixel"], est["flow"], est["own_motion"], est["leader_term"], est["valid"],
+                                  world.desired, world.inputs, world.follower_index, kernels.SUMMARY_STARTS, summary)
         return summary, est
     shape = (W, F, 2)
     summary = summary_vector(est["pixel"].reshape(shape), est["flow"].reshape(shape), est["own_motion"].reshape(shape),

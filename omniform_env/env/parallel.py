@@ -155,10 +155,10 @@ class FormationEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         batch, index = self.batch, self._index
         batch.check_running()
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict of agent name -> action, got {shown(actions)}")
-        unknown = [a for a in actions if a not in index]
-        if unknown:
+        if not actions.keys() <= index.keys():                  # the check of each name, in one set comparison
+            unknown = [a for a in actions if a not in index]
             raise ValueError(f"action for unknown agent {unknown[0]!r} (agents: {self.possible_agents})")
         live = self.agents
         missing = [a for a in live if a not in actions]

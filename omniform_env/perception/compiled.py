@@ -41,10 +41,11 @@ import numpy as np
 
 from ..extras import require
 from ..vision.kernels import mix_word
+from .tracker import PipelineConstants, PipelineOutputs, PipelineSettings, PipelineState
 
 numba = require("numba", "fast")
 
-__all__ = ["pipeline_update", "keyed_draws"]
+__all__ = ["pipeline_update", "update_cameras", "keyed_draws"]
 
 _S32 = np.uint64(32)
 _LOW32 = np.uint64(0xFFFFFFFF)
@@ -53,7 +54,7 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 @numba.njit(cache=True)
 def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested against VisionPipeline._draws
     """``uniform_pair(hash_keys(keys, count, t))`` for t < T into ``out (B, T, 2)``: the same integers, so the
-    same draws."""
+    same draws; then ``count (B,)`` uint64 advanced by one in place (the next update's draws)."""
     B, T, _ = out.shape
     for b in range(B):
         h = mix_word(mix_word(np.uint64(0) ^ keys[b]) ^ count[b])
@@ -61,6 +62,7 @@ def keyed_draws(keys, count, out):  # pragma: no cover - compiled; tested agains
             w = mix_word(h ^ np.uint64(t))
             out[b, t, 0] = np.float64(w >> _S32) * 2.0 ** -32
             out[b, t, 1] = np.float64(w & _LOW32) * 2.0 ** -32
+        count[b] = count[b] + np.uint64(1)
 
 
 @numba.njit(cache=True)
@@ -908,7 +910,32 @@ def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_
 
 
 @numba.njit(cache=True, nogil=True)
-def pipeline_update(pts, frames, cue_valid, draws, state, settings, consts, out, counts):  # pragma: no cover
+def pipeline_update(pts, frames, cue_valid, draws, pred, flow, own, gd, lost, u_last, frames_last, inlier_share,
+                    noise_var, z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,
+                    chi_quantile, chi_median, quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny,
+                    link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth, pred_bound,
+                    pixel, flow_out, own_motion, leader_term, valid, counts):  # pragma: no cover - compiled
+    """:func:`update_cameras` with every argument flat, in the order of the named tuples' fields.
+
+    The per-camera inputs, then :class:`~omniform_env.perception.tracker.PipelineState`'s arrays,
+    :class:`~omniform_env.perception.tracker.PipelineSettings`' and
+    :class:`~omniform_env.perception.tracker.PipelineConstants`' values, then
+    :class:`~omniform_env.perception.tracker.PipelineOutputs`' arrays and ``counts``. The entry
+    point called from Python: numba types a tuple argument in Python on every call (several
+    microseconds for these four), arrays and numbers in C.
+    """
+    update_cameras(pts, frames, cue_valid, draws,
+                   PipelineState(pred, flow, own, gd, lost, u_last, frames_last, inlier_share, noise_var),
+                   PipelineSettings(z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,
+                                    chi_quantile, chi_median),
+                   PipelineConstants(quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor,
+                                     link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth,
+                                     pred_bound),
+                   PipelineOutputs(pixel, flow_out, own_motion, leader_term, valid), counts)
+
+
+@numba.njit(cache=True, nogil=True)
+def update_cameras(pts, frames, cue_valid, draws, state, settings, consts, out, counts):  # pragma: no cover
     """One :meth:`VisionPipeline.update` after its cue (see the module docstring); ``state`` updated in place.
 
     ``pts (B, K, 2 + 2m + 1)`` float32 or float64; ``frames (B,)``; ``cue_valid (B,)``;

@@ -267,8 +267,7 @@ class VisionPipeline:
             return self.rng.random((B, T, 2))
         if self.compiled:
             draws = np.empty((B, T, 2))
-            self.backend.kernels(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)
-            self.draw_count += np.uint64(1)
+            self.backend.kernels(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)   # draw_count += 1 too
             return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
         self.draw_count += np.uint64(1)
@@ -289,7 +288,7 @@ class VisionPipeline:
         B = pts.shape[0]
         if B != self.batch:
             self.resize(B)
-        frames = np.asarray(frames).reshape(B).astype(np.int64)
+        frames = np.asarray(frames).reshape(B).astype(np.int64, copy=False)    # read, never written
         cue_valid = self._take_cue(cue, cue_valid)
         # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
         # on the chunks the batch is cut into, nor on which other cameras needed a cold start
@@ -329,33 +328,35 @@ class VisionPipeline:
         compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
         values = np.empty((4, B, 2))                   # one allocation; every row is written by the kernel
+        valid = np.empty(B, dtype=bool)
         out = {"pixel": values[0], "flow": values[1], "own_motion": values[2], "leader_term": values[3],
-               "valid": np.empty(B, dtype=bool)}
-        # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads
+               "valid": valid}
+        # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads;
+        # everything flat (PipelineState's, PipelineSettings', PipelineConstants' and PipelineOutputs' fields)
         inputs = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws))
-        state = PipelineState(*(getattr(self, name) for name in PipelineState._fields))
-        outputs = PipelineOutputs(*(out[key] for key in PipelineOutputs._fields))
-        settings = PipelineSettings(self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
-                                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi)
-        n_in, n_state = len(inputs), len(state)
-
-        def block(r):                                 # each block updates only its cameras' rows
-            counts = np.zeros(3, np.int64)
-            compiled.pipeline_update(*r[:n_in], PipelineState._make(r[n_in:n_in + n_state]), settings,
-                                     _COMPILED_CONSTANTS, PipelineOutputs._make(r[n_in + n_state:]), counts)
-            return counts
+        state = (self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
+                 self.noise_var)
+        settings = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
+                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *_COMPILED_CONSTANTS)
+        outputs = (values[0], values[1], values[2], values[3], valid)
+        counts = np.zeros(3, np.int64)
         if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
-            found = [np.zeros(3, np.int64)]
-            compiled.pipeline_update(*inputs, state, settings, _COMPILED_CONSTANTS, outputs, found[0])
+            compiled.pipeline_update(*inputs, *state, *settings, *outputs, counts)
+            warm, cold, refit_cold = counts.tolist()
         else:
+            n_in, n_state = len(inputs), len(state)
+
+            def block(r):                             # each block updates only its cameras' rows
+                part = np.zeros(3, np.int64)
+                compiled.pipeline_update(*r[:n_in + n_state], *settings, *r[n_in + n_state:], part)
+                return part
             rows = (*inputs, *state, *outputs)
             found = run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads)
+            warm, cold, refit_cold = np.sum(found, axis=0).tolist()
         tally = self.counts
-        for counts in found:
-            warm, cold, refit_cold = counts.tolist()
-            tally["warm"] += warm
-            tally["cold"] += cold
-            tally["refit_cold"] += refit_cold
+        tally["warm"] += warm
+        tally["cold"] += cold
+        tally["refit_cold"] += refit_cold
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:

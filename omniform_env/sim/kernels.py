@@ -23,7 +23,7 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "followed_view", "leader_inputs_of", "slot_distance", "slot_distance_at",
+__all__ = ["advance_poses", "count_steps", "followed_view", "leader_inputs_of", "slot_distance", "slot_distance_at",
            "schedule_inputs", "robot_inputs", "end_followers"]
 
 _PI = np.pi
@@ -56,12 +56,22 @@ def advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t):  # pragma: no
 
 
 @numba.njit(cache=True, error_model="numpy")
-def followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, xy, pixel):  # pragma: no cover - compiled
-    """Each follower's followed robot in its frame (eq. 5) and its eq. (1) pixel, written to ``xy`` and ``pixel``.
+def count_steps(step_count, dt, time):  # pragma: no cover - compiled
+    """``step_count (W,)`` advanced by one in place and ``time (W,)`` = ``step_count * dt`` (as NumPy's product)."""
+    for i in range(step_count.shape[0]):
+        step_count[i] += 1
+        time[i] = np.float64(step_count[i]) * dt
 
-    ``poses (W, N, 3)``; ``cos_t``, ``sin_t (W, N)`` of their headings; ``xy``, ``pixel``: ``(W, F, 2)``.
+
+@numba.njit(cache=True, error_model="numpy")
+def followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, view):  # pragma: no cover - compiled
+    """Each follower's followed robot in its frame (eq. 5) and its eq. (1) pixel, written to ``view[0]`` and
+    ``view[1]``.
+
+    ``poses (W, N, 3)``; ``cos_t``, ``sin_t (W, N)`` of their headings; ``view (2, W, F, 2)``.
     The operations of ``relative_position`` then ``project`` of the point at ground height.
     """
+    xy, pixel = view[0], view[1]
     W, F = xy.shape[0], xy.shape[1]
     zz = z_ground * z_ground
     for i in range(W):
@@ -165,14 +175,18 @@ def robot_inputs(starts, schedule, t, segment, commands, alive, h, inputs, wh): 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def end_followers(pixel, r_min, r_max, lost, collided, alive, reason, new):  # pragma: no cover - compiled
-    """``FormationWorld.update_terminations`` after its collision test: flags, in place, who ends now.
+def end_followers(pixel, r_min, r_max, lost, collide, poses, follower_index, two_radius, alive, reason,
+                  new):  # pragma: no cover - compiled
+    """``FormationWorld.update_terminations``: flags, in place, who ends now.
 
-    ``pixel (W, F, 2)``; ``lost``: whether leaving the annulus ends a follower; ``collided (W, F)``
-    bool (all False when collisions do not end one). Writes ``new (W, F)``; updates ``alive`` and
-    ``reason`` (codes 1 lost at the horizon, 2 in the blind disk, 3 collision, as in ``world.py``).
+    ``pixel (W, F, 2)``; ``lost``: whether leaving the annulus ends a follower; ``collide``: whether
+    a collision does (``FormationWorld.collisions``: a follower's centre nearer than ``two_radius``
+    to another robot's, ``poses (W, N, 3)``, the distance as :func:`~omniform_env.numerics.norm2`).
+    Writes ``new (W, F)``; updates ``alive`` and ``reason`` (codes 1 lost at the horizon, 2 in the
+    blind disk, 3 collision, as in ``world.py``).
     """
     W, F = alive.shape
+    N = poses.shape[1]
     for i in range(W):
         for k in range(F):
             x, y = pixel[i, k, 0], pixel[i, k, 1]
@@ -183,8 +197,14 @@ def end_followers(pixel, r_min, r_max, lost, collided, alive, reason, new):  # p
                     code = 1
                 if r < r_min:
                     code = 2
-            if collided[i, k]:
-                code = 3
+            if collide:
+                f = follower_index[k]
+                for j in range(N):
+                    if j != f:
+                        dx = poses[i, f, 0] - poses[i, j, 0]
+                        dy = poses[i, f, 1] - poses[i, j, 1]
+                        if math.sqrt(dx * dx + dy * dy) < two_radius:
+                            code = 3
             n = alive[i, k] and code > 0
             new[i, k] = n
             if n:

@@ -73,6 +73,10 @@ class FormationWorld:
         self.step_count = np.zeros(W, dtype=np.int64)
         self.alive = np.ones((W, F), dtype=bool)
         self.reason = np.zeros((W, F), dtype=np.int64)
+        self._wh = np.empty((W, N))               # the compiled step's omega h: work, rewritten every substep
+        # update_terminations' scalars, as the compiled kernel takes them
+        self._end_args = (float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost), bool(sc.terminate_collision))
+        self._two_radius = 2.0 * sc.robot_radius
         self._order = self._topological_order()
         # flat indices of each follower's and each followed robot's heading in poses (W, N, 3): poses.take
         rows = np.arange(W)[:, None] * N
@@ -228,7 +232,7 @@ class FormationWorld:
         h = sc.dt / sc.substeps
         if self.backend.compiled:                  # the same arithmetic in two compiled passes per substep
             kn = self.backend.kernels(_KERNELS)
-            wh = np.empty(self.poses.shape[:2])
+            wh = self._wh
             segments = self._segments()
             for k in range(sc.substeps):
                 kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time,
@@ -237,6 +241,10 @@ class FormationWorld:
                 poses = self.poses.copy()
                 kn.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
                 self.poses = poses
+            self.time = np.empty(self.num_worlds)
+            kn.count_steps(self.step_count, sc.dt, self.time)      # step_count += 1, time = step_count * dt
+            self._refresh()
+            return
         else:
             u = np.where(self.alive[..., None], commands, 0.0)
             for k in range(sc.substeps):
@@ -271,12 +279,13 @@ class FormationWorld:
         if self.backend.compiled:
             cos_t, sin_t = self.pose_trig()
             view = np.empty((2, self.num_worlds, self.num_followers, 2))    # one allocation for both
-            self._followed_xy, self._followed_pixel = view[0], view[1]
             self.backend.kernels(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
-                                                         self._z_ground, self._followed_xy, self._followed_pixel)
-        else:
-            self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
-            self._followed_pixel = project(self.followed_point())
+                                                         self._z_ground, view)
+            view.flags.writeable = False                                    # shared with callers: read-only
+            self._followed_xy, self._followed_pixel = view                  # views of it: read-only too
+            return
+        self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
+        self._followed_pixel = project(self.followed_point())
         self._followed_xy.flags.writeable = False  # shared with callers: read-only
         self._followed_pixel.flags.writeable = False
 
@@ -312,11 +321,10 @@ class FormationWorld:
         """Flag followers that lost their followed robot or collided; return newly ended ``(W, F)``."""
         sc = self.scenario
         p = self.followed_pixel()
-        if self.backend.compiled:
-            collided = self.collisions() if sc.terminate_collision else np.zeros(self.alive.shape, dtype=bool)
+        if self.backend.compiled:                  # the collision test too (collisions()) in one pass
             new, self.reason = np.empty(self.alive.shape, dtype=bool), self.reason.copy()
-            self.backend.kernels(_KERNELS).end_followers(p, float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost),
-                                                         collided, self.alive, self.reason, new)
+            self.backend.kernels(_KERNELS).end_followers(p, *self._end_args, self.poses, self.follower_index,
+                                                         self._two_radius, self.alive, self.reason, new)
             return new
         r = np.sqrt(p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1])         # |p|, as linalg.norm, without its overhead
         code = np.zeros(self.alive.shape, dtype=np.int64)

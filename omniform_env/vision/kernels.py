@@ -223,7 +223,7 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
                   own, not_self, z, r_min, r_max, range_limit2, radius, low, cand_low, cand_high,
                   point_hash, step, dropout, outlier_fraction, off_dropout, off_noise, off_outlier,
                   # pragma: no cover - compiled; tested against the NumPy path
-                  off_error, off_order, worlds, order_key):
+                  off_error, off_order, worlds, order_key, px, py, where, one_minus_u, angle, bad):
     """One frame of every camera up to the noise's transcendental functions: eq. (1) images and the draws.
 
     ``floor_xy (n, F, 2, Pf)``; ``poses (n, N, 3)`` with ``cos_t, sin_t (n, N)`` their headings'
@@ -237,10 +237,12 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     (:func:`assemble_rows`) into ``order_key[worlds[i]]`` of ``order_key (W, F, P)`` (none when it
     is ``(0, F, P)``: rows that are track slots).
 
-    Returns ``px, py (n, F, P)`` the images; ``where (M,)`` the flat indices of the measured
-    points; the Box-Muller inputs ``1 - u`` and ``angle`` (float32) of their pixel noise
-    (entries ``:M``) and of the mismatches' position error (entries ``M:``); and ``bad (B,)``,
-    the mismatches (indices into ``where``).
+    Writes ``px, py (n, F, P)`` the images; ``where[:M]`` the flat indices of the measured
+    points; the Box-Muller inputs ``one_minus_u`` (1 - u) and ``angle`` (float32) of their pixel
+    noise (entries ``:M``) and of the mismatches' position error (entries ``M:M + B``); and
+    ``bad[:B]``, the mismatches (indices into ``where``). ``where``, ``bad``: room for ``n F P``
+    entries, ``one_minus_u``, ``angle``: ``2 n F P`` (work arrays the caller keeps: nothing is
+    allocated for Python). Returns ``(M, B)``.
     """
     n, F = floor_xy.shape[0], floor_xy.shape[1]
     Pf = floor_xy.shape[3]
@@ -249,12 +251,6 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
     P = Pf + NR
     zz = z * z
     RR = radius * radius
-    px = np.empty((n, F, P))
-    py = np.empty((n, F, P))
-    where = np.empty(n * F * P, np.int64)
-    one_minus_u = np.empty(2 * n * F * P)
-    angle = np.empty(2 * n * F * P, np.float32)
-    bad = np.empty(n * F * P, np.int64)
     error_u = np.empty(n * F * P)
     error_angle = np.empty(n * F * P, np.float32)
     # per camera, in passes without branches (the compiler runs them on several points at once)
@@ -361,17 +357,17 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
             M += t
     one_minus_u[M:M + B] = error_u[:B]
     angle[M:M + B] = error_angle[:B]
-    return px, py, where[:M], one_minus_u[:M + B], angle[:M + B], bad[:B]
+    return M, B
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scale, qstep, worlds, head, step, base,
-                fresh, hist, run, ring_head, slot_step, ring_base):  # pragma: no cover - compiled; tested
-    """Noisy, quantised measurements of the points ``where`` into the track window, and the run counts.
+def store_frame(px, py, where, M, log_u, cos_a, sin_a, bad, B, noise_scale, error_scale, qstep, worlds, head, step,
+                base, fresh, hist, run, ring_head, slot_step, ring_base):  # pragma: no cover - compiled; tested
+    """Noisy, quantised measurements of the points ``where[:M]`` into the track window, and the run counts.
 
     ``px, py (n, F, P)`` the frame's images; ``where`` flat indices into them (from
     :func:`measure_frame`); ``log_u, cos_a, sin_a``: the logs, cosines and sines of its
-    Box-Muller inputs, taken by NumPy (the pixel noise's, then the mismatches' ``bad``); ``noise_scale,
+    Box-Muller inputs, taken by NumPy (the pixel noise's, then the mismatches' ``bad[:B]``); ``noise_scale,
     error_scale``: standard deviations in image units; ``qstep``: the quantisation step (0:
     none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, F, S, P, 2)``
     (zero where not measured) and ``run (W, F, P)``: 1 / 0 when ``fresh``, else the run so far
@@ -379,7 +375,6 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
     """
     n, F, P = px.shape
     S = hist.shape[2]
-    M = where.shape[0]
     pxf, pyf = px.reshape(n * F * P), py.reshape(n * F * P)
     x = np.empty(M)
     y = np.empty(M)
@@ -390,7 +385,7 @@ def store_frame(px, py, where, log_u, cos_a, sin_a, bad, noise_scale, error_scal
         r = np.sqrt(-2.0 * log_u[i])
         x[i] = x[i] + r * np.float64(cos_a[i]) * noise_scale
         y[i] = y[i] + r * np.float64(sin_a[i]) * noise_scale
-    for k in range(bad.shape[0]):
+    for k in range(B):
         i = bad[k]
         r = np.sqrt(-2.0 * log_u[M + k])
         x[i] += r * np.float64(cos_a[M + k]) * error_scale

@@ -273,9 +273,13 @@ class FeatureSensor:
         ``fresh``: the first frame after a reset (every track starts again). Blocks of
         worlds run on :attr:`threads` threads (each touches only its own worlds' state).
         """
+        single = self.threads == 1 and idx.size * self.world.num_followers * self._hist.shape[3] <= _CHUNK_POINTS
         if self.backend.compiled:
-            self.world.pose_trig()                                           # taken here once, read by every block
-        if self.threads == 1 and idx.size * self.world.num_followers * self._hist.shape[3] <= _CHUNK_POINTS:
+            trig = self.world.pose_trig()                                    # taken here once, read by every block
+            if single:                                                       # one block (a small batch)
+                self._record_compiled(idx, fresh, trig, self._frame_work(idx.size))
+                return
+        if single:
             self._record_block(idx, fresh)                                   # one block (a small batch)
         else:
             run_in_threads(lambda ws: self._record_block(ws, fresh), self._chunks(idx, self.threads), self.threads)
@@ -528,36 +532,72 @@ class FeatureSensor:
             rows[cam, by_key[cam, rank]] = point
         self._row_point[sel] = rows.reshape(n, F, K)
 
-    def _record_compiled(self, ws: np.ndarray, fresh: bool) -> None:
+    def _frame_work(self, n: int, keep: bool = True) -> tuple[np.ndarray, ...]:
+        """The work arrays of :func:`.kernels.measure_frame` for a block of ``n`` worlds: ``px, py (n, F, P)``,
+        ``where``, ``1 - u``, ``angle``, ``bad``.
+
+        ``keep``: kept between steps (the one block of a single-threaded step; they grow to the
+        largest block asked for); else new ones (each block of a threaded step: blocks run at once).
+        Work arrays are not state: they are left out of a pickle or copy.
+        """
+        F, P = self.world.num_followers, self._hist.shape[3]
+        work = self.__dict__.get("_work") if keep else None
+        if work is None or work[0].shape[0] < n:
+            c = n * F * P
+            work = (np.empty((n, F, P)), np.empty((n, F, P)), np.empty(c, np.int64), np.empty(2 * c),
+                    np.empty(2 * c, np.float32), np.empty(c, np.int64))
+            if keep:
+                self._work = work
+        if work[0].shape[0] == n:
+            return work
+        px, py, where, u, angle, bad = work
+        c = n * F * P
+        return px[:n], py[:n], where[:c], u[:2 * c], angle[:2 * c], bad[:c]
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_work", None)                      # work arrays (_frame_work), made again on use
+        return state
+
+    def _record_compiled(self, ws: np.ndarray, fresh: bool, trig=None, work=None) -> None:
         """:meth:`_record_block` of the NumPy path in compiled passes (``vision/kernels.py``): the cells, the
         cell changes (:meth:`_refresh_floor` and :meth:`_shift_tracks`), the frame and its storage.
 
         Between the last two NumPy takes the noise's logs, cosines and sines (as
         :func:`.noise.normal_pair`), and the poses' cosines and sines are the world's
-        (:meth:`~omniform_env.sim.world.FormationWorld.pose_trig`), so the values are the same.
+        (:meth:`~omniform_env.sim.world.FormationWorld.pose_trig`, or ``trig``, what it returned this
+        step), so the values are the same. ``work``: :meth:`_frame_work`'s arrays (None: new ones).
         """
         kn = self.backend.kernels(_KERNELS)
         k = self._kernel_constants
-        sel = _span(ws)                                                  # a slice when contiguous: views
-        poses = np.ascontiguousarray(self.world.poses[sel])
-        n, F = poses.shape[0], self.world.num_followers
+        world = self.world
+        cos_t, sin_t = world.pose_trig() if trig is None else trig         # the world's, taken once per step
+        every = ws is self._every                                        # every world: the state itself
+        sel = None if every else _span(ws)                               # a slice when contiguous: views
+        if every:
+            poses, old_base, old_head, step = world.poses, self._base, self._head, world.step_count
+        else:
+            poses, old_base, old_head, step = world.poses[sel], self._base[sel], self._head[sel], world.step_count[sel]
+            cos_t, sin_t = cos_t[sel], sin_t[sel]
+        poses = np.ascontiguousarray(poses)
+        n, F = poses.shape[0], world.num_followers
         base = np.empty((n, F, 2), dtype=np.int64)
         head = np.empty(n, dtype=np.int64)
-        moved = kn.camera_cells(poses, self._follower_index, self.cell, self._base[sel], self._head[sel], self.m + 1,
-                                fresh, base, head)
+        moved = kn.camera_cells(poses, self._follower_index, self.cell, old_base, old_head, self.m + 1, fresh, base,
+                                head)
         if fresh or moved:
-            kn.change_cells(ws, base, self._base[sel], fresh, self.key, self.offsets, self._offset_index, self._box,
+            kn.change_cells(ws, base, old_base, fresh, self.key, self.offsets, self._offset_index, self._box,
                             self.cell, self.robot_ids, *k["cells"], self._run, self._hist, self._floor_xy,
                             self._point_hash, self._priority, self._by_priority, self._row_point)
-        step = self.world.step_count[sel]
-        cos_t, sin_t = self.world.pose_trig()                                # the world's, taken once per step
-        px, py, where, u, angle, bad = kn.measure_frame(self._floor_xy[sel], poses, cos_t[sel], sin_t[sel],
-                                                        self._follower_index, self._body_x, self._body_y,
-                                                        self.robot_of_point, self._owner, self._own, self._not_self,
-                                                        *k["projection"], self._point_hash[sel], step, *k["draws"],
-                                                        ws, self._order_key)
-        kn.store_frame(px, py, where, np.log(u), np.cos(angle), np.sin(angle), bad, *k["noise"], ws, head, step, base,
-                       fresh, self._hist, self._run, self._head, self._slot_step, self._base)
+        px, py, where, u, angle, bad = self._frame_work(n, keep=False) if work is None else work
+        floor_xy, point_hash = (self._floor_xy, self._point_hash) if every else \
+            (self._floor_xy[sel], self._point_hash[sel])                # as the cell changes left them
+        M, B = kn.measure_frame(floor_xy, poses, cos_t, sin_t, self._follower_index, self._body_x, self._body_y,
+                                self.robot_of_point, self._owner, self._own, self._not_self, *k["projection"],
+                                point_hash, step, *k["draws"], ws, self._order_key, px, py, where, u, angle, bad)
+        angle = angle[:M + B]
+        kn.store_frame(px, py, where, M, np.log(u[:M + B]), np.cos(angle), np.sin(angle), bad, B, *k["noise"], ws,
+                       head, step, base, fresh, self._hist, self._run, self._head, self._slot_step, self._base)
         if self.tracks:
             kn.assign_rows(ws, self.key, step, self._run, self.frames, self._by_priority, self._row_ids, k["rows"],
                            self._row_point)
@@ -579,12 +619,17 @@ class FeatureSensor:
                 raise ValueError(f"with start, out must be a float32 or float64 array of shape ({W}, {F}, L) with "
                                  f"start + {K * D} <= L, got {getattr(out, 'dtype', None)} "
                                  f"{getattr(out, 'shape', None)} and start {start!r}")
-            return reshape_view(out[..., start:start + K * D], shape), out, int(start)
+            part = out[..., start:start + K * D]
+            # a view of the rows where they follow each other (always, in a C-contiguous observation)
+            return (part.reshape(shape) if out.strides[2] == out.itemsize else reshape_view(part, shape)), out, \
+                int(start)
         if out is None:
             out = np.empty(shape)                                             # every row is written
         elif out.shape != shape or out.dtype not in (np.float32, np.float64):
             raise ValueError(f"out must be a float32 or float64 array of shape {shape}, "
                              f"got {out.dtype} {out.shape}")
+        if out.flags.c_contiguous:                                            # a view, surely
+            return out, out.reshape((W, F, K * D)), 0
         try:
             return out, reshape_view(out, (W, F, K * D)), 0
         except ValueError:                           # a view whose rows do not follow each other: written after
@@ -609,6 +654,11 @@ class FeatureSensor:
             # the worlds not written keep their tracked points
             tracked = self.last_tracked.copy() if some else np.empty(self._run.shape, dtype=bool)
             dt, kn = float(w.scenario.dt), self.backend.kernels(_KERNELS)
+            if self.tracks and self.threads == 1:                             # one block: no closure, no pool
+                kn.track_rows(worlds, self._run, self.frames, self._row_point, self._hist, self._head, dt, first, rows,
+                              tracked)
+                self.last_tracked = tracked
+                return out
             if self.tracks:
                 def write(ws):
                     kn.track_rows(ws, self._run, self.frames, self._row_point, self._hist, self._head, dt, first,
