@@ -173,7 +173,7 @@ class FormationEnv(ParallelEnv):
             else:
                 rows[index[agent]] = check_real_array(value, (2,), f"action of {agent}")
         obs, reward, ended, truncated = batch.step(full)   # NaN or inf: ValueError naming the follower
-        obs, reward, ended, cut = obs[0], reward[0].tolist(), ended[0].tolist(), bool(truncated[0])
+        obs, reward, ended, cut = obs[0], reward.tolist()[0], ended.tolist()[0], bool(truncated.item(0))
         observations = {a: obs[index[a]] for a in live}      # obs: an array, or an ObservationDict (image modes)
         if live == self.possible_agents:   # everyone running (the common case): values in agent order
             rewards, terminations = dict(zip(live, reward)), dict(zip(live, ended))
@@ -202,10 +202,10 @@ class FormationEnv(ParallelEnv):
     def _infos(self, agents: list[str]) -> dict[str, dict]:
         # the numbers of FormationBatch.infos (one world: row i is follower i), the reason as its code
         table = self.batch.info_table()
-        rows, pose, command, codes = table.tolist(), table[:, 2:5], table[:, 5:7], self.world.reason[0].tolist()
-        out = {}
+        rows, pose, command, codes = table.tolist(), table[:, 2:5], table[:, 5:7], self.world.reason.tolist()[0]
+        out, index = {}, self._index
         for a in agents:
-            i = self._index[a]
+            i = index[a]
             r = rows[i]
             out[a] = {"image_error": r[0], "world_error": r[1], "pose": pose[i], "command": command[i], "time": r[7],
                       "termination_code": codes[i]}
