@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import os
@@ -9,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 __all__ = ["MissingExtra", "require", "THREADS_VARIABLE", "resolve_threads", "run_in_threads", "row_blocks",
-           "kernel_module"]
+           "kernel_module", "one_torch_thread"]
 
 THREADS_VARIABLE = "OMNIFORM_ENV_THREADS"
 
@@ -94,3 +95,20 @@ def row_blocks(arrays, threads: int, min_rows: int) -> list:
     rows = len(arrays[0])
     n = max(min_rows, -(-rows // threads))
     return [arrays] if n >= rows else [[a[lo:lo + n] for a in arrays] for lo in range(0, rows, n)]
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """Run a small network's forward pass on one torch thread, then restore the count.
+
+    A 2 x 64 MLP gains nothing from more threads, and on a busy machine they contend: a call
+    took 9 ms on 2 busy cores against 0.6 ms on one.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)

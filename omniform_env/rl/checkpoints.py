@@ -36,7 +36,7 @@ from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
 from ..evaluation.harness import POLICIES
 from ..evaluation.harness import make_policy as make_named_policy
-from ..extras import require
+from ..extras import one_torch_thread, require
 from ..policies.reference import FeedbackLinearizationPolicy
 from ..policies.rows import fixed_rows
 from ..sim.scenario import read_yaml
@@ -44,6 +44,7 @@ from ..vision.config import SensorConfig
 from .config import ConfigError, algorithm_classes, check_train_config
 from .extractors import extractor_policy_kwargs
 from .memory import check_memory_config, make_memory, memory_space
+from .shipped import PRETRAINED_DIR, shipped_dir
 from .vec_env import make_sb3_vec_env, residual_action
 
 __all__ = ["LinearSchedule", "ArrayPolicy", "SB3Policy", "sb3_policy", "RLlibPolicy", "Checkpoint", "PolicyModel",
@@ -61,23 +62,6 @@ class LinearSchedule:
 
     def __call__(self, progress_remaining: float) -> float:
         return self.lr1 + (self.lr0 - self.lr1) * progress_remaining
-
-
-@contextlib.contextmanager
-def one_torch_thread():
-    """Run a small network's forward pass on one torch thread, then restore the count.
-
-    A 2 x 64 MLP gains nothing from more threads, and on a busy machine they contend: a call
-    took 9 ms on 2 busy cores against 0.6 ms on one.
-    """
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 class ArrayPolicy:
@@ -806,19 +790,6 @@ def checkpoint_policy(folder: str | Path | Checkpoint, deterministic: bool = Tru
 def checkpoint_env(cfg: dict) -> FormationEnv:
     """The evaluation environment of a training config (:meth:`TaskSpec.from_config`)."""
     return FormationEnv(TaskSpec.from_config(cfg))
-
-
-def shipped_dir(name: str) -> Path:
-    """A folder of shipped policies: ``omniform_env/<name>`` when installed, ``baselines/<name>`` in a clone."""
-    package = Path(__file__).resolve().parents[1]
-    for candidate in (package / name, package.parent / "baselines" / name):
-        if candidate.is_dir():
-            return candidate
-    return package / name
-
-
-PRETRAINED_DIR = shipped_dir("pretrained")
-"""Where the shipped policies are: installed package data, or the clone's ``baselines/pretrained``."""
 
 
 def shipped_policies() -> dict[str, Path]:

@@ -387,7 +387,7 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if memory["kind"] == "estimator":
         if mode != "features":
             raise ConfigError(f"memory.kind estimator reads features observations, but obs_mode is {mode!r}")
-        from .checkpoints import PRETRAINED_DIR
+        from .shipped import PRETRAINED_DIR
 
         where = Path(memory["path"])
         if not (where / "estimator.pt").is_file() and not (PRETRAINED_DIR / where.name / "estimator.pt").is_file():

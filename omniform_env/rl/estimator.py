@@ -220,7 +220,7 @@ class PointMembershipEstimator:
     def step(self, obs, rows=None) -> np.ndarray:
         """Summary estimates ``(B, 15)`` float32 of ``features`` observations ``(B, D)`` (class docstring)."""
         torch = _torch()
-        from .checkpoints import one_torch_thread
+        from ..extras import one_torch_thread
 
         o = np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         size = int(self.settings["point_size"])
@@ -276,7 +276,7 @@ def load_estimator(folder) -> PointMembershipEstimator:
     torch = _torch()
     folder = Path(folder)
     if not folder.is_dir() and not folder.is_absolute():
-        from .checkpoints import PRETRAINED_DIR
+        from .shipped import PRETRAINED_DIR
 
         if (PRETRAINED_DIR / folder.name / "estimator.pt").is_file():
             folder = PRETRAINED_DIR / folder.name

@@ -39,9 +39,9 @@ import numpy as np
 
 from ..env.batch import TaskSpec
 from ..env.parallel import FormationEnv
-from ..extras import require
+from ..extras import one_torch_thread, require
 from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
-from .checkpoints import one_torch_thread, shipped_dir
+from .shipped import shipped_dir
 
 __all__ = ["ALGORITHMS", "MARL_DEFAULTS", "MARL_FILE", "WEIGHTS_FILE", "MarlCheckpoint", "MarlPolicy",
            "check_marl_config", "load_marl_config", "train_marl", "save_marl_checkpoint", "load_marl_checkpoint",
