@@ -96,6 +96,8 @@ def test_shipped_policies_are_in_the_safe_format_and_small():
         manifest = json.loads((folder / MANIFEST).read_text())
         # an LSTM of 64 for the actor and one for the critic: about 60k weights
         limit = 300_000 if manifest["trained_for"].get("algorithm") == "recurrent_ppo" else 200_000
+        if name == "ppo_image_cnn_random_leader":  # NatureCNN on 64 px frames: 379k weights (1.5 MB), over the MLPs'
+            limit = 1_600_000
         assert sum(p.stat().st_size for p in folder.iterdir()) < limit, name
         assert manifest["trained_for"]["scenario"] == "random_leader" or name == "ppo_v_formation"
         assert manifest["trained_for"]["action_space"] == {"shape": [2], "dtype": "float32"}

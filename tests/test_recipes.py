@@ -120,6 +120,7 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
     ("ppo_random_leader_features", "random_leader_features", "features"),
     ("ppo_filtered_random_leader_segmented", "random_leader_segmented_filtered", "segmented"),
     ("ppo_lstm_random_leader_segmented", "random_leader_segmented_lstm", "segmented"),
+    ("ppo_image_cnn_random_leader", "random_leader_image_cnn", "image"),
 ])
 def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
     """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""
@@ -137,6 +138,9 @@ def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode)
     # the run stopped on its step budget (a shipped best/ is an earlier checkpoint of that run)
     evaluations = json.loads((folder / "evaluations.json").read_text())["evaluations"]
     assert max(ck.model.num_timesteps, evaluations[-1]["timesteps"]) >= saved["total_timesteps"]
-    env = FormationEnv("random_leader", obs_mode=mode)
-    actions = checkpoint_policy(ck, env=env).act(env.batch.reset(seed=100)[0])
+    sensor = (saved["scenario_overrides"] or {}).get("sensor")     # the image recipe's image size
+    env = FormationEnv("random_leader", obs_mode=mode, **({"sensor": sensor} if sensor else {}))
+    obs = env.batch.reset(seed=100)
+    obs = {key: value[0] for key, value in obs.items()} if isinstance(obs, dict) else obs[0]  # image: a Dict
+    actions = checkpoint_policy(ck, env=env).act(obs)
     assert actions.shape == (2, 2) and np.isfinite(actions).all()

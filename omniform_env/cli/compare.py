@@ -20,7 +20,8 @@ training scenario (with its scenario overrides) is used; with --scenario only th
 seeds. Prints the side-by-side table and writes results.json,
 config.yaml and overlaid plots (trajectories.png, image_error.png, commands.png:
 reference solid, the checkpoint dashed) into --out; a folder that already holds
-results is refused unless ``--overwrite`` is given.
+results is refused unless ``--overwrite`` is given. On ``image`` observations, which eq. (13)
+cannot read, the baseline column is zero actions (``zero``; config.yaml's ``baseline``).
 """
 
 from __future__ import annotations
@@ -93,7 +94,12 @@ def main(argv: list[str] | None = None) -> dict:
     obs_mode = args.obs_mode or ck.config.get("obs_mode")
     env = make(scenario, obs_mode=obs_mode, **overrides)
     prepare_out(args.out, args.overwrite)  # after the checkpoint and the scenario are checked, before any work
-    policies = {"reference": make_policy("reference", env)}
+    try:
+        policies = {"reference": make_policy("reference", env)}
+    except ValueError as exc:  # eq. (13) reads no camera images (obs_mode image): the baseline is zero actions
+        print(f"the reference policy cannot act on {env.obs_mode} observations ({exc}); the baseline is zero actions")
+        policies = {"zero": make_policy("zero", env)}
+    baseline = next(iter(policies))
     for name in args.also:
         policies[name] = make_policy(name, env)
     labels = []
@@ -107,7 +113,7 @@ def main(argv: list[str] | None = None) -> dict:
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     results, traces = compare(env, policies, seeds, settings, progress=True)
 
-    ref = results["reference"]["summary"]["image_error_after_transient"]["mean"]
+    ref = results[baseline]["summary"]["image_error_after_transient"]["mean"]
     ratios = {}
     for label in list(policies)[1:]:
         learned = results[label]["summary"]["image_error_after_transient"]["mean"]
@@ -116,9 +122,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"\n{env.scenario.name} ({env.obs_mode} observations), checkpoint {shown_folders}, {args.seeds} seeds")
     print(format_table(comparison_columns(results, per_follower=args.per_follower)))
     for label, ratio in ratios.items():
-        print(f"{label} / reference, image error after transient: {ratio:.2f}")
+        print(f"{label} / {baseline}, image error after transient: {ratio:.2f}")
     # paired by seed and follower, against the reference and (when it runs) the filtered reference
-    rivals = [r for r in ("reference", "filtered_reference") if r in results]
+    rivals = [r for r in (baseline, "filtered_reference") if r in results]
     paired = {label: {r: paired_difference(results[label], results[r]) for r in rivals if r != label}
               for label in list(policies)[1:]}
     for label, against in paired.items():
@@ -129,7 +135,8 @@ def main(argv: list[str] | None = None) -> dict:
               "checkpoint": str(ck.folder), "checkpoint_kind": ck.kind, "checkpoint_config": ck.config,
               "checkpoints": [{"folder": str(c.folder), "kind": c.kind, "label": label, "config": c.config}
                               for (_, c), label in zip(loaded, labels)],
-              "also": list(args.also), "seeds": list(seeds), "settings": results["reference"]["settings"]}
+              "also": list(args.also), "seeds": list(seeds), "settings": results[baseline]["settings"],
+              **({} if baseline == "reference" else {"baseline": baseline})}
     files = list(save_results(args.out, {"policies": results, "ratio_image_error_after_transient": ratios[labels[0]],
                                          "ratios_image_error_after_transient": ratios,
                                          "paired_differences_image_error_after_transient": paired}, config))

@@ -90,7 +90,12 @@ class ArrayPolicy:
         if not observations:
             return {}
         agents = list(observations)
-        actions = self.act(np.stack([observations[a] for a in agents]))
+        first = observations[agents[0]]
+        if isinstance(first, dict):              # obs_mode image: {"image", "header"} per follower, stacked by key
+            stacked = {key: np.stack([observations[a][key] for a in agents]) for key in first}
+            actions = self.act(stacked)
+        else:
+            actions = self.act(np.stack([observations[a] for a in agents]))
         return {a: actions[i] for i, a in enumerate(agents)}
 
 
@@ -118,7 +123,8 @@ class SB3Policy(ArrayPolicy):
     with its world. :meth:`act` maps observations ``(n, D)`` to actions ``(n, 2)``; with
     memory or an LSTM its rows must be the same followers from call to call (``rows``: the
     rows that step, the others keep their state). Calling the policy on a dict of
-    observations returns the dict of actions.
+    observations returns the dict of actions. ``image`` observations (a ``Dict`` per follower)
+    are stacked key by key; they run without memory, residual or LSTM.
     """
 
     def __init__(self, model, normalizer=None, deterministic: bool = True, reference=None,
@@ -142,6 +148,15 @@ class SB3Policy(ArrayPolicy):
         return self.memory is not None or self.recurrent
 
     def act(self, obs, rows=None) -> np.ndarray:
+        if isinstance(obs, dict):                 # obs_mode image: a dict of stacked arrays, no memory, no residual
+            if self.memory is not None or self.reference is not None or self.recurrent:
+                raise ValueError("SB3Policy on dict observations (obs_mode image) runs without memory, residual "
+                                 "reference or LSTM")
+            if self.normalizer is not None:
+                obs = self.normalizer.normalize_obs(obs)
+            with one_torch_thread():
+                actions, _ = self.model.predict(obs, deterministic=self.deterministic)
+            return np.asarray(actions, dtype=np.float32).reshape(len(next(iter(obs.values()))), -1)
         o = np.asarray(obs, dtype=np.float32)
         flat = o.reshape(-1, o.shape[-1])
         if self.memory is not None:
@@ -368,7 +383,9 @@ def _write_checkpoint(folder: Path, state: dict, normalizer, config_text: str, t
     import torch
 
     with _atomic_folder(folder) as tmp:
-        torch.save({k: v.detach().cpu().clone() for k, v in state.items()}, tmp / POLICY_FILE)
+        copies: dict = {}  # an extractor shared by actor and critic: one tensor under three names, saved once
+        torch.save({k: copies.setdefault((v.data_ptr(), v.shape, v.stride()), v.detach().cpu().clone())
+                    for k, v in state.items()}, tmp / POLICY_FILE)
         names = [POLICY_FILE, CONFIG_FILE]
         if normalizer is not None:
             with open(tmp / NORMALIZER_FILE, "wb") as fh:
@@ -642,8 +659,12 @@ def _load_safe(folder: Path, device: str) -> Checkpoint:
                                   f"but {CONFIG_FILE}'s task gives {_space_record(space)}")
     use_sde = bool((cfg.get("ppo") or {}).get("use_sde", False))
     policy_class = algorithm_classes(cfg.get("algorithm", "ppo"))[1]
-    policy = policy_class(venv.observation_space, venv.action_space, lambda _: 0.0, use_sde=use_sde,
-                          **policy_kwargs(cfg, spec))
+    kwargs = policy_kwargs(cfg, spec)
+    if isinstance(venv.observation_space, spaces.Dict):   # obs_mode image: the extractor of training's MultiInputPolicy
+        from stable_baselines3.common.torch_layers import CombinedExtractor
+
+        kwargs.setdefault("features_extractor_class", CombinedExtractor)
+    policy = policy_class(venv.observation_space, venv.action_space, lambda _: 0.0, use_sde=use_sde, **kwargs)
     try:
         state = torch.load(folder / POLICY_FILE, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch refuses anything but tensors and plain containers, each in its own kind

@@ -22,10 +22,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium
 import yaml
 
 from ..env.batch import TaskSpec
-from ..evaluation.harness import EvalSettings, evaluate
+from ..evaluation.harness import EvalSettings, ZeroPolicy, evaluate
 from ..evaluation.reports import jsonable
 from ..extras import require
 from ..policies.reference import FeedbackLinearizationPolicy
@@ -66,6 +67,8 @@ def build_model(cfg: dict, venv, tensorboard_log: str | None = None):
     algorithm = cfg.get("algorithm", "ppo")
     cls = algorithm_classes(algorithm)[0]
     policy = "MlpLstmPolicy" if algorithm == "recurrent_ppo" else "MlpPolicy"
+    if isinstance(venv.observation_space, gymnasium.spaces.Dict):   # obs_mode image: the image and the header
+        policy = policy.replace("Mlp", "MultiInput")                # SB3's CombinedExtractor (NatureCNN on the image)
 
     torch.set_num_threads(int(cfg.get("torch_threads", 1)))
     kwargs = policy_kwargs(cfg)
@@ -126,7 +129,8 @@ class PeriodicEvaluation:
     model's logger (TensorBoard: ``eval/image_error_after_transient``,
     ``eval/success_rate``, ``eval/ratio_to_reference``, ... beside the reference's)
     and saves ``out/best/`` when the score is the best so far: success rate first,
-    then mean image error after the transient.
+    then mean image error after the transient. On ``image`` observations, which eq. (13) cannot
+    read, the baseline is the zero-action policy (``reference_policy: zero`` in the history).
     """
 
     def __init__(self, cfg: dict, model, venv, out: Path, log: Callable[[str], None] = print):
@@ -136,11 +140,17 @@ class PeriodicEvaluation:
         first = int(ev.get("seed_start", 1000))
         self.seeds = list(range(first, first + int(ev.get("seeds", 4))))
         self.env = checkpoint_env(cfg)
-        reference, _ = evaluate(self.env, FeedbackLinearizationPolicy(self.env), self.seeds, self.settings)
+        try:
+            baseline, self.baseline = FeedbackLinearizationPolicy(self.env), "reference"
+        except ValueError:  # eq. (13) reads no camera images (obs_mode image): the baseline is zero actions
+            baseline, self.baseline = ZeroPolicy(), "zero"
+        reference, _ = evaluate(self.env, baseline, self.seeds, self.settings)
         self.reference = _score(reference)
-        log(f"reference policy on eval seeds {self.seeds[0]}..{self.seeds[-1]}: image error after transient "
+        log(f"{self.baseline} policy on eval seeds {self.seeds[0]}..{self.seeds[-1]}: image error after transient "
             f"{self.reference['image_error_after_transient']:.3e}, success {self.reference['success_rate']:.2f}")
         self.history = {"reference": self.reference, "seeds": self.seeds, "evaluations": []}
+        if self.baseline != "reference":
+            self.history["reference_policy"] = self.baseline
         self._best = (math.inf, math.inf)
 
     def policy(self) -> SB3Policy:
