@@ -185,7 +185,7 @@ random_leader_image_cnn:     # PPO on the camera images (obs_mode image: the cur
     sensor: {image_size: 64} # 64 px, not 128: ~6x the follower-steps per second of NatureCNN at 128 px on one core
     reward: {precision_bonus: 1.0, error_scale: 2.0e-3}
   normalize: {obs: false}    # the images are scaled by 1/255 in the policy; the header's numbers are ~1 already
-  total_timesteps: 600000    # ~540 follower-steps/s on the shared 2-core machine (load 2-3), torch on one core
+  total_timesteps: 600000    # 606,208 steps in 1,002 s on the shared 2-core machine (load 2.4-4.3), torch on one core
   max_minutes: 30            # a cap for a shared machine only: the run stops on its step budget
   lr_final: 1.0e-5
   ppo: {n_steps: 128, batch_size: 512, n_epochs: 4}   # 32 worlds x 2 followers x 128 steps = 8192 per rollout
