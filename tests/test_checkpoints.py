@@ -280,7 +280,7 @@ def test_the_wheel_ships_the_policies_and_finds_them_by_name(tmp_path):
     assert "omniform_env/configs/ppo.yaml" in names
     if (ROOT / "LICENSE").is_file():
         assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith("/LICENSE") for n in names)
-    assert wheel.stat().st_size < 2_000_000
+    assert wheel.stat().st_size < 3_000_000  # 2.5 MB: the pixel policy's policy.pt is 1.5 MB (1.4 MB zipped)
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = ("import omniform_env, sys; from omniform_env.rl.checkpoints import PRETRAINED_DIR, make_policy;"
