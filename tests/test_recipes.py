@@ -122,6 +122,7 @@ def test_init_from_starts_from_a_checkpoint(tmp_path):
     ("ppo_lstm_random_leader_segmented", "random_leader_segmented_lstm", "segmented"),
     ("ppo_filtered_residual_random_leader_segmented", "random_leader_segmented_filtered_residual", "segmented"),
     ("ppo_image_cnn_random_leader", "random_leader_image_cnn", "image"),
+    ("ppo_estimator_random_leader_features", "random_leader_features_estimator", "features"),
 ])
 def test_shipped_vision_policies_load_and_match_their_recipe(name, recipe, mode):
     """Each shipped vision checkpoint: its config is its recipe's (as the recipe reads today), and it acts."""
