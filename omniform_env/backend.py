@@ -39,7 +39,7 @@ KERNEL_MODULES: dict[str, tuple[str, ...]] = {
     "omniform_env.env.kernels": ("begin_step", "applied_actions", "oracle_summary", "estimates_summary",
                                  "linear_reward", "episode_ends", "end_step", "info_table", "features_header"),
     "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assign_rows",
-                                    "track_rows", "assemble_rows"),
+                                    "track_rows", "update_rows", "assemble_rows"),
     "omniform_env.perception.kernels": ("flow_moments_into",),
     "omniform_env.perception.compiled": ("keyed_draws", "pipeline_update"),
 }

@@ -215,10 +215,11 @@ def test_a_parts_cell_times_each_kernel_and_puts_the_kernels_back(monkeypatch):
             "parts": True}
     out = bench.measure(spec)
     parts, calls = out["parts_us_per_step"], out["parts_calls_per_step"]
-    for key in ("vision.measure_frame", "vision.store_frame", "vision.assign_rows", "vision.track_rows",
+    for key in ("vision.measure_frame", "vision.store_frame", "vision.assign_rows", "vision.update_rows",
                 "perception.pipeline_update", "sim.advance_poses", "env.estimates_summary"):
         assert parts[key] > 0 and calls[key] == 1, key                   # one world: one call per step each
-    assert "env.oracle_summary" not in parts and "vision.assemble_rows" not in parts   # kernels the step did not call
+    for key in ("env.oracle_summary", "vision.assemble_rows", "vision.track_rows"):      # kernels the step did not call
+        assert key not in parts, key
     assert all(v >= 0 for v in parts.values())
     assert sum(parts.values()) == pytest.approx(1e6 / out["batch_steps_per_s"])    # the rest makes up the step
     assert all(getattr(kernel_module(m), n) is fn for (m, n), fn in kernels.items())   # the kernels put back

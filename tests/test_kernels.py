@@ -17,11 +17,13 @@ pytest.importorskip("numba")
 NOISY = {"dropout": 0.05, "outlier_fraction": 0.05}
 
 
-def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
+def _drive(scenario, num_worlds=4, steps=24, seed=0, float32_first=False, **sensor):
     """Step the NumPy and the compiled sensor on one world through random commands, jumps and partial resets.
 
     Compares both outputs (float64, and float32 into a buffer), the frame counts and the tracked
     masks after every measure; returns counts of the events that make the comparison meaningful.
+    ``float32_first``: the compiled sensor measures into the float32 buffer first (its kept rows,
+    updated from frame to frame, are then float32 ones; else float64).
     """
     sc = load_scenario(scenario)
     cfg = SensorConfig.from_dict({**sc.sensor, **sensor})
@@ -41,6 +43,9 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
     ref._hide_occluded = count_occluded
 
     def check():
+        buffer = np.full(ref._point_hash.shape[:2] + (cfg.max_features, 2 + 2 * cfg.window + 1), np.nan, np.float32)
+        if float32_first:
+            fast.measure(out=buffer)
         (a, fa), (b, fb) = ref.measure(), fast.measure()
         np.testing.assert_array_equal(a, b)
         assert np.array_equal(np.signbit(a), np.signbit(b))                 # the zeros too
@@ -50,9 +55,10 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
                       "_row_point"):
             np.testing.assert_array_equal(getattr(ref, state), getattr(fast, state), err_msg=state)
         np.testing.assert_array_equal(fast._by_priority, np.argsort(fast._priority, axis=-1))
-        buffer = np.full(a.shape, np.nan, np.float32)
-        fast.measure(out=buffer)
+        if not float32_first:
+            fast.measure(out=buffer)
         np.testing.assert_array_equal(buffer, a.astype(np.float32))
+        assert np.array_equal(np.signbit(buffer), np.signbit(a.astype(np.float32)))
         events["tracked"] += int(ref.last_tracked.sum())
         events["partial"] += int(np.sum((fa > 0) & (fa < ref.m)))
         events["full"] += int(np.sum(fa == ref.m))
@@ -68,9 +74,10 @@ def _drive(scenario, num_worlds=4, steps=24, seed=0, **sensor):
     return events
 
 
+@pytest.mark.parametrize("float32_first", [False, True])
 @pytest.mark.parametrize("scenario", ["v_formation", "random_leader", "wedge"])
-def test_compiled_sensor_matches_numpy_bit_for_bit(scenario):
-    events = _drive(scenario, **NOISY)
+def test_compiled_sensor_matches_numpy_bit_for_bit(scenario, float32_first):
+    events = _drive(scenario, float32_first=float32_first, **NOISY)
     assert events["occluded"] > 500 and events["cell_changes"] >= 4 and events["resets"] >= 3
     assert events["tracked"] > 1000 and events["partial"] > 0 and events["full"] > 0
 

@@ -31,7 +31,7 @@ from ..extras import require
 numba = require("numba", "fast")
 
 __all__ = ["next_frames", "camera_cells", "change_cells", "measure_frame", "store_frame", "assign_rows", "track_rows",
-           "assemble_rows", "mix_word"]
+           "update_rows", "assemble_rows", "mix_word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -362,7 +362,8 @@ def measure_frame(floor_xy, poses, cos_t, sin_t, follower_index, body_x, body_y,
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
 def store_frame(px, py, where, M, log_u, cos_a, sin_a, bad, B, noise_scale, error_scale, qstep, worlds, head, step,
-                base, fresh, hist, run, ring_head, slot_step, ring_base):  # pragma: no cover - compiled; tested
+                base, fresh, hist, run, ring_head, slot_step, ring_base,
+                frame_count):  # pragma: no cover - compiled; tested
     """Noisy, quantised measurements of the points ``where[:M]`` into the track window, and the run counts.
 
     ``px, py (n, F, P)`` the frame's images; ``where`` flat indices into them (from
@@ -371,7 +372,8 @@ def store_frame(px, py, where, M, log_u, cos_a, sin_a, bad, B, noise_scale, erro
     error_scale``: standard deviations in image units; ``qstep``: the quantisation step (0:
     none). Writes ring slot ``head[i]`` of world ``worlds[i]`` of ``hist (W, F, S, P, 2)``
     (zero where not measured) and ``run (W, F, P)``: 1 / 0 when ``fresh``, else the run so far
-    (capped at m = S - 1) plus one where measured, 0 where not.
+    (capped at m = S - 1) plus one where measured, 0 where not; ``frame_count (W,)``: one more
+    frame stored in each world of ``worlds`` (:func:`update_rows`).
     """
     n, F, P = px.shape
     S = hist.shape[2]
@@ -422,14 +424,15 @@ def store_frame(px, py, where, M, log_u, cos_a, sin_a, bad, B, noise_scale, erro
     for i in range(n):
         w = worlds[i]
         ring_head[w] = head[i]
+        frame_count[w] += 1
         slot_step[w, head[i]] = step[i]
         for f in range(F):
             ring_base[w, f, 0], ring_base[w, f, 1] = base[i, f, 0], base[i, f, 1]
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
-def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row,
-                row_point):  # pragma: no cover - compiled; tested against the NumPy path
+def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row, row_point,
+                row_new):  # pragma: no cover - compiled; tested against the NumPy path
     """The track slots of the cameras of worlds ``worlds (n,)`` after this frame (``FeatureSensor._assign_rows``).
 
     ``row_point (W, F, K)``: the point each row holds, -1 free, -2 held by a floor feature that left
@@ -437,7 +440,8 @@ def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row,
     (and takes no track before the next frame); the usable tracks without a row (the ones first in
     ``by_priority (W, F, P)`` when they outnumber the free rows) take the rows that were free, in
     point order, the free rows in the order of their keys: stream ``off_row`` of hash_keys(world
-    ``key``, camera, ``row_ids[row]``) mixed with ``step (n,)``.
+    ``key``, camera, ``row_ids[row]``) mixed with ``step (n,)``. ``row_new (W, F, K)``: set where a
+    row takes a new track (:func:`update_rows` writes that row whole).
     """
     n = worlds.shape[0]
     F, P = run.shape[1], run.shape[2]
@@ -491,7 +495,9 @@ def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row,
         r = 0
         for p in range(P):
             if new[p]:
-                rows[free[order[r]]] = p
+                k = free[order[r]]
+                rows[k] = p
+                row_new[w, f, k] = True
                 r += 1
 
 
@@ -548,6 +554,77 @@ def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
             else:
                 for d in range(D):
                     o[k, d] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def update_rows(worlds, run, frames, row_point, row_new, hist, head, frame_count, rows_frame, dt, rows_state,
+                first_row, out, tracked):  # pragma: no cover - compiled; tested against the NumPy path
+    """:func:`track_rows` by updating each camera's rows of the last frame in place, then copied into ``out``.
+
+    ``rows_state (W, F, K (2m + 3))`` (out's dtype) holds each camera's rows as of frame
+    ``rows_frame[w]`` of its world (``frame_count (W,)``: frames stored so far, :func:`store_frame`).
+    One frame on, a row that keeps its track (``row_point`` >= 0, ``row_new`` not set) gets the newest
+    pixel, its flows move one place (the oldest goes) and the newest flow is the difference of the
+    newest two pixels: the numbers :func:`track_rows` writes, bit for bit, since a flow is a pure
+    function of its two frames, which stay in the window (masked flows too: the mask moves with
+    them). A row with a new track (``row_new``, cleared here) is written whole from the track window,
+    a row holding none is zero; every row is written whole when the state is not one frame behind
+    (a first call, or a frame missed). No new frame (the same count): the rows are copied as they are.
+    Writes ``rows_frame`` and ``tracked (W, F, P)``; the other arguments are :func:`track_rows`'.
+    """
+    W, F, P = run.shape
+    K = row_point.shape[2]
+    S = hist.shape[2]
+    m = S - 1
+    D = 2 * m + 3
+    L = K * D
+    keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
+    for cam in range(worlds.shape[0] * F):
+        w = worlds[cam // F]
+        f = cam % F
+        need = frames[w] + 1
+        for p in range(P):
+            tracked[w, f, p] = run[w, f, p] >= need
+        lag = frame_count[w] - rows_frame[w]
+        st = rows_state[w, f].reshape((K, D))
+        if lag != 0:
+            whole = lag != 1
+            rows = row_point[w, f]
+            newest = head[w]
+            first = m - frames[w]                     # first flow slot whose two frames are in the window
+            for c in range(2 * m):
+                keep[c] = 0.0 if c // 2 < first else 1.0
+            for k in range(K):
+                p = rows[k]
+                if p < 0:
+                    for d in range(D):
+                        st[k, d] = 0.0
+                elif whole or row_new[w, f, k]:       # the track's window, oldest frame first
+                    row_new[w, f, k] = False
+                    s0 = (newest - m + S) % S
+                    x0, y0 = hist[w, f, s0, p, 0], hist[w, f, s0, p, 1]
+                    for j in range(m):
+                        s1 = (s0 + 1) % S
+                        x1, y1 = hist[w, f, s1, p, 0], hist[w, f, s1, p, 1]
+                        st[k, 2 + 2 * j] = np.float64(x1 - x0) / dt * keep[2 * j]      # a float32 difference
+                        st[k, 3 + 2 * j] = np.float64(y1 - y0) / dt * keep[2 * j + 1]
+                        s0, x0, y0 = s1, x1, y1
+                    st[k, 0], st[k, 1] = x0, y0
+                    st[k, D - 1] = 1.0
+                else:                                 # the same track one frame on
+                    x1, y1 = hist[w, f, newest, p, 0], hist[w, f, newest, p, 1]
+                    x0, y0 = np.float32(st[k, 0]), np.float32(st[k, 1])
+                    for c in range(2 * m - 2):
+                        st[k, 2 + c] = st[k, 4 + c]
+                    st[k, 2 * m] = np.float64(x1 - x0) / dt * keep[2 * m - 2]
+                    st[k, 2 * m + 1] = np.float64(y1 - y0) / dt * keep[2 * m - 1]
+                    st[k, 0], st[k, 1] = x1, y1
+        o = out[w, f, first_row:first_row + L]
+        sf = rows_state[w, f]
+        for i in range(L):
+            o[i] = sf[i]
+        if f == F - 1:
+            rows_frame[w] = frame_count[w]
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)

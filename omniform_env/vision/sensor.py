@@ -194,6 +194,13 @@ class FeatureSensor:
         self._row_ids = (np.uint64(2) << np.uint64(62)) + np.arange(K, dtype=np.uint64)   # a row's hash key
         self._order_key = np.zeros((0, F, P) if self.tracks else compiled)
         self.last_tracked = np.zeros((W, F, P), dtype=bool)
+        # the compiled track slots' rows as last written, updated in place from frame to frame
+        # (kernels.update_rows): frames stored per world, the frame the rows hold, the rows that took a
+        # new track since; the rows themselves (W, F, K (2m + 3)) in the output's dtype, made on first use
+        self._frame_count = np.zeros(W, dtype=np.int64)
+        self._rows_frame = np.full(W, -1, dtype=np.int64)
+        self._row_new = np.zeros(self._row_point.shape if self.backend.compiled else (0, F, K), dtype=bool)
+        self._rows_state = None
 
     # ------------------------------------------------------------------ public
 
@@ -557,6 +564,9 @@ class FeatureSensor:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state.pop("_work", None)                      # work arrays (_frame_work), made again on use
+        if state.get("_rows_state") is not None:      # the rows as last written: written whole again on use
+            state["_rows_state"] = None
+            state["_rows_frame"] = np.full(self._rows_frame.shape, -1, dtype=np.int64)
         return state
 
     def _record_compiled(self, ws: np.ndarray, fresh: bool, trig=None, work=None) -> None:
@@ -597,10 +607,11 @@ class FeatureSensor:
                                 point_hash, step, *k["draws"], ws, self._order_key, px, py, where, u, angle, bad)
         angle = angle[:M + B]
         kn.store_frame(px, py, where, M, np.log(u[:M + B]), np.cos(angle), np.sin(angle), bad, B, *k["noise"], ws,
-                       head, step, base, fresh, self._hist, self._run, self._head, self._slot_step, self._base)
+                       head, step, base, fresh, self._hist, self._run, self._head, self._slot_step, self._base,
+                       self._frame_count)
         if self.tracks:
             kn.assign_rows(ws, self.key, step, self._run, self.frames, self._by_priority, self._row_ids, k["rows"],
-                           self._row_point)
+                           self._row_point, self._row_new)
 
     # ------------------------------------------------------------------ the output
 
@@ -654,12 +665,18 @@ class FeatureSensor:
             # the worlds not written keep their tracked points
             tracked = self.last_tracked.copy() if some else np.empty(self._run.shape, dtype=bool)
             dt, kn = float(w.scenario.dt), self.backend.kernels(_KERNELS)
-            if self.tracks and self.threads == 1:                             # one block: no closure, no pool
-                kn.track_rows(worlds, self._run, self.frames, self._row_point, self._hist, self._head, dt, first, rows,
-                              tracked)
-                self.last_tracked = tracked
-                return out
-            if self.tracks:
+            state = self._rows_in(rows.dtype) if self.tracks else None
+            if state is not None:                     # the rows of the last frame, updated in place, then copied
+                arrays = (self._run, self.frames, self._row_point, self._row_new, self._hist, self._head,
+                          self._frame_count, self._rows_frame, dt, state)
+                if self.threads == 1:                                         # one block: no closure, no pool
+                    kn.update_rows(worlds, *arrays, first, rows, tracked)
+                    self.last_tracked = tracked
+                    return out
+
+                def write(ws):
+                    kn.update_rows(ws, *arrays, first, rows, tracked)
+            elif self.tracks:                         # another dtype than the kept rows': every row written
                 def write(ws):
                     kn.track_rows(ws, self._run, self.frames, self._row_point, self._hist, self._head, dt, first,
                                   rows, tracked)
@@ -687,6 +704,14 @@ class FeatureSensor:
                 chosen, ok = self._select(sl, tracked[sl])
             self._window(ws, chosen, ok, out[sl, :, :Kc])
         return out
+
+    def _rows_in(self, dtype) -> np.ndarray | None:
+        """The kept rows (compiled track slots) when they are in ``dtype``; made in the first dtype asked for."""
+        if self._rows_state is None:
+            W, F, K = self._row_point.shape
+            self._rows_state = np.zeros((W, F, K * (2 * self.m + 3)), dtype=dtype)
+            self._rows_frame.fill(-1)                                     # written whole first
+        return self._rows_state if self._rows_state.dtype == dtype else None
 
     def _select(self, sl: slice, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shuffled rows: K points per camera by a per-feature priority (no preference for robots), in a new
