@@ -393,9 +393,15 @@ def store_frame(px, py, where, M, log_u, cos_a, sin_a, bad, B, noise_scale, erro
         x[i] += r * np.float64(cos_a[M + k]) * error_scale
         y[i] += r * np.float64(sin_a[M + k]) * error_scale
     if qstep > 0:
-        for i in range(M):
-            x[i] = np.rint(x[i] / qstep) * qstep
-            y[i] = np.rint(y[i] / qstep) * qstep
+        inverse = 1.0 / qstep
+        if math.frexp(qstep)[0] == 0.5 and qstep > 1e-300:   # a power of two: times its inverse, the same division
+            for i in range(M):
+                x[i] = np.rint(x[i] * inverse) * qstep
+                y[i] = np.rint(y[i] * inverse) * qstep
+        else:
+            for i in range(M):
+                x[i] = np.rint(x[i] / qstep) * qstep
+                y[i] = np.rint(y[i] / qstep) * qstep
     cap = S - 1
     seen = np.zeros(P, np.bool_)
     i = 0                                             # the measured points, camera by camera (where is sorted)
