@@ -87,7 +87,9 @@ class FeatureSensor:
     points in priority order) and the track slots, the point each row holds
     (``(F, K)`` int32; with shuffled rows and the compiled kernels the points'
     order keys ``(F, P)`` instead): about 73 kB with the
-    defaults and two followers (P = 421). Work is done in blocks of worlds of about
+    defaults and two followers (P = 421); with the compiled kernels and track slots, also each
+    camera's rows as last written (``(F, K (2m + 3))`` in the output's dtype, 27 kB more in float32),
+    updated in place from frame to frame (:func:`.kernels.update_rows`). Work is done in blocks of worlds of about
     ``_CHUNK_POINTS`` points, so temporaries stay a few MB whatever W. With the
     compiled kernels, ``threads`` (default ``$OMNIFORM_ENV_THREADS``, else 1; see
     :func:`~omniform_env.extras.resolve_threads`) blocks are measured at once; each
