@@ -44,7 +44,7 @@ def test_pair_hypotheses_are_the_numpy_pairs():
     cw = _work(n, m, draws.shape[0])
     compiled._valid_first(ok, n, cw.order)
     hyp = np.zeros((draws.shape[0], m, 2))
-    compiled._pair_hypotheses(np.ascontiguousarray(M.reshape(n, 6 * m)), cw.order, n, m, int(ok.sum()), draws, 0,
+    compiled._pair_hypotheses(np.ascontiguousarray(M.reshape(n, 6 * m).T), cw.order, n, m, int(ok.sum()), draws, 0,
                               _COMPILED_CONSTANTS.pair_ridge, hyp)
     ref = estimators._pair_hypotheses(M[None], ok[None], ok.sum()[None], 0, None, draws[None])[0]
     np.testing.assert_allclose(hyp, ref, rtol=1e-12, atol=1e-15)
@@ -75,7 +75,7 @@ def test_consensus_is_consensus_from_moments(warm):
     cw = _work(n, m, draws.shape[0])
     inlier, u = np.empty(n, bool), np.empty((m, 2))
     chi = [float(chi2_quantiles(p, D)) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5)]
-    tau2 = compiled._consensus(np.ascontiguousarray(M.reshape(n, 6 * m).T), np.ascontiguousarray(M.reshape(n, 6 * m)),
+    tau2 = compiled._consensus(np.ascontiguousarray(M.reshape(n, 6 * m).T),
                                ok, n, m, int(ok.sum()), D, draws, start if warm else np.zeros((m, 2)), warm, *chi,
                                _COMPILED_CONSTANTS, cw, inlier, u)
     assert 0.6 < inlier.mean() < 0.9                                    # the outliers found, most points kept
@@ -136,3 +136,30 @@ def test_rigid_check_is_the_numpy_rigid_check():
     compiled._rigid_check(pts, 0, C, tau2, Z_GROUND, k.rigid_factor, k.ridge_floor, k.tiny, cw_, gw, rw)
     assert not ref[:2].any() and ref[2:].sum() > 10                                    # the check decided something
     np.testing.assert_array_equal(gw.group[:C], ref)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_moments_are_track_geometry_and_flow_moments(dtype):
+    """``compiled._moments``: the frames' geometry bit for bit, the moments to rounding (masked frames and points 0)."""
+    from omniform_env.perception.tracker import track_geometry
+
+    rng = np.random.default_rng(5)
+    K, m, dt, frames = 40, 5, 0.1, 3
+    pts = np.zeros((1, K, 2 + 2 * m + 1), dtype)
+    pts[0, :, :2] = rng.uniform(-0.7, 0.7, (K, 2))
+    pts[0, :, 2:2 + 2 * m] = rng.normal(0.0, 0.3, (K, 2 * m))
+    pts[0, :, -1] = rng.random(K) > 0.2
+    p, fl, ok, fmask, mid = track_geometry(pts, np.array([frames]), m, dt)
+    ref = estimators.flow_moments(mid, fl, Z_GROUND, ok, fmask, backend="numpy")[0]      # (K, m, 6)
+    cw_ = compiled._work_arrays(K, m, 8, 8, 2, pts)[0]
+    cw_.fmask[:] = fmask[0]
+    t = pts.dtype.type
+    compiled._moments(pts, 0, cw_.fmask, t(0.5 * dt), t(1.0), t(0.5), t(1.0 / Z_GROUND), cw_.ok, cw_.keep, cw_.px,
+                      cw_.py, cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt)
+    np.testing.assert_array_equal(cw_.ok, ok[0])
+    np.testing.assert_array_equal(np.stack([cw_.px, cw_.py], -1), p[0])
+    np.testing.assert_array_equal(np.stack([cw_.midx, cw_.midy], -1), mid[0].transpose(1, 0, 2))
+    np.testing.assert_array_equal(np.stack([cw_.flx, cw_.fly], -1), fl[0].transpose(1, 0, 2))
+    got = cw_.Mt[:, :K].reshape(m, 6, K).transpose(2, 0, 1)
+    np.testing.assert_allclose(got, ref, rtol=1e-6 if dtype == np.float32 else 1e-12, atol=1e-12)
+    assert not got[:, :m - frames].any() and not got[~ok[0]].any()

@@ -215,24 +215,36 @@ def _coefficients(u, frames, coef):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _weighted_solve(Mp, n, m, w, ridge, u, ok, sums, idx):  # pragma: no cover - compiled
-    """Eq. (14) per frame on the points of ``w`` (bool, n) from point-major ``Mp (n, m 6)``: ``u (m, 2)``, ``ok (m,)``.
+def _weighted_solve(Mt, n, m, w, ridge, u, ok, idx):  # pragma: no cover - compiled
+    """Eq. (14) per frame on the points of ``w`` (bool, n) from moment-major ``Mt (6 m, n)``: ``u (m, 2)``, ``ok (m,)``.
 
-    ``sums (6 m,)``, ``idx (>= n,)`` int: scratch.
+    Each sum adds its points in index order (:func:`_frame_sums`). ``idx (>= n,)`` int: scratch.
     """
-    sums[:] = 0.0
     count = 0
     for i in range(n):                                 # the points first, with a conditional cursor (no branch)
         idx[count] = i
         count += w[i]
-    for q in range(count):
-        r = Mp[idx[q]]
-        for c in range(6 * m):
-            sums[c] += r[c]
     for j in range(m):
-        k = 6 * j
-        u[j, 0], u[j, 1], ok[j] = _solve_sums(sums[k], sums[k + 1], sums[k + 2], sums[k + 3], sums[k + 4],
-                                              sums[k + 5], ridge)
+        s1, s2, s3, s4, s5 = _frame_sums(Mt, 6 * j, idx, count)
+        u[j, 0], u[j, 1], ok[j] = _solve_sums(0.0, s1, s2, s3, s4, s5, ridge)
+
+
+@numba.njit(cache=True)
+def _frame_sums(Mt, k, idx, count):  # pragma: no cover - compiled
+    """The sums of moments ``k + 1 .. k + 5`` (one frame's, but its zeroth) over points ``idx[:count]``, in that order.
+
+    Five chains in registers (the sums of eq. 14's solve; it never reads the zeroth moment's).
+    """
+    r1, r2, r3, r4, r5 = Mt[k + 1], Mt[k + 2], Mt[k + 3], Mt[k + 4], Mt[k + 5]
+    s1 = s2 = s3 = s4 = s5 = 0.0
+    for q in range(count):
+        i = idx[q]
+        s1 += r1[i]
+        s2 += r2[i]
+        s3 += r3[i]
+        s4 += r4[i]
+        s5 += r5[i]
+    return s1, s2, s3, s4, s5
 
 
 @numba.njit(cache=True)
@@ -250,7 +262,7 @@ def _valid_first(ok, n, order):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _warm_hypothesis(Mt, Mp, ok, n, m, warm, quantile, refit_ridge, cw):  # pragma: no cover - compiled
+def _warm_hypothesis(Mt, ok, n, m, warm, quantile, refit_ridge, cw):  # pragma: no cover - compiled
     """Hypothesis 0 from last step's fit, its unknown (NaN) frames by eq. (14) on the best quantile of points.
 
     Writes ``cw.hyp[0]``; returns ``(reuse, first_unknown)``: whether ``cw.scratch[-1]`` holds the
@@ -282,7 +294,7 @@ def _warm_hypothesis(Mt, Mp, ok, n, m, warm, quantile, refit_ridge, cw):  # prag
         reuse = reuse and not known[j]
     for i in range(n):
         best[i] = ok[i] and e[i] <= qv
-    _weighted_solve(Mp, n, m, best, refit_ridge, fill, fok, cw.wsums, cw.widx)
+    _weighted_solve(Mt, n, m, best, refit_ridge, fill, fok, cw.widx)
     for j in range(m):
         if not known[j]:
             hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
@@ -291,18 +303,18 @@ def _warm_hypothesis(Mt, Mp, ok, n, m, warm, quantile, refit_ridge, cw):  # prag
 
 
 @numba.njit(cache=True)
-def _pair_hypotheses(Mp, order, n, m, count, draws, first, pair_ridge, hyp):  # pragma: no cover - compiled
+def _pair_hypotheses(Mt, order, n, m, count, draws, first, pair_ridge, hyp):  # pragma: no cover - compiled
     """``hyp[first:]``: eq. (14) on random pairs of distinct valid points (``estimators._pair_hypotheses``)."""
     c = max(count, 2)
     for t in range(draws.shape[0]):
         k1 = int(np.floor(draws[t, 0] * c))
         k2 = (k1 + 1 + int(np.floor(draws[t, 1] * (c - 1)))) % c
         a, b = order[min(k1, n - 1)], order[min(k2, n - 1)]
-        ra, rb = Mp[a], Mp[b]
         for j in range(m):
             k = 6 * j
-            u0, u1, _ = _solve_sums(ra[k] + rb[k], ra[k + 1] + rb[k + 1], ra[k + 2] + rb[k + 2], ra[k + 3] + rb[k + 3],
-                                    ra[k + 4] + rb[k + 4], ra[k + 5] + rb[k + 5], pair_ridge)
+            u0, u1, _ = _solve_sums(0.0, Mt[k + 1, a] + Mt[k + 1, b], Mt[k + 2, a] + Mt[k + 2, b],
+                                    Mt[k + 3, a] + Mt[k + 3, b], Mt[k + 4, a] + Mt[k + 4, b],
+                                    Mt[k + 5, a] + Mt[k + 5, b], pair_ridge)
             hyp[first + t, j, 0] = u0 if np.isfinite(u0) else 0.0
             hyp[first + t, j, 1] = u1 if np.isfinite(u1) else 0.0
 
@@ -373,12 +385,12 @@ def _msac(ok, n, T, tau2, cw, inlier):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _refit(Mt, Mp, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
+def _refit(Mt, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
     """``estimators._refit``: least-squares refits on the inliers until they stay; ``u_ref`` refined; returns tau^2."""
     e, u_new, new = cw.scratch[0], cw.work_m[2], cw.work_b[1]
     allf, fok = cw.work_b[2, m:2 * m], cw.work_b[2, 2 * m:3 * m]
     for _ in range(consts.n_refits):
-        _weighted_solve(Mp, n, m, inlier, consts.refit_ridge, u_new, fok, cw.wsums, cw.widx)
+        _weighted_solve(Mt, n, m, inlier, consts.refit_ridge, u_new, fok, cw.widx)
         size = 0
         for i in range(n):
             if inlier[i]:
@@ -411,7 +423,7 @@ def _refit(Mt, Mp, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, in
 
 
 @numba.njit(cache=True)
-def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_quantile, chi_median, consts, cw,
+def _consensus(Mt, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_quantile, chi_median, consts, cw,
                inlier, u_out):  # pragma: no cover - compiled
     """``estimators.consensus_from_moments`` of one camera; writes ``inlier (n,)``, ``u_out (m, 2)``, returns tau^2.
 
@@ -422,15 +434,15 @@ def _consensus(Mt, Mp, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, ch
     _valid_first(ok, n, cw.order)
     reuse, first_unknown = False, 0
     if use_warm:
-        reuse, first_unknown = _warm_hypothesis(Mt, Mp, ok, n, m, warm, consts.quantile, consts.refit_ridge, cw)
-    _pair_hypotheses(Mp, cw.order, n, m, count, draws, 1 if use_warm else 0, consts.pair_ridge, cw.hyp)
+        reuse, first_unknown = _warm_hypothesis(Mt, ok, n, m, warm, consts.quantile, consts.refit_ridge, cw)
+    _pair_hypotheses(Mt, cw.order, n, m, count, draws, 1 if use_warm else 0, consts.pair_ridge, cw.hyp)
     floor = _residual_floor(Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
     # least quantile of squares sets the scale; MSAC picks the hypothesis
     qmin = _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, consts.quantile, cw)
     tau2 = max(qmin / chi_quantile * chi_inlier, floor)
     u_ref = cw.work_m[1]
     u_ref[:] = cw.hyp[_msac(ok, n, T, tau2, cw, inlier)]
-    tau2 = _refit(Mt, Mp, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref)
+    tau2 = _refit(Mt, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref)
     if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
         inlier[:n] = ok[:n]
         u_ref[:] = 0.0
@@ -497,37 +509,34 @@ def _frame_moments(x, y, f0s, f1s, keep, fj, m0, m1, m2, m3, m4, m5, halfz, one,
 
 
 @numba.njit(cache=True)
-def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by, fx, fy, midx, midy, Mt,
-             Mp):  # pragma: no cover - compiled
+def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, fx, fy, midx, midy,
+             Mt):  # pragma: no cover - compiled
     """The frames' geometry (``tracker.track_geometry``) and the moments (``estimators._moments``) of camera ``cam``.
 
-    Frame-major, so that each loop runs over the points: ``fx, fy, midx, midy (m, K)``
-    the flows and the mid-interval pixels in the points' precision, ``Mt (6 m, K)`` the
-    moments moment-major and ``Mp (K, 6 m)`` point-major; ``ok, keep, px, py (K,)``;
-    ``bx, by (K,)`` scratch.
+    The geometry point by point along each point's contiguous row of ``pts``, into frame-major
+    ``fx, fy, midx, midy (m, K)`` (the flows and the mid-interval pixels in the points' precision);
+    then the moments ``Mt (6 m, K)`` moment-major, each loop over the points (it vectorises);
+    ``ok, keep, px, py (K,)``.
     """
     K, Dp = pts.shape[1], pts.shape[2]
     m = midx.shape[0]
     for i in range(K):
-        ok[i] = pts[cam, i, Dp - 1] > 0.5
+        row = pts[cam, i]
+        ok[i] = row[Dp - 1] > 0.5
         keep[i] = 1.0 if ok[i] else 0.0
-        px[i], py[i] = pts[cam, i, 0], pts[cam, i, 1]
-        bx[i], by[i] = pts[cam, i, 0], pts[cam, i, 1]
-    for j in range(m - 1, -1, -1):                     # back along the track, half a step to each mid-point
-        for i in range(K):
-            f0, f1 = pts[cam, i, 2 + 2 * j], pts[cam, i, 3 + 2 * j]
+        bx, by = row[0], row[1]
+        px[i], py[i] = bx, by
+        for j in range(m - 1, -1, -1):                 # back along the track, half a step to each mid-point
+            f0, f1 = row[2 + 2 * j], row[3 + 2 * j]
             fx[j, i], fy[j, i] = f0, f1
             hx, hy = half * f0, half * f1
-            midx[j, i], midy[j, i] = bx[i] - hx, by[i] - hy
-            bx[i] -= hx + hx
-            by[i] -= hy + hy
+            midx[j, i], midy[j, i] = bx - hx, by - hy
+            bx -= hx + hx
+            by -= hy + hy
     for j in range(m):
         o = 6 * j
         _frame_moments(midx[j], midy[j], fx[j], fy[j], keep, 1.0 if fmask[j] else 0.0, Mt[o], Mt[o + 1], Mt[o + 2],
                        Mt[o + 3], Mt[o + 4], Mt[o + 5], halfz, one, inv_z)
-    for i in range(K):                                 # and point-major for the weighted sums
-        for c6 in range(6 * m):
-            Mp[i, c6] = Mt[c6, i]
 
 
 @numba.njit(cache=True)
@@ -597,11 +606,11 @@ def _add_row(normal, g0, g1, g2, f):  # pragma: no cover - compiled
 
 
 ConsensusWork = namedtuple("ConsensusWork", ["scratch", "sel_buf", "hyp", "work_m", "work_b", "order", "coef",
-                                             "scores", "wsums", "widx"])
+                                             "scores", "widx"])
 """The consensus's working arrays (:func:`_consensus`), allocated once per call and reused by every camera."""
-CameraWork = namedtuple("CameraWork", ["Mt", "Mp", "px", "py", "bx", "by", "keep", "flx", "fly", "midx", "midy", "ok",
-                                       "fmask", "inlier", "inlier_w", "u", "warm", "sums"])
-"""One camera's points, moments (``Mt`` moment-major, ``Mp`` point-major), masks and fit (:func:`_moments`)."""
+CameraWork = namedtuple("CameraWork", ["Mt", "px", "py", "keep", "flx", "fly", "midx", "midy", "ok", "fmask",
+                                       "inlier", "inlier_w", "u", "warm"])
+"""One camera's points, moments (``Mt`` moment-major), masks and fit (:func:`_moments`)."""
 GroupWork = namedtuple("GroupWork", ["cand", "cand_d", "elig", "dist_p", "group", "dcc", "kth", "l012", "cx", "cy",
                                      "row_buf", "all_c", "low", "seen", "stack"])
 """The followed robot's candidates and group (:func:`_local_group`, :func:`_link_group`)."""
@@ -619,11 +628,11 @@ def _work_arrays(K, m, T_all, C, kk, pts):  # pragma: no cover - compiled
     Kp, C1, dt = K + 8, max(C, 1), pts.dtype
     cw = ConsensusWork(np.empty((2 + T_all + 2, Kp)), np.empty(4 * K), np.empty((T_all + 1, m, 2)),
                        np.empty((3, m, 2)), np.empty((3, max(K, 3 * m)), np.bool_), np.empty(K, np.int64),
-                       np.empty(6 * m), np.empty(T_all + 1), np.empty(6 * m), np.empty(K, np.int64))
-    cam = CameraWork(np.empty((6 * m, Kp)), np.empty((K, 6 * m)), np.empty(K, dt), np.empty(K, dt),
-                     np.empty(K, dt), np.empty(K, dt), np.empty(K), np.empty((m, K), dt), np.empty((m, K), dt),
-                     np.empty((m, K), dt), np.empty((m, K), dt), np.empty(K, np.bool_), np.empty(m, np.bool_),
-                     np.empty(K, np.bool_), np.empty(K, np.bool_), np.empty((m, 2)), np.empty((m, 2)), np.empty(6))
+                       np.empty(6 * m), np.empty(T_all + 1), np.empty(K, np.int64))
+    cam = CameraWork(np.empty((6 * m, Kp)), np.empty(K, dt), np.empty(K, dt), np.empty(K), np.empty((m, K), dt),
+                     np.empty((m, K), dt), np.empty((m, K), dt), np.empty((m, K), dt), np.empty(K, np.bool_),
+                     np.empty(m, np.bool_), np.empty(K, np.bool_), np.empty(K, np.bool_), np.empty((m, 2)),
+                     np.empty((m, 2)))
     gw = GroupWork(np.empty(C1, np.int64), np.empty(C1), np.empty(K, np.int64), np.empty(K, dt),
                    np.empty(C1, np.bool_), np.empty((C1, C1), dt), np.empty(C1), np.empty((3, C1)), np.empty(C1, dt),
                    np.empty(C1, dt), np.empty(4 * C1), np.ones(C1, np.bool_), np.empty(kk + 1),
@@ -663,7 +672,7 @@ def _camera_consensus(cam, fr, D, cue, draws, state, settings, consts, cw_, cw, 
         for j in range(m - 1):
             warm[j] = state.u_last[cam, j + 1]
         warm[m - 1] = np.nan
-        tau2 = _consensus(cw_.Mt, cw_.Mp, ok, K, m, n_ok, D, draws[:wh], warm, True, chi_in, chi_q, chi_med, consts,
+        tau2 = _consensus(cw_.Mt, ok, K, m, n_ok, D, draws[:wh], warm, True, chi_in, chi_q, chi_med, consts,
                           cw, inlier, u)
         share = _count(inlier) / max(n_ok, 1)
         var = tau2 / chi_in
@@ -673,7 +682,7 @@ def _camera_consensus(cam, fr, D, cue, draws, state, settings, consts, cw_, cw, 
             counts[2] += 1
             cold = True
     if cold:
-        tau2 = _consensus(cw_.Mt, cw_.Mp, ok, K, m, n_ok, D, draws[wh:], warm, False, chi_in, chi_q, chi_med, consts,
+        tau2 = _consensus(cw_.Mt, ok, K, m, n_ok, D, draws[wh:], warm, False, chi_in, chi_q, chi_med, consts,
                           cw, inlier, u)
         if not use_warm:
             counts[1] += 1
@@ -856,7 +865,7 @@ def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_
     """``tracker._estimates``: the group's pixel and flow, own motion on the static points but the group (eq. 14),
     G d by eq. (15); the camera's state and outputs written (its last values kept where it is lost)."""
     m, K = cw_.fmask.shape[0], cw_.ok.shape[0]
-    px, py, inlier_w, Mp, sums = cw_.px, cw_.py, cw_.inlier_w, cw_.Mp, cw_.sums
+    px, py, inlier_w, Mt, idx = cw_.px, cw_.py, cw_.inlier_w, cw_.Mt, gw.elig
     size = 0
     sx = sy = fx = fy = 0.0
     for i in range(K):
@@ -876,12 +885,12 @@ def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_
     nn = max(size, 1)
     pix0, pix1 = (px_, py_) if given else (sx / nn, sy / nn)
     fl0, fl1 = fx / nn, fy / nn
-    sums[:] = 0.0
-    for i in range(K):
-        if inlier_w[i]:
-            for c6 in range(6):
-                sums[c6] += Mp[i, 6 * (m - 1) + c6]
-    o0, o1, sok = _solve_sums(sums[0], sums[1], sums[2], sums[3], sums[4], sums[5], 0.0)
+    count = 0
+    for i in range(K):                                 # the static points, in index order
+        idx[count] = i
+        count += inlier_w[i]
+    s1, s2, s3, s4, s5 = _frame_sums(Mt, 6 * (m - 1), idx, count)
+    o0, o1, sok = _solve_sums(0.0, s1, s2, s3, s4, s5, 0.0)
     own_ok = sok and np.isfinite(o0) and np.isfinite(o1) and not fresh
     if not own_ok:
         if fresh:
@@ -962,8 +971,8 @@ def update_cameras(pts, frames, cue_valid, draws, state, settings, consts, out, 
             cw_.fmask[j] = j >= m - fr
             if cw_.fmask[j]:
                 D += 2
-        _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.bx, cw_.by,
-                 cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt, cw_.Mp)
+        _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.flx, cw_.fly,
+                 cw_.midx, cw_.midy, cw_.Mt)
         tau2 = _camera_consensus(cam, fr, D, cue_valid[cam], draws[cam], state, settings, consts, cw_, cw, counts)
         px_, py_ = _predict(cam, fresh or cue_valid[cam], state, cw_.u, settings.z_ground, settings.dt,
                             consts.pred_bound)
