@@ -155,7 +155,7 @@ def test_moments_are_track_geometry_and_flow_moments(dtype):
     cw_.fmask[:] = fmask[0]
     t = pts.dtype.type
     compiled._moments(pts, 0, cw_.fmask, t(0.5 * dt), t(1.0), t(0.5), t(1.0 / Z_GROUND), cw_.ok, cw_.keep, cw_.px,
-                      cw_.py, cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt)
+                      cw_.py, cw_.bx, cw_.by, cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt)
     np.testing.assert_array_equal(cw_.ok, ok[0])
     np.testing.assert_array_equal(np.stack([cw_.px, cw_.py], -1), p[0])
     np.testing.assert_array_equal(np.stack([cw_.midx, cw_.midy], -1), mid[0].transpose(1, 0, 2))

@@ -173,13 +173,27 @@ def _solve_sums(s0, s1, s2, s3, s4, s5, ridge):  # pragma: no cover - compiled
 def _accumulate(Mt, n, coef, c0, out):  # pragma: no cover - compiled
     """The residual ``|f - H u|^2`` over the frames before its clip at 0: ``out[:n] += coef[c] Mt[c]`` for ``c >= c0``.
 
-    In order of ``c``, zero coefficients skipped; ``Mt (m 6, n)`` the moments moment-major.
+    In order of ``c``, zero coefficients skipped; ``Mt (m 6, n)`` the moments moment-major. A
+    frame whose six coefficients are all nonzero (the usual case) adds its six terms in one pass
+    (left to right: the same operations in the same order, ``out`` loaded and stored once).
     """
-    for c in range(c0, Mt.shape[0]):
+    C6 = Mt.shape[0]
+    c = c0
+    while c < C6:
+        if c % 6 == 0 and c + 6 <= C6:
+            a0, a1, a2, a3, a4, a5 = coef[c], coef[c + 1], coef[c + 2], coef[c + 3], coef[c + 4], coef[c + 5]
+            if a0 != 0.0 and a1 != 0.0 and a2 != 0.0 and a3 != 0.0 and a4 != 0.0 and a5 != 0.0:
+                r0, r1, r2, r3, r4, r5 = Mt[c], Mt[c + 1], Mt[c + 2], Mt[c + 3], Mt[c + 4], Mt[c + 5]
+                for i in range(n):
+                    out[i] = out[i] + a0 * r0[i] + a1 * r1[i] + a2 * r2[i] + a3 * r3[i] + a4 * r4[i] + a5 * r5[i]
+                c += 6
+                continue
         a = coef[c]
         if a != 0.0:
+            r = Mt[c]
             for i in range(n):
-                out[i] += a * Mt[c, i]
+                out[i] += a * r[i]
+        c += 1
 
 
 @numba.njit(cache=True)
@@ -509,30 +523,29 @@ def _frame_moments(x, y, f0s, f1s, keep, fj, m0, m1, m2, m3, m4, m5, halfz, one,
 
 
 @numba.njit(cache=True)
-def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, fx, fy, midx, midy,
+def _moments(pts, cam, fmask, half, one, halfz, inv_z, ok, keep, px, py, bx, by, fx, fy, midx, midy,
              Mt):  # pragma: no cover - compiled
     """The frames' geometry (``tracker.track_geometry``) and the moments (``estimators._moments``) of camera ``cam``.
 
-    The geometry point by point along each point's contiguous row of ``pts``, into frame-major
-    ``fx, fy, midx, midy (m, K)`` (the flows and the mid-interval pixels in the points' precision);
-    then the moments ``Mt (6 m, K)`` moment-major, each loop over the points (it vectorises);
-    ``ok, keep, px, py (K,)``.
+    Frame-major, so that each loop runs over the points: ``fx, fy, midx, midy (m, K)``
+    the flows and the mid-interval pixels in the points' precision, ``Mt (6 m, K)`` the
+    moments moment-major; ``ok, keep, px, py (K,)``; ``bx, by (K,)`` scratch.
     """
     K, Dp = pts.shape[1], pts.shape[2]
     m = midx.shape[0]
     for i in range(K):
-        row = pts[cam, i]
-        ok[i] = row[Dp - 1] > 0.5
+        ok[i] = pts[cam, i, Dp - 1] > 0.5
         keep[i] = 1.0 if ok[i] else 0.0
-        bx, by = row[0], row[1]
-        px[i], py[i] = bx, by
-        for j in range(m - 1, -1, -1):                 # back along the track, half a step to each mid-point
-            f0, f1 = row[2 + 2 * j], row[3 + 2 * j]
+        px[i], py[i] = pts[cam, i, 0], pts[cam, i, 1]
+        bx[i], by[i] = pts[cam, i, 0], pts[cam, i, 1]
+    for j in range(m - 1, -1, -1):                     # back along the track, half a step to each mid-point
+        for i in range(K):
+            f0, f1 = pts[cam, i, 2 + 2 * j], pts[cam, i, 3 + 2 * j]
             fx[j, i], fy[j, i] = f0, f1
             hx, hy = half * f0, half * f1
-            midx[j, i], midy[j, i] = bx - hx, by - hy
-            bx -= hx + hx
-            by -= hy + hy
+            midx[j, i], midy[j, i] = bx[i] - hx, by[i] - hy
+            bx[i] -= hx + hx
+            by[i] -= hy + hy
     for j in range(m):
         o = 6 * j
         _frame_moments(midx[j], midy[j], fx[j], fy[j], keep, 1.0 if fmask[j] else 0.0, Mt[o], Mt[o + 1], Mt[o + 2],
@@ -608,8 +621,8 @@ def _add_row(normal, g0, g1, g2, f):  # pragma: no cover - compiled
 ConsensusWork = namedtuple("ConsensusWork", ["scratch", "sel_buf", "hyp", "work_m", "work_b", "order", "coef",
                                              "scores", "widx"])
 """The consensus's working arrays (:func:`_consensus`), allocated once per call and reused by every camera."""
-CameraWork = namedtuple("CameraWork", ["Mt", "px", "py", "keep", "flx", "fly", "midx", "midy", "ok", "fmask",
-                                       "inlier", "inlier_w", "u", "warm"])
+CameraWork = namedtuple("CameraWork", ["Mt", "px", "py", "bx", "by", "keep", "flx", "fly", "midx", "midy", "ok",
+                                       "fmask", "inlier", "inlier_w", "u", "warm"])
 """One camera's points, moments (``Mt`` moment-major), masks and fit (:func:`_moments`)."""
 GroupWork = namedtuple("GroupWork", ["cand", "cand_d", "elig", "dist_p", "group", "dcc", "kth", "l012", "cx", "cy",
                                      "row_buf", "all_c", "low", "seen", "stack"])
@@ -629,10 +642,10 @@ def _work_arrays(K, m, T_all, C, kk, pts):  # pragma: no cover - compiled
     cw = ConsensusWork(np.empty((2 + T_all + 2, Kp)), np.empty(4 * K), np.empty((T_all + 1, m, 2)),
                        np.empty((3, m, 2)), np.empty((3, max(K, 3 * m)), np.bool_), np.empty(K, np.int64),
                        np.empty(6 * m), np.empty(T_all + 1), np.empty(K, np.int64))
-    cam = CameraWork(np.empty((6 * m, Kp)), np.empty(K, dt), np.empty(K, dt), np.empty(K), np.empty((m, K), dt),
-                     np.empty((m, K), dt), np.empty((m, K), dt), np.empty((m, K), dt), np.empty(K, np.bool_),
-                     np.empty(m, np.bool_), np.empty(K, np.bool_), np.empty(K, np.bool_), np.empty((m, 2)),
-                     np.empty((m, 2)))
+    cam = CameraWork(np.empty((6 * m, Kp)), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt),
+                     np.empty(K), np.empty((m, K), dt), np.empty((m, K), dt), np.empty((m, K), dt),
+                     np.empty((m, K), dt), np.empty(K, np.bool_), np.empty(m, np.bool_), np.empty(K, np.bool_),
+                     np.empty(K, np.bool_), np.empty((m, 2)), np.empty((m, 2)))
     gw = GroupWork(np.empty(C1, np.int64), np.empty(C1), np.empty(K, np.int64), np.empty(K, dt),
                    np.empty(C1, np.bool_), np.empty((C1, C1), dt), np.empty(C1), np.empty((3, C1)), np.empty(C1, dt),
                    np.empty(C1, dt), np.empty(4 * C1), np.ones(C1, np.bool_), np.empty(kk + 1),
@@ -971,8 +984,8 @@ def update_cameras(pts, frames, cue_valid, draws, state, settings, consts, out, 
             cw_.fmask[j] = j >= m - fr
             if cw_.fmask[j]:
                 D += 2
-        _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.flx, cw_.fly,
-                 cw_.midx, cw_.midy, cw_.Mt)
+        _moments(pts, cam, cw_.fmask, half, one, halfz, inv_z, cw_.ok, cw_.keep, cw_.px, cw_.py, cw_.bx, cw_.by,
+                 cw_.flx, cw_.fly, cw_.midx, cw_.midy, cw_.Mt)
         tau2 = _camera_consensus(cam, fr, D, cue_valid[cam], draws[cam], state, settings, consts, cw_, cw, counts)
         px_, py_ = _predict(cam, fresh or cue_valid[cam], state, cw_.u, settings.z_ground, settings.dt,
                             consts.pred_bound)
