@@ -163,3 +163,25 @@ def test_moments_are_track_geometry_and_flow_moments(dtype):
     got = cw_.Mt[:, :K].reshape(m, 6, K).transpose(2, 0, 1)
     np.testing.assert_allclose(got, ref, rtol=1e-6 if dtype == np.float32 else 1e-12, atol=1e-12)
     assert not got[:, :m - frames].any() and not got[~ok[0]].any()
+
+
+def test_residual_floor_bound_bounds_the_floor_and_floor_max_is_max():
+    """The cheap bound is never below the floor (whatever the sum's order rounds), NaN where a moment is; and
+    ``_floor_max`` is ``max(x, floor)`` on both sides of the floor."""
+    rng = np.random.default_rng(7)
+    k = _COMPILED_CONSTANTS
+    for _ in range(200):
+        n, m = int(rng.integers(1, 300)), int(rng.integers(1, 6))
+        Mt = np.zeros((6 * m, n + 8))
+        scale = 10.0 ** rng.uniform(-300, 300)
+        Mt[0::6, :n] = rng.random((m, n)) ** 8 * scale                      # >= 0, spread over many magnitudes
+        count, D = int(rng.integers(0, n + 1)), 2 * int(rng.integers(0, m + 1))
+        floor = compiled._residual_floor(Mt, n, m, count, D, k.ridge_floor, k.tiny)
+        bound = compiled._residual_floor_bound(Mt, n, m, count, D, k.ridge_floor, k.tiny)
+        assert bound >= floor
+        fl = np.array([bound, 0.0, 0.0])
+        for x in (floor * (1 - 1e-15), floor, floor * (1 + 1e-15), bound, 2 * bound, np.nan):
+            assert np.array_equal(compiled._floor_max(x, fl, Mt, n, m, count, D, k.ridge_floor, k.tiny),
+                                  max(x, floor), equal_nan=True)
+    Mt[0, 0] = np.nan
+    assert np.isnan(compiled._residual_floor_bound(Mt, n, m, count, D, k.ridge_floor, k.tiny))

@@ -344,6 +344,55 @@ def _residual_floor(Mt, n, m, count, D, ridge_floor, tiny):  # pragma: no cover 
     return ridge_floor * (fsq / max(count * max(D, 1), 1)) * D + tiny
 
 
+_ROUNDING = 2.0 ** -53
+"""The unit roundoff of float64."""
+
+
+@numba.njit(cache=True)
+def _residual_floor_bound(Mt, n, m, count, D, ridge_floor, tiny):  # pragma: no cover - compiled
+    """An upper bound of :func:`_residual_floor` at a fraction of its cost (NaN where a moment is NaN).
+
+    The zeroth moments (each >= 0 or NaN) summed in eight interleaved partial sums (an order that
+    runs in parallel, not the floor's): any order's sum of N such terms is within ``(N - 1) u`` of
+    the exact one (u the unit roundoff), so the floor's sum is at most this one times
+    ``1 + 4 N u``; then the floor's own operations, which never decrease in the sum.
+    """
+    p0 = p1 = p2 = p3 = p4 = p5 = p6 = p7 = 0.0
+    for j in range(m):
+        row = Mt[6 * j]
+        i = 0
+        while i + 8 <= n:
+            p0 += row[i]
+            p1 += row[i + 1]
+            p2 += row[i + 2]
+            p3 += row[i + 3]
+            p4 += row[i + 4]
+            p5 += row[i + 5]
+            p6 += row[i + 6]
+            p7 += row[i + 7]
+            i += 8
+        while i < n:
+            p0 += row[i]
+            i += 1
+    fsq = (((p0 + p1) + (p2 + p3)) + ((p4 + p5) + (p6 + p7))) * (1.0 + 4.0 * (m * n) * _ROUNDING)
+    return ridge_floor * (fsq / max(count * max(D, 1), 1)) * D + tiny
+
+
+@numba.njit(cache=True)
+def _floor_max(x, fl, Mt, n, m, count, D, ridge_floor, tiny):  # pragma: no cover - compiled
+    """``max(x, floor)`` of :func:`_residual_floor`, the floor summed only where it can decide.
+
+    ``fl (3,)``: its bound (:func:`_residual_floor_bound`), the floor and whether that is summed yet.
+    Where ``x`` exceeds the bound, it exceeds the floor and is the maximum.
+    """
+    if x > fl[0]:
+        return x
+    if fl[2] == 0.0:
+        fl[1] = _residual_floor(Mt, n, m, count, D, ridge_floor, tiny)
+        fl[2] = 1.0
+    return max(x, fl[1])
+
+
 @numba.njit(cache=True)
 def _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, quantile, cw):  # pragma: no cover - compiled
     """Every hypothesis' residuals into ``cw.scratch[2:2 + T]``; returns the least ``quantile`` of squares of them."""
@@ -399,7 +448,7 @@ def _msac(ok, n, T, tau2, cw, inlier):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _refit(Mt, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
+def _refit(Mt, ok, n, m, count, D, tau2, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
     """``estimators._refit``: least-squares refits on the inliers until they stay; ``u_ref`` refined; returns tau^2."""
     e, u_new, new = cw.scratch[0], cw.work_m[2], cw.work_b[1]
     allf, fok = cw.work_b[2, m:2 * m], cw.work_b[2, 2 * m:3 * m]
@@ -417,7 +466,8 @@ def _refit(Mt, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier
         _accumulate(Mt, n, cw.coef, 0, e)
         qv = _clip_quantile(e, e, n, inlier, 0.5, cw.sel_buf)
         if size > 2:
-            tau2 = max(qv / chi_median * chi_inlier, floor)
+            tau2 = _floor_max(qv / chi_median * chi_inlier, cw.floor, Mt, n, m, count, D, consts.ridge_floor,
+                              consts.tiny)
         kept = 0
         for i in range(n):
             new[i] = ok[i] and e[i] < tau2
@@ -450,13 +500,14 @@ def _consensus(Mt, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_qu
     if use_warm:
         reuse, first_unknown = _warm_hypothesis(Mt, ok, n, m, warm, consts.quantile, consts.refit_ridge, cw)
     _pair_hypotheses(Mt, cw.order, n, m, count, draws, 1 if use_warm else 0, consts.pair_ridge, cw.hyp)
-    floor = _residual_floor(Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
+    fl = cw.floor                                      # the residual floor: its bound now, itself where needed
+    fl[0], fl[2] = _residual_floor_bound(Mt, n, m, count, D, consts.ridge_floor, consts.tiny), 0.0
     # least quantile of squares sets the scale; MSAC picks the hypothesis
     qmin = _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, consts.quantile, cw)
-    tau2 = max(qmin / chi_quantile * chi_inlier, floor)
+    tau2 = _floor_max(qmin / chi_quantile * chi_inlier, fl, Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
     u_ref = cw.work_m[1]
     u_ref[:] = cw.hyp[_msac(ok, n, T, tau2, cw, inlier)]
-    tau2 = _refit(Mt, ok, n, m, tau2, floor, chi_inlier, chi_median, consts, cw, inlier, u_ref)
+    tau2 = _refit(Mt, ok, n, m, count, D, tau2, chi_inlier, chi_median, consts, cw, inlier, u_ref)
     if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
         inlier[:n] = ok[:n]
         u_ref[:] = 0.0
@@ -619,7 +670,7 @@ def _add_row(normal, g0, g1, g2, f):  # pragma: no cover - compiled
 
 
 ConsensusWork = namedtuple("ConsensusWork", ["scratch", "sel_buf", "hyp", "work_m", "work_b", "order", "coef",
-                                             "scores", "widx"])
+                                             "scores", "widx", "floor"])
 """The consensus's working arrays (:func:`_consensus`), allocated once per call and reused by every camera."""
 CameraWork = namedtuple("CameraWork", ["Mt", "px", "py", "bx", "by", "keep", "flx", "fly", "midx", "midy", "ok",
                                        "fmask", "inlier", "inlier_w", "u", "warm"])
@@ -641,7 +692,7 @@ def _work_arrays(K, m, T_all, C, kk, pts):  # pragma: no cover - compiled
     Kp, C1, dt = K + 8, max(C, 1), pts.dtype
     cw = ConsensusWork(np.empty((2 + T_all + 2, Kp)), np.empty(4 * K), np.empty((T_all + 1, m, 2)),
                        np.empty((3, m, 2)), np.empty((3, max(K, 3 * m)), np.bool_), np.empty(K, np.int64),
-                       np.empty(6 * m), np.empty(T_all + 1), np.empty(K, np.int64))
+                       np.empty(6 * m), np.empty(T_all + 1), np.empty(K, np.int64), np.empty(3))
     cam = CameraWork(np.empty((6 * m, Kp)), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt),
                      np.empty(K), np.empty((m, K), dt), np.empty((m, K), dt), np.empty((m, K), dt),
                      np.empty((m, K), dt), np.empty(K, np.bool_), np.empty(m, np.bool_), np.empty(K, np.bool_),
