@@ -27,7 +27,11 @@ rows (the moments frame by frame, the distances, the 3rd-nearest network over al
 candidates at once) so that they vectorise, the selections and the masked gathers use
 conditional cursors rather than data-dependent branches, a selection first brackets
 its rank from a few sorted samples, and working arrays are allocated once per call, the
-row-major ones with rows padded past K (rows 2 KiB apart all map to one L1 set). Every
+row-major ones with rows padded past K (rows 2 KiB apart all map to one L1 set). The
+moments are kept moment-major only: a residual adds a frame's six terms in one pass, the
+weighted sums of eq. (14) run as five chains a frame in registers (the zeroth moment's sum
+is never needed), and the residual floor's serial sum is taken only where a cheap upper
+bound of it cannot decide ``max(scale, floor)``. Every
 floating-point operation that reaches a result is the one of the plain per-point loop,
 in the same order: the results are those of that loop bit for bit (sums are never
 reassociated, and no ``fastmath``).
