@@ -142,6 +142,10 @@ def test_ratios_divide_the_cells_the_issue_compares():
         == (2.5, True)
     assert r["batch64_segmented_vs_vmas_navigation"]["value"] is None  # the peer cell failed
     assert r["single_features_vs_mpe2"]["value"] is None
+    assert (r["single_segmented_vs_mpe2"]["target"], r["single_features_vs_mpe2"]["target"]) == (2.0, 3.0)
+    assert r["batch64_segmented_vs_vmas_navigation"]["target"] == 0.5
+    assert r["batch32_segmented_vs_vmas_navigation"] == {"what": r["batch32_segmented_vs_vmas_navigation"]["what"],
+                                                         "value": None, "op": ">=", "target": 1.0, "met": None}
     assert (r["batch64_segmented_peak_rss_gb"]["value"], r["batch64_segmented_peak_rss_gb"]["met"]) == (0.5, True)
     assert (r["segmented_follower_scaling"]["value"], r["segmented_follower_scaling"]["met"]) == (2.5, False)
 
@@ -310,3 +314,40 @@ def test_bad_settings_raise_naming_the_value():
         bench.cell_specs(worlds=(0,), peers=False, budget=TINY)
     with pytest.raises(ValueError, match="max_steps"):
         bench.Budget(max_steps=0)
+
+
+def test_interleave_takes_turns_and_divides_each_rounds_rates():
+    now = [0.0]
+    order = []
+
+    def clock():
+        return now[0]
+
+    def run(name, cost):
+        def step():
+            now[0] += cost
+            order.append(name)
+        return (lambda: None), step
+
+    slow = [1e-3, 2e-3, 4e-3]                           # the peer's cost per step drifts from round to round
+    peer_cost = [1e-3]
+
+    def peer_step():
+        now[0] += peer_cost[0]
+        order.append("peer")
+
+    def peer_reset():
+        pass
+
+    runs = {"ours": run("ours", 5e-4), "peer": (peer_reset, peer_step)}
+    rates = []
+    for cost in slow:                                   # one round at a time, the peer slower each round
+        peer_cost[0] = cost
+        r = bench.interleave(runs, 1, seconds=0.01, episode_steps=10, clock=clock)
+        rates.append(r["median_ratio"]["ours"])
+    assert rates == pytest.approx([2.0, 4.0, 8.0])
+    assert order[:20] == ["ours"] * 20 and order[20] == "peer"   # whole episodes, each run in turn
+    both = bench.interleave(runs, 3, seconds=0.01, episode_steps=10, clock=clock)
+    assert both["against"] == "peer" and both["median_ratio"]["ours"] == pytest.approx(8.0)
+    assert len(both["rates"]["ours"]) == 3 and both["ratio_range"]["ours"] == pytest.approx([8.0, 8.0])
+    assert "ours / peer" in bench.format_interleaved(both)

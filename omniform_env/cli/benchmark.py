@@ -569,6 +569,13 @@ def cell_label(cell: dict) -> str:
     return (cell.get("backend") or "-") + ("/np" if cell.get("pipeline") == "numpy" else "")
 
 
+SMALL_BATCH = 32
+SPEED_TARGETS = {"single_segmented": 2.0, "single_features": 3.0, "batch_segmented": 0.5, "batch_features": 1.0,
+                 f"batch{SMALL_BATCH}_segmented": 1.0}
+"""The project's speed targets, as ratios to the peer in the same run: one env against mpe2
+``simple_spread``, W = 1024 and W = 32 worlds against VMAS ``navigation`` at the same W."""
+
+
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
     """The comparisons the project's speed targets are stated in; ``value`` is None where a cell is missing."""
     out = {}
@@ -589,13 +596,15 @@ def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict
     for mode in ("segmented", "features"):
         cell = _fastest(cells, group="single", obs_mode=mode, name=scenario_name)
         ratio(f"single_{mode}_vs_mpe2", f"single FormationEnv {mode}{label(cell)} / mpe2 {MPE2_ENV}, env-steps/s",
-              cell, mpe2, "env_steps_per_s", 1.0)
-    nav = _find(cells, kind="vmas", name="navigation", num_worlds=big_world)
-    for mode in ("segmented", "features"):
-        cell = _fastest(cells, group="batch", obs_mode=mode, num_worlds=big_world)
-        ratio(f"batch{big_world}_{mode}_vs_vmas_navigation",
-              f"FormationBatch W={big_world} {mode}{label(cell)} / VMAS navigation W={big_world}, env-steps/s",
-              cell, nav, "env_steps_per_s", 1.0)
+              cell, mpe2, "env_steps_per_s", SPEED_TARGETS[f"single_{mode}"])
+    for worlds, modes in ((big_world, ("segmented", "features")), (SMALL_BATCH, ("segmented",))):
+        nav = _find(cells, kind="vmas", name="navigation", num_worlds=worlds)
+        for mode in modes:
+            cell = _fastest(cells, group="batch", obs_mode=mode, num_worlds=worlds)
+            ratio(f"batch{worlds}_{mode}_vs_vmas_navigation",
+                  f"FormationBatch W={worlds} {mode}{label(cell)} / VMAS navigation W={worlds}, env-steps/s",
+                  cell, nav, "env_steps_per_s", SPEED_TARGETS[f"batch_{mode}" if worlds == big_world
+                                                              else f"batch{SMALL_BATCH}_{mode}"])
     ratio(f"batch{big_world}_oracle_vs_vmas_simple_spread",
           f"FormationBatch W={big_world} oracle / VMAS simple_spread W={big_world}, env-steps/s",
           _find(cells, group="batch", obs_mode="oracle", num_worlds=big_world),
@@ -803,6 +812,69 @@ def format_image_cells(cells: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def interleave(runs: dict, rounds: int, seconds: float = 0.5, episode_steps: int = 100,
+               clock=time.process_time) -> dict:
+    """Step rates of ``runs`` (name -> ``(reset, step)``) measured in turns in one process, and their ratios.
+
+    Each of ``rounds`` rounds gives every run, in order, at least ``seconds`` of ``clock`` (CPU time):
+    whole episodes of ``episode_steps`` steps, each reset off the clock. On a machine whose speed
+    drifts between the benchmark's cells (a fresh process each, one after the other), a ratio of two
+    rates taken in the same round sees the same machine. Returns the per-round rates, and for each
+    name but the last the median over rounds of its rate over the last one's, with the range.
+    """
+    rates = {name: [] for name in runs}
+    for _ in range(rounds):
+        for name, (reset, step) in runs.items():
+            steps, spent = 0, 0.0
+            while spent < seconds:
+                reset()
+                t0 = clock()
+                for _ in range(episode_steps):
+                    step()
+                spent += clock() - t0
+                steps += episode_steps
+            rates[name].append(steps / spent)
+    names = list(runs)
+    base = np.array(rates[names[-1]])
+    ratios = {name: np.array(rates[name]) / base for name in names[:-1]}
+    return {"rounds": rounds, "seconds": seconds, "episode_steps": episode_steps, "rates": rates,
+            "against": names[-1],
+            "median_ratio": {name: float(np.median(r)) for name, r in ratios.items()},
+            "ratio_range": {name: [float(r.min()), float(r.max())] for name, r in ratios.items()}}
+
+
+def interleaved_single_env(scenario: str, rounds: int, budget: Budget, backends=None) -> dict:
+    """:func:`interleave` of the single env in ``features`` and ``segmented`` (the first backend) and mpe2."""
+    specs, _ = cell_specs(scenario=scenario, obs_modes=("features", "segmented"), worlds=(1,), followers=(2,),
+                          budget=budget, backends=backends)
+    picked = {}
+    for spec in specs:
+        if spec["group"] == "single" and spec.get("obs_mode") in ("features", "segmented") \
+                and not spec.get("pipeline") and spec["obs_mode"] not in picked:
+            picked[spec["obs_mode"]] = spec
+    mpe2 = next((spec for spec in specs if spec["kind"] == "mpe2"), None)
+    if mpe2 is None:
+        raise ValueError("--interleaved compares with mpe2: pip install 'omniform_env[bench]'")
+    runs = {}
+    for name, spec in (*picked.items(), ("mpe2", mpe2)):
+        reset, step, *_ = _build(spec)
+        for _ in range(2):                                   # compiled and warm before the first round
+            reset()
+            for _ in range(budget.episode_steps):
+                step()
+        runs[f"single {name} [{cell_label(spec)}]" if name != "mpe2" else f"mpe2 {MPE2_ENV}"] = (reset, step)
+    return interleave(runs, rounds, episode_steps=budget.episode_steps)
+
+
+def format_interleaved(result: dict) -> str:
+    lines = [f"interleaved in one process ({result['rounds']} rounds of >= {result['seconds']:g} s CPU time each, "
+             f"every run in turn; median of the rounds' ratios, range):"]
+    for name, ratio in result["median_ratio"].items():
+        low, high = result["ratio_range"][name]
+        lines.append(f"  {name} / {result['against']}, steps per CPU second: {ratio:.3g} ({low:.3g} - {high:.3g})")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = command_parser("benchmark", __doc__)
     parser.add_argument("--scenario", default="random_leader", help="scenario of the single and batch cells")
@@ -837,6 +909,9 @@ def main(argv: list[str] | None = None) -> dict:
                         help="also run the vision cells of the ratios again with timers around each compiled kernel")
     parser.add_argument("--ppo", action="store_true", help="also time PPO end to end")
     parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
+    parser.add_argument("--interleaved", type=nonnegative_int, default=0, metavar="ROUNDS",
+                        help="also time the single env (features, segmented) and mpe2 in turns in this process, "
+                             "ROUNDS rounds: the ratios where the machine's speed drifts between cells")
     parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
     parser.add_argument("--images", action="store_true",
                         help="also time the camera renderer (128 x 128, batched) and the image modes (image_cells)")
@@ -880,6 +955,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.images:
         results["images"] = image_cells(args.scenario)
         table += "\n" + format_image_cells(results["images"])
+    if args.interleaved:
+        results["interleaved"] = interleaved_single_env(args.scenario, args.interleaved, budget, args.backends)
+        table += "\n" + format_interleaved(results["interleaved"])
     print(table)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
