@@ -22,7 +22,7 @@ from pathlib import Path
 
 import yaml
 
-from ..sim.scenario import CONFIG_DIR, read_yaml
+from ..sim.scenario import CONFIG_DIR, merge_overrides, read_yaml
 from . import add_override_argument, command_parser, parse_overrides, prepare_out, run
 
 __all__ = ["ESTIMATOR_CONFIG", "load_estimator_recipe", "main"]
@@ -32,20 +32,13 @@ _BLOCKS = ("training", "network", "evaluation")
 _EVALUATION_DEFAULTS = {"seed_start": 1000, "seeds": 10, "transient": 10.0}
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    out = dict(base)
-    for key, value in extra.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
-
-
 def load_estimator_recipe(name: str, path: Path = ESTIMATOR_CONFIG, overrides: dict | None = None) -> dict:
     """The recipe ``name`` of ``path`` with ``overrides``; an unknown recipe or key is a ``ValueError`` naming it."""
     data = read_yaml(path, ValueError) or {}
     if not isinstance(data, dict) or name not in data:
         names = ", ".join(data) if isinstance(data, dict) else "none"
         raise ValueError(f"unknown estimator recipe {name!r} in {path} (recipes: {names})")
-    cfg = _merge(data[name] or {}, overrides or {})
+    cfg = merge_overrides(data[name] or {}, overrides or {})
     unknown = sorted(set(cfg) - set(_BLOCKS))
     if unknown:
         raise ValueError(f"unknown key {unknown[0]!r} in estimator recipe {name!r} (allowed: {', '.join(_BLOCKS)})")

@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["fixed_rows"]
+__all__ = ["fixed_rows", "row_indices"]
 
 
 def fixed_rows(agents: Sequence[str], observations: Mapping[str, np.ndarray],
@@ -33,3 +33,15 @@ def fixed_rows(agents: Sequence[str], observations: Mapping[str, np.ndarray],
     for a, o in observations.items():
         full[index[a]], present[index[a]] = o, True
     return full, present, index
+
+
+def row_indices(rows, n: int) -> np.ndarray:
+    """``rows`` (None: all ``n``, a boolean mask or indices) as sorted distinct indices into ``n`` rows.
+
+    >>> row_indices(np.array([True, False, True]), 3).tolist(), row_indices([2, 0, 2], 3).tolist()
+    ([0, 2], [0, 2])
+    """
+    if rows is None:
+        return np.arange(n)
+    r = np.asarray(rows)
+    return np.flatnonzero(r) if r.dtype == bool else np.unique(r.astype(np.int64))

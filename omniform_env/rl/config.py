@@ -387,10 +387,9 @@ def check_train_config(cfg: dict, *, checkpoint: bool = False) -> dict:
     if memory["kind"] == "estimator":
         if mode != "features":
             raise ConfigError(f"memory.kind estimator reads features observations, but obs_mode is {mode!r}")
-        from .shipped import PRETRAINED_DIR
+        from .estimator import estimator_folder
 
-        where = Path(memory["path"])
-        if not (where / "estimator.pt").is_file() and not (PRETRAINED_DIR / where.name / "estimator.pt").is_file():
+        if not (estimator_folder(memory["path"]) / "estimator.pt").is_file():
             raise ConfigError(f"memory.path {memory['path']!r} holds no estimator.pt (train one with "
                               f"python baselines/train_estimator.py)")
     if memory["kind"] == "filter" and mode not in _SUMMARY_MODES:

@@ -38,11 +38,12 @@ from typing import Any
 
 import numpy as np
 
-from ..env.layouts import HEADER_FIELDS, HEADER_SIZE, SUMMARY_FIELDS, SUMMARY_SIZE, summary_vector
+from ..env.layouts import HEADER_FIELDS, HEADER_SIZE, SUMMARY_FIELDS, SUMMARY_SIZE, point_size, summary_vector
 from ..geometry.camera import interaction_matrices
+from ..policies.rows import row_indices
 
-__all__ = ["ESTIMATOR_DEFAULTS", "ESTIMATOR_TRAINING_DEFAULTS", "PointMembershipEstimator", "load_estimator",
-           "save_estimator", "train_estimator", "evaluate_estimator"]
+__all__ = ["ESTIMATOR_DEFAULTS", "ESTIMATOR_TRAINING_DEFAULTS", "PointMembershipEstimator", "estimator_folder",
+           "load_estimator", "save_estimator", "train_estimator", "evaluate_estimator"]
 
 ESTIMATOR_DEFAULTS: dict[str, Any] = {
     "hidden": [64, 64],          # the shared per-row network's hidden widths
@@ -137,9 +138,11 @@ class PointMembershipEstimator:
     def reset(self, rows=None) -> None:
         """Forget every row (``None``: the next :meth:`step` sizes the memory) or the given rows."""
         if rows is None or not hasattr(self, "_memory"):
-            self._memory = None
+            self._memory = self._last = None                 # the memory and the last output, sized by step()
             return
-        idx = _indices(rows, len(self._memory["seen"]))
+        if self._memory is None:                             # nothing stepped since the last full reset
+            return
+        idx = row_indices(rows, len(self._memory["seen"]))
         for value in self._memory.values():
             value[idx] = 0
 
@@ -234,21 +237,16 @@ class PointMembershipEstimator:
             new = self.remember(est, m, valid)
             if rows is not None:                                     # the others keep their memory
                 keep = np.ones(n, dtype=bool)
-                keep[_indices(rows, n)] = False
+                keep[row_indices(rows, n)] = False
                 keep_t = torch.from_numpy(keep)
                 for key, value in new.items():
                     value[keep_t] = self._memory[key][keep_t]
             self._memory = new
             out = self.summary(est)
         if rows is not None:
-            out[keep] = self._last[keep] if getattr(self, "_last", None) is not None and len(self._last) == n else 0
+            out[keep] = self._last[keep] if self._last is not None else 0
         self._last = out
         return out.copy()
-
-
-def _indices(rows, n: int) -> np.ndarray:
-    r = np.asarray(rows)
-    return np.flatnonzero(r) if r.dtype == bool else r.astype(np.int64)
 
 
 # ----------------------------------------------------------------------------- files
@@ -267,19 +265,24 @@ def save_estimator(estimator: PointMembershipEstimator, folder, training: dict |
     return folder
 
 
-def load_estimator(folder) -> PointMembershipEstimator:
-    """The estimator saved in ``folder`` by :func:`save_estimator`; a missing folder or file is an error naming it.
+def estimator_folder(folder) -> Path:
+    """Where the estimator of ``folder`` is: the folder itself, or, for a relative
+    ``baselines/pretrained/NAME`` that is not there (an installed package, another working folder),
+    the shipped one of that name if there is one."""
+    from .shipped import PRETRAINED_DIR
 
-    A relative ``baselines/pretrained/NAME`` that is not there (an installed package, another working
-    folder) is looked up among the shipped policies by its name.
-    """
-    torch = _torch()
     folder = Path(folder)
-    if not folder.is_dir() and not folder.is_absolute():
-        from .shipped import PRETRAINED_DIR
+    shipped = PRETRAINED_DIR / folder.name
+    if not folder.is_dir() and not folder.is_absolute() and (shipped / "estimator.pt").is_file():
+        return shipped
+    return folder
 
-        if (PRETRAINED_DIR / folder.name / "estimator.pt").is_file():
-            folder = PRETRAINED_DIR / folder.name
+
+def load_estimator(folder) -> PointMembershipEstimator:
+    """The estimator saved in ``folder`` (:func:`estimator_folder`) by :func:`save_estimator`; a missing
+    folder or file is an error naming it."""
+    torch = _torch()
+    folder = estimator_folder(folder)
     for name in ("estimator.pt", "estimator.json"):
         if not (folder / name).is_file():
             raise FileNotFoundError(f"memory.path {str(folder)!r} holds no {name} (an estimator folder, written by "
@@ -300,7 +303,7 @@ def _labels(batch) -> np.ndarray:
     return ((rows >= 0) & (owner == batch.world.parent[None, :, None])).reshape(-1, rows.shape[-1])
 
 
-def _rollouts(settings: dict, rollout: int, batch, oracle, rng):
+def _rollouts(settings: dict, rollout: int, batch, rng):
     """Reset every world of ``batch`` for rollout ``rollout``; the behaviour's per-world noise levels."""
     obs = batch.reset(seed=int(settings["seed"]) * 100_000 + rollout * batch.num_worlds)
     noise = rng.uniform(0.0, float(settings["action_noise"]), (batch.num_worlds, 1, 1))
@@ -335,25 +338,23 @@ def train_estimator(settings: dict | None = None, network: dict | None = None, o
     oracle = OracleObservation(batch.world)
     behaviour = FeedbackLinearizationPolicy(batch, obs_mode="oracle")
     sc = batch.scenario
-    from ..env.layouts import point_size
-
     network = dict(network or {})
     network.setdefault("point_size", point_size(batch.obs_model.config))
     est = PointMembershipEstimator(sc.dt, batch.world.z_ground, network)
     opt = torch.optim.Adam(est.parameters(), lr=float(cfg["learning_rate"]))
     pos_w = torch.tensor(float(cfg["positive_weight"]))
     scale = float(est.settings["pixel_scale"])
-    B, T = batch.num_worlds * batch.num_followers, int(sc.num_steps)
+    B, T, K = batch.num_worlds * batch.num_followers, int(sc.num_steps), batch.obs_model.config.max_features
     record = {"settings": cfg, "losses": [], "pixel_rmse": []}
     start = time.perf_counter()
     for r in range(int(cfg["rollouts"])):
-        obs, noise = _rollouts(cfg, r, batch, oracle, rng)
+        obs, noise = _rollouts(cfg, r, batch, rng)
         est.reset()
+        est._start(B, K)
         teacher = r < int(cfg["teacher_rollouts"])
         losses, sq, count = [], 0.0, 0
         for _ in range(T):
             o = torch.from_numpy(np.ascontiguousarray(obs.reshape(B, -1), dtype=np.float32))
-            est._start(B, (o.shape[1] - HEADER_SIZE) // int(est.settings["point_size"]))
             truth = oracle.observe().reshape(B, SUMMARY_SIZE)
             labels = torch.from_numpy(_labels(batch))
             m, valid, e = est.forward(o, est._memory)

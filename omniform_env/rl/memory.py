@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..checks import shown
+from ..policies.rows import row_indices
 
 __all__ = ["MEMORY_KINDS", "MEMORY_DEFAULTS", "FrameStack", "FilterMemory", "EstimatorMemory", "check_memory_config",
            "make_memory", "memory_space"]
@@ -67,14 +68,6 @@ def check_memory_config(block, error=ValueError) -> dict:
     return out
 
 
-def _rows(rows, n: int) -> np.ndarray:
-    """``rows`` (None: all, a boolean mask or indices) as sorted indices into ``n`` rows."""
-    if rows is None:
-        return np.arange(n)
-    r = np.asarray(rows)
-    return np.flatnonzero(r) if r.dtype == bool else np.unique(r.astype(np.int64))
-
-
 class FrameStack:
     """The last ``frames`` vector observations of each row side by side, oldest first.
 
@@ -103,7 +96,7 @@ class FrameStack:
             self._frames = np.zeros((0, self.frames, self.size), np.float32)
             self._fresh = np.zeros(0, dtype=bool)
         elif len(self._fresh):                     # else nothing is held yet
-            self._fresh[_rows(rows, len(self._fresh))] = True
+            self._fresh[row_indices(rows, len(self._fresh))] = True
 
     def step(self, obs, rows=None) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
@@ -114,7 +107,7 @@ class FrameStack:
             self._fresh = np.ones(len(o), dtype=bool)
         elif len(o) != len(self._fresh):
             raise ValueError(f"frame_stack memory holds {len(self._fresh)} rows since its last reset, got {len(o)}")
-        sel = _rows(rows, len(o))
+        sel = row_indices(rows, len(o))
         fresh = self._fresh[sel]
         buf = self._frames
         buf[sel, :-1] = buf[sel, 1:]
@@ -160,7 +153,7 @@ class FilterMemory:
             self.filter.reset()
             self._last = np.zeros((0, self._last.shape[1]), np.float32)
         else:
-            self.filter.reset(_rows(rows, held))
+            self.filter.reset(row_indices(rows, held))
 
     def step(self, obs, rows=None) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
@@ -168,7 +161,7 @@ class FilterMemory:
             self._last = self.filter.filtered_observations(o)
             return self._last.copy()
         stepping = np.zeros(len(o), dtype=bool)
-        stepping[_rows(rows, len(o))] = True
+        stepping[row_indices(rows, len(o))] = True
         out = self.filter.filtered_observations(o, stepping)
         out[~stepping] = self._last[~stepping]                    # the others keep their last output
         self._last = out

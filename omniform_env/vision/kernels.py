@@ -507,6 +507,18 @@ def assign_rows(worlds, key, step, run, frames, by_priority, row_ids, off_row, r
                 r += 1
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _mark_tracked(worlds, cam, frames, run, tracked):  # pragma: no cover - compiled
+    """Camera ``cam``'s ``(w, f)`` of ``worlds``, its points' ``tracked`` flags written (measured all window long)."""
+    F = run.shape[1]
+    w = worlds[cam // F]
+    f = cam % F
+    need = frames[w] + 1
+    for p in range(run.shape[2]):
+        tracked[w, f, p] = run[w, f, p] >= need
+    return w, f
+
+
 @numba.njit(cache=True, error_model="numpy", nogil=True)
 def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
                tracked):  # pragma: no cover - compiled; tested against the NumPy path
@@ -526,12 +538,8 @@ def track_rows(worlds, run, frames, row_point, hist, head, dt, first_row, out,
     window = np.empty((K, 2 * S), np.float32)        # each row's window: x, y of each frame, oldest first
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
     for cam in range(worlds.shape[0] * F):
-        w = worlds[cam // F]
-        f = cam % F
-        need = frames[w] + 1
-        for p in range(P):
-            tracked[w, f, p] = run[w, f, p] >= need
-            row_of[p] = -1
+        w, f = _mark_tracked(worlds, cam, frames, run, tracked)
+        row_of[:] = -1
         rows = row_point[w, f]
         for k in range(K):
             if rows[k] >= 0:
@@ -586,11 +594,7 @@ def update_rows(worlds, run, frames, row_point, row_new, hist, head, frame_count
     L = K * D
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
     for cam in range(worlds.shape[0] * F):
-        w = worlds[cam // F]
-        f = cam % F
-        need = frames[w] + 1
-        for p in range(P):
-            tracked[w, f, p] = run[w, f, p] >= need
+        w, f = _mark_tracked(worlds, cam, frames, run, tracked)
         lag = frame_count[w] - rows_frame[w]
         st = rows_state[w, f].reshape((K, D))
         if lag != 0:
