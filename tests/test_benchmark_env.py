@@ -324,30 +324,46 @@ def test_interleave_takes_turns_and_divides_each_rounds_rates():
         return now[0]
 
     def run(name, cost):
+        def reset():
+            order.append(f"reset {name}")
+
         def step():
-            now[0] += cost
+            now[0] += cost[0]
             order.append(name)
-        return (lambda: None), step
+        return reset, step
 
-    slow = [1e-3, 2e-3, 4e-3]                           # the peer's cost per step drifts from round to round
-    peer_cost = [1e-3]
-
-    def peer_step():
-        now[0] += peer_cost[0]
-        order.append("peer")
-
-    def peer_reset():
-        pass
-
-    runs = {"ours": run("ours", 5e-4), "peer": (peer_reset, peer_step)}
+    peer_cost = [2.0 ** -10]                            # the peer's cost per step drifts from round to round
+    runs = {"ours": run("ours", [2.0 ** -11]), "peer": run("peer", peer_cost)}
     rates = []
-    for cost in slow:                                   # one round at a time, the peer slower each round
+    for cost in (2.0 ** -10, 2.0 ** -9, 2.0 ** -8):     # one round at a time, the peer slower each round
         peer_cost[0] = cost
-        r = bench.interleave(runs, 1, seconds=0.01, episode_steps=10, clock=clock)
+        r = bench.interleave(runs, 1, seconds=2.0 ** -6, episode_steps=10, clock=clock)
         rates.append(r["median_ratio"]["ours"])
     assert rates == pytest.approx([2.0, 4.0, 8.0])
-    assert order[:20] == ["ours"] * 20 and order[20] == "peer"   # whole episodes, each run in turn
-    both = bench.interleave(runs, 3, seconds=0.01, episode_steps=10, clock=clock)
+    # 32 steps of ours (episodes of 10, each reset first), then the peer's turn
+    first = order[:order.index("reset peer")]
+    assert first.count("ours") == 32 and first.count("reset ours") == 4
+    both = bench.interleave(runs, 3, seconds=2.0 ** -6, episode_steps=10, clock=clock)
     assert both["against"] == "peer" and both["median_ratio"]["ours"] == pytest.approx(8.0)
     assert len(both["rates"]["ours"]) == 3 and both["ratio_range"]["ours"] == pytest.approx([8.0, 8.0])
     assert "ours / peer" in bench.format_interleaved(both)
+
+
+def test_interleave_goes_on_with_an_episode_across_rounds():
+    """A round may end inside an episode: the next round steps on without a reset."""
+    now, order = [0.0], []
+
+    def step():
+        now[0] += 2.0 ** -4
+        order.append("step")
+
+    def peer_step():
+        now[0] += 2.0 ** -4
+
+    runs = {"ours": (lambda: order.append("reset"), step), "peer": (lambda: None, peer_step)}
+    bench.interleave(runs, 2, seconds=2.0 ** -2, episode_steps=6, clock=lambda: now[0])
+    # 4 steps a round: reset, 4 steps | 2 steps, reset, 2 steps
+    assert order == ["reset"] + ["step"] * 6 + ["reset"] + ["step"] * 2
+    result = {"rounds": 1, "seconds": 1.0, "against": "peer", "median_ratio": {"single segmented [numba]": 2.5},
+              "ratio_range": {"single segmented [numba]": [2.0, 3.0]}, "targets": {"single segmented [numba]": 2.0}}
+    assert "target >= 2: met" in bench.format_interleaved(result)

@@ -816,23 +816,31 @@ def interleave(runs: dict, rounds: int, seconds: float = 0.5, episode_steps: int
                clock=time.process_time) -> dict:
     """Step rates of ``runs`` (name -> ``(reset, step)``) measured in turns in one process, and their ratios.
 
-    Each of ``rounds`` rounds gives every run, in order, at least ``seconds`` of ``clock`` (CPU time):
-    whole episodes of ``episode_steps`` steps, each reset off the clock. On a machine whose speed
-    drifts between the benchmark's cells (a fresh process each, one after the other), a ratio of two
-    rates taken in the same round sees the same machine. Returns the per-round rates, and for each
-    name but the last the median over rounds of its rate over the last one's, with the range.
+    Each of ``rounds`` rounds gives every run, in order, at least ``seconds`` of ``clock`` (CPU time)
+    of stepping. A run's episodes are ``episode_steps`` steps long, each reset off the clock, and
+    go on across rounds (a round may end inside one), so a run whose step is long (a large batch)
+    needs no whole episode per round. On a machine whose speed drifts between the benchmark's
+    cells (a fresh process each, one after the other), a ratio of two rates taken in the same
+    round sees the same machine. Returns the per-round rates, and for each name but the last the
+    median over rounds of its rate over the last one's, with the range.
     """
     rates = {name: [] for name in runs}
+    left = dict.fromkeys(runs, 0)                          # steps left in each run's episode
     for _ in range(rounds):
         for name, (reset, step) in runs.items():
             steps, spent = 0, 0.0
             while spent < seconds:
-                reset()
+                if left[name] == 0:
+                    reset()
+                    left[name] = episode_steps
                 t0 = clock()
-                for _ in range(episode_steps):
+                while left[name] > 0:
                     step()
+                    steps += 1
+                    left[name] -= 1
+                    if spent + (clock() - t0) >= seconds:
+                        break
                 spent += clock() - t0
-                steps += episode_steps
             rates[name].append(steps / spent)
     names = list(runs)
     base = np.array(rates[names[-1]])
@@ -843,27 +851,64 @@ def interleave(runs: dict, rounds: int, seconds: float = 0.5, episode_steps: int
             "ratio_range": {name: [float(r.min()), float(r.max())] for name, r in ratios.items()}}
 
 
+def _warm_runs(picked: list[tuple[str, dict]], episode_steps: int, warm_steps: int) -> dict:
+    """``name -> (reset, step)`` of the cells ``picked``, each built, compiled and warm before the first round."""
+    runs = {}
+    for name, spec in picked:
+        reset, step, *_ = _build(spec)
+        for i in range(warm_steps):
+            if i % episode_steps == 0:
+                reset()
+            step()
+        runs[name] = (reset, step)
+    return runs
+
+
+def _vision_cells(specs: list[dict], group: str, **match) -> list[tuple[str, dict]]:
+    """The first backend's ``features`` and ``segmented`` cells of ``group`` (the compiled pipeline where numba)."""
+    picked = {}
+    for spec in specs:
+        if spec["group"] == group and spec.get("obs_mode") in ("features", "segmented") and not spec.get("pipeline") \
+                and all(spec.get(k) == v for k, v in match.items()) and spec["obs_mode"] not in picked:
+            picked[spec["obs_mode"]] = spec
+    return [(f"{group} {mode} [{cell_label(spec)}]" + (f" W={spec['num_worlds']}" if group == "batch" else ""),
+             spec) for mode, spec in picked.items()]
+
+
 def interleaved_single_env(scenario: str, rounds: int, budget: Budget, backends=None) -> dict:
     """:func:`interleave` of the single env in ``features`` and ``segmented`` (the first backend) and mpe2."""
     specs, _ = cell_specs(scenario=scenario, obs_modes=("features", "segmented"), worlds=(1,), followers=(2,),
                           budget=budget, backends=backends)
-    picked = {}
-    for spec in specs:
-        if spec["group"] == "single" and spec.get("obs_mode") in ("features", "segmented") \
-                and not spec.get("pipeline") and spec["obs_mode"] not in picked:
-            picked[spec["obs_mode"]] = spec
     mpe2 = next((spec for spec in specs if spec["kind"] == "mpe2"), None)
     if mpe2 is None:
         raise ValueError("--interleaved compares with mpe2: pip install 'omniform_env[bench]'")
-    runs = {}
-    for name, spec in (*picked.items(), ("mpe2", mpe2)):
-        reset, step, *_ = _build(spec)
-        for _ in range(2):                                   # compiled and warm before the first round
-            reset()
-            for _ in range(budget.episode_steps):
-                step()
-        runs[f"single {name} [{cell_label(spec)}]" if name != "mpe2" else f"mpe2 {MPE2_ENV}"] = (reset, step)
-    return interleave(runs, rounds, episode_steps=budget.episode_steps)
+    picked = [*_vision_cells(specs, "single"), (f"mpe2 {MPE2_ENV}", mpe2)]
+    runs = _warm_runs(picked, budget.episode_steps, 2 * budget.episode_steps)
+    result = interleave(runs, rounds, episode_steps=budget.episode_steps)
+    result["targets"] = {name: SPEED_TARGETS[f"single_{name.split()[1]}"] for name in result["median_ratio"]}
+    return result
+
+
+def interleaved_batch(scenario: str, worlds: int, rounds: int, budget: Budget, backends=None,
+                      seconds: float = 1.0) -> dict:
+    """:func:`interleave` of :class:`FormationBatch` at ``worlds`` in ``features`` and ``segmented`` (the first
+    backend) and VMAS ``navigation`` at the same W: the batch targets' ratios, in turns.
+
+    A step at W = 1024 is tens of milliseconds, so each run warms up for a few steps only and a
+    round gives each ``seconds`` of CPU time (episodes of ``budget.episode_steps`` go on across rounds).
+    """
+    specs, _ = cell_specs(scenario=scenario, obs_modes=("features", "segmented"), worlds=(worlds,), followers=(2,),
+                          budget=budget, backends=backends)
+    nav = next((spec for spec in specs if spec["kind"] == "vmas" and spec["name"] == "navigation"), None)
+    if nav is None:
+        raise ValueError("--interleaved compares with VMAS: pip install 'omniform_env[bench]'")
+    picked = [*_vision_cells(specs, "batch", num_worlds=worlds), (f"VMAS navigation W={worlds}", nav)]
+    runs = _warm_runs(picked, budget.episode_steps, 5)
+    result = interleave(runs, rounds, seconds=seconds, episode_steps=budget.episode_steps)
+    key = "batch_{}" if worlds != SMALL_BATCH else f"batch{SMALL_BATCH}_{{}}"
+    targets = {name: SPEED_TARGETS.get(key.format(name.split()[1])) for name in result["median_ratio"]}
+    result["targets"] = {name: t for name, t in targets.items() if t is not None}
+    return result
 
 
 def format_interleaved(result: dict) -> str:
@@ -871,7 +916,10 @@ def format_interleaved(result: dict) -> str:
              f"every run in turn; median of the rounds' ratios, range):"]
     for name, ratio in result["median_ratio"].items():
         low, high = result["ratio_range"][name]
-        lines.append(f"  {name} / {result['against']}, steps per CPU second: {ratio:.3g} ({low:.3g} - {high:.3g})")
+        target = result.get("targets", {}).get(name)
+        goal = "" if target is None else f"; target >= {target:g}: {'met' if ratio >= target else 'not met'}"
+        lines.append(f"  {name} / {result['against']}, steps per CPU second: {ratio:.3g} ({low:.3g} - {high:.3g})"
+                     f"{goal}")
     return "\n".join(lines)
 
 
@@ -911,7 +959,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ppo-timesteps", type=positive_int, default=65536)
     parser.add_argument("--interleaved", type=nonnegative_int, default=0, metavar="ROUNDS",
                         help="also time the single env (features, segmented) and mpe2 in turns in this process, "
-                             "ROUNDS rounds: the ratios where the machine's speed drifts between cells")
+                             "ROUNDS rounds, then the batch at W = 32 and the largest W against VMAS "
+                             "navigation: the targets' ratios where the machine's speed drifts between cells")
     parser.add_argument("--out", type=Path, default=None, help="folder for results.json and table.txt")
     parser.add_argument("--images", action="store_true",
                         help="also time the camera renderer (128 x 128, batched) and the image modes (image_cells)")
@@ -958,6 +1007,11 @@ def main(argv: list[str] | None = None) -> dict:
     if args.interleaved:
         results["interleaved"] = interleaved_single_env(args.scenario, args.interleaved, budget, args.backends)
         table += "\n" + format_interleaved(results["interleaved"])
+        # the batch targets' ratios in turns too: W = 32 and the largest W of the run
+        for W in sorted({SMALL_BATCH, max(args.worlds)} & set(args.worlds)):
+            results[f"interleaved_batch{W}"] = interleaved_batch(args.scenario, W, args.interleaved, budget,
+                                                                 args.backends)
+            table += "\n" + format_interleaved(results[f"interleaved_batch{W}"])
     print(table)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
