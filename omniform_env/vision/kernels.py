@@ -593,6 +593,8 @@ def update_rows(worlds, run, frames, row_point, row_new, hist, head, frame_count
     D = 2 * m + 3
     L = K * D
     keep = np.empty(2 * m)                            # 1 for the flows whose two frames are in the window, else 0
+    whole_rows = np.empty(K, np.int64)                # the rows written whole, in row order
+    window = np.empty((K, S, 2), np.float32)          # their tracks' windows, oldest frame first
     for cam in range(worlds.shape[0] * F):
         w, f = _mark_tracked(worlds, cam, frames, run, tracked)
         lag = frame_count[w] - rows_frame[w]
@@ -600,35 +602,46 @@ def update_rows(worlds, run, frames, row_point, row_new, hist, head, frame_count
         if lag != 0:
             whole = lag != 1
             rows = row_point[w, f]
+            new = row_new[w, f]
             newest = head[w]
             first = m - frames[w]                     # first flow slot whose two frames are in the window
             for c in range(2 * m):
                 keep[c] = 0.0 if c // 2 < first else 1.0
+            kx, ky = keep[2 * m - 2], keep[2 * m - 1]
+            slot = hist[w, f, newest]
+            nw = 0
             for k in range(K):
                 p = rows[k]
                 if p < 0:
                     for d in range(D):
                         st[k, d] = 0.0
-                elif whole or row_new[w, f, k]:       # the track's window, oldest frame first
-                    row_new[w, f, k] = False
-                    s0 = (newest - m + S) % S
-                    x0, y0 = hist[w, f, s0, p, 0], hist[w, f, s0, p, 1]
-                    for j in range(m):
-                        s1 = (s0 + 1) % S
-                        x1, y1 = hist[w, f, s1, p, 0], hist[w, f, s1, p, 1]
-                        st[k, 2 + 2 * j] = np.float64(x1 - x0) / dt * keep[2 * j]      # a float32 difference
-                        st[k, 3 + 2 * j] = np.float64(y1 - y0) / dt * keep[2 * j + 1]
-                        s0, x0, y0 = s1, x1, y1
-                    st[k, 0], st[k, 1] = x0, y0
-                    st[k, D - 1] = 1.0
+                elif whole or new[k]:                 # written below
+                    new[k] = False
+                    whole_rows[nw] = k
+                    nw += 1
                 else:                                 # the same track one frame on
-                    x1, y1 = hist[w, f, newest, p, 0], hist[w, f, newest, p, 1]
+                    x1, y1 = slot[p, 0], slot[p, 1]
                     x0, y0 = np.float32(st[k, 0]), np.float32(st[k, 1])
                     for c in range(2 * m - 2):
                         st[k, 2 + c] = st[k, 4 + c]
-                    st[k, 2 * m] = np.float64(x1 - x0) / dt * keep[2 * m - 2]
-                    st[k, 2 * m + 1] = np.float64(y1 - y0) / dt * keep[2 * m - 1]
+                    st[k, 2 * m] = np.float64(x1 - x0) / dt * kx
+                    st[k, 2 * m + 1] = np.float64(y1 - y0) / dt * ky
                     st[k, 0], st[k, 1] = x1, y1
+            for j in range(S):                        # the windows read slot by slot, the loads close together:
+                s = (newest - m + j + S) % S          # the older slots are rarely in cache
+                for i in range(nw):
+                    p = rows[whole_rows[i]]
+                    window[i, j, 0], window[i, j, 1] = hist[w, f, s, p, 0], hist[w, f, s, p, 1]
+            for i in range(nw):
+                k = whole_rows[i]
+                x0, y0 = window[i, 0, 0], window[i, 0, 1]
+                for j in range(m):
+                    x1, y1 = window[i, j + 1, 0], window[i, j + 1, 1]
+                    st[k, 2 + 2 * j] = np.float64(x1 - x0) / dt * keep[2 * j]      # a float32 difference
+                    st[k, 3 + 2 * j] = np.float64(y1 - y0) / dt * keep[2 * j + 1]
+                    x0, y0 = x1, y1
+                st[k, 0], st[k, 1] = x0, y0
+                st[k, D - 1] = 1.0
         o = out[w, f, first_row:first_row + L]
         sf = rows_state[w, f]
         for i in range(L):

@@ -288,6 +288,13 @@ class FeatureSensor:
             if single:                                                       # one block (a small batch)
                 self._record_compiled(idx, fresh, trig, self._frame_work(idx.size))
                 return
+            if self.threads == 1:                 # blocks one after another: the same work arrays, still in cache
+                for ws in self._chunks(idx):
+                    self._record_compiled(ws, fresh, trig, self._frame_work(ws.size))
+            else:                                 # blocks at once: each its own work arrays
+                run_in_threads(lambda ws: self._record_compiled(ws, fresh, trig), self._chunks(idx, self.threads),
+                               self.threads)
+            return
         if single:
             self._record_block(idx, fresh)                                   # one block (a small batch)
         else:
