@@ -247,6 +247,11 @@ class FeatureSensor:
         if self.backend.compiled:                                          # the bookkeeping in one pass
             moved = np.empty(w.num_worlds, dtype=bool)
             n = self.backend.kernels(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
+            rows = self._rows_after_frame(out, start) if n == w.num_worlds else None
+            if rows is not None:                      # every world stepped: each block's rows right after its frame
+                self._record(self._every, fresh=False, rows=rows[1:])
+                self.last_tracked = rows[-1]
+                return rows[0], self.frames.copy()
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
             if worlds is not None and out is not None:                       # those, and every world that stepped
@@ -276,21 +281,23 @@ class FeatureSensor:
         for start in range(0, idx.size, n):
             yield idx[start:start + n]
 
-    def _record(self, idx: np.ndarray, fresh: bool) -> None:
+    def _record(self, idx: np.ndarray, fresh: bool, rows: tuple | None = None) -> None:
         """Measure the current frame of worlds ``idx`` and push it into their track window.
 
         ``fresh``: the first frame after a reset (every track starts again). Blocks of
         worlds run on :attr:`threads` threads (each touches only its own worlds' state).
+        ``rows``: :meth:`_rows_after_frame`'s ``(rows, first, state, tracked)``: each block's rows are
+        written right after its frame (one thread), while its newest frame and track counts are in cache.
         """
         single = self.threads == 1 and idx.size * self.world.num_followers * self._hist.shape[3] <= _CHUNK_POINTS
         if self.backend.compiled:
             trig = self.world.pose_trig()                                    # taken here once, read by every block
             if single:                                                       # one block (a small batch)
-                self._record_compiled(idx, fresh, trig, self._frame_work(idx.size))
+                self._record_compiled(idx, fresh, trig, self._frame_work(idx.size), rows)
                 return
             if self.threads == 1:                 # blocks one after another: the same work arrays, still in cache
                 for ws in self._chunks(idx):
-                    self._record_compiled(ws, fresh, trig, self._frame_work(ws.size))
+                    self._record_compiled(ws, fresh, trig, self._frame_work(ws.size), rows)
             else:                                 # blocks at once: each its own work arrays
                 run_in_threads(lambda ws: self._record_compiled(ws, fresh, trig), self._chunks(idx, self.threads),
                                self.threads)
@@ -550,7 +557,7 @@ class FeatureSensor:
 
     def _frame_work(self, n: int, keep: bool = True) -> tuple[np.ndarray, ...]:
         """The work arrays of :func:`.kernels.measure_frame` for a block of ``n`` worlds: ``px, py (n, F, P)``,
-        ``where``, ``1 - u``, ``angle``, ``bad``.
+        ``where``, ``1 - u``, ``angle``, ``bad``, and ``sine`` (the angles' sines: their cosines go in place).
 
         ``keep``: kept between steps (the one block of a single-threaded step; they grow to the
         largest block asked for); else new ones (each block of a threaded step: blocks run at once).
@@ -561,14 +568,14 @@ class FeatureSensor:
         if work is None or work[0].shape[0] < n:
             c = n * F * P
             work = (np.empty((n, F, P)), np.empty((n, F, P)), np.empty(c, np.int64), np.empty(2 * c),
-                    np.empty(2 * c, np.float32), np.empty(c, np.int64))
+                    np.empty(2 * c, np.float32), np.empty(c, np.int64), np.empty(2 * c, np.float32))
             if keep:
                 self._work = work
         if work[0].shape[0] == n:
             return work
-        px, py, where, u, angle, bad = work
+        px, py, where, u, angle, bad, sine = work
         c = n * F * P
-        return px[:n], py[:n], where[:c], u[:2 * c], angle[:2 * c], bad[:c]
+        return px[:n], py[:n], where[:c], u[:2 * c], angle[:2 * c], bad[:c], sine[:2 * c]
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
@@ -578,7 +585,7 @@ class FeatureSensor:
             state["_rows_frame"] = np.full(self._rows_frame.shape, -1, dtype=np.int64)
         return state
 
-    def _record_compiled(self, ws: np.ndarray, fresh: bool, trig=None, work=None) -> None:
+    def _record_compiled(self, ws: np.ndarray, fresh: bool, trig=None, work=None, rows=None) -> None:
         """:meth:`_record_block` of the NumPy path in compiled passes (``vision/kernels.py``): the cells, the
         cell changes (:meth:`_refresh_floor` and :meth:`_shift_tracks`), the frame and its storage.
 
@@ -586,6 +593,7 @@ class FeatureSensor:
         :func:`.noise.normal_pair`), and the poses' cosines and sines are the world's
         (:meth:`~omniform_env.sim.world.FormationWorld.pose_trig`, or ``trig``, what it returned this
         step), so the values are the same. ``work``: :meth:`_frame_work`'s arrays (None: new ones).
+        ``rows``: the rows of these worlds written too (:meth:`_record`).
         """
         kn = self.backend.kernels(_KERNELS)
         k = self._kernel_constants
@@ -608,19 +616,26 @@ class FeatureSensor:
             kn.change_cells(ws, base, old_base, fresh, self.key, self.offsets, self._offset_index, self._box,
                             self.cell, self.robot_ids, *k["cells"], self._run, self._hist, self._floor_xy,
                             self._point_hash, self._priority, self._by_priority, self._row_point)
-        px, py, where, u, angle, bad = self._frame_work(n, keep=False) if work is None else work
+        px, py, where, u, angle, bad, sine = self._frame_work(n, keep=False) if work is None else work
         floor_xy, point_hash = (self._floor_xy, self._point_hash) if every else \
             (self._floor_xy[sel], self._point_hash[sel])                # as the cell changes left them
         M, B = kn.measure_frame(floor_xy, poses, cos_t, sin_t, self._follower_index, self._body_x, self._body_y,
                                 self.robot_of_point, self._owner, self._own, self._not_self, *k["projection"],
                                 point_hash, step, *k["draws"], ws, self._order_key, px, py, where, u, angle, bad)
-        angle = angle[:M + B]
-        kn.store_frame(px, py, where, M, np.log(u[:M + B]), np.cos(angle), np.sin(angle), bad, B, *k["noise"], ws,
+        # NumPy's log, sine and cosine into the work arrays (the same loops as into new ones: no allocation)
+        log_u, angle, sine = np.log(u[:M + B], out=u[:M + B]), angle[:M + B], sine[:M + B]
+        np.sin(angle, out=sine)
+        np.cos(angle, out=angle)
+        kn.store_frame(px, py, where, M, log_u, angle, sine, bad, B, *k["noise"], ws,
                        head, step, base, fresh, self._hist, self._run, self._head, self._slot_step, self._base,
                        self._frame_count)
         if self.tracks:
             kn.assign_rows(ws, self.key, step, self._run, self.frames, self._by_priority, self._row_ids, k["rows"],
                            self._row_point, self._row_new)
+        if rows is not None:
+            out, first, state, tracked = rows
+            kn.update_rows(ws, self._run, self.frames, self._row_point, self._row_new, self._hist, self._head,
+                           self._frame_count, self._rows_frame, float(world.scenario.dt), state, first, out, tracked)
 
     # ------------------------------------------------------------------ the output
 
@@ -713,6 +728,17 @@ class FeatureSensor:
                 chosen, ok = self._select(sl, tracked[sl])
             self._window(ws, chosen, ok, out[sl, :, :Kc])
         return out
+
+    def _rows_after_frame(self, out: np.ndarray | None, start: int | None) -> tuple | None:
+        """``(points, rows, first, state, tracked)`` where each block's rows can be written right after its frame:
+        track slots kept in ``out``'s dtype (:func:`.kernels.update_rows`), no flow noise, one thread; else None."""
+        if out is None or not self.tracks or self.threads != 1 or self.config.flow_noise != 0:
+            return None
+        points, rows, first = self._rows(out, start)
+        state = None if rows is None else self._rows_in(rows.dtype)
+        if state is None:
+            return None
+        return points, rows, first, state, np.empty(self._run.shape, dtype=bool)
 
     def _rows_in(self, dtype) -> np.ndarray | None:
         """The kept rows (compiled track slots) when they are in ``dtype``; made in the first dtype asked for."""
