@@ -174,30 +174,48 @@ def _solve_sums(s0, s1, s2, s3, s4, s5, ridge):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _accumulate(Mt, n, coef, c0, out):  # pragma: no cover - compiled
-    """The residual ``|f - H u|^2`` over the frames before its clip at 0: ``out[:n] += coef[c] Mt[c]`` for ``c >= c0``.
+def _accumulate_frame(Mt, n, coef, j, out):  # pragma: no cover - compiled
+    """Frame ``j``'s terms of the residual ``|f - H u|^2``: ``out[:n] += coef[c] Mt[c]`` for its six ``c``, in order.
 
-    In order of ``c``, zero coefficients skipped; ``Mt (m 6, n)`` the moments moment-major. A
-    frame whose six coefficients are all nonzero (the usual case) adds its six terms in one pass
-    (left to right: the same operations in the same order, ``out`` loaded and stored once).
+    Zero coefficients skipped; ``Mt (m 6, n)`` the moments moment-major. A frame whose six
+    coefficients are all nonzero (the usual case) adds its six terms in one pass (left to right:
+    the same operations in the same order, ``out`` loaded and stored once).
     """
-    C6 = Mt.shape[0]
-    c = c0
-    while c < C6:
-        if c % 6 == 0 and c + 6 <= C6:
-            a0, a1, a2, a3, a4, a5 = coef[c], coef[c + 1], coef[c + 2], coef[c + 3], coef[c + 4], coef[c + 5]
-            if a0 != 0.0 and a1 != 0.0 and a2 != 0.0 and a3 != 0.0 and a4 != 0.0 and a5 != 0.0:
-                r0, r1, r2, r3, r4, r5 = Mt[c], Mt[c + 1], Mt[c + 2], Mt[c + 3], Mt[c + 4], Mt[c + 5]
-                for i in range(n):
-                    out[i] = out[i] + a0 * r0[i] + a1 * r1[i] + a2 * r2[i] + a3 * r3[i] + a4 * r4[i] + a5 * r5[i]
-                c += 6
-                continue
+    k = 6 * j
+    a0, a1, a2, a3, a4, a5 = coef[k], coef[k + 1], coef[k + 2], coef[k + 3], coef[k + 4], coef[k + 5]
+    if a0 != 0.0 and a1 != 0.0 and a2 != 0.0 and a3 != 0.0 and a4 != 0.0 and a5 != 0.0:
+        r0, r1, r2, r3, r4, r5 = Mt[k], Mt[k + 1], Mt[k + 2], Mt[k + 3], Mt[k + 4], Mt[k + 5]
+        for i in range(n):
+            out[i] = out[i] + a0 * r0[i] + a1 * r1[i] + a2 * r2[i] + a3 * r3[i] + a4 * r4[i] + a5 * r5[i]
+        return
+    for c in range(k, k + 6):
         a = coef[c]
         if a != 0.0:
             r = Mt[c]
             for i in range(n):
                 out[i] += a * r[i]
-        c += 1
+
+
+@numba.njit(cache=True)
+def _accumulate(Mt, n, coef, j0, out):  # pragma: no cover - compiled
+    """The residual ``|f - H u|^2`` over frames ``j0 ..`` before its clip at 0: :func:`_accumulate_frame` of each."""
+    for j in range(j0, Mt.shape[0] // 6):
+        _accumulate_frame(Mt, n, coef, j, out)
+
+
+@numba.njit(cache=True)
+def _residuals(Mt, n, m, T, coef, E):  # pragma: no cover - compiled
+    """``E[t, :n]``: the residuals of the coefficients ``coef[t]`` for t < T before their clip (:func:`_accumulate`).
+
+    Frame by frame, every hypothesis' terms of a frame before the next frame's: its six rows of
+    moments stay in cache across the hypotheses (each residual still adds its terms in frame order).
+    """
+    for t in range(T):
+        for i in range(n):
+            E[t, i] = 0.0
+    for j in range(m):
+        for t in range(T):
+            _accumulate_frame(Mt, n, coef[t], j, E[t])
 
 
 @numba.njit(cache=True)
@@ -233,18 +251,20 @@ def _coefficients(u, frames, coef):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _weighted_solve(Mt, n, m, w, ridge, u, ok, idx):  # pragma: no cover - compiled
+def _weighted_solve(Mt, n, m, w, ridge, u, ok, idx, frames):  # pragma: no cover - compiled
     """Eq. (14) per frame on the points of ``w`` (bool, n) from moment-major ``Mt (6 m, n)``: ``u (m, 2)``, ``ok (m,)``.
 
-    Each sum adds its points in index order (:func:`_frame_sums`). ``idx (>= n,)`` int: scratch.
+    Only the frames of ``frames (m,)`` (the others' ``u``, ``ok`` left as they are). Each sum adds
+    its points in index order (:func:`_frame_sums`). ``idx (>= n,)`` int: scratch.
     """
     count = 0
     for i in range(n):                                 # the points first, with a conditional cursor (no branch)
         idx[count] = i
         count += w[i]
     for j in range(m):
-        s1, s2, s3, s4, s5 = _frame_sums(Mt, 6 * j, idx, count)
-        u[j, 0], u[j, 1], ok[j] = _solve_sums(0.0, s1, s2, s3, s4, s5, ridge)
+        if frames[j]:
+            s1, s2, s3, s4, s5 = _frame_sums(Mt, 6 * j, idx, count)
+            u[j, 0], u[j, 1], ok[j] = _solve_sums(0.0, s1, s2, s3, s4, s5, ridge)
 
 
 @numba.njit(cache=True)
@@ -280,30 +300,37 @@ def _valid_first(ok, n, order):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _warm_hypothesis(Mt, ok, n, m, warm, quantile, refit_ridge, cw):  # pragma: no cover - compiled
-    """Hypothesis 0 from last step's fit, its unknown (NaN) frames by eq. (14) on the best quantile of points.
+def _warm_start(m, warm, cw):  # pragma: no cover - compiled
+    """Hypothesis 0 from last step's fit, its unknown (NaN) frames 0 for now (:func:`_warm_fill`).
 
-    Writes ``cw.hyp[0]``; returns ``(reuse, first_unknown)``: whether ``cw.scratch[-1]`` holds the
-    residuals of the frames before ``first_unknown`` (then :func:`_lqs_scale` adds only the rest).
+    Writes ``cw.hyp[0]`` and the known frames (``cw.work_b[2, :m]``, the unknown ones in
+    ``cw.work_b[2, 3 m:4 m]``); returns whether a frame is unknown.
     """
-    hyp, coef, buf = cw.hyp, cw.coef, cw.sel_buf
-    e, part = cw.scratch[0], cw.scratch[cw.scratch.shape[0] - 1]
-    fill, best = cw.work_m[0], cw.work_b[0]
-    known, fok = cw.work_b[2, :m], cw.work_b[2, 2 * m:3 * m]
+    hyp, known, unknown = cw.hyp, cw.work_b[2, :m], cw.work_b[2, 3 * m:4 * m]
     all_known = True
     for j in range(m):
         known[j] = np.isfinite(warm[j, 0]) and np.isfinite(warm[j, 1])
+        unknown[j] = not known[j]
         all_known = all_known and known[j]
     for j in range(m):
         hyp[0, j, 0] = warm[j, 0] if known[j] else 0.0
         hyp[0, j, 1] = warm[j, 1] if known[j] else 0.0
-    if all_known:
-        return False, 0
-    _coefficients(hyp[0], known, coef)
-    for i in range(n):
-        part[i] = 0.0
-    _accumulate(Mt, n, coef, 0, part)
-    qv = _clip_quantile(part, e, n, ok, quantile, buf)
+    return not all_known
+
+
+@numba.njit(cache=True)
+def _warm_fill(Mt, ok, n, m, quantile, refit_ridge, cw):  # pragma: no cover - compiled
+    """Hypothesis 0's unknown frames by eq. (14) on the best quantile of points under its known frames.
+
+    ``cw.scratch[2]`` holds the residuals of the known frames (:func:`_residuals` of
+    :func:`_warm_start`'s coefficients); on return, those of the whole hypothesis (the known
+    frames' terms kept where no known frame follows an unknown one, else summed again in order).
+    """
+    hyp, coef, buf, allf = cw.hyp, cw.coef[0], cw.sel_buf, cw.work_b[2, m:2 * m]
+    e, E0 = cw.scratch[0], cw.scratch[2]
+    fill, best = cw.work_m[0], cw.work_b[0]
+    known, fok, unknown = cw.work_b[2, :m], cw.work_b[2, 2 * m:3 * m], cw.work_b[2, 3 * m:4 * m]
+    qv = _clip_quantile(E0, e, n, ok, quantile, buf)
     first_unknown = 0                                  # the frames before it hold the same coefficients in E[0]
     while known[first_unknown]:
         first_unknown += 1
@@ -312,12 +339,18 @@ def _warm_hypothesis(Mt, ok, n, m, warm, quantile, refit_ridge, cw):  # pragma: 
         reuse = reuse and not known[j]
     for i in range(n):
         best[i] = ok[i] and e[i] <= qv
-    _weighted_solve(Mt, n, m, best, refit_ridge, fill, fok, cw.widx)
+    _weighted_solve(Mt, n, m, best, refit_ridge, fill, fok, cw.widx, unknown)     # the other frames are not read
     for j in range(m):
         if not known[j]:
             hyp[0, j, 0] = fill[j, 0] if fok[j] else 0.0
             hyp[0, j, 1] = fill[j, 1] if fok[j] else 0.0
-    return reuse, first_unknown
+    allf[:] = True
+    _coefficients(hyp[0], allf, coef)
+    if not reuse:
+        for i in range(n):
+            E0[i] = 0.0
+        first_unknown = 0
+    _accumulate(Mt, n, coef, first_unknown, E0)
 
 
 @numba.njit(cache=True)
@@ -398,22 +431,12 @@ def _floor_max(x, fl, Mt, n, m, count, D, ridge_floor, tiny):  # pragma: no cove
 
 
 @numba.njit(cache=True)
-def _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, quantile, cw):  # pragma: no cover - compiled
-    """Every hypothesis' residuals into ``cw.scratch[2:2 + T]``; returns the least ``quantile`` of squares of them."""
-    E, part, coef, buf = cw.scratch[2:2 + T], cw.scratch[cw.scratch.shape[0] - 1], cw.coef, cw.sel_buf
-    allf = cw.work_b[2, m:2 * m]
-    allf[:] = True
+def _lqs_scale(ok, n, T, quantile, cw):  # pragma: no cover - compiled
+    """The least ``quantile`` of squares of the residuals ``cw.scratch[2:2 + T]`` (clipped at 0 in place)."""
+    E, buf = cw.scratch[2:2 + T], cw.sel_buf
     qmin = np.inf
     for t in range(T):
-        _coefficients(cw.hyp[t], allf, coef)
         Et = E[t]
-        if t == 0 and reuse:                           # the warm start's known frames are summed already
-            Et[:n] = part[:n]
-            _accumulate(Mt, n, coef, 6 * first_unknown, Et)
-        else:
-            for i in range(n):
-                Et[i] = 0.0
-            _accumulate(Mt, n, coef, 0, Et)
         if qmin < np.inf:                              # a quantile below qmin needs k + 1 values below it
             valid = 0
             below = 0
@@ -436,12 +459,22 @@ def _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, quantile, cw):  # pragma: 
 def _msac(ok, n, T, tau2, cw, inlier):  # pragma: no cover - compiled
     """``estimators._msac``: the hypothesis of least truncated score (returned); ``inlier``: its points below tau2."""
     E, scores = cw.scratch[2:2 + T], cw.scores
-    for t in range(T):                                 # every hypothesis' score summed over the points in order
-        scores[t] = 0.0
-    for i in range(n):
-        if ok[i]:
-            for t in range(T):
-                scores[t] += min(E[t, i], tau2)
+    for t0 in range(0, T, 4):                          # each score summed over the points in order, four at a
+        r0, r1, r2, r3 = E[t0], E[min(t0 + 1, T - 1)], E[min(t0 + 2, T - 1)], E[min(t0 + 3, T - 1)]
+        s0 = s1 = s2 = s3 = 0.0                        # time in registers (past T: row T - 1 again, not kept)
+        for i in range(n):
+            if ok[i]:
+                s0 += min(r0[i], tau2)
+                s1 += min(r1[i], tau2)
+                s2 += min(r2[i], tau2)
+                s3 += min(r3[i], tau2)
+        scores[t0] = s0
+        if t0 + 1 < T:
+            scores[t0 + 1] = s1
+        if t0 + 2 < T:
+            scores[t0 + 2] = s2
+        if t0 + 3 < T:
+            scores[t0 + 3] = s3
     best_t, best_score = 0, np.inf
     for t in range(T):
         if scores[t] < best_score:
@@ -456,18 +489,19 @@ def _refit(Mt, ok, n, m, count, D, tau2, chi_inlier, chi_median, consts, cw, inl
     """``estimators._refit``: least-squares refits on the inliers until they stay; ``u_ref`` refined; returns tau^2."""
     e, u_new, new = cw.scratch[0], cw.work_m[2], cw.work_b[1]
     allf, fok = cw.work_b[2, m:2 * m], cw.work_b[2, 2 * m:3 * m]
+    allf[:] = True
     for _ in range(consts.n_refits):
-        _weighted_solve(Mt, n, m, inlier, consts.refit_ridge, u_new, fok, cw.widx)
+        _weighted_solve(Mt, n, m, inlier, consts.refit_ridge, u_new, fok, cw.widx, allf)
         size = 0
         for i in range(n):
             if inlier[i]:
                 size += 1
         if size >= 2:
             u_ref[:] = u_new
-        _coefficients(u_ref, allf, cw.coef)
+        _coefficients(u_ref, allf, cw.coef[0])
         for i in range(n):
             e[i] = 0.0
-        _accumulate(Mt, n, cw.coef, 0, e)
+        _accumulate(Mt, n, cw.coef[0], 0, e)
         qv = _clip_quantile(e, e, n, inlier, 0.5, cw.sel_buf)
         if size > 2:
             tau2 = _floor_max(qv / chi_median * chi_inlier, cw.floor, Mt, n, m, count, D, consts.ridge_floor,
@@ -500,14 +534,19 @@ def _consensus(Mt, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_qu
     """
     T = draws.shape[0] + (1 if use_warm else 0)
     _valid_first(ok, n, cw.order)
-    reuse, first_unknown = False, 0
-    if use_warm:
-        reuse, first_unknown = _warm_hypothesis(Mt, ok, n, m, warm, consts.quantile, consts.refit_ridge, cw)
     _pair_hypotheses(Mt, cw.order, n, m, count, draws, 1 if use_warm else 0, consts.pair_ridge, cw.hyp)
+    partial = use_warm and _warm_start(m, warm, cw)
+    allf = cw.work_b[2, m:2 * m]
+    allf[:] = True
+    for t in range(T):                                 # the warm start's known frames only, the pairs' all frames
+        _coefficients(cw.hyp[t], cw.work_b[2, :m] if use_warm and t == 0 else allf, cw.coef[t])
+    _residuals(Mt, n, m, T, cw.coef, cw.scratch[2:2 + T])
+    if partial:
+        _warm_fill(Mt, ok, n, m, consts.quantile, consts.refit_ridge, cw)
     fl = cw.floor                                      # the residual floor: its bound now, itself where needed
     fl[0], fl[2] = _residual_floor_bound(Mt, n, m, count, D, consts.ridge_floor, consts.tiny), 0.0
     # least quantile of squares sets the scale; MSAC picks the hypothesis
-    qmin = _lqs_scale(Mt, ok, n, m, T, reuse, first_unknown, consts.quantile, cw)
+    qmin = _lqs_scale(ok, n, T, consts.quantile, cw)
     tau2 = _floor_max(qmin / chi_quantile * chi_inlier, fl, Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
     u_ref = cw.work_m[1]
     u_ref[:] = cw.hyp[_msac(ok, n, T, tau2, cw, inlier)]
@@ -695,8 +734,8 @@ def _work_arrays(K, m, T_all, C, kk, pts):  # pragma: no cover - compiled
     """
     Kp, C1, dt = K + 8, max(C, 1), pts.dtype
     cw = ConsensusWork(np.empty((2 + T_all + 2, Kp)), np.empty(4 * K), np.empty((T_all + 1, m, 2)),
-                       np.empty((3, m, 2)), np.empty((3, max(K, 3 * m)), np.bool_), np.empty(K, np.int64),
-                       np.empty(6 * m), np.empty(T_all + 1), np.empty(K, np.int64), np.empty(3))
+                       np.empty((3, m, 2)), np.empty((3, max(K, 4 * m)), np.bool_), np.empty(K, np.int64),
+                       np.empty((T_all + 1, 6 * m)), np.empty(T_all + 1), np.empty(K, np.int64), np.empty(3))
     cam = CameraWork(np.empty((6 * m, Kp)), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt), np.empty(K, dt),
                      np.empty(K), np.empty((m, K), dt), np.empty((m, K), dt), np.empty((m, K), dt),
                      np.empty((m, K), dt), np.empty(K, np.bool_), np.empty(m, np.bool_), np.empty(K, np.bool_),
