@@ -193,3 +193,34 @@ def test_a_lost_tracks_row_is_zero_and_a_new_track_starts_clean(backend):
 
     _drive(world, (slots, every), 30, 5, check)
     assert counts["ended"] > 200 and counts["checked"] > 20_000
+
+
+@NO_NUMBA
+def test_rows_written_block_by_block_are_the_rows_written_after_every_frame(monkeypatch):
+    """One thread, a batch of several blocks of worlds: each block's rows written right after its frame (the
+    default) give the observations of every frame first and the rows after (as with threads), bit for bit; and
+    the blocks share work arrays kept from step to step (no megabyte arrays made per block and step)."""
+    from omniform_env.env.batch import FormationBatch
+    from omniform_env.extras import THREADS_VARIABLE
+    from omniform_env.vision import sensor as sensor_module
+
+    monkeypatch.setenv(THREADS_VARIABLE, "1")
+    W = 160
+    fused, apart = FormationBatch("random_leader", W, "features"), FormationBatch("random_leader", W, "features")
+    sensor = fused.obs_model.tracker
+    assert W * fused.num_followers * sensor._hist.shape[3] > 2 * sensor_module._CHUNK_POINTS      # 3 blocks
+    apart.obs_model.tracker._rows_after_frame = lambda out, start: None                          # rows after
+    rng = np.random.default_rng(4)
+    assert np.array_equal(fused.reset(seed=2), apart.reset(seed=2))
+    work = None
+    for t in range(24):
+        a = rng.uniform(-1, 1, (W, fused.num_followers, 2))
+        obs, other = fused.step(a)[0], apart.step(a)[0]
+        assert np.array_equal(obs, other), t
+        if t == 10:                                                   # a partial reset between steps
+            mask = np.arange(W) % 7 == 0
+            assert np.array_equal(fused.reset(seed=5, mask=mask), apart.reset(seed=5, mask=mask))
+        if t == 2:
+            work = sensor._work
+        elif t > 2:
+            assert sensor._work is work                               # the same arrays every step
