@@ -200,10 +200,12 @@ def test_rows_written_block_by_block_are_the_rows_written_after_every_frame(monk
     """One thread, a batch of several blocks of worlds: each block's rows written right after its frame (the
     default) give the observations of every frame first and the rows after (as with threads), bit for bit; and
     the blocks share work arrays kept from step to step (no megabyte arrays made per block and step)."""
+    from omniform_env.backend import BACKEND_VARIABLE
     from omniform_env.env.batch import FormationBatch
     from omniform_env.extras import THREADS_VARIABLE
     from omniform_env.vision import sensor as sensor_module
 
+    monkeypatch.setenv(BACKEND_VARIABLE, "numba")                        # the compiled blocks, whatever CI's run
     monkeypatch.setenv(THREADS_VARIABLE, "1")
     W = 160
     fused, apart = FormationBatch("random_leader", W, "features"), FormationBatch("random_leader", W, "features")
