@@ -576,6 +576,12 @@ SPEED_TARGETS = {"single_segmented": 2.0, "single_features": 3.0, "batch_segment
 ``simple_spread``, W = 1024 and W = 32 worlds against VMAS ``navigation`` at the same W."""
 
 
+def batch_target(mode: str, worlds: int, big_world: int) -> float | None:
+    """The :data:`SPEED_TARGETS` ratio of :class:`FormationBatch` in ``mode`` at ``worlds`` against VMAS
+    ``navigation`` (``big_world``: the run's largest W, where the W = 1024 targets apply); None where none."""
+    return SPEED_TARGETS.get(f"batch_{mode}" if worlds == big_world else f"batch{worlds}_{mode}")
+
+
 def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict[str, dict]:
     """The comparisons the project's speed targets are stated in; ``value`` is None where a cell is missing."""
     out = {}
@@ -603,8 +609,7 @@ def ratios(cells: list[dict], scenario_name: str, big_world: int = 1024) -> dict
             cell = _fastest(cells, group="batch", obs_mode=mode, num_worlds=worlds)
             ratio(f"batch{worlds}_{mode}_vs_vmas_navigation",
                   f"FormationBatch W={worlds} {mode}{label(cell)} / VMAS navigation W={worlds}, env-steps/s",
-                  cell, nav, "env_steps_per_s", SPEED_TARGETS[f"batch_{mode}" if worlds == big_world
-                                                              else f"batch{SMALL_BATCH}_{mode}"])
+                  cell, nav, "env_steps_per_s", batch_target(mode, worlds, big_world))
     ratio(f"batch{big_world}_oracle_vs_vmas_simple_spread",
           f"FormationBatch W={big_world} oracle / VMAS simple_spread W={big_world}, env-steps/s",
           _find(cells, group="batch", obs_mode="oracle", num_worlds=big_world),
@@ -882,31 +887,31 @@ def interleaved_single_env(scenario: str, rounds: int, budget: Budget, backends=
     mpe2 = next((spec for spec in specs if spec["kind"] == "mpe2"), None)
     if mpe2 is None:
         raise ValueError("--interleaved compares with mpe2: pip install 'omniform_env[bench]'")
-    picked = [*_vision_cells(specs, "single"), (f"mpe2 {MPE2_ENV}", mpe2)]
-    runs = _warm_runs(picked, budget.episode_steps, 2 * budget.episode_steps)
+    ours = _vision_cells(specs, "single")
+    runs = _warm_runs([*ours, (f"mpe2 {MPE2_ENV}", mpe2)], budget.episode_steps, 2 * budget.episode_steps)
     result = interleave(runs, rounds, episode_steps=budget.episode_steps)
-    result["targets"] = {name: SPEED_TARGETS[f"single_{name.split()[1]}"] for name in result["median_ratio"]}
+    result["targets"] = {name: SPEED_TARGETS[f"single_{spec['obs_mode']}"] for name, spec in ours}
     return result
 
 
 def interleaved_batch(scenario: str, worlds: int, rounds: int, budget: Budget, backends=None,
-                      seconds: float = 1.0) -> dict:
+                      seconds: float = 1.0, big_world: int = 1024) -> dict:
     """:func:`interleave` of :class:`FormationBatch` at ``worlds`` in ``features`` and ``segmented`` (the first
     backend) and VMAS ``navigation`` at the same W: the batch targets' ratios, in turns.
 
     A step at W = 1024 is tens of milliseconds, so each run warms up for a few steps only and a
     round gives each ``seconds`` of CPU time (episodes of ``budget.episode_steps`` go on across rounds).
+    ``big_world``: the run's largest W (:func:`batch_target`).
     """
     specs, _ = cell_specs(scenario=scenario, obs_modes=("features", "segmented"), worlds=(worlds,), followers=(2,),
                           budget=budget, backends=backends)
     nav = next((spec for spec in specs if spec["kind"] == "vmas" and spec["name"] == "navigation"), None)
     if nav is None:
         raise ValueError("--interleaved compares with VMAS: pip install 'omniform_env[bench]'")
-    picked = [*_vision_cells(specs, "batch", num_worlds=worlds), (f"VMAS navigation W={worlds}", nav)]
-    runs = _warm_runs(picked, budget.episode_steps, 5)
+    ours = _vision_cells(specs, "batch", num_worlds=worlds)
+    runs = _warm_runs([*ours, (f"VMAS navigation W={worlds}", nav)], budget.episode_steps, 5)
     result = interleave(runs, rounds, seconds=seconds, episode_steps=budget.episode_steps)
-    key = "batch_{}" if worlds != SMALL_BATCH else f"batch{SMALL_BATCH}_{{}}"
-    targets = {name: SPEED_TARGETS.get(key.format(name.split()[1])) for name in result["median_ratio"]}
+    targets = {name: batch_target(spec["obs_mode"], worlds, big_world) for name, spec in ours}
     result["targets"] = {name: t for name, t in targets.items() if t is not None}
     return result
 
@@ -1010,7 +1015,7 @@ def main(argv: list[str] | None = None) -> dict:
         # the batch targets' ratios in turns too: W = 32 and the largest W of the run
         for W in sorted({SMALL_BATCH, max(args.worlds)} & set(args.worlds)):
             results[f"interleaved_batch{W}"] = interleaved_batch(args.scenario, W, args.interleaved, budget,
-                                                                 args.backends)
+                                                                 args.backends, big_world=max(args.worlds))
             table += "\n" + format_interleaved(results[f"interleaved_batch{W}"])
     print(table)
     if args.out is not None:

@@ -247,11 +247,12 @@ class FeatureSensor:
         if self.backend.compiled:                                          # the bookkeeping in one pass
             moved = np.empty(w.num_worlds, dtype=bool)
             n = self.backend.kernels(_KERNELS).next_frames(w.step_count, self.last_step, self.frames, self.m, moved)
-            rows = self._rows_after_frame(out, start) if n == w.num_worlds else None
-            if rows is not None:                      # every world stepped: each block's rows right after its frame
-                self._record(self._every, fresh=False, rows=rows[1:])
-                self.last_tracked = rows[-1]
-                return rows[0], self.frames.copy()
+            fused = self._rows_after_frame(out, start) if n == w.num_worlds else None
+            if fused is not None:                     # every world stepped: each block's rows right after its frame
+                points, rows, first, state, tracked = fused
+                self._record(self._every, fresh=False, rows=(rows, first, state, tracked))
+                self.last_tracked = tracked
+                return points, self.frames.copy()
             if n:
                 self._record(self._every if n == w.num_worlds else np.flatnonzero(moved), fresh=False)
             if worlds is not None and out is not None:                       # those, and every world that stepped
@@ -634,8 +635,7 @@ class FeatureSensor:
                            self._row_point, self._row_new)
         if rows is not None:
             out, first, state, tracked = rows
-            kn.update_rows(ws, self._run, self.frames, self._row_point, self._row_new, self._hist, self._head,
-                           self._frame_count, self._rows_frame, float(world.scenario.dt), state, first, out, tracked)
+            kn.update_rows(ws, *self._row_arrays(state), first, out, tracked)
 
     # ------------------------------------------------------------------ the output
 
@@ -691,8 +691,7 @@ class FeatureSensor:
             dt, kn = float(w.scenario.dt), self.backend.kernels(_KERNELS)
             state = self._rows_in(rows.dtype) if self.tracks else None
             if state is not None:                     # the rows of the last frame, updated in place, then copied
-                arrays = (self._run, self.frames, self._row_point, self._row_new, self._hist, self._head,
-                          self._frame_count, self._rows_frame, dt, state)
+                arrays = self._row_arrays(state)
                 if self.threads == 1:                                         # one block: no closure, no pool
                     kn.update_rows(worlds, *arrays, first, rows, tracked)
                     self.last_tracked = tracked
@@ -739,6 +738,12 @@ class FeatureSensor:
         if state is None:
             return None
         return points, rows, first, state, np.empty(self._run.shape, dtype=bool)
+
+    def _row_arrays(self, state: np.ndarray) -> tuple:
+        """:func:`.kernels.update_rows`' arguments between the worlds and the output: the tracks, the window and
+        the kept rows ``state``."""
+        return (self._run, self.frames, self._row_point, self._row_new, self._hist, self._head, self._frame_count,
+                self._rows_frame, float(self.world.scenario.dt), state)
 
     def _rows_in(self, dtype) -> np.ndarray | None:
         """The kept rows (compiled track slots) when they are in ``dtype``; made in the first dtype asked for."""
