@@ -390,7 +390,7 @@ class FormationBatch:
         table = np.empty((self.num_worlds * F, 8))
         if w.backend.compiled:
             w.backend.kernels(_KERNELS).info_table(w.followed_pixel(), w.desired, w.poses, w.follower_index, w.parent,
-                                                   w.rho_d, *w.slot_trig(), w.inputs, w.time, table)
+                                                   w.rho_d, w.alpha_d, w.inputs, w.time, table)
             return table
         table[:, 0] = norm2(self.image_error()).ravel()
         table[:, 1] = w.world_error().ravel()

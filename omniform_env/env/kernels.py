@@ -198,13 +198,13 @@ def features_header(desired, inputs, follower_index, pixel, cue, frames, starts,
 
 @numba.njit(cache=True, error_model="numpy")
 # pragma: no cover
-def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a, inputs, time, out):
+def info_table(pixel, desired, poses, follower_index, parent, rho, alpha, inputs, time, out):
     """The numeric infos of every follower (``FormationBatch.infos``), into ``out (W F, 8)`` world-major.
 
     Columns: ``|pixel - desired|`` (the image error's norm, as :func:`~omniform_env.numerics.norm2`),
-    the distance to the slot (``FormationWorld.world_error``: ``rho (F,)``, ``cos_a``, ``sin_a (W, F)``
-    of theta_parent + alpha_d), the follower's pose (x, y, theta), its last command (v, omega) and
-    the world's time.
+    the distance to the slot (``FormationWorld.world_error``: ``rho (F,)``, ``alpha (F,)`` its
+    ground distance and bearing), the follower's pose (x, y, theta), its last command (v, omega)
+    and the world's time.
     """
     W, F = pixel.shape[0], pixel.shape[1]
     for i in range(W):
@@ -212,7 +212,7 @@ def info_table(pixel, desired, poses, follower_index, parent, rho, cos_a, sin_a,
             r = i * F + k
             f = follower_index[k]
             out[r, 0] = _image_error(pixel, desired, i, k)
-            out[r, 1] = slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
+            out[r, 1] = slot_distance_at(poses, follower_index, parent, rho, alpha, i, k)
             out[r, 2], out[r, 3], out[r, 4] = poses[i, f, 0], poses[i, f, 1], poses[i, f, 2]
             out[r, 5], out[r, 6] = inputs[i, f, 0], inputs[i, f, 1]
             out[r, 7] = time[i]

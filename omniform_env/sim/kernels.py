@@ -3,9 +3,10 @@
 Each kernel does what :mod:`omniform_env.geometry.kinematics` and :mod:`omniform_env.geometry.camera`
 do for :class:`~.world.FormationWorld`, in the same floating-point operations in the same
 order, so the results are the same bit for bit (``tests/test_world_kernels.py`` checks it
-against the NumPy path, which stays the reference). Cosines and sines are taken by NumPy
-and passed in, as in :mod:`omniform_env.vision.kernels`: NumPy's and the C library's may
-round differently in the last bit on some machines. A kernel replaces a few dozen small
+against the NumPy path, which stays the reference). The float64 cosines and sines are the C
+library's in both: NumPy (2.x) runs no SIMD loop of its own for them, so ``math.cos`` here is
+``np.cos`` there, bit for bit (the tests compare the two paths; the sensor's float32 angles and
+the logs keep NumPy's SIMD loops, in :mod:`omniform_env.vision.kernels`). A kernel replaces a few dozen small
 NumPy calls (at one world: call overhead) or as many passes over the batch (at a thousand
 worlds: memory traffic) with one loop.
 
@@ -23,7 +24,8 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "count_steps", "followed_view", "leader_inputs_of", "slot_distance", "slot_distance_at",
+__all__ = ["advance_poses", "count_steps", "heading_trig", "step_world", "followed_view", "leader_inputs_of",
+           "slot_distance", "slot_distance_at",
            "schedule_inputs", "robot_inputs", "end_followers"]
 
 _PI = np.pi
@@ -53,6 +55,48 @@ def advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t):  # pragma: no
             poses[i, j, 0] += v * (s * ct - c * st)
             poses[i, j, 1] += v * (s * st + c * ct)
             poses[i, j, 2] = (poses[i, j, 2] + wh + _PI) % _TWO_PI - _PI
+
+
+@numba.njit(cache=True, error_model="numpy")
+def heading_trig(poses, cos_t, sin_t):  # pragma: no cover - compiled
+    """``cos_t``, ``sin_t (W, N)``: the cosines and sines of ``poses (W, N, 3)``'s headings (``pose_trig``)."""
+    W, N = cos_t.shape
+    for i in range(W):
+        for j in range(N):
+            cos_t[i, j] = math.cos(poses[i, j, 2])
+            sin_t[i, j] = math.sin(poses[i, j, 2])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def step_world(starts, schedule, time, segment, commands, alive, dt, substeps, poses, inputs, wh, cos_t, sin_t,
+               step_count, new_time, follower_index, parent, z_ground, view):  # pragma: no cover - compiled
+    """One compiled ``FormationWorld.step``: every substep's inputs (:func:`robot_inputs`) and arc
+    (:func:`advance_poses`), the step count and time (:func:`count_steps`), then the new headings'
+    cosines and sines and what each camera sees of its followed robot (:func:`followed_view`).
+
+    ``poses (W, N, 3)`` advanced in place; ``cos_t``, ``sin_t (W, N)``: the headings' cosines and
+    sines on entry, those of the new headings on return; ``new_time (W,)``: the time after the
+    step (``time``, the time before it, is read only); ``wh (W, N)``: work.
+    """
+    h = dt / substeps
+    W, N = wh.shape
+    sin_wh = np.empty((W, N))
+    cos_wh = np.empty((W, N))
+    t = np.empty(W)
+    for k in range(substeps):
+        for i in range(W):
+            t[i] = time[i] + k * h if k else time[i]
+        robot_inputs(starts, schedule, t, segment, commands, alive, h, inputs, wh)
+        for i in range(W):
+            for j in range(N):
+                sin_wh[i, j] = math.sin(wh[i, j])
+                cos_wh[i, j] = math.cos(wh[i, j])
+        if k:
+            heading_trig(poses, cos_t, sin_t)
+        advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t)
+    count_steps(step_count, dt, new_time)
+    heading_trig(poses, cos_t, sin_t)
+    followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, view)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -107,23 +151,25 @@ def leader_inputs_of(inputs, parent, xy, cos_dth, sin_dth, out):  # pragma: no c
 
 
 @numba.njit(cache=True, error_model="numpy")
-def slot_distance(poses, follower_index, parent, rho, cos_a, sin_a, out):  # pragma: no cover - compiled
+def slot_distance(poses, follower_index, parent, rho, alpha, out):  # pragma: no cover - compiled
     """Distance of each follower to its slot (``world_error``), written to ``out (W, F)``.
 
-    ``rho (F,)``: the slots' ground distances; ``cos_a``, ``sin_a (W, F)``: of theta_parent + alpha_d.
+    ``rho (F,)``, ``alpha (F,)``: the slots' ground distances and bearings (``rho_d``, ``alpha_d``).
     """
     W, F = out.shape[0], out.shape[1]
     for i in range(W):
         for k in range(F):
-            out[i, k] = slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k)
+            out[i, k] = slot_distance_at(poses, follower_index, parent, rho, alpha, i, k)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def slot_distance_at(poses, follower_index, parent, rho, cos_a, sin_a, i, k):  # pragma: no cover - compiled
-    """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``)."""
+def slot_distance_at(poses, follower_index, parent, rho, alpha, i, k):  # pragma: no cover - compiled
+    """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``): the slot's
+    direction theta_parent + alpha_d as ``FormationWorld.slot_trig``."""
     p, f = parent[k], follower_index[k]
-    dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * cos_a[i, k])
-    dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * sin_a[i, k])
+    a = poses[i, p, 2] + alpha[k]
+    dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * math.cos(a))
+    dy = poses[i, f, 1] - (poses[i, p, 1] - rho[k] * math.sin(a))
     return math.sqrt(dx * dx + dy * dy)
 
 

@@ -230,20 +230,17 @@ class FormationWorld:
         """
         sc = self.scenario
         h = sc.dt / sc.substeps
-        if self.backend.compiled:                  # the same arithmetic in two compiled passes per substep
-            kn = self.backend.kernels(_KERNELS)
-            wh = self._wh
-            segments = self._segments()
-            for k in range(sc.substeps):
-                kn.robot_inputs(self.seg_start, self.seg_input, self.time + k * h if k else self.time,
-                                segments, commands, self.alive, h, self.inputs, wh)
-                cos_t, sin_t = self.pose_trig()
-                poses = self.poses.copy()
-                kn.advance_poses(poses, self.inputs, h, np.sin(wh), np.cos(wh), cos_t, sin_t)
-                self.poses = poses
-            self.time = np.empty(self.num_worlds)
-            kn.count_steps(self.step_count, sc.dt, self.time)      # step_count += 1, time = step_count * dt
-            self._refresh()
+        if self.backend.compiled:                  # the same arithmetic in one compiled pass (sim/kernels.py)
+            cos_t, sin_t = (a.copy() for a in self.pose_trig())    # the headings' now, the new ones' after
+            poses, time = self.poses.copy(), np.empty(self.num_worlds)
+            view = np.empty((2, self.num_worlds, self.num_followers, 2))
+            self.backend.kernels(_KERNELS).step_world(
+                self.seg_start, self.seg_input, self.time, self._segments(), commands, self.alive, float(sc.dt),
+                int(sc.substeps), poses, self.inputs, self._wh, cos_t, sin_t, self.step_count, time,
+                self.follower_index, self.parent, self._z_ground, view)
+            self.poses, self.time = poses, time
+            self._keep_trig(cos_t, sin_t)
+            self._keep_view(view)
             return
         else:
             u = np.where(self.alive[..., None], commands, 0.0)
@@ -268,11 +265,20 @@ class FormationWorld:
         key = theta.tobytes()                   # the headings' bits: NaNs and signed zeros compared exactly
         kept = self._trig                       # one tuple, replaced whole: safe to read from several threads
         if kept is None or kept[0] != key:
-            cos_t, sin_t = np.cos(theta), np.sin(theta)
-            cos_t.flags.writeable = False
-            sin_t.flags.writeable = False
-            kept = self._trig = (key, cos_t, sin_t)
+            kept = self._keep_trig(np.cos(theta), np.sin(theta))
         return kept[1], kept[2]
+
+    def _keep_trig(self, cos_t: np.ndarray, sin_t: np.ndarray) -> tuple:
+        """Keep ``cos_t``, ``sin_t``, those of the current headings, for :meth:`pose_trig` (read-only)."""
+        cos_t.flags.writeable = False
+        sin_t.flags.writeable = False
+        kept = self._trig = (self.poses[..., 2].tobytes(), cos_t, sin_t)
+        return kept
+
+    def _keep_view(self, view: np.ndarray) -> None:
+        """Keep ``view (2, W, F, 2)``: the followed robots in the followers' frames and their pixels (read-only)."""
+        view.flags.writeable = False                                    # shared with callers: read-only
+        self._followed_xy, self._followed_pixel = view                  # views of it: read-only too
 
     def _refresh(self) -> None:
         """Recompute what every camera sees of its followed robot (after each reset and step)."""
@@ -281,8 +287,7 @@ class FormationWorld:
             view = np.empty((2, self.num_worlds, self.num_followers, 2))    # one allocation for both
             self.backend.kernels(_KERNELS).followed_view(self.poses, cos_t, sin_t, self.follower_index, self.parent,
                                                          self._z_ground, view)
-            view.flags.writeable = False                                    # shared with callers: read-only
-            self._followed_xy, self._followed_pixel = view                  # views of it: read-only too
+            self._keep_view(view)
             return
         self._followed_xy = relative_position(self.poses[:, self.follower_index], self.poses[:, self.parent])
         self._followed_pixel = project(self.followed_point())
@@ -355,7 +360,7 @@ class FormationWorld:
         if self.backend.compiled:
             out = np.empty((self.num_worlds, self.num_followers))
             self.backend.kernels(_KERNELS).slot_distance(self.poses, self.follower_index, self.parent, self.rho_d,
-                                                         *self.slot_trig(), out)
+                                                         self.alpha_d, out)
             return out
         slots = self.slot_pose(self.poses[:, self.parent], np.arange(self.num_followers))
         return norm2(self.poses[:, self.follower_index, :2] - slots[..., :2])
