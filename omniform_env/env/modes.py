@@ -226,7 +226,7 @@ class FeaturesObservation(_VisionObservation):
         _, frames = self.tracker.measure(out=obs, start=HEADER_SIZE, worlds=worlds)
         if w.backend.compiled:                       # the same header in one compiled pass
             kernels = w.backend.kernels(_KERNELS)
-            given = self._cue.any()
+            given = np.count_nonzero(self._cue) > 0           # .any(): three times as long on a few flags
             cue = w.followed_pixel() if given else w.desired[None]   # the association, at reset only
             kernels.features_header(w.desired, w.inputs, w.follower_index, cue, self._cue, frames,
                                     kernels.HEADER_STARTS, obs)
@@ -289,7 +289,7 @@ class SegmentedObservation(_VisionObservation):
         due = self._due | (w.step_count != self._observed_step)
         # the pipeline sees each frame once: the cameras of worlds without a new frame keep their estimates
         # (and their points are not needed)
-        some = self._estimates is not None and not due.all()
+        some = self._estimates is not None and np.count_nonzero(due) < n_worlds
         worlds = due.nonzero()[0] if some else None
         rows = _cameras(worlds, n_followers) if some else None
         # float32 straight from the sensor when the pipeline works in float32 (it would cast its input)
@@ -333,7 +333,7 @@ def _pipeline_summary(world: FormationWorld, pipeline: VisionPipeline, points: n
     last). Returns the summary and the (refined) estimates.
     """
     W, F = world.num_worlds, world.num_followers
-    given = cue_flags.any()
+    given = np.count_nonzero(cue_flags) > 0
     cue = np.where(cue_flags[..., None], world.followed_pixel(), 0.0) if given else np.zeros((W, F, 2))
     cue, flags = cue.reshape(W * F, 2), cue_flags.reshape(W * F)
     if rows is None:

@@ -228,8 +228,21 @@ class VisionPipeline:
         self.dtype = np.dtype(dtype)
         if self.dtype not in (np.float32, np.float64):
             raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
-        self.counts = {"warm": 0, "cold": 0, "refit_cold": 0}
+        self._counts = {"warm": 0, "cold": 0, "refit_cold": 0}
+        self._pending = np.zeros(3, np.int64)        # the compiled updates' counts since counts was last read
+        self._settings = None                        # the compiled pipeline's settings and constants (flat)
         self.resize(batch)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """The consensus paths taken so far: ``warm``, ``cold``, ``refit_cold`` (a warm start that failed its
+        check)."""
+        pending = self._pending
+        if np.count_nonzero(pending):                # the compiled kernel adds to it: folded in here
+            for key, value in zip(self._counts, pending.tolist()):
+                self._counts[key] += value
+            pending[:] = 0
+        return self._counts
 
     def resize(self, batch: int) -> None:
         self.batch = batch = int(batch)
@@ -288,7 +301,8 @@ class VisionPipeline:
         B = pts.shape[0]
         if B != self.batch:
             self.resize(B)
-        frames = np.asarray(frames).reshape(B).astype(np.int64, copy=False)    # read, never written
+        if not (type(frames) is np.ndarray and frames.dtype == np.int64 and frames.shape == (B,)):
+            frames = np.asarray(frames).reshape(B).astype(np.int64, copy=False)    # read, never written
         cue_valid = self._take_cue(cue, cue_valid)
         # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
         # on the chunks the batch is cut into, nor on which other cameras needed a cold start
@@ -329,34 +343,35 @@ class VisionPipeline:
         B = pts.shape[0]
         values = np.empty((4, B, 2))                   # one allocation; every row is written by the kernel
         valid = np.empty(B, dtype=bool)
-        out = {"pixel": values[0], "flow": values[1], "own_motion": values[2], "leader_term": values[3],
-               "valid": valid}
+        pixel, flow, own_motion, leader_term = values
+        out = {"pixel": pixel, "flow": flow, "own_motion": own_motion, "leader_term": leader_term, "valid": valid}
         # per-camera arrays (inputs, state, outputs), cut into blocks of cameras when there are several threads;
         # everything flat (PipelineState's, PipelineSettings', PipelineConstants' and PipelineOutputs' fields)
-        inputs = (np.ascontiguousarray(pts, dtype=self.dtype), frames, cue_valid, np.ascontiguousarray(draws))
+        if not (pts.dtype == self.dtype and pts.flags.c_contiguous):
+            pts = np.ascontiguousarray(pts, dtype=self.dtype)
+        settings = self._settings
+        if settings is None:                           # the settings do not change: the tuple made once
+            settings = self._settings = (
+                self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
+                int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *_COMPILED_CONSTANTS)
+        if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
+            compiled.pipeline_update(pts, frames, cue_valid, draws, self.pred, self.flow, self.own, self.gd,
+                                     self.lost, self.u_last, self.frames_last, self.inlier_share, self.noise_var,
+                                     *settings, pixel, flow, own_motion, leader_term, valid, self._pending)
+            return out
+        inputs = (pts, frames, cue_valid, np.ascontiguousarray(draws))
         state = (self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
                  self.noise_var)
-        settings = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
-                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *_COMPILED_CONSTANTS)
-        outputs = (values[0], values[1], values[2], values[3], valid)
-        counts = np.zeros(3, np.int64)
-        if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
-            compiled.pipeline_update(*inputs, *state, *settings, *outputs, counts)
-            warm, cold, refit_cold = counts.tolist()
-        else:
-            n_in, n_state = len(inputs), len(state)
+        outputs = (pixel, flow, own_motion, leader_term, valid)
+        n_in, n_state = len(inputs), len(state)
 
-            def block(r):                             # each block updates only its cameras' rows
-                part = np.zeros(3, np.int64)
-                compiled.pipeline_update(*r[:n_in + n_state], *settings, *r[n_in + n_state:], part)
-                return part
-            rows = (*inputs, *state, *outputs)
-            found = run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads)
-            warm, cold, refit_cold = np.sum(found, axis=0).tolist()
-        tally = self.counts
-        tally["warm"] += warm
-        tally["cold"] += cold
-        tally["refit_cold"] += refit_cold
+        def block(r):                                 # each block updates only its cameras' rows
+            part = np.zeros(3, np.int64)
+            compiled.pipeline_update(*r[:n_in + n_state], *settings, *r[n_in + n_state:], part)
+            return part
+        rows = (*inputs, *state, *outputs)
+        found = run_in_threads(block, row_blocks(rows, self.threads, MIN_BLOCK_CAMERAS), self.threads)
+        self._pending += np.sum(found, axis=0)
         return out
 
     def _update_chunk(self, c: slice, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
@@ -386,7 +401,7 @@ class VisionPipeline:
         """Where the association is given (reset), it replaces the tracked pixel and clears the state."""
         B = self.batch
         cue_valid = np.asarray(cue_valid, dtype=bool).reshape(B)
-        if cue_valid.any():                                      # else nothing changes
+        if np.count_nonzero(cue_valid):                          # else nothing changes (.any(): 3 times as long)
             self.pred = np.where(cue_valid[:, None], np.asarray(cue, dtype=np.float64).reshape(B, 2), self.pred)
             self.flow = np.where(cue_valid[:, None], 0.0, self.flow)
             self.lost = np.where(cue_valid, 0, self.lost)

@@ -74,9 +74,9 @@ def step_world(starts, schedule, time, segment, commands, alive, dt, substeps, p
     (:func:`advance_poses`), the step count and time (:func:`count_steps`), then the new headings'
     cosines and sines and what each camera sees of its followed robot (:func:`followed_view`).
 
-    ``poses (W, N, 3)`` advanced in place; ``cos_t``, ``sin_t (W, N)``: the headings' cosines and
-    sines on entry, those of the new headings on return; ``new_time (W,)``: the time after the
-    step (``time``, the time before it, is read only); ``wh (W, N)``: work.
+    ``poses (W, N, 3)`` advanced in place; ``cos_t``, ``sin_t (W, N)``: written, the new headings'
+    cosines and sines (work before); ``new_time (W,)``: the time after the step (``time``, the
+    time before it, is read only); ``wh (W, N)``: work.
     """
     h = dt / substeps
     W, N = wh.shape
@@ -91,8 +91,7 @@ def step_world(starts, schedule, time, segment, commands, alive, dt, substeps, p
             for j in range(N):
                 sin_wh[i, j] = math.sin(wh[i, j])
                 cos_wh[i, j] = math.cos(wh[i, j])
-        if k:
-            heading_trig(poses, cos_t, sin_t)
+        heading_trig(poses, cos_t, sin_t)
         advance_poses(poses, inputs, h, sin_wh, cos_wh, cos_t, sin_t)
     count_steps(step_count, dt, new_time)
     heading_trig(poses, cos_t, sin_t)

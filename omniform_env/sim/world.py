@@ -74,6 +74,7 @@ class FormationWorld:
         self.alive = np.ones((W, F), dtype=bool)
         self.reason = np.zeros((W, F), dtype=np.int64)
         self._wh = np.empty((W, N))               # the compiled step's omega h: work, rewritten every substep
+        self._dt, self._substeps = float(sc.dt), int(sc.substeps)                 # as the compiled step takes them
         # update_terminations' scalars, as the compiled kernel takes them
         self._end_args = (float(sc.r_min), float(sc.r_max), bool(sc.terminate_lost), bool(sc.terminate_collision))
         self._two_radius = 2.0 * sc.robot_radius
@@ -231,15 +232,15 @@ class FormationWorld:
         sc = self.scenario
         h = sc.dt / sc.substeps
         if self.backend.compiled:                  # the same arithmetic in one compiled pass (sim/kernels.py)
-            cos_t, sin_t = (a.copy() for a in self.pose_trig())    # the headings' now, the new ones' after
             poses, time = self.poses.copy(), np.empty(self.num_worlds)
+            trig = np.empty((2,) + self._wh.shape)                 # the new headings' cosines and sines
             view = np.empty((2, self.num_worlds, self.num_followers, 2))
             self.backend.kernels(_KERNELS).step_world(
-                self.seg_start, self.seg_input, self.time, self._segments(), commands, self.alive, float(sc.dt),
-                int(sc.substeps), poses, self.inputs, self._wh, cos_t, sin_t, self.step_count, time,
+                self.seg_start, self.seg_input, self.time, self._segments(), commands, self.alive, self._dt,
+                self._substeps, poses, self.inputs, self._wh, trig[0], trig[1], self.step_count, time,
                 self.follower_index, self.parent, self._z_ground, view)
             self.poses, self.time = poses, time
-            self._keep_trig(cos_t, sin_t)
+            self._keep_trig(trig)
             self._keep_view(view)
             return
         else:
@@ -265,14 +266,14 @@ class FormationWorld:
         key = theta.tobytes()                   # the headings' bits: NaNs and signed zeros compared exactly
         kept = self._trig                       # one tuple, replaced whole: safe to read from several threads
         if kept is None or kept[0] != key:
-            kept = self._keep_trig(np.cos(theta), np.sin(theta))
+            kept = self._keep_trig(np.stack([np.cos(theta), np.sin(theta)]))
         return kept[1], kept[2]
 
-    def _keep_trig(self, cos_t: np.ndarray, sin_t: np.ndarray) -> tuple:
-        """Keep ``cos_t``, ``sin_t``, those of the current headings, for :meth:`pose_trig` (read-only)."""
-        cos_t.flags.writeable = False
-        sin_t.flags.writeable = False
-        kept = self._trig = (self.poses[..., 2].tobytes(), cos_t, sin_t)
+    def _keep_trig(self, trig: np.ndarray) -> tuple:
+        """Keep ``trig (2, W, N)``, the cosines and sines of the current headings, for :meth:`pose_trig`
+        (read-only)."""
+        trig.flags.writeable = False                                    # and so its views
+        kept = self._trig = (self.poses[..., 2].tobytes(), trig[0], trig[1])
         return kept
 
     def _keep_view(self, view: np.ndarray) -> None:
