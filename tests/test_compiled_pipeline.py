@@ -17,6 +17,7 @@ from vision_fixtures import reference_image_errors  # noqa: E402
 from omniform_env import make  # noqa: E402
 from omniform_env.env import FormationBatch  # noqa: E402
 from omniform_env.extras import MissingExtra  # noqa: E402
+from omniform_env.perception import estimators, tracker  # noqa: E402
 from omniform_env.perception.tracker import WARM_HYPOTHESES, VisionPipeline  # noqa: E402
 from omniform_env.vision import SensorConfig  # noqa: E402
 
@@ -100,6 +101,25 @@ def test_compiled_pipeline_matches_numpy_to_rounding(stream, options):
     assert diff.max() < 0.1 * PIXEL_NOISE
     assert ref_pipe.counts == fast_pipe.counts                    # warm, cold and refitted starts alike
     assert np.mean([r["valid"].mean() for r in ref]) > 0.8        # the comparison saw the robot found
+
+
+def test_cheaper_consensus_settings_keep_the_twins_alike(stream, monkeypatch):
+    """Hypotheses scored on 64 points, one refit: the compiled pipeline and the NumPy one agree as at the defaults,
+    and their estimates are not the defaults' (both read the setting)."""
+    calls, sc, cameras = stream
+    default, _ = _replay(calls, sc, cameras, compiled=True)
+    monkeypatch.setattr(tracker, "SCORE_POINTS", 64)
+    monkeypatch.setattr(estimators, "N_REFITS", 1)
+    (ref, ref_pipe), (fast, fast_pipe) = _replay(calls, sc, cameras, compiled=False), \
+        _replay(calls, sc, cameras, compiled=True)
+    assert ref_pipe.constants.score_points == fast_pipe.constants.score_points == 64
+    agree, diff = _compare(ref, fast)
+    assert agree >= 0.995
+    assert np.quantile(diff, 0.99) < 1e-12
+    assert diff.max() < 0.1 * PIXEL_NOISE
+    assert ref_pipe.counts == fast_pipe.counts
+    _, changed = _compare(default, fast)
+    assert changed.max() > 1e-9
 
 
 def test_compiled_pipeline_without_keys_draws_from_the_same_generator(stream):

@@ -60,28 +60,58 @@ def test_residual_floor_is_the_numpy_floor():
     assert got == pytest.approx(ref, rel=1e-12)
 
 
-@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm_with_a_new_frame"])
-def test_consensus_is_consensus_from_moments(warm):
-    M, ok, draws = _camera(seed=2)
+def _compiled_consensus(M, ok, draws, start, consts):
+    """``compiled._consensus`` of one camera (warm where ``start`` is given): ``inlier, u, tau2``."""
     n, m = ok.size, M.shape[1]
     D = 2 * m
+    cw = _work(n, m, draws.shape[0])
+    inlier, u = np.empty(n, bool), np.empty((m, 2))
+    chi = [float(chi2_quantiles(p, D)) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5)]
+    warm = start is not None
+    tau2 = compiled._consensus(np.ascontiguousarray(M.reshape(n, 6 * m).T),
+                               ok, n, m, int(ok.sum()), D, draws, start if warm else np.zeros((m, 2)), warm, *chi,
+                               consts, cw, inlier, u)
+    return inlier, u, tau2
+
+
+@pytest.mark.parametrize("score_points, n_refits", [(None, None), (64, 1), (32, 2)],
+                         ids=["default", "64_points_1_refit", "32_points_2_refits"])
+@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm_with_a_new_frame"])
+def test_consensus_is_consensus_from_moments(warm, score_points, n_refits):
+    M, ok, draws = _camera(seed=2)
+    m = M.shape[1]
+    options = {"score_points": score_points, "n_refits": n_refits}
     inlier_ref, u_ref, tau2_ref = estimators.consensus_from_moments(M[None], ok[None], np.ones((1, m), bool),
-                                                                    draws=draws[None])
+                                                                    draws=draws[None], **options)
     start = None
     if warm:                                        # last step's fit, shifted: its newest frame unknown
         start = np.concatenate([u_ref[0, 1:], np.full((1, 2), np.nan)])
         inlier_ref, u_ref, tau2_ref = estimators.consensus_from_moments(
-            M[None], ok[None], np.ones((1, m), bool), draws=draws[None], warm_start=start[None])
-    cw = _work(n, m, draws.shape[0])
-    inlier, u = np.empty(n, bool), np.empty((m, 2))
-    chi = [float(chi2_quantiles(p, D)) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5)]
-    tau2 = compiled._consensus(np.ascontiguousarray(M.reshape(n, 6 * m).T),
-                               ok, n, m, int(ok.sum()), D, draws, start if warm else np.zeros((m, 2)), warm, *chi,
-                               _COMPILED_CONSTANTS, cw, inlier, u)
+            M[None], ok[None], np.ones((1, m), bool), draws=draws[None], warm_start=start[None], **options)
+    consts = _COMPILED_CONSTANTS._replace(score_points=score_points or 0,
+                                          n_refits=estimators.N_REFITS if n_refits is None else n_refits)
+    inlier, u, tau2 = _compiled_consensus(M, ok, draws, start, consts)
     assert 0.6 < inlier.mean() < 0.9                                    # the outliers found, most points kept
     np.testing.assert_array_equal(inlier, inlier_ref[0])
     np.testing.assert_allclose(u, u_ref[0], rtol=1e-10, atol=1e-13)
     assert tau2 == pytest.approx(float(tau2_ref[0]), rel=1e-10)
+
+
+@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm_with_a_new_frame"])
+def test_consensus_scored_on_every_valid_point_is_the_default_bit_for_bit(warm):
+    """``score_points`` = the valid points' count (the scored rows end before the last row) or more: the
+    default consensus exactly; fewer points: another consensus (the option is read)."""
+    M, ok, draws = _camera(seed=3, outliers=0.3)
+    m = M.shape[1]
+    start = np.concatenate([np.tile([[0.4, 0.0]], (m - 1, 1)), np.full((1, 2), np.nan)]) if warm else None
+    ok[-3:] = False                                                      # the last valid point is not the last row
+    ref = _compiled_consensus(M, ok, draws, start, _COMPILED_CONSTANTS)
+    for points in (int(ok.sum()), ok.size):
+        got = _compiled_consensus(M, ok, draws, start, _COMPILED_CONSTANTS._replace(score_points=points))
+        for a, b in zip(got, ref):
+            np.testing.assert_array_equal(a, b)
+    few = _compiled_consensus(M, ok, draws, start, _COMPILED_CONSTANTS._replace(score_points=8, n_refits=0))
+    assert not np.array_equal(few[1], ref[1])
 
 
 def _numpy_pipeline(B, m=5):

@@ -485,6 +485,31 @@ def _msac(ok, n, T, tau2, cw, inlier):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _score_rows(ok, n, score_points):  # pragma: no cover - compiled
+    """The rows up to the ``score_points``-th valid point (``tracker.SCORE_POINTS``; all ``n`` when 0 or fewer)."""
+    seen = 0
+    for i in range(n if score_points > 0 else 0):
+        seen += ok[i]
+        if seen == score_points:
+            return i + 1
+    return n
+
+
+@numba.njit(cache=True)
+def _inliers(Mt, ok, n, coef, tau2, e, inlier):  # pragma: no cover - compiled
+    """``inlier[:n]``: the valid points whose residual under ``coef`` (every frame, :func:`_accumulate`) is below
+    ``tau2``; ``e[:n]`` those residuals, clipped at 0 (the same values as the scored rows')."""
+    for i in range(n):
+        e[i] = 0.0
+    _accumulate(Mt, n, coef, 0, e)
+    for i in range(n):
+        v = e[i]
+        v = 0.0 if v < 0.0 else v
+        e[i] = v
+        inlier[i] = ok[i] and v < tau2
+
+
+@numba.njit(cache=True)
 def _refit(Mt, ok, n, m, count, D, tau2, chi_inlier, chi_median, consts, cw, inlier, u_ref):  # pragma: no cover
     """``estimators._refit``: least-squares refits on the inliers until they stay; ``u_ref`` refined; returns tau^2."""
     e, u_new, new = cw.scratch[0], cw.work_m[2], cw.work_b[1]
@@ -540,16 +565,20 @@ def _consensus(Mt, ok, n, m, count, D, draws, warm, use_warm, chi_inlier, chi_qu
     allf[:] = True
     for t in range(T):                                 # the warm start's known frames only, the pairs' all frames
         _coefficients(cw.hyp[t], cw.work_b[2, :m] if use_warm and t == 0 else allf, cw.coef[t])
-    _residuals(Mt, n, m, T, cw.coef, cw.scratch[2:2 + T])
+    ns = _score_rows(ok, n, consts.score_points)       # the hypotheses made and scored on the points of rows < ns
+    _residuals(Mt, ns, m, T, cw.coef, cw.scratch[2:2 + T])
     if partial:
-        _warm_fill(Mt, ok, n, m, consts.quantile, consts.refit_ridge, cw)
+        _warm_fill(Mt, ok, ns, m, consts.quantile, consts.refit_ridge, cw)
     fl = cw.floor                                      # the residual floor: its bound now, itself where needed
     fl[0], fl[2] = _residual_floor_bound(Mt, n, m, count, D, consts.ridge_floor, consts.tiny), 0.0
     # least quantile of squares sets the scale; MSAC picks the hypothesis
-    qmin = _lqs_scale(ok, n, T, consts.quantile, cw)
+    qmin = _lqs_scale(ok, ns, T, consts.quantile, cw)
     tau2 = _floor_max(qmin / chi_quantile * chi_inlier, fl, Mt, n, m, count, D, consts.ridge_floor, consts.tiny)
     u_ref = cw.work_m[1]
-    u_ref[:] = cw.hyp[_msac(ok, n, T, tau2, cw, inlier)]
+    best = _msac(ok, ns, T, tau2, cw, inlier)
+    if ns < n:                                         # its inliers among all the points
+        _inliers(Mt, ok, n, cw.coef[best], tau2, cw.scratch[0], inlier)
+    u_ref[:] = cw.hyp[best]
     tau2 = _refit(Mt, ok, n, m, count, D, tau2, chi_inlier, chi_median, consts, cw, inlier, u_ref)
     if count < 2 or D == 0:                            # degenerate: every valid point static, no motion
         inlier[:n] = ok[:n]
@@ -1029,8 +1058,8 @@ def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_
 def pipeline_update(pts, frames, cue_valid, draws, pred, flow, own, gd, lost, u_last, frames_last, inlier_share,
                     noise_var, z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,
                     chi_quantile, chi_median, quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny,
-                    link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth, pred_bound,
-                    pixel, flow_out, own_motion, leader_term, valid, counts):  # pragma: no cover - compiled
+                    score_points, link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth,
+                    pred_bound, pixel, flow_out, own_motion, leader_term, valid, counts):  # pragma: no cover - compiled
     """:func:`update_cameras` with every argument flat, in the order of the named tuples' fields.
 
     The per-camera inputs, then :class:`~omniform_env.perception.tracker.PipelineState`'s arrays,
@@ -1044,8 +1073,8 @@ def pipeline_update(pts, frames, cue_valid, draws, pred, flow, own, gd, lost, u_
                    PipelineState(pred, flow, own, gd, lost, u_last, frames_last, inlier_share, noise_var),
                    PipelineSettings(z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,
                                     chi_quantile, chi_median),
-                   PipelineConstants(quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, link_factor,
-                                     link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth,
+                   PipelineConstants(quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny, score_points,
+                                     link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth,
                                      pred_bound),
                    PipelineOutputs(pixel, flow_out, own_motion, leader_term, valid), counts)
 

@@ -219,14 +219,19 @@ def static_ground_consensus(pixels, flows, z_ground, mask=None, frame_mask=None,
 
 
 def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=None, n_hypotheses: int = 200,
-                           quantile: float = SCALE_QUANTILE, warm_start=None, draws=None):
+                           quantile: float = SCALE_QUANTILE, warm_start=None, draws=None,
+                           score_points: int | None = None, n_refits: int | None = None):
     """:func:`static_ground_consensus` on :func:`flow_moments` ``(B, n, m, 6)``, ``mask (B, n)``, ``frame_mask (B, m)``.
 
     For a caller that keeps the moments for other estimates (the tracker's own
     motion). ``warm_start``: ``(B, m, 2)`` or None. ``draws``: ``(B, T, 2)``
     uniforms in [0, 1) that pick the T random pairs instead of ``rng`` (so a
     caller can make each camera's hypotheses independent of how the batch is
-    split). Returns ``(inlier (B, n), u (B, m, 2), tau2 (B,))``.
+    split). ``score_points``: the warm start's new frames, the noise scale and
+    the scores are taken on the first ``score_points`` valid points of each
+    camera (row order; None: all of them); the pairs are drawn and the inliers
+    and refits taken over all valid points. ``n_refits``: the refits (None:
+    :data:`N_REFITS`). Returns ``(inlier (B, n), u (B, m, 2), tau2 (B,))``.
     """
     M = np.asarray(moments, dtype=np.float64)
     B, n, m, _ = M.shape
@@ -236,14 +241,17 @@ def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=Non
     if n == 0 or B == 0:
         return pm.copy(), np.zeros((B, m, 2)), np.zeros(B)
     rng = np.random.default_rng(rng) if draws is None else None
+    scored = _score_mask(pm, score_points)
     u = _pair_hypotheses(M, pm, count, n_hypotheses, rng, draws)   # (B, T, m, 2)
     if warm_start is not None:
-        u = np.concatenate([_complete_warm_start(M, pm, np.asarray(warm_start, np.float64), quantile)[:, None], u], 1)
+        warm = _complete_warm_start(M, scored, np.asarray(warm_start, np.float64), quantile)
+        u = np.concatenate([warm[:, None], u], 1)
     e = moment_residuals(M, u)                                   # (B, T, n)
     floor = _residual_floor(M, pm, count, D)
     chi_inlier = chi2_quantiles(INLIER_PROBABILITY, D)          # once per call, not per refit
-    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile)
-    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std)
+    inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile, scored)
+    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std,
+                                 N_REFITS if n_refits is None else int(n_refits))
     degenerate = (count < 2) | (D == 0)
     inlier = np.where(degenerate[:, None], pm, inlier)
     u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
@@ -389,6 +397,13 @@ def _weighted_sum(M, w) -> np.ndarray:
     return np.matmul(w.astype(np.float64)[:, None, :], M.reshape(B, n, m * k))[:, 0].reshape(B, m, k)
 
 
+def _score_mask(pm, score_points) -> np.ndarray:
+    """The points the hypotheses are scored on: the first ``score_points`` valid ones of each row (None: all)."""
+    if score_points is None:
+        return pm
+    return pm & (np.cumsum(pm, axis=1) <= int(score_points))
+
+
 def _residual_floor(M, pm, count, D) -> np.ndarray:
     """Smallest threshold ``(B,)``: noise-free data leaves round-off only."""
     fsq = M[..., 0].sum((1, 2))                                  # masked points and frames are zero
@@ -401,10 +416,13 @@ def _inlier_threshold(sigma2, chi_inlier, floor) -> np.ndarray:
     return np.maximum(sigma2 * chi_inlier, floor)
 
 
-def _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile):
-    """Noise scale by least quantile of squares, then the MSAC-best hypothesis and its inliers."""
+def _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile, scored):
+    """Noise scale by least quantile of squares, then the MSAC-best hypothesis and its inliers.
+
+    The scale and the scores over the points of ``scored (B, n)``, the inliers over ``pm``.
+    """
     B = e.shape[0]
-    valid = np.broadcast_to(pm[:, None], e.shape)
+    valid = np.broadcast_to(scored[:, None], e.shape)
     if noise_std is None:
         qe = masked_quantile(e, valid, quantile)                # (B, T)
         sigma2 = qe.min(1) / chi2_quantiles(quantile, D)
@@ -418,10 +436,10 @@ def _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile):
     return inlier, u[np.arange(B), best], sigma2, tau2
 
 
-def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std):
-    """Up to :data:`N_REFITS` least-squares refits on the inliers, re-estimating the scale from their median."""
+def _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std, n_refits):
+    """Up to ``n_refits`` least-squares refits on the inliers, re-estimating the scale from their median."""
     chi_median = chi2_quantiles(0.5, D)
-    for _ in range(N_REFITS):
+    for _ in range(n_refits):
         u_new, _ = _solve_moment_sums(_weighted_sum(M, inlier), REFIT_RIDGE)
         size = inlier.sum(1)
         u_ref = np.where((size >= 2)[:, None, None], u_new, u_ref)

@@ -28,9 +28,9 @@ from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, chi2_quantiles, connected_components, masked_quantile
 from ..vision.config import SensorConfig
 from ..vision.noise import hash_keys, uniform_pair
+from . import estimators
 from .estimators import (
     INLIER_PROBABILITY,
-    N_REFITS,
     PAIR_RIDGE,
     REFIT_RIDGE,
     SCALE_QUANTILE,
@@ -42,7 +42,8 @@ from .estimators import (
 from .segmentation import LINK_FACTOR, LINK_NEIGHBOUR
 
 __all__ = ["VisionPipeline", "track_geometry", "GATE_WIDENING", "GATE_CAP", "RIGID_RESIDUAL_FACTOR",
-           "CANDIDATES", "WARM_HYPOTHESES", "WARM_KEEP", "WARM_SCALE_GROWTH", "PREDICTION_BOUND", "CHUNK_CAMERAS"]
+           "CANDIDATES", "WARM_HYPOTHESES", "SCORE_POINTS", "WARM_KEEP", "WARM_SCALE_GROWTH", "PREDICTION_BOUND",
+           "CHUNK_CAMERAS", "pipeline_constants"]
 
 GATE_WIDENING = 0.1
 """The search gate grows by this fraction of ``sensor.gate`` per step the robot stays lost ..."""
@@ -56,6 +57,11 @@ Three robots' footprints (16 points each) fit; with fewer unexplained points the
 all-pairs one exactly."""
 WARM_HYPOTHESES = 2
 """Random pairs tried beside the warm start (the cold start tries ``sensor.n_hypotheses``)."""
+SCORE_POINTS = None
+"""The consensus makes and scores its hypotheses (the warm start's new frame, the noise scale, the
+MSAC scores) on the first this many valid points of a camera (row order), then takes the inliers
+and refits on all of them; None: all points. Read, like ``estimators.N_REFITS``, when a
+:class:`VisionPipeline` is built."""
 WARM_KEEP = 0.8
 """A warm-started consensus is kept when it explains at least this share of last step's inlier fraction ..."""
 WARM_SCALE_GROWTH = 4.0
@@ -87,6 +93,7 @@ class PipelineConstants(NamedTuple):
     n_refits: int
     ridge_floor: float
     tiny: float
+    score_points: int
     link_factor: float
     link_neighbour: int
     widening: float
@@ -97,11 +104,26 @@ class PipelineConstants(NamedTuple):
     pred_bound: float
 
 
-_COMPILED_CONSTANTS = PipelineConstants(
-    quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE, n_refits=int(N_REFITS),
-    ridge_floor=RIDGE, tiny=TINY, link_factor=LINK_FACTOR, link_neighbour=int(LINK_NEIGHBOUR), widening=GATE_WIDENING,
-    cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR, warm_keep=WARM_KEEP, scale_growth=WARM_SCALE_GROWTH,
-    pred_bound=PREDICTION_BOUND)
+def pipeline_constants() -> PipelineConstants:
+    """The module constants as they are now (``score_points`` 0: all points, :data:`SCORE_POINTS` None)."""
+    return PipelineConstants(
+        quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE, n_refits=int(estimators.N_REFITS),
+        ridge_floor=RIDGE, tiny=TINY, score_points=_score_points(SCORE_POINTS), link_factor=LINK_FACTOR,
+        link_neighbour=int(LINK_NEIGHBOUR), widening=GATE_WIDENING, cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR,
+        warm_keep=WARM_KEEP, scale_growth=WARM_SCALE_GROWTH, pred_bound=PREDICTION_BOUND)
+
+
+def _score_points(value) -> int:
+    """:data:`SCORE_POINTS` checked, as the compiled pipeline reads it (0: all points)."""
+    if value is None:
+        return 0
+    if int(value) < 1:
+        raise ValueError(f"SCORE_POINTS must be >= 1 or None, got {value!r}")
+    return int(value)
+
+
+_COMPILED_CONSTANTS = pipeline_constants()
+"""The default constants (the module's at import)."""
 
 
 class PipelineSettings(NamedTuple):
@@ -183,6 +205,10 @@ class VisionPipeline:
     It runs blocks of cameras on ``threads`` threads (default ``$OMNIFORM_ENV_THREADS``,
     else 1); each block updates only its cameras, so the estimates do not depend on it.
 
+    :attr:`constants` (:class:`PipelineConstants`): the module constants the consensus and
+    grouping read (:data:`SCORE_POINTS` and ``estimators.N_REFITS`` among them), taken when the
+    pipeline is built; both paths use them.
+
     ``noise_std``: the flow noise [image units / s per component] handed to the
     consensus (eq. 14's inlier threshold and the rigid check then rest on it) instead of
     its least-quantile estimate per camera and step; None (default): estimated. Image
@@ -216,6 +242,7 @@ class VisionPipeline:
         # the compiled pipeline's chi-square quantiles by residual dof (2 per valid frame), computed once
         dof = np.arange(2 * config.window + 1)
         self._chi = tuple(chi2_quantiles(p, dof) for p in (INLIER_PROBABILITY, SCALE_QUANTILE, 0.5))
+        self.constants = pipeline_constants()       # both paths read these: the module's values now
         self.m = config.window
         self.rng = np.random.default_rng(rng)
         if warm_hypotheses is not None and int(warm_hypotheses) < 1:
@@ -337,7 +364,7 @@ class VisionPipeline:
         state = (self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
                  self.noise_var)
         settings = (self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
-                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *_COMPILED_CONSTANTS)
+                    int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *self.constants)
         outputs = (values[0], values[1], values[2], values[3], valid)
         counts = np.zeros(3, np.int64)
         if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
@@ -412,7 +439,7 @@ class VisionPipeline:
             start = self.u_last[c][iw]
             start = np.concatenate([start[:, 1:], np.full((start.shape[0], 1, 2), np.nan)], 1)
             res = consensus_from_moments(moments[iw], ok[iw], fmask[iw], warm_start=start,
-                                         draws=draws[iw, :self.warm_hypotheses], noise_std=self.noise_std)
+                                         draws=draws[iw, :self.warm_hypotheses], **self._consensus_options())
             share, var = _inlier_share(res[0], ok[iw]), _noise_variance(res[2], fmask[iw])
             keep = (share >= WARM_KEEP * self.inlier_share[c][iw]) & (var <= WARM_SCALE_GROWTH * self.noise_var[c][iw])
             inlier[iw], u[iw], tau2[iw] = res
@@ -424,13 +451,18 @@ class VisionPipeline:
         if n_cold:
             inlier[ic], u[ic], tau2[ic] = consensus_from_moments(moments[ic], ok[ic], fmask[ic],
                                                                  draws=draws[ic, self.warm_hypotheses or 0:],
-                                                                 noise_std=self.noise_std)
+                                                                 **self._consensus_options())
             self.counts["cold"] += n_cold - int((warm & cold).sum())
         self.u_last[c] = u
         self.frames_last[c] = frames
         self.inlier_share[c] = _inlier_share(inlier, ok)
         self.noise_var[c] = _noise_variance(tau2, fmask)
         return inlier, u, tau2
+
+    def _consensus_options(self) -> dict:
+        """:func:`consensus_from_moments`' options from :attr:`constants` (the compiled pipeline's alike)."""
+        k = self.constants
+        return {"noise_std": self.noise_std, "score_points": k.score_points or None, "n_refits": k.n_refits}
 
     def _predict(self, c, u, hold) -> np.ndarray:
         """Where the robot should be now: its last pixel moved over one step by eq. (12).
