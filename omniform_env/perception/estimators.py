@@ -33,7 +33,8 @@ REFIT_RIDGE = 1e-15
 """Absolute ridge on the 2 x 2 normal matrix of a refit on the inliers."""
 
 N_REFITS = 3
-"""Least-squares refits on the inliers after the sample consensus."""
+"""Least-squares refits on the inliers after the sample consensus (at most: they stop at a fixed point).
+Read by :func:`consensus_from_moments` when called, by a tracker's pipeline when it is built."""
 
 
 def _weights(weights, shape, name="weights") -> np.ndarray:
