@@ -300,6 +300,22 @@ def test_pipeline_rejects_bad_options_and_shapes():
         VisionPipeline(-1.0, 0.05, cfg).update(np.zeros((1, 5, 4)), [0], np.zeros((1, 2)), [True])
 
 
+def test_pipeline_reads_the_consensus_constants_when_built(monkeypatch):
+    from omniform_env.perception import estimators, tracker
+
+    cfg = SensorConfig.from_dict({})
+    default = VisionPipeline(-1.0, 0.05, cfg)
+    assert (default.constants.score_points, default.constants.n_refits) == (0, 3)       # 0: every point
+    monkeypatch.setattr(tracker, "SCORE_POINTS", 64)
+    monkeypatch.setattr(estimators, "N_REFITS", 1)
+    pipe = VisionPipeline(-1.0, 0.05, cfg, compiled=False)
+    assert (pipe.constants.score_points, pipe.constants.n_refits) == (64, 1)
+    assert pipe._consensus_options()["score_points"] == 64 and default.constants.score_points == 0
+    monkeypatch.setattr(tracker, "SCORE_POINTS", 0)
+    with pytest.raises(ValueError, match="SCORE_POINTS"):
+        VisionPipeline(-1.0, 0.05, cfg)
+
+
 @pytest.mark.parametrize("compiled", [False, True])
 def test_pipeline_update_of_some_rows_gives_them_the_full_updates_estimates(sensor_stream, compiled):
     """update(rows=...) of seeded cameras: those rows get what a full update gives them, the others are untouched."""
