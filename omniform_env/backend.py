@@ -34,8 +34,8 @@ BACKENDS = ("auto", "numpy", "numba")
 BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
 
 KERNEL_MODULES: dict[str, tuple[str, ...]] = {
-    "omniform_env.sim.kernels": ("robot_inputs", "advance_poses", "count_steps", "followed_view", "schedule_inputs",
-                                 "leader_inputs_of", "slot_distance", "end_followers"),
+    "omniform_env.sim.kernels": ("step_world", "followed_view", "schedule_inputs", "leader_inputs_of", "slot_distance",
+                                 "end_followers"),
     "omniform_env.env.kernels": ("begin_step", "applied_actions", "oracle_summary", "estimates_summary",
                                  "linear_reward", "episode_ends", "end_step", "info_table", "features_header"),
     "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assign_rows",
