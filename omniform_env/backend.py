@@ -34,14 +34,14 @@ BACKENDS = ("auto", "numpy", "numba")
 BACKEND_VARIABLE = "OMNIFORM_ENV_BACKEND"
 
 KERNEL_MODULES: dict[str, tuple[str, ...]] = {
-    "omniform_env.sim.kernels": ("step_world", "followed_view", "schedule_inputs", "leader_inputs_of", "slot_distance",
-                                 "end_followers"),
+    "omniform_env.sim.kernels": ("advance_world", "step_world", "followed_view", "schedule_inputs", "leader_inputs_of",
+                                 "slot_distance", "end_followers"),
     "omniform_env.env.kernels": ("begin_step", "applied_actions", "oracle_summary", "estimates_summary",
                                  "linear_reward", "episode_ends", "end_step", "info_table", "features_header"),
     "omniform_env.vision.kernels": ("next_frames", "camera_cells", "measure_frame", "store_frame", "assign_rows",
                                     "track_rows", "update_rows", "assemble_rows"),
     "omniform_env.perception.kernels": ("flow_moments_into",),
-    "omniform_env.perception.compiled": ("keyed_draws", "pipeline_update"),
+    "omniform_env.perception.compiled": ("pipeline_update",),
 }
 """Every module of compiled kernels, with the kernels a step calls from Python (the benchmark times these)."""
 

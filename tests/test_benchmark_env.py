@@ -220,7 +220,7 @@ def test_a_parts_cell_times_each_kernel_and_puts_the_kernels_back(monkeypatch):
     out = bench.measure(spec)
     parts, calls = out["parts_us_per_step"], out["parts_calls_per_step"]
     for key in ("vision.measure_frame", "vision.store_frame", "vision.assign_rows", "vision.update_rows",
-                "perception.pipeline_update", "sim.step_world", "env.estimates_summary"):
+                "perception.pipeline_update", "sim.advance_world", "env.estimates_summary"):
         assert parts[key] > 0 and calls[key] == 1, key                   # one world: one call per step each
     for key in ("env.oracle_summary", "vision.assemble_rows", "vision.track_rows"):      # kernels the step did not call
         assert key not in parts, key

@@ -132,15 +132,32 @@ def test_compiled_pipeline_without_keys_draws_from_the_same_generator(stream):
 
 
 def test_keyed_draws_are_the_numpy_draws():
+    from omniform_env.perception import compiled
+
     cfg = SensorConfig.from_dict({})
-    pipes = [VisionPipeline(-1.0, 0.1, cfg, batch=5, compiled=c) for c in (False, True)]
+    ref = VisionPipeline(-1.0, 0.1, cfg, batch=5, compiled=False)
     keys = np.random.default_rng(1).integers(0, 2 ** 63, 5, dtype=np.uint64)
-    for p in pipes:
-        p.seed_rows(np.arange(5), keys)
-        p._draws(5)                                                # a later update's draws, too
-    a, b = (p._draws(5) for p in pipes)
-    np.testing.assert_array_equal(a, b)
-    assert a.shape == (5, WARM_HYPOTHESES + cfg.n_hypotheses, 2)
+    ref.seed_rows(np.arange(5), keys)
+    ref._draws(5)                                                  # a later update's draws, too
+    want = ref._draws(5)
+    count = np.ones(5, dtype=np.uint64)
+    got = np.full_like(want, np.nan)
+    compiled.keyed_draws(keys, count, got)                         # what the compiled update draws first
+    np.testing.assert_array_equal(want, got)
+    assert want.shape == (5, WARM_HYPOTHESES + cfg.n_hypotheses, 2) and np.all(count == 2)
+
+
+def test_a_compiled_update_draws_as_the_numpy_one_and_counts_them():
+    b = FormationBatch("v_formation", 2, "segmented")
+    b.reset(seed=3)
+    for _ in range(3):
+        b.step(np.zeros((2, b.num_followers, 2)))
+    pipe = b.obs_model.pipeline
+    assert pipe.compiled and np.all(pipe.draw_count == 4)             # the reset's update and three steps'
+    ref = VisionPipeline(-1.0, 0.1, SensorConfig.from_dict({}), batch=pipe.batch, compiled=False)
+    ref.seed_rows(np.arange(pipe.batch), pipe.keys)
+    ref.draw_count[:] = 3
+    np.testing.assert_array_equal(ref._draws(pipe.batch), pipe._draw_work)   # the kernel's draws of the last one
 
 
 def test_segmented_env_with_compiled_pipeline_observes_what_numpy_does():

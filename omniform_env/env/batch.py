@@ -309,8 +309,7 @@ class FormationBatch:
             commands = a * self.action_scale
             was_alive = world.alive.copy()
         self.last_action = a
-        world.step(commands)
-        ended = world.update_terminations()
+        ended = world.advance(commands)               # step, then update_terminations
         obs = self.obs_model.observe()
         sc = self.scenario
         if world.backend.compiled:

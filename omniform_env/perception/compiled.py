@@ -1055,20 +1055,25 @@ def _estimates(pts, cam, fresh, cue, px_, py_, n_real, min_group, zg, state, cw_
 
 
 @numba.njit(cache=True, nogil=True)
-def pipeline_update(pts, frames, cue_valid, draws, pred, flow, own, gd, lost, u_last, frames_last, inlier_share,
-                    noise_var, z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,
-                    chi_quantile, chi_median, quantile, pair_ridge, refit_ridge, n_refits, ridge_floor, tiny,
-                    score_points, link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep, scale_growth,
-                    pred_bound, pixel, flow_out, own_motion, leader_term, valid, counts):  # pragma: no cover - compiled
+def pipeline_update(pts, frames, cue_valid, draws, keys, draw_count, pred, flow, own, gd, lost, u_last, frames_last,
+                    inlier_share, noise_var, z_ground, dt, gate, min_group_size, candidates, warm_hypotheses,
+                    chi_inlier, chi_quantile, chi_median, quantile, pair_ridge, refit_ridge, n_refits, ridge_floor,
+                    tiny, score_points, link_factor, link_neighbour, widening, cap, rigid_factor, warm_keep,
+                    scale_growth, pred_bound, pixel, flow_out, own_motion, leader_term, valid,
+                    counts):  # pragma: no cover - compiled
     """:func:`update_cameras` with every argument flat, in the order of the named tuples' fields.
 
-    The per-camera inputs, then :class:`~omniform_env.perception.tracker.PipelineState`'s arrays,
+    The per-camera inputs (``keys``, ``draw_count (B,)`` uint64: where not empty, every camera's
+    draws are made here first, :func:`keyed_draws` into ``draws``, else ``draws`` are given), then
+    :class:`~omniform_env.perception.tracker.PipelineState`'s arrays,
     :class:`~omniform_env.perception.tracker.PipelineSettings`' and
     :class:`~omniform_env.perception.tracker.PipelineConstants`' values, then
     :class:`~omniform_env.perception.tracker.PipelineOutputs`' arrays and ``counts``. The entry
     point called from Python: numba types a tuple argument in Python on every call (several
     microseconds for these four), arrays and numbers in C.
     """
+    if keys.shape[0] > 0:
+        keyed_draws(keys, draw_count, draws)
     update_cameras(pts, frames, cue_valid, draws,
                    PipelineState(pred, flow, own, gd, lost, u_last, frames_last, inlier_share, noise_var),
                    PipelineSettings(z_ground, dt, gate, min_group_size, candidates, warm_hypotheses, chi_inlier,

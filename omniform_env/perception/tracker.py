@@ -164,6 +164,10 @@ class PipelineOutputs(NamedTuple):
     valid: np.ndarray
 
 
+_NO_KEYS = np.zeros(0, dtype=np.uint64)
+"""The compiled update's ``keys`` and ``draw_count`` when the cameras are not seeded (its draws handed in)."""
+
+
 class VisionPipeline:
     """From tracked points to the summary quantities of the followed robot (batched over ``B``).
 
@@ -271,6 +275,11 @@ class VisionPipeline:
             pending[:] = 0
         return self._counts
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_draw_work", None)                 # work (the compiled update's draws): made again on use
+        return state
+
     def resize(self, batch: int) -> None:
         self.batch = batch = int(batch)
         self.pred = np.zeros((batch, 2))
@@ -305,10 +314,6 @@ class VisionPipeline:
         T = (self.warm_hypotheses or 0) + self.config.n_hypotheses
         if self.keys is None:
             return self.rng.random((B, T, 2))
-        if self.compiled:
-            draws = np.empty((B, T, 2))
-            self.backend.kernels(_COMPILED).keyed_draws(self.keys, self.draw_count, draws)   # draw_count += 1 too
-            return draws
         first, second = uniform_pair(hash_keys(self.keys[:, None], self.draw_count[:, None], np.arange(T)[None]))
         self.draw_count += np.uint64(1)
         return np.stack([first, second], -1)
@@ -333,9 +338,9 @@ class VisionPipeline:
         cue_valid = self._take_cue(cue, cue_valid)
         # every camera's random pairs, warm then cold, drawn up front: a camera's result does not depend
         # on the chunks the batch is cut into, nor on which other cameras needed a cold start
+        if self.compiled:                            # the keyed draws made by the kernel, before any camera
+            return self._update_compiled(pts, frames, cue_valid)
         draws = self._draws(B)
-        if self.compiled:
-            return self._update_compiled(pts, frames, cue_valid, draws)
         out = {"pixel": np.zeros((B, 2)), "flow": np.zeros((B, 2)), "own_motion": np.zeros((B, 2)),
                "leader_term": np.zeros((B, 2)), "valid": np.zeros(B, dtype=bool)}
         for lo in range(0, B, self.chunk):                         # bounded memory: a chunk of cameras at a time
@@ -364,10 +369,21 @@ class VisionPipeline:
                 getattr(self, name)[rows] = getattr(part, name)
         return out
 
-    def _update_compiled(self, pts, frames, cue_valid, draws) -> dict[str, np.ndarray]:
-        """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place)."""
+    def _update_compiled(self, pts, frames, cue_valid) -> dict[str, np.ndarray]:
+        """The whole update in :func:`~omniform_env.perception.compiled.pipeline_update` (state updated in place).
+
+        Seeded cameras (:meth:`seed_rows`): the kernel makes their draws (``keyed_draws``, the same as
+        :meth:`_draws`) into a kept work array and advances ``draw_count``; else the generator's are handed in.
+        """
         compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
+        T = (self.warm_hypotheses or 0) + self.config.n_hypotheses
+        if self.keys is None:
+            draws, keys, count = self.rng.random((B, T, 2)), _NO_KEYS, _NO_KEYS
+        else:
+            draws, keys, count = self.__dict__.get("_draw_work"), self.keys, self.draw_count
+            if draws is None or draws.shape != (B, T, 2):
+                draws = self._draw_work = np.empty((B, T, 2))          # work: every entry written each update
         values = np.empty((4, B, 2))                   # one allocation; every row is written by the kernel
         valid = np.empty(B, dtype=bool)
         pixel, flow, own_motion, leader_term = values
@@ -382,11 +398,12 @@ class VisionPipeline:
                 self.z_ground, self.dt, float(self.config.gate), int(self.config.min_group_size),
                 int(self.candidates), int(self.warm_hypotheses or 0), *self._chi, *self.constants)
         if self.threads <= 1 or B <= MIN_BLOCK_CAMERAS:               # one block (row_blocks): the arrays as they are
-            compiled.pipeline_update(pts, frames, cue_valid, draws, self.pred, self.flow, self.own, self.gd,
-                                     self.lost, self.u_last, self.frames_last, self.inlier_share, self.noise_var,
-                                     *settings, pixel, flow, own_motion, leader_term, valid, self._pending)
+            compiled.pipeline_update(pts, frames, cue_valid, draws, keys, count, self.pred, self.flow, self.own,
+                                     self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
+                                     self.noise_var, *settings, pixel, flow, own_motion, leader_term, valid,
+                                     self._pending)
             return out
-        inputs = (pts, frames, cue_valid, np.ascontiguousarray(draws))
+        inputs = (pts, frames, cue_valid, draws, keys, count)      # an empty keys is cut into empty blocks
         state = (self.pred, self.flow, self.own, self.gd, self.lost, self.u_last, self.frames_last, self.inlier_share,
                  self.noise_var)
         outputs = (pixel, flow, own_motion, leader_term, valid)

@@ -24,8 +24,8 @@ from ..extras import require
 
 numba = require("numba", "fast")
 
-__all__ = ["advance_poses", "count_steps", "heading_trig", "step_world", "followed_view", "leader_inputs_of",
-           "slot_distance", "slot_distance_at",
+__all__ = ["advance_poses", "count_steps", "heading_trig", "step_world", "advance_world", "followed_view",
+           "leader_inputs_of", "slot_distance", "slot_distance_at",
            "schedule_inputs", "robot_inputs", "end_followers"]
 
 _PI = np.pi
@@ -96,6 +96,17 @@ def step_world(starts, schedule, time, segment, commands, alive, dt, substeps, p
     count_steps(step_count, dt, new_time)
     heading_trig(poses, cos_t, sin_t)
     followed_view(poses, cos_t, sin_t, follower_index, parent, z_ground, view)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def advance_world(starts, schedule, time, segment, commands, alive, dt, substeps, poses, inputs, wh, cos_t, sin_t,
+                  step_count, new_time, follower_index, parent, z_ground, view, r_min, r_max, lost, collide,
+                  two_radius, reason, new):  # pragma: no cover - compiled
+    """``FormationWorld.advance``: :func:`step_world`, then :func:`end_followers` on the new poses and pixels
+    (``view[1]``): who ends now into ``new (W, F)``, ``alive`` and ``reason`` updated in place."""
+    step_world(starts, schedule, time, segment, commands, alive, dt, substeps, poses, inputs, wh, cos_t, sin_t,
+               step_count, new_time, follower_index, parent, z_ground, view)
+    end_followers(view[1], r_min, r_max, lost, collide, poses, follower_index, two_radius, alive, reason, new)
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -232,16 +232,7 @@ class FormationWorld:
         sc = self.scenario
         h = sc.dt / sc.substeps
         if self.backend.compiled:                  # the same arithmetic in one compiled pass (sim/kernels.py)
-            poses, time = self.poses.copy(), np.empty(self.num_worlds)
-            trig = np.empty((2,) + self._wh.shape)                 # the new headings' cosines and sines
-            view = np.empty((2, self.num_worlds, self.num_followers, 2))
-            self.backend.kernels(_KERNELS).step_world(
-                self.seg_start, self.seg_input, self.time, self._segments(), commands, self.alive, self._dt,
-                self._substeps, poses, self.inputs, self._wh, trig[0], trig[1], self.step_count, time,
-                self.follower_index, self.parent, self._z_ground, view)
-            self.poses, self.time = poses, time
-            self._keep_trig(trig)
-            self._keep_view(view)
+            self._step_compiled(commands)
             return
         else:
             u = np.where(self.alive[..., None], commands, 0.0)
@@ -253,6 +244,35 @@ class FormationWorld:
         self.step_count += 1
         self.time = self.step_count * sc.dt
         self._refresh()
+
+    def advance(self, commands: np.ndarray) -> np.ndarray:
+        """:meth:`step` with ``commands``, then :meth:`update_terminations`: the followers ended now ``(W, F)``.
+
+        Compiled: both in one kernel (the same numbers)."""
+        if not self.backend.compiled:
+            self.step(commands)
+            return self.update_terminations()
+        new, self.reason = np.empty(self.alive.shape, dtype=bool), self.reason.copy()
+        self._step_compiled(commands, (*self._end_args, self._two_radius, self.reason, new))
+        return new
+
+    def _step_compiled(self, commands: np.ndarray, end: tuple | None = None) -> None:
+        """:meth:`step` in one kernel (``step_world``); with ``end``, ``advance_world`` and its termination
+        arguments after the step's."""
+        poses, time = self.poses.copy(), np.empty(self.num_worlds)
+        trig = np.empty((2,) + self._wh.shape)                     # the new headings' cosines and sines
+        view = np.empty((2, self.num_worlds, self.num_followers, 2))
+        kn = self.backend.kernels(_KERNELS)
+        args = (self.seg_start, self.seg_input, self.time, self._segments(), commands, self.alive, self._dt,
+                self._substeps, poses, self.inputs, self._wh, trig[0], trig[1], self.step_count, time,
+                self.follower_index, self.parent, self._z_ground, view)
+        if end is None:
+            kn.step_world(*args)
+        else:
+            kn.advance_world(*args, *end)
+        self.poses, self.time = poses, time
+        self._keep_trig(trig)
+        self._keep_view(view)
 
     # ------------------------------------------------------------------ what each camera sees
 
