@@ -147,7 +147,10 @@ def test_keyed_draws_are_the_numpy_draws():
     assert want.shape == (5, WARM_HYPOTHESES + cfg.n_hypotheses, 2) and np.all(count == 2)
 
 
-def test_a_compiled_update_draws_as_the_numpy_one_and_counts_them():
+def test_a_compiled_update_draws_as_the_numpy_one_and_counts_them(monkeypatch):
+    from omniform_env.backend import BACKEND_VARIABLE
+
+    monkeypatch.setenv(BACKEND_VARIABLE, "numba")                        # the compiled pipeline, whatever CI's run
     b = FormationBatch("v_formation", 2, "segmented")
     b.reset(seed=3)
     for _ in range(3):
