@@ -377,13 +377,13 @@ class VisionPipeline:
         """
         compiled = self.backend.kernels(_COMPILED)
         B = pts.shape[0]
-        T = (self.warm_hypotheses or 0) + self.config.n_hypotheses
         if self.keys is None:
-            draws, keys, count = self.rng.random((B, T, 2)), _NO_KEYS, _NO_KEYS
+            draws, keys, count = self._draws(B), _NO_KEYS, _NO_KEYS
         else:
+            shape = (B, (self.warm_hypotheses or 0) + self.config.n_hypotheses, 2)     # as _draws'
             draws, keys, count = self.__dict__.get("_draw_work"), self.keys, self.draw_count
-            if draws is None or draws.shape != (B, T, 2):
-                draws = self._draw_work = np.empty((B, T, 2))          # work: every entry written each update
+            if draws is None or draws.shape != shape:
+                draws = self._draw_work = np.empty(shape)              # work: every entry written each update
         values = np.empty((4, B, 2))                   # one allocation; every row is written by the kernel
         valid = np.empty(B, dtype=bool)
         pixel, flow, own_motion, leader_term = values

@@ -174,8 +174,8 @@ def slot_distance(poses, follower_index, parent, rho, alpha, out):  # pragma: no
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def slot_distance_at(poses, follower_index, parent, rho, alpha, i, k):  # pragma: no cover - compiled
-    """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``): the slot's
-    direction theta_parent + alpha_d as ``FormationWorld.slot_trig``."""
+    """:func:`slot_distance` of follower ``k`` in world ``i`` (also the infos' ``world_error``): the slot as
+    ``FormationWorld.slot_pose`` places it, in the direction theta_parent + alpha_d."""
     p, f = parent[k], follower_index[k]
     a = poses[i, p, 2] + alpha[k]
     dx = poses[i, f, 0] - (poses[i, p, 0] - rho[k] * math.cos(a))

@@ -371,11 +371,6 @@ class FormationWorld:
         dist[:, np.arange(self.num_followers), self.follower_index] = np.inf
         return np.any(dist < 2.0 * self.scenario.robot_radius, axis=-1)
 
-    def slot_trig(self) -> tuple[np.ndarray, np.ndarray]:
-        """``cos`` and ``sin`` of theta_parent + alpha_d, the direction of each follower's slot: ``(W, F)`` each."""
-        a = self.poses.take(self._heading_of_parent) + self.alpha_d
-        return np.cos(a), np.sin(a)
-
     def world_error(self) -> np.ndarray:
         """Distance from each follower to its desired slot in the followed robot's frame: ``(W, F)``."""
         if self.backend.compiled:
