@@ -314,6 +314,16 @@ def test_pipeline_reads_the_consensus_constants_when_built(monkeypatch):
     monkeypatch.setattr(tracker, "SCORE_POINTS", 0)
     with pytest.raises(ValueError, match="SCORE_POINTS"):
         VisionPipeline(-1.0, 0.05, cfg)
+    monkeypatch.setattr(tracker, "SCORE_POINTS", None)
+    monkeypatch.setattr(estimators, "N_REFITS", -1)
+    with pytest.raises(ValueError, match=r"estimators\.N_REFITS must be an integer >= 0, got -1"):
+        VisionPipeline(-1.0, 0.05, cfg)
+    monkeypatch.setattr(estimators, "N_REFITS", 3)
+    moments, ok, frames = np.zeros((1, 4, 2, 6)), np.ones((1, 4), bool), np.ones((1, 2), bool)
+    for bad, match in (({"score_points": 0}, "score_points must be an integer >= 1, got 0"),
+                       ({"n_refits": 1.5}, "n_refits must be an integer >= 0, got 1.5")):
+        with pytest.raises(ValueError, match=match):
+            estimators.consensus_from_moments(moments, ok, frames, rng=0, **bad)
 
 
 @pytest.mark.parametrize("compiled", [False, True])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..backend import Backend, get_backend
+from ..checks import check_integer
 from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, as_batch, as_float_batch, chi2_quantiles, masked_quantile, solve_2x2
 
@@ -239,6 +240,9 @@ def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=Non
     pm, fm = np.asarray(mask, bool), np.asarray(frame_mask, bool)
     D = 2 * fm.sum(1)                                            # residual dof: 2 per valid frame
     count = pm.sum(1)
+    n_refits = check_integer(N_REFITS if n_refits is None else n_refits, "n_refits", low=0)
+    if score_points is not None:
+        score_points = check_integer(score_points, "score_points", low=1)
     if n == 0 or B == 0:
         return pm.copy(), np.zeros((B, m, 2)), np.zeros(B)
     rng = np.random.default_rng(rng) if draws is None else None
@@ -251,8 +255,7 @@ def consensus_from_moments(moments, mask, frame_mask, rng=None, *, noise_std=Non
     floor = _residual_floor(M, pm, count, D)
     chi_inlier = chi2_quantiles(INLIER_PROBABILITY, D)          # once per call, not per refit
     inlier, u_ref, sigma2, tau2 = _msac(e, u, pm, D, chi_inlier, floor, noise_std, quantile, scored)
-    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std,
-                                 N_REFITS if n_refits is None else int(n_refits))
+    inlier, u_ref, tau2 = _refit(M, pm, inlier, u_ref, sigma2, tau2, D, chi_inlier, floor, noise_std, n_refits)
     degenerate = (count < 2) | (D == 0)
     inlier = np.where(degenerate[:, None], pm, inlier)
     u_ref = np.where(degenerate[:, None, None], 0.0, u_ref)
@@ -402,7 +405,7 @@ def _score_mask(pm, score_points) -> np.ndarray:
     """The points the hypotheses are scored on: the first ``score_points`` valid ones of each row (None: all)."""
     if score_points is None:
         return pm
-    return pm & (np.cumsum(pm, axis=1) <= int(score_points))
+    return pm & (np.cumsum(pm, axis=1) <= score_points)
 
 
 def _residual_floor(M, pm, count, D) -> np.ndarray:

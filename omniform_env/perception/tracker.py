@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..backend import Backend, get_backend
+from ..checks import check_integer
 from ..extras import resolve_threads, row_blocks, run_in_threads
 from ..geometry.camera import interaction_matrices
 from ..numerics import RIDGE, TINY, chi2_quantiles, connected_components, masked_quantile
@@ -107,19 +108,16 @@ class PipelineConstants(NamedTuple):
 def pipeline_constants() -> PipelineConstants:
     """The module constants as they are now (``score_points`` 0: all points, :data:`SCORE_POINTS` None)."""
     return PipelineConstants(
-        quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE, n_refits=int(estimators.N_REFITS),
-        ridge_floor=RIDGE, tiny=TINY, score_points=_score_points(SCORE_POINTS), link_factor=LINK_FACTOR,
-        link_neighbour=int(LINK_NEIGHBOUR), widening=GATE_WIDENING, cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR,
-        warm_keep=WARM_KEEP, scale_growth=WARM_SCALE_GROWTH, pred_bound=PREDICTION_BOUND)
+        quantile=SCALE_QUANTILE, pair_ridge=PAIR_RIDGE, refit_ridge=REFIT_RIDGE,
+        n_refits=check_integer(estimators.N_REFITS, "estimators.N_REFITS", low=0), ridge_floor=RIDGE, tiny=TINY,
+        score_points=_score_points(SCORE_POINTS), link_factor=LINK_FACTOR, link_neighbour=int(LINK_NEIGHBOUR),
+        widening=GATE_WIDENING, cap=GATE_CAP, rigid_factor=RIGID_RESIDUAL_FACTOR, warm_keep=WARM_KEEP,
+        scale_growth=WARM_SCALE_GROWTH, pred_bound=PREDICTION_BOUND)
 
 
 def _score_points(value) -> int:
     """:data:`SCORE_POINTS` checked, as the compiled pipeline reads it (0: all points)."""
-    if value is None:
-        return 0
-    if int(value) < 1:
-        raise ValueError(f"SCORE_POINTS must be >= 1 or None, got {value!r}")
-    return int(value)
+    return 0 if value is None else check_integer(value, "SCORE_POINTS", low=1)
 
 
 _COMPILED_CONSTANTS = pipeline_constants()
